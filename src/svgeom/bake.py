@@ -1,0 +1,130 @@
+"""The one entry point: intake → edge table → components → per light (counters → volume → certificate).
+
+Everything light-independent (welding, the edge table, closed-component classification) is done once;
+each light then costs a facing pass, a bincount over half-edges and a certificate check.
+"""
+
+import time
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from .bakefile import Bake
+from .certificate import certify
+from .components import GENERAL, ONE_SIDED, classify_components, schemes_for_light
+from .counters import facing, facing_signs
+from .edges import build_edge_table
+from .errors import BadInput
+from .intake import DEFAULT_WELD_TOL, SceneMesh, load_scene
+from .lights import parse_light
+from .volumes import build_volume
+
+Progress = Callable[[str, int, int], None]
+
+
+def casting_weights(facing_values: np.ndarray, component_scheme: np.ndarray, components) -> np.ndarray:
+    """±1 (orientation toward the light) where a triangle casts, 0 where it does not.
+
+    General components: every triangle casts, reversed where it faces away. One-sided components: only the
+    triangles whose outward side faces the light cast, with their outward winding.
+    """
+    signs = facing_signs(facing_values).astype(np.int64)
+    one_sided = component_scheme[components.labels] == ONE_SIDED
+    front = facing_values * components.outward[components.labels] > 0
+    return np.where(one_sided & ~front, 0, signs)
+
+
+def bake(
+    meshes: Sequence,
+    lights: Sequence,
+    *,
+    weld_tol: float = DEFAULT_WELD_TOL,
+    caps: bool = True,
+    general: bool = False,
+    progress: Progress | None = None,
+) -> Bake:
+    """Bake exact shadow volumes of ``meshes`` (paths, or one ``SceneMesh``) for every light.
+
+    ``caps=False`` makes a z-pass-only bake (no caps emitted); ``general=True`` uses the general per-triangle
+    scheme for closed components too.
+    """
+    report = progress or (lambda stage, done, total: None)
+    timings = {}
+    started = time.perf_counter()
+    light_vectors = [parse_light(light) for light in lights]
+    if not light_vectors:
+        raise BadInput("no light given (use --light X,Y,Z,W)")
+    scene = meshes if isinstance(meshes, SceneMesh) else load_scene(meshes, weld_tol=weld_tol)
+    timings["intake_s"] = time.perf_counter() - started
+    report("edge table", 0, 1)
+    started = time.perf_counter()
+    table = build_edge_table(scene.faces)
+    timings["edge_table_s"] = time.perf_counter() - started
+    started = time.perf_counter()
+    components = classify_components(scene.vertices, scene.faces, table)
+    timings["components_s"] = time.perf_counter() - started
+    report("edge table", 1, 1)
+
+    volumes = []
+    for index, light in enumerate(light_vectors):
+        report("lights", index, len(light_vectors))
+        started = time.perf_counter()
+        facing_values = facing(scene.vertices, scene.faces, light)
+        schemes = schemes_for_light(scene.vertices, scene.faces, components, light, general)
+        weights = casting_weights(facing_values, schemes, components)
+        volume = build_volume(scene.vertices, scene.faces, table, light, weights, caps=True)
+        built = time.perf_counter()
+        certify(volume)
+        certified = time.perf_counter()
+        if not caps:
+            volume.has_caps = False
+        volume.stats = light_statistics(volume, schemes, components, built - started, certified - built)
+        volumes.append(volume)
+    report("lights", len(light_vectors), len(light_vectors))
+
+    statistics = {
+        "intake": {
+            "triangles_in": scene.report.triangles_in,
+            "vertices_in": scene.report.vertices_in,
+            "welded_vertices": scene.report.welded_vertices,
+            "triangles": int(len(scene.faces)),
+            "dropped_collapsed": scene.report.collapsed_triangles,
+            "dropped_zero_area": scene.report.zero_area_triangles,
+            "duplicate_triangles": scene.report.duplicate_triangles,
+            "objects": scene.report.objects,
+        },
+        "edges": {"total": int(len(table.edges)), "by_valence": table.valence_histogram()},
+        "components": {"total": components.count, "closed": int(components.closed.sum())},
+        "timings": timings,
+    }
+    parameters = {
+        "weld_tol": weld_tol,
+        "weld_tolerance_absolute": scene.report.weld_tolerance,
+        "caps": caps,
+        "general": general,
+    }
+    return Bake(scene.vertices, scene.faces, scene.object_ids, scene.object_names, scene.sources,
+                parameters, statistics, volumes)
+
+
+def light_statistics(volume, schemes, components, build_seconds, certificate_seconds) -> dict:
+    multiplicities, counts = np.unique(volume.side_multiplicity, return_counts=True)
+    triangles_per_component = np.bincount(components.labels, minlength=components.count)
+    caps = int(volume.casting.sum())
+    return {
+        "schemes": {
+            "one_sided_components": int((schemes == ONE_SIDED).sum()),
+            "general_components": int((schemes == GENERAL).sum()),
+            "one_sided_triangles": int(triangles_per_component[schemes == ONE_SIDED].sum()),
+            "general_triangles": int(triangles_per_component[schemes == GENERAL].sum()),
+        },
+        "casting_triangles": caps,
+        "silhouette_edges": int(len(volume.side_edges)),
+        "side_quads": int(volume.side_multiplicity.sum()),
+        "light_cap_triangles": caps if volume.has_caps else 0,
+        "dark_cap_triangles": caps if volume.has_caps and not volume.directional else 0,
+        "multiplicity_histogram": {str(int(m)): int(c) for m, c in zip(multiplicities, counts)},
+        "certificate": "closed",
+        "time_volume_s": build_seconds,
+        "time_certificate_s": certificate_seconds,
+    }

@@ -1,0 +1,194 @@
+"""The Bake object and the ``.svb`` file format (specified in docs/FORMAT.md).
+
+Layout: an 8-byte magic, a little-endian u32 format version, a u64 header length, a u32 CRC-32 of the header,
+the UTF-8 JSON header, then 8-byte-aligned raw little-endian arrays, each listed in the header with dtype,
+shape, offset and CRC-32. The scene's vertices are stored once and shared by every light (the extended
+w = 1 / w = 0 buffer is implicit); per light only the oriented silhouette edges (sorted by multiplicity,
+the multiplicity runs in the header) and two bitsets over the scene triangles (casting, flipped) are stored:
+caps are never stored as geometry. Writes go to a temporary file renamed into place.
+"""
+
+import json
+import os
+import tempfile
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import BadFile, BadInput
+from .intake import Source, sha256_of
+from .volumes import Volume
+
+MAGIC = b"SVKBAKE\x00"
+FORMAT_VERSION = 1
+_PREAMBLE = 8 + 4 + 8 + 4
+
+
+@dataclass(eq=False)
+class Bake:
+    """A scene and its shadow volumes for one or more lights: what ``svgeom.bake`` returns and files hold."""
+
+    vertices: np.ndarray  # (N, 3) float64 welded world positions
+    faces: np.ndarray  # (F, 3) int64 cleaned scene triangles
+    object_ids: np.ndarray  # (F,) int32
+    object_names: list[str]
+    sources: list[Source]
+    parameters: dict
+    statistics: dict
+    volumes: list[Volume] = field(default_factory=list)
+
+    @property
+    def inputs(self) -> list[dict]:
+        return [{"path": s.path, "sha256": s.sha256} for s in self.sources]
+
+    @property
+    def lights(self) -> np.ndarray:
+        return np.array([v.light for v in self.volumes]).reshape(-1, 4)
+
+    def check_inputs(self) -> None:
+        """Raise BadInput if a recorded source is missing or its content changed since baking."""
+        for source in self.sources:
+            path = Path(source.path)
+            if not path.is_file():
+                raise BadInput(f"{path}: input of this bake is missing")
+            if sha256_of(path) != source.sha256:
+                raise BadInput(f"{path}: changed since it was baked (SHA-256 differs); bake it again")
+
+    def save(self, path) -> None:
+        write_bake(self, path)
+
+
+def _packed(mask: np.ndarray) -> np.ndarray:
+    return np.packbits(mask.astype(bool), bitorder="little")
+
+
+def _encode(bake: Bake) -> bytes:
+    arrays: dict[str, np.ndarray] = {
+        "vertices": bake.vertices.astype("<f8"),
+        "faces": bake.faces.astype("<u4"),
+        "object_ids": bake.object_ids.astype("<u4"),
+    }
+    lights = []
+    for i, volume in enumerate(bake.volumes):
+        arrays[f"light{i}.side_edges"] = volume.side_edges.astype("<u4")
+        arrays[f"light{i}.casting"] = _packed(volume.casting)
+        arrays[f"light{i}.flipped"] = _packed(volume.flipped)
+        values, counts = np.unique(volume.side_multiplicity, return_counts=True)
+        lights.append({
+            "light": volume.light.tolist(),
+            "has_caps": volume.has_caps,
+            "side_runs": [[int(v), int(c)] for v, c in zip(values, counts)],
+            "groups": [list(map(int, g)) for g in volume.groups],
+            "statistics": volume.stats,
+        })
+    blobs, table, offset = [], {}, 0
+    for name, array in arrays.items():
+        data = np.ascontiguousarray(array).tobytes()
+        table[name] = {"dtype": array.dtype.str, "shape": list(array.shape), "offset": offset,
+                       "nbytes": len(data), "crc32": zlib.crc32(data)}
+        padding = (-len(data)) % 8
+        blobs.append(data + b"\x00" * padding)
+        offset += len(data) + padding
+    header = {
+        "format": "svkit-bake", "version": FORMAT_VERSION,
+        "inputs": bake.inputs, "objects": bake.object_names,
+        "parameters": bake.parameters, "statistics": bake.statistics,
+        "lights": lights, "arrays": table,
+    }
+    header_bytes = json.dumps(header, separators=(",", ":")).encode()
+    header_bytes += b" " * ((-(len(header_bytes) + _PREAMBLE)) % 8)
+    preamble = (MAGIC + np.uint32(FORMAT_VERSION).astype("<u4").tobytes()
+                + np.uint64(len(header_bytes)).astype("<u8").tobytes()
+                + np.uint32(zlib.crc32(header_bytes)).astype("<u4").tobytes())
+    return preamble + header_bytes + b"".join(blobs)
+
+
+def write_atomic(path, data: bytes) -> None:
+    """Write to a temporary file beside ``path``, then rename: a reader never sees a partial file."""
+    path = Path(path)
+    directory = path.parent if str(path.parent) else Path(".")
+    if not directory.is_dir():
+        raise BadInput(f"{path}: directory {directory} does not exist")
+    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+    try:
+        with os.fdopen(handle, "wb") as out:
+            out.write(data)
+        os.replace(temporary, path)
+    except BaseException:
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+        raise
+
+
+def write_bake(bake: Bake, path) -> None:
+    write_atomic(path, _encode(bake))
+
+
+def _read_header(path: Path, data: bytes) -> tuple[dict, int]:
+    if len(data) < _PREAMBLE or data[:8] != MAGIC:
+        raise BadFile(f"{path}: not an svkit bake file (bad magic)")
+    version = int(np.frombuffer(data, "<u4", 1, 8)[0])
+    if version != FORMAT_VERSION:
+        raise BadFile(f"{path}: bake format version {version} is not supported (this svkit reads {FORMAT_VERSION})")
+    length = int(np.frombuffer(data, "<u8", 1, 12)[0])
+    crc = int(np.frombuffer(data, "<u4", 1, 20)[0])
+    if _PREAMBLE + length > len(data):
+        raise BadFile(f"{path}: truncated (header runs past the end of the file)")
+    header_bytes = data[_PREAMBLE:_PREAMBLE + length]
+    if zlib.crc32(header_bytes) != crc:
+        raise BadFile(f"{path}: corrupt header (CRC-32 mismatch)")
+    try:
+        header = json.loads(header_bytes)
+    except ValueError:
+        raise BadFile(f"{path}: corrupt header (not JSON)") from None
+    return header, _PREAMBLE + length
+
+
+def _read_arrays(path: Path, data: bytes, header: dict, start: int) -> dict[str, np.ndarray]:
+    arrays = {}
+    for name, entry in header["arrays"].items():
+        begin = start + entry["offset"]
+        end = begin + entry["nbytes"]
+        if end > len(data):
+            raise BadFile(f"{path}: truncated (array {name} runs past the end of the file)")
+        raw = data[begin:end]
+        if zlib.crc32(raw) != entry["crc32"]:
+            raise BadFile(f"{path}: corrupt data in array {name} (CRC-32 mismatch)")
+        arrays[name] = np.frombuffer(raw, np.dtype(entry["dtype"])).reshape(entry["shape"])
+    return arrays
+
+
+def load_bake(path) -> Bake:
+    """Read and validate a ``.svb`` file; wrong versions, corrupt or truncated files raise BadFile."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise BadFile(f"{path}: cannot read ({exc.strerror})") from None
+    header, start = _read_header(path, data)
+    try:
+        arrays = _read_arrays(path, data, header, start)
+        vertices = arrays["vertices"].astype(np.float64)
+        faces = arrays["faces"].astype(np.int64)
+        object_ids = arrays["object_ids"].astype(np.int32)
+        n, f = len(vertices), len(faces)
+        if faces.size and faces.max() >= n:
+            raise BadFile(f"{path}: corrupt (triangle index out of range)")
+        bake = Bake(vertices, faces, object_ids, list(header["objects"]),
+                    [Source(s["path"], s["sha256"]) for s in header["inputs"]],
+                    header["parameters"], header["statistics"])
+        for i, entry in enumerate(header["lights"]):
+            edges = arrays[f"light{i}.side_edges"].astype(np.int64)
+            multiplicity = np.concatenate(
+                [np.full(count, value, np.int64) for value, count in entry["side_runs"]] or [np.zeros(0, np.int64)])
+            if len(multiplicity) != len(edges) or (edges.size and edges.max() >= n):
+                raise BadFile(f"{path}: corrupt (light {i} side edges do not match their runs)")
+            casting = np.unpackbits(arrays[f"light{i}.casting"], count=f, bitorder="little").astype(bool)
+            flipped = np.unpackbits(arrays[f"light{i}.flipped"], count=f, bitorder="little").astype(bool)
+            bake.volumes.append(Volume(np.array(entry["light"], np.float64), vertices, faces, edges, multiplicity,
+                                       casting, flipped, bool(entry["has_caps"]), entry["statistics"]))
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        raise BadFile(f"{path}: corrupt or incomplete header ({type(exc).__name__}: {exc})") from None
+    return bake

@@ -1,0 +1,80 @@
+"""Which scheme each edge-connected component gets.
+
+A component that is a closed, consistently wound 2-manifold (every edge has exactly two triangles traversing
+it in opposite directions) can use the classic one-sided scheme: orient it outward by its signed volume, and
+let only its light-facing triangles cast. Its silhouette edges then have multiplicity 1 and it has half the
+caps of the general scheme. The count a point gets from it is the number of times the segment from the light
+to the point *enters* the component, which is > 0 exactly when the segment crosses it at all — provided the
+light is outside the component. A point light inside a closed component (winding number ≠ 0) therefore sends
+that component back to the general scheme, which is exact for any triangles.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .edges import EdgeTable, edge_connected_components
+
+GENERAL, ONE_SIDED = 0, 1
+SCHEME_NAMES = {GENERAL: "general", ONE_SIDED: "one-sided"}
+
+
+@dataclass(frozen=True)
+class Components:
+    labels: np.ndarray  # (F,) component per triangle
+    closed: np.ndarray  # (C,) bool: closed, consistently wound, edge-manifold
+    outward: np.ndarray  # (C,) int8: +1 if the stored winding is outward (positive signed volume), else -1
+
+    @property
+    def count(self) -> int:
+        return len(self.closed)
+
+
+def classify_components(vertices: np.ndarray, faces: np.ndarray, table: EdgeTable) -> Components:
+    labels = edge_connected_components(table)
+    count = int(labels.max()) + 1
+    direction_sum = np.bincount(table.halfedge_edge, weights=table.halfedge_direction, minlength=len(table.edges))
+    bad_edge = (table.valence != 2) | (direction_sum != 0)
+    edge_component = np.empty(len(table.edges), np.int64)
+    edge_component[table.halfedge_edge] = np.repeat(labels, 3)
+    has_bad_edge = np.bincount(edge_component, weights=bad_edge, minlength=count) > 0
+    a, b, c = (vertices[faces[:, k]] for k in range(3))
+    signed_volume = np.bincount(labels, weights=np.einsum("ij,ij->i", a, np.cross(b, c)), minlength=count) / 6.0
+    closed = ~has_bad_edge & (signed_volume != 0)
+    return Components(labels, closed, np.where(signed_volume >= 0, 1, -1).astype(np.int8))
+
+
+def triangle_solid_angles(directions_a, directions_b, directions_c) -> np.ndarray:
+    """Signed solid angle of triangles given the vectors from the viewpoint to their corners.
+
+    Van Oosterom & Strackee (1983). Vectors need not be unit length, and a corner at infinity is just its
+    direction, which is why the same formula measures volumes that reach to infinity.
+    """
+    la, lb, lc = (np.linalg.norm(v, axis=-1) for v in (directions_a, directions_b, directions_c))
+    numerator = np.einsum("...i,...i->...", directions_a, np.cross(directions_b, directions_c))
+    denominator = (
+        la * lb * lc
+        + np.einsum("...i,...i->...", directions_a, directions_b) * lc
+        + np.einsum("...i,...i->...", directions_a, directions_c) * lb
+        + np.einsum("...i,...i->...", directions_b, directions_c) * la
+    )
+    # A flat triangle (numerator exactly 0) has no area; arctan2 would give it ±2π when seen edge-on.
+    return np.where(numerator == 0, 0.0, 2.0 * np.arctan2(numerator, denominator))
+
+
+def schemes_for_light(
+    vertices: np.ndarray, faces: np.ndarray, components: Components, light: np.ndarray, force_general: bool
+) -> np.ndarray:
+    """Scheme per component for one light (GENERAL or ONE_SIDED)."""
+    schemes = np.where(components.closed & (not force_general), ONE_SIDED, GENERAL).astype(np.int8)
+    if light[3] == 0.0 or not (schemes == ONE_SIDED).any():
+        return schemes  # a directional light is never inside a finite component
+    in_closed = components.closed[components.labels]
+    closed_faces = faces[in_closed]
+    corners = [vertices[closed_faces[:, k]] - light[:3] for k in range(3)]
+    angles = triangle_solid_angles(*corners) * components.outward[components.labels[in_closed]]
+    winding = np.bincount(
+        components.labels[in_closed], weights=angles, minlength=components.count
+    ) / (4 * np.pi)
+    schemes[np.abs(winding) > 0.25] = GENERAL
+    return schemes

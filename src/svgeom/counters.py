@@ -1,0 +1,37 @@
+"""Per-light facing signs and the per-edge counter c_e.
+
+Every triangle is oriented toward the light: one whose front faces away is used with reversed winding, so
+that each triangle's own shadow volume counts +1 inside. The counter of an edge is then the signed sum, over
+its incident triangles, of the direction in which each *oriented* triangle traverses it. Interior edges of
+consistently facing regions cancel (c_e = 0); an open silhouette edge gives ±1, a closed one ±2, a fin any
+integer.
+
+Edge-on triangles (facing exactly 0: the light lies in their plane) cast nothing. Any fixed rule — +1, -1 or
+0 — keeps the volumes closed, because each triangle's own volume (light cap, three sides, dark cap) is a
+closed surface whichever way it is wound, and the total is a sum of closed surfaces. An edge-on triangle's
+volume is flat, so no rule changes any point's count; weight 0 is chosen because it emits nothing that has
+no area (a flat dark cap would be a degenerate spherical triangle whose solid angle is ill-defined).
+"""
+
+import numpy as np
+
+from .edges import EdgeTable
+
+
+def facing(vertices: np.ndarray, faces: np.ndarray, light: np.ndarray) -> np.ndarray:
+    """``n · (L.xyz - a L.w)`` per triangle: > 0 where the triangle's front (CCW) side sees the light."""
+    a, b, c = (vertices[faces[:, k]] for k in range(3))
+    normal = np.cross(b - a, c - a)
+    return np.einsum("ij,ij->i", normal, light[:3] - a * light[3])
+
+
+def facing_signs(facing_values: np.ndarray) -> np.ndarray:
+    """+1 / -1 per triangle facing toward / away from the light, 0 for edge-on triangles."""
+    return np.sign(facing_values).astype(np.int8)
+
+
+def edge_counters(table: EdgeTable, weights: np.ndarray) -> np.ndarray:
+    """c_e for every edge, given each triangle's signed weight (its orientation sign, or 0 if it casts none)."""
+    halfedge_weight = table.halfedge_direction * np.repeat(weights.astype(np.int64), 3)
+    summed = np.bincount(table.halfedge_edge, weights=halfedge_weight, minlength=len(table.edges))
+    return np.rint(summed).astype(np.int64)

@@ -1,0 +1,64 @@
+"""The light-independent edge table, built once per scene and reused for every light.
+
+Each triangle ``t = (i0, i1, i2)`` has three half-edges ``(i0,i1), (i1,i2), (i2,i0)``. Undirected edges are
+the unique ``(min, max)`` pairs; each half-edge records its edge and the direction it traverses it (+1 for
+``min -> max``). Any valence is allowed: 1 (open), 2, or 3+ (non-manifold fins). Per-light work is then a
+single ``bincount`` over the half-edges.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse
+import scipy.sparse.csgraph
+
+
+@dataclass(frozen=True)
+class EdgeTable:
+    edges: np.ndarray  # (E, 2) int64, edges[:, 0] < edges[:, 1]
+    halfedge_edge: np.ndarray  # (3F,) int64: edge of half-edge 3t+k
+    halfedge_direction: np.ndarray  # (3F,) int8: +1 if triangle t traverses its edge min -> max
+    valence: np.ndarray  # (E,) int64: incident triangles per edge
+
+    @property
+    def triangle_count(self) -> int:
+        return len(self.halfedge_edge) // 3
+
+    def incident(self, edge: int):
+        """(triangles, directions) of one edge: for inspection and tests, not hot paths."""
+        halfedges = np.flatnonzero(self.halfedge_edge == edge)
+        return halfedges // 3, self.halfedge_direction[halfedges]
+
+    def valence_histogram(self) -> dict[str, int]:
+        return {
+            "1": int((self.valence == 1).sum()),
+            "2": int((self.valence == 2).sum()),
+            ">=3": int((self.valence >= 3).sum()),
+        }
+
+
+def build_edge_table(faces: np.ndarray) -> EdgeTable:
+    starts = faces.reshape(-1)
+    ends = np.roll(faces, -1, axis=1).reshape(-1)
+    low, high = np.minimum(starts, ends), np.maximum(starts, ends)
+    keys = low * (int(faces.max()) + 1) + high
+    unique_keys, inverse = np.unique(keys, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    first = np.zeros(len(unique_keys), np.int64)
+    first[inverse[::-1]] = np.arange(len(keys))[::-1]
+    edges = np.stack([low[first], high[first]], axis=1)
+    direction = np.where(starts < ends, 1, -1).astype(np.int8)
+    valence = np.bincount(inverse, minlength=len(unique_keys))
+    return EdgeTable(edges, inverse.astype(np.int64), direction, valence)
+
+
+def edge_connected_components(table: EdgeTable) -> np.ndarray:
+    """Label per triangle: triangles sharing any edge (fins included) are in one component."""
+    triangles = np.arange(len(table.halfedge_edge)) // 3
+    n_tri, n_edge = table.triangle_count, len(table.edges)
+    incidence = scipy.sparse.coo_matrix(
+        (np.ones(len(triangles), np.int8), (triangles, n_tri + table.halfedge_edge)), shape=(n_tri + n_edge,) * 2
+    )
+    _, labels = scipy.sparse.csgraph.connected_components(incidence, directed=False)
+    _, compact = np.unique(labels[:n_tri], return_inverse=True)
+    return compact.reshape(-1)

@@ -1,0 +1,199 @@
+"""Mesh intake: load files, flatten scenes to world space, weld, drop degenerate triangles, count.
+
+Each scene node (or each file that is a single mesh) becomes one *object*, with an id kept per triangle: the
+unit later culled as a caster. Welding is done within each object, never across objects, so that every
+object's shadow volume is closed on its own and can be dropped or clamped without touching the others.
+"""
+
+import hashlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse
+import scipy.sparse.csgraph
+from scipy.spatial import cKDTree
+
+from .errors import BadInput
+
+#: Default weld tolerance, relative to the scene's bounding-box diagonal. Small enough to keep distinct
+#: CAD features apart, large enough to close the float32 round-off seams of STL soups and glTF/OBJ splits.
+DEFAULT_WELD_TOL = 1e-6
+
+
+@dataclass(frozen=True)
+class Source:
+    """An input file and its SHA-256, recorded in the bake so renders can refuse a changed source."""
+
+    path: str
+    sha256: str
+
+
+@dataclass
+class IntakeReport:
+    """Every count the intake changes, so a user can see exactly what was done to their mesh."""
+
+    triangles_in: int = 0
+    vertices_in: int = 0
+    welded_vertices: int = 0
+    collapsed_triangles: int = 0
+    zero_area_triangles: int = 0
+    duplicate_triangles: int = 0
+    objects: int = 0
+    weld_tolerance: float = 0.0
+
+    @property
+    def dropped_triangles(self) -> int:
+        return self.collapsed_triangles + self.zero_area_triangles
+
+
+@dataclass
+class SceneMesh:
+    """The cleaned scene the volumes are baked from: welded vertices, triangles, an object id per triangle."""
+
+    vertices: np.ndarray  # (N, 3) float64
+    faces: np.ndarray  # (F, 3) int64
+    object_ids: np.ndarray  # (F,) int32
+    object_names: list[str]
+    sources: list[Source]
+    report: IntakeReport = field(default_factory=IntakeReport)
+
+
+@dataclass
+class RawObject:
+    """One object as loaded: world-space vertices and triangles, before welding."""
+
+    name: str
+    vertices: np.ndarray
+    faces: np.ndarray
+
+
+def sha256_of(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def load_objects(path) -> list[RawObject]:
+    """Read any format trimesh reads; a scene is flattened with its node transforms, one object per node."""
+    import trimesh
+
+    path = Path(path)
+    if not path.is_file():
+        raise BadInput(f"{path}: no such file")
+    try:
+        loaded = trimesh.load(str(path), process=False)
+    except Exception as exc:  # trimesh raises many kinds; all mean "cannot read"
+        message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise BadInput(f"{path}: cannot read mesh ({message})") from None
+    objects = []
+    if isinstance(loaded, trimesh.Scene):
+        for node in loaded.graph.nodes_geometry:
+            transform, geometry_name = loaded.graph[node]
+            geometry = loaded.geometry[geometry_name]
+            if isinstance(geometry, trimesh.Trimesh) and len(geometry.faces):
+                vertices = trimesh.transform_points(np.asarray(geometry.vertices, np.float64), transform)
+                objects.append(RawObject(f"{path.name}:{node}", vertices, np.asarray(geometry.faces)))
+    elif isinstance(loaded, trimesh.Trimesh):
+        if len(loaded.faces):
+            objects.append(RawObject(path.name, np.asarray(loaded.vertices, np.float64), np.asarray(loaded.faces)))
+    if not objects:
+        raise BadInput(f"{path}: contains no triangles")
+    for obj in objects:
+        bad = ~np.isfinite(obj.vertices).all(axis=1)
+        if bad.any():
+            raise BadInput(f"{path}: {int(bad.sum())} vertices have NaN or Inf coordinates ({obj.name})")
+        if obj.faces.size and (obj.faces.min() < 0 or obj.faces.max() >= len(obj.vertices)):
+            raise BadInput(f"{path}: triangle indices out of range ({obj.name})")
+    return objects
+
+
+def weld(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
+    """Merge vertices closer than ``tolerance`` (transitively) and drop unreferenced ones.
+
+    Exact duplicates are merged first by sorting, so that the k-d tree only sees distinct positions and the
+    number of close pairs stays linear even for STL soups. Each cluster keeps its lowest-index position.
+    """
+    used = np.unique(faces)
+    positions = vertices[used]
+    exact, exact_inverse = np.unique(positions, axis=0, return_inverse=True)
+    exact_inverse = exact_inverse.reshape(-1)
+    labels = np.arange(len(exact))
+    if tolerance > 0 and len(exact) > 1:
+        pairs = cKDTree(exact).query_pairs(r=tolerance, output_type="ndarray")
+        if len(pairs):
+            graph = scipy.sparse.coo_matrix(
+                (np.ones(len(pairs), np.int8), (pairs[:, 0], pairs[:, 1])), shape=(len(exact), len(exact))
+            )
+            _, labels = scipy.sparse.csgraph.connected_components(graph, directed=False)
+    cluster_of_used = labels[exact_inverse]
+    # Renumber clusters in order of first use, so the result is deterministic and compact.
+    _, first, compact = np.unique(cluster_of_used, return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    new_of_used = rank[compact.reshape(-1)]
+    welded = np.empty((len(order), 3), np.float64)
+    welded[new_of_used[::-1]] = positions[::-1]  # lowest-index member wins
+    remap = np.full(len(vertices), -1, np.int64)
+    remap[used] = new_of_used
+    return welded, remap[faces]
+
+
+def clean_triangles(vertices: np.ndarray, faces: np.ndarray, area_epsilon: float):
+    """Split triangles into kept, collapsed (a repeated index) and zero-area (collinear) ones."""
+    collapsed = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 2] == faces[:, 0])
+    a, b, c = (vertices[faces[:, k]] for k in range(3))
+    doubled_area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    zero_area = ~collapsed & (doubled_area <= area_epsilon)
+    return ~(collapsed | zero_area), int(collapsed.sum()), int(zero_area.sum())
+
+
+def count_duplicate_triangles(faces: np.ndarray) -> int:
+    """Triangles on the same three vertices as an earlier one (either winding); kept, since they are real."""
+    if not len(faces):
+        return 0
+    return int(len(faces) - len(np.unique(np.sort(faces, axis=1), axis=0)))
+
+
+def load_scene(paths, weld_tol: float = DEFAULT_WELD_TOL) -> SceneMesh:
+    """Load, flatten, weld (per object) and clean every input; the single entry point of the intake stage."""
+    if weld_tol < 0 or not np.isfinite(weld_tol):
+        raise BadInput(f"weld tolerance {weld_tol}: must be a finite number >= 0")
+    paths = [Path(p) for p in paths]
+    if not paths:
+        raise BadInput("no mesh given")
+    raw = [(path, load_objects(path)) for path in paths]
+    sources = [Source(str(path), sha256_of(path)) for path in paths]
+    all_vertices = np.concatenate([obj.vertices for _, objs in raw for obj in objs])
+    diagonal = float(np.linalg.norm(all_vertices.max(axis=0) - all_vertices.min(axis=0)))
+    tolerance = weld_tol * diagonal
+    area_epsilon = 1e-14 * diagonal * diagonal
+    report = IntakeReport(weld_tolerance=tolerance)
+    vertex_blocks, face_blocks, id_blocks, names = [], [], [], []
+    offset = 0
+    for path, objects in raw:
+        for obj in objects:
+            report.triangles_in += len(obj.faces)
+            report.vertices_in += len(obj.vertices)
+            vertices, faces = weld(obj.vertices, obj.faces, tolerance)
+            keep, collapsed, zero_area = clean_triangles(vertices, faces, area_epsilon)
+            report.collapsed_triangles += collapsed
+            report.zero_area_triangles += zero_area
+            faces = faces[keep]
+            if not len(faces):
+                continue
+            report.duplicate_triangles += count_duplicate_triangles(faces)
+            vertex_blocks.append(vertices)
+            face_blocks.append(faces + offset)
+            id_blocks.append(np.full(len(faces), len(names), np.int32))
+            names.append(obj.name)
+            offset += len(vertices)
+    if not face_blocks:
+        raise BadInput(f"{paths[0]}: every triangle is degenerate (collapsed or zero-area)")
+    report.objects = len(names)
+    vertices = np.concatenate(vertex_blocks)
+    report.welded_vertices = len(vertices)
+    return SceneMesh(vertices, np.concatenate(face_blocks), np.concatenate(id_blocks), names, sources, report)

@@ -1,0 +1,42 @@
+"""Homogeneous lights.
+
+A light is a 4-vector: a point light is ``(x, y, z, 1)``, a directional light ``(dx, dy, dz, 0)`` pointing
+*toward* the light. Keeping one representation lets every formula below (facing, extrusion, ground truth)
+treat both kinds with the same algebra: a point at infinity is just ``w = 0``.
+"""
+
+import numpy as np
+
+from .errors import BadInput
+
+
+def parse_light(value) -> np.ndarray:
+    """Return a validated float64 (4,) light from a sequence or a ``"x,y,z,w"`` string."""
+    if isinstance(value, str):
+        try:
+            value = [float(part) for part in value.split(",")]
+        except ValueError:
+            raise BadInput(f"light {value!r}: expected four numbers X,Y,Z,W") from None
+    light = np.asarray(value, dtype=np.float64).reshape(-1)
+    if light.shape != (4,):
+        raise BadInput(f"light {list(light)}: expected four numbers X,Y,Z,W")
+    if not np.all(np.isfinite(light)):
+        raise BadInput(f"light {list(light)}: coordinates must be finite")
+    if light[3] not in (0.0, 1.0):
+        raise BadInput(f"light {list(light)}: W must be 1 (point light) or 0 (directional light)")
+    if light[3] == 0.0 and not np.any(light[:3]):
+        raise BadInput("directional light (0,0,0,0): the direction must not be zero")
+    return light
+
+
+def is_directional(light: np.ndarray) -> bool:
+    return bool(light[3] == 0.0)
+
+
+def extrude(points: np.ndarray, light: np.ndarray) -> np.ndarray:
+    """Directions (w = 0 points) to which ``points`` are pushed away from the light.
+
+    This is the Doom 3 BFG vertex-shader rule ``v.xyz * L.w - L.xyz``: ``v - L`` for a point light, ``-d``
+    (one point at infinity for all vertices) for a directional light.
+    """
+    return points * light[3] - light[:3]

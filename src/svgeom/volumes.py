@@ -1,0 +1,143 @@
+"""One light's shadow volume: side quads where c_e ≠ 0, light caps and dark caps, in indexed form.
+
+The in-memory form is the compact one the bake file stores: oriented silhouette edges with their
+multiplicities, and the casting triangles oriented toward the light (the caps). Vertex indices refer to an
+*extended* buffer of 2N vertices shared by all lights: index i < N is scene vertex i at w = 1, index N + i is
+the same vertex at w = 0, pushed to infinity away from the light by the renderer's vertex shader
+(``v.xyz * L.w - L.xyz``). Explicit triangles are built only on request (``indices``, ``expand()``).
+
+Winding: every emitted triangle's ``(b - a) × (c - a)`` points out of the shadowed region. For an oriented
+edge a → b of a light-facing triangle, the side quad is (a, a∞, b) + (b, a∞, b∞); a directional light sends
+every vertex to the one point at infinity, so its side is the single triangle (a, ∞, b) and its dark caps
+have no area and are not emitted.
+"""
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import NamedTuple
+
+import numpy as np
+
+from .counters import edge_counters
+from .edges import EdgeTable
+from .lights import extrude
+
+SIDE, LIGHT_CAP, DARK_CAP = 0, 1, 2
+ROLE_NAMES = {SIDE: "side", LIGHT_CAP: "light cap", DARK_CAP: "dark cap"}
+
+
+class Group(NamedTuple):
+    """A contiguous range of ``Volume.indices`` rows (triangles) sharing a role and a multiplicity."""
+
+    role: int
+    multiplicity: int
+    start: int
+    count: int
+
+
+@dataclass(eq=False)
+class Volume:
+    """One light's volume. ``casting``/``flipped`` say which scene triangles cast and which of those are used
+    with reversed winding: the caps in implicit form (2 bits a triangle), also kept for z-pass-only bakes
+    (``has_caps`` False) so that they can still be verified against ground truth."""
+
+    light: np.ndarray  # (4,) float64
+    vertices: np.ndarray  # (N, 3) the scene's welded vertices, shared with the Bake
+    faces: np.ndarray  # (F, 3) the scene's triangles, shared with the Bake
+    side_edges: np.ndarray  # (S, 2) int64 oriented edges, sorted by multiplicity
+    side_multiplicity: np.ndarray  # (S,) int64 >= 1
+    casting: np.ndarray  # (F,) bool: the triangle's own volume is part of this light's volume
+    flipped: np.ndarray  # (F,) bool: a casting triangle used with reversed winding (it faces away)
+    has_caps: bool = True
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def cap_faces(self) -> np.ndarray:
+        """(C, 3) casting triangles wound toward the light."""
+        faces = self.faces[self.casting]
+        return np.where(self.flipped[self.casting][:, None], faces[:, [0, 2, 1]], faces)
+
+    def with_caps(self) -> "Volume":
+        """The same volume with its caps emitted (for verifying a z-pass-only bake)."""
+        return Volume(self.light, self.vertices, self.faces, self.side_edges, self.side_multiplicity,
+                      self.casting, self.flipped, True, self.stats)
+
+    @property
+    def directional(self) -> bool:
+        return bool(self.light[3] == 0.0)
+
+    @cached_property
+    def _layout(self):
+        n = len(self.vertices)
+        a, b = self.side_edges[:, 0], self.side_edges[:, 1]
+        if self.directional:
+            sides = np.stack([a, a + n, b], axis=1)
+            side_mult = self.side_multiplicity
+        else:
+            first = np.stack([a, a + n, b], axis=1)
+            second = np.stack([b, a + n, b + n], axis=1)
+            sides = np.stack([first, second], axis=1).reshape(-1, 3)
+            side_mult = np.repeat(self.side_multiplicity, 2)
+        blocks, groups, start = [sides], [], 0
+        values, counts = np.unique(side_mult, return_counts=True)
+        for value, count in zip(values.tolist(), counts.tolist()):  # one group per distinct multiplicity
+            groups.append(Group(SIDE, value, start, count))
+            start += count
+        if self.has_caps:
+            caps = self.cap_faces
+            if not self.directional:
+                blocks.append(caps[:, [0, 2, 1]] + n)
+                groups.append(Group(DARK_CAP, 1, start, len(caps)))
+                start += len(caps)
+            blocks.append(caps)
+            groups.append(Group(LIGHT_CAP, 1, start, len(caps)))
+        return np.concatenate(blocks).astype(np.uint32), groups
+
+    @property
+    def indices(self) -> np.ndarray:
+        """(K, 3) uint32 into the extended 2N buffer: sides by multiplicity, then dark caps, then light caps."""
+        return self._layout[0]
+
+    @property
+    def groups(self) -> list[Group]:
+        return self._layout[1]
+
+    def extended_vertices(self) -> np.ndarray:
+        """(2N, 4) homogeneous positions of the extended buffer, as the vertex shader computes them."""
+        finite = np.concatenate([self.vertices, np.ones((len(self.vertices), 1))], axis=1)
+        infinite = np.concatenate([extrude(self.vertices, self.light), np.zeros((len(self.vertices), 1))], axis=1)
+        return np.concatenate([finite, infinite])
+
+    def per_triangle(self):
+        """(indices, multiplicity, role) with one row per emitted triangle."""
+        indices, groups = self._layout
+        multiplicity = np.concatenate([np.full(g.count, g.multiplicity, np.int64) for g in groups] or [[]])
+        role = np.concatenate([np.full(g.count, g.role, np.uint8) for g in groups] or [[]])
+        return indices, multiplicity.astype(np.int64), role.astype(np.uint8)
+
+    def expand(self):
+        """(triangles (T,3,4) float64 homogeneous, multiplicity (T,) int, role (T,) uint8)."""
+        indices, multiplicity, role = self.per_triangle()
+        return self.extended_vertices()[indices.astype(np.int64)], multiplicity, role
+
+
+def build_volume(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    table: EdgeTable,
+    light: np.ndarray,
+    weights: np.ndarray,
+    caps: bool,
+) -> Volume:
+    """Sides from c_e (multiplicity |c_e|, flipped where c_e < 0) and caps from the casting triangles.
+
+    ``weights`` is each triangle's orientation toward the light (±1) where it casts and 0 where it does not
+    (the unlit half of a one-sided component, or a culled caster).
+    """
+    counters = edge_counters(table, weights)
+    kept = np.flatnonzero(counters)
+    c = counters[kept]
+    edges = table.edges[kept]
+    oriented = np.where((c > 0)[:, None], edges, edges[:, ::-1])
+    order = np.argsort(np.abs(c), kind="stable")
+    return Volume(light, vertices, faces, oriented[order], np.abs(c)[order], weights != 0, weights < 0, caps)
