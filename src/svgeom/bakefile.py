@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import BadFile, BadInput
-from .intake import Source, sha256_of
+from .intake import MEMORY_PREFIX, Source, sha256_of
 from .volumes import Volume
 
 MAGIC = b"SVKBAKE\x00"
@@ -50,6 +50,8 @@ class Bake:
     def check_inputs(self) -> None:
         """Raise BadInput if a recorded source is missing or its content changed since baking."""
         for source in self.sources:
+            if source.path.startswith(MEMORY_PREFIX):
+                continue  # baked from an in-memory mesh: nothing on disk to compare
             path = Path(source.path)
             if not path.is_file():
                 raise BadInput(f"{path}: input of this bake is missing")

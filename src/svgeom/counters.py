@@ -6,7 +6,8 @@ its incident triangles, of the direction in which each *oriented* triangle trave
 consistently facing regions cancel (c_e = 0); an open silhouette edge gives ±1, a closed one ±2, a fin any
 integer.
 
-Edge-on triangles (facing exactly 0: the light lies in their plane) cast nothing. Any fixed rule — +1, -1 or
+Edge-on triangles (the light in their plane, to a relative 1e-12: the cosine between the triangle's normal
+and the direction to the light) cast nothing. Any fixed rule — +1, -1 or
 0 — keeps the volumes closed, because each triangle's own volume (light cap, three sides, dark cap) is a
 closed surface whichever way it is wound, and the total is a sum of closed surfaces. An edge-on triangle's
 volume is flat, so no rule changes any point's count; weight 0 is chosen because it emits nothing that has
@@ -18,16 +19,25 @@ import numpy as np
 from .edges import EdgeTable
 
 
+EDGE_ON_COSINE = 1e-12
+
+
 def facing(vertices: np.ndarray, faces: np.ndarray, light: np.ndarray) -> np.ndarray:
-    """``n · (L.xyz - a L.w)`` per triangle: > 0 where the triangle's front (CCW) side sees the light."""
+    """Cosine between each triangle's normal and the direction to the light: > 0 where its front (CCW)
+    side sees the light. Normalised so one relative threshold decides which triangles are edge-on."""
     a, b, c = (vertices[faces[:, k]] for k in range(3))
     normal = np.cross(b - a, c - a)
-    return np.einsum("ij,ij->i", normal, light[:3] - a * light[3])
+    to_light = light[:3] - a * light[3]
+    scale = np.linalg.norm(normal, axis=1) * np.linalg.norm(to_light, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(scale > 0, np.einsum("ij,ij->i", normal, to_light) / scale, 0.0)
 
 
 def facing_signs(facing_values: np.ndarray) -> np.ndarray:
     """+1 / -1 per triangle facing toward / away from the light, 0 for edge-on triangles."""
-    return np.sign(facing_values).astype(np.int8)
+    signs = np.sign(facing_values).astype(np.int8)
+    signs[np.abs(facing_values) <= EDGE_ON_COSINE] = 0
+    return signs
 
 
 def edge_counters(table: EdgeTable, weights: np.ndarray) -> np.ndarray:

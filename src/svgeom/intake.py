@@ -158,15 +158,44 @@ def count_duplicate_triangles(faces: np.ndarray) -> int:
     return int(len(faces) - len(np.unique(np.sort(faces, axis=1), axis=0)))
 
 
-def load_scene(paths, weld_tol: float = DEFAULT_WELD_TOL) -> SceneMesh:
-    """Load, flatten, weld (per object) and clean every input; the single entry point of the intake stage."""
+MEMORY_PREFIX = "<memory"
+
+
+def objects_in_memory(index: int, mesh) -> tuple[Source, list[RawObject]]:
+    """An in-memory trimesh (or anything with ``vertices`` and ``faces``) as one object and its source."""
+    vertices = np.asarray(mesh.vertices, np.float64).reshape(-1, 3)
+    faces = np.asarray(mesh.faces, np.int64).reshape(-1, 3)
+    name = f"{MEMORY_PREFIX} {index}>"
+    if not len(faces):
+        raise BadInput(f"{name}: contains no triangles")
+    if not np.isfinite(vertices).all():
+        raise BadInput(f"{name}: {int((~np.isfinite(vertices).all(axis=1)).sum())} vertices have NaN or Inf coordinates")
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise BadInput(f"{name}: triangle indices out of range")
+    digest = hashlib.sha256(vertices.tobytes() + faces.tobytes()).hexdigest()
+    return Source(name, digest), [RawObject(name, vertices, faces)]
+
+
+def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL) -> SceneMesh:
+    """Load, flatten, weld (per object) and clean every input; the single entry point of the intake stage.
+
+    ``meshes`` are paths of files trimesh reads, or in-memory meshes (objects with ``vertices``/``faces``).
+    """
     if weld_tol < 0 or not np.isfinite(weld_tol):
         raise BadInput(f"weld tolerance {weld_tol}: must be a finite number >= 0")
-    paths = [Path(p) for p in paths]
-    if not paths:
+    if not len(meshes):
         raise BadInput("no mesh given")
-    raw = [(path, load_objects(path)) for path in paths]
-    sources = [Source(str(path), sha256_of(path)) for path in paths]
+    raw, sources = [], []
+    for index, item in enumerate(meshes):
+        if isinstance(item, (str, Path)):
+            path = Path(item)
+            raw.append((path, load_objects(path)))
+            sources.append(Source(str(path), sha256_of(path)))
+        else:
+            source, objects = objects_in_memory(index, item)
+            raw.append((Path(source.path), objects))
+            sources.append(source)
+    paths = [path for path, _ in raw]
     all_vertices = np.concatenate([obj.vertices for _, objs in raw for obj in objs])
     diagonal = float(np.linalg.norm(all_vertices.max(axis=0) - all_vertices.min(axis=0)))
     tolerance = weld_tol * diagonal

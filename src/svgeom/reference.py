@@ -16,6 +16,7 @@ and ``winding > 0`` exactly where ``segment_crossings(p) > 0``.
 import numpy as np
 
 from .components import triangle_solid_angles
+from .counters import facing, facing_signs
 
 _PAIRS_PER_CHUNK = 4_000_000
 
@@ -34,60 +35,89 @@ def _plane_through(a: np.ndarray, b: np.ndarray, light: np.ndarray) -> np.ndarra
 
 
 def _crossing_planes(vertices, faces, light):
-    """Triangle planes and inward-oriented light-cone edge planes, (F, 4) each, plus the facing f = T·L."""
+    """Four planes per triangle, (4, F, 4).
+
+    Plane 0 is the triangle's plane oriented so that it is positive *beyond* the triangle as seen from the
+    light; planes 1-3 bound the light's cone (prism, for a directional light) over the triangle and are
+    positive inside it. A point's segment to the light crosses the triangle exactly where all four are
+    positive. Each plane is normalised so its value is a signed distance. Edge-on triangles get a plane
+    that is negative everywhere.
+    """
     a, b, c = (vertices[faces[:, k]] for k in range(3))
     normal = np.cross(b - a, c - a)
     triangle = np.concatenate([normal, -np.einsum("ij,ij->i", normal, a)[:, None]], axis=1)
-    facing_value = triangle @ light
-    sides = []
+    signs = facing_signs(facing(vertices, faces, light))
+    triangle *= -signs[:, None]
+    triangle[signs == 0] = (0.0, 0.0, 0.0, -1.0)
+    planes = [triangle]
     for p, q, opposite in ((a, b, c), (b, c, a), (c, a, b)):
         plane = _plane_through(p, q, light)
         plane *= np.sign(np.einsum("ij,ij->i", plane, _homogeneous(opposite)))[:, None]
-        sides.append(plane)
-    return triangle, sides, facing_value
+        planes.append(plane)
+    planes = np.stack(planes)
+    lengths = np.linalg.norm(planes[:, :, :3], axis=2, keepdims=True)
+    return planes / np.where(lengths > 0, lengths, 1.0)
 
 
-def segment_crossings(points, light, vertices, faces, t_min: float = 0.0) -> np.ndarray:
+def _inside_all(points, planes):
+    """Yield (slice, m) over chunks of points: m (p, F) is the smallest of the four plane values, so the
+    point passes a triangle's four tests exactly where m > 0 and is on a test's boundary where m ≈ 0."""
+    count, faces = planes.shape[0], planes.shape[1]
+    flat = planes.transpose(2, 0, 1).reshape(4, -1)  # (coeff, plane * F)
+    chunk = max(1, _PAIRS_PER_CHUNK // max(1, faces))
+    for start in range(0, len(points), chunk):
+        p = points[start:start + chunk]
+        values = (_homogeneous(p) @ flat).reshape(len(p), count, faces)
+        smallest = np.minimum(np.minimum(values[:, 0], values[:, 1]), np.minimum(values[:, 2], values[:, 3]))
+        yield slice(start, start + len(p)), smallest, values
+
+
+def segment_crossings(points, light, vertices, faces, t_min: float = 0.0, weights=None,
+                      return_ambiguous: bool = False):
     """(P,) number of triangles crossed by the segment point → light (ray, for a directional light).
 
     Only crossings farther than ``t_min`` (world units) from the point count, so a point on a surface can
     ignore the surface it lies on. Edge-on triangles (the light in their plane) are never crossed.
+    ``weights`` (F,) or (F, K) counts weighted crossings instead (K counts at once: one pass for several
+    subsets of the triangles).
+
+    With ``return_ambiguous`` also a (P,) bool: the point lies within a relative 1e-9 of some triangle's
+    plane or of the boundary of its light cone, where floating point cannot say whether it is crossed (the
+    segment grazes an edge, typically of a sliver triangle). Such points are measure-zero in exact
+    arithmetic; checks resample them rather than trust either answer.
     """
     points = np.asarray(points, np.float64).reshape(-1, 3)
     light = np.asarray(light, np.float64)
     faces = np.asarray(faces).reshape(-1, 3)
-    result = np.zeros(len(points), np.int64)
-    if not len(faces) or not len(points):
-        return result
-    triangle, sides, facing_value = _crossing_planes(np.asarray(vertices, np.float64), faces, light)
-    planes = np.concatenate([triangle] + sides, axis=1).reshape(len(faces), 4, 4)  # (F, plane, coeff)
-    planes = planes.transpose(2, 0, 1).reshape(4, -1)  # (coeff, F*4)
-    valid = facing_value != 0
-    chunk = max(1, _PAIRS_PER_CHUNK // len(faces))
-    for start in range(0, len(points), chunk):
-        p = points[start:start + chunk]
-        values = (_homogeneous(p) @ planes).reshape(len(p), len(faces), 4)
-        at_point = values[:, :, 0]
-        crossed = valid & (values[:, :, 1] > 0) & (values[:, :, 2] > 0) & (values[:, :, 3] > 0)
-        crossed &= at_point * facing_value < 0
-        if t_min > 0:
-            crossed &= _crossing_distance(p, light, at_point, facing_value) > t_min
-        result[start:start + chunk] = crossed.sum(axis=1)
-    return result
+    vertices = np.asarray(vertices, np.float64)
+    weights = np.ones(len(faces)) if weights is None else np.asarray(weights, np.float64)
+    result = np.zeros((len(points),) + weights.shape[1:], np.int64)
+    ambiguous = np.zeros(len(points), bool)
+    if len(faces) and len(points):
+        planes = _crossing_planes(vertices, faces, light)
+        scale = max(float(np.ptp(vertices, axis=0).max()), float(np.abs(points).max()), 1e-300)
+        margin = 1e-9 * scale
+        for rows, smallest, values in _inside_all(points, planes):
+            crossed = smallest > 0
+            if t_min > 0:
+                crossed &= _crossing_distance(points[rows], light, values[:, 0], planes[0, :, :3]) > t_min
+            result[rows] = np.rint(crossed @ weights).astype(np.int64)
+            if return_ambiguous:
+                ambiguous[rows] = (np.abs(smallest) < margin).any(axis=1)
+    return (result, ambiguous) if return_ambiguous else result
 
 
-def _crossing_distance(points, light, at_point, facing_value):
-    """Distance from each point to where its segment to the light meets each triangle's plane."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        if light[3] == 0.0:
-            return -at_point * np.linalg.norm(light[:3]) / facing_value
-        fraction = at_point / (at_point - facing_value)
-        return fraction * np.linalg.norm(light[:3] - points, axis=1)[:, None]
+def _crossing_distance(points, light, beyond, unit_normals):
+    """Distance from each point to where its segment toward the light meets each triangle's plane:
+    the point's distance past the plane over the cosine between the segment and the plane's normal."""
+    direction = light[:3] - points * light[3]
+    direction = direction / np.linalg.norm(direction, axis=1, keepdims=True)
+    return beyond / np.abs(direction @ unit_normals.T).clip(1e-300)
 
 
 def volume_crossings(points, volume, t_min: float = 0.0) -> np.ndarray:
     """What the invariant says the winding number is: crossings of the triangles that cast in ``volume``."""
-    return segment_crossings(points, volume.light, volume.vertices, volume.faces[volume.casting], t_min)
+    return segment_crossings(points, volume.light, volume.vertices, volume.faces, t_min, weights=volume.casting)
 
 
 def plane_of(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
@@ -136,17 +166,13 @@ def winding_numbers(points, volume, seed: int = 12345) -> np.ndarray:
     for p, r, opposite in ((a, b, c), (b, c, a), (c, a, b)):
         plane = plane_of(np.broadcast_to(qh, p.shape), p, r)
         cone.append(plane * np.sign(np.einsum("ij,ij->i", plane, opposite))[:, None])
+    # Entering through a triangle (q on its outer side) adds its multiplicity; leaving subtracts it.
     weight = (side_of_q * multiplicity).astype(np.float64)
     weight[np.any([np.einsum("ij,ij->i", pl, opp) == 0 for pl, opp in zip(cone, (c, a, b))], axis=0)] = 0.0
-    planes = np.stack([triangle_plane] + cone, axis=1).transpose(2, 0, 1).reshape(4, -1)
+    planes = np.stack([triangle_plane * -side_of_q[:, None]] + cone)  # plane 0 > 0: past the triangle from q
     winding = np.full(len(points), base, np.int64)
-    chunk = max(1, _PAIRS_PER_CHUNK // max(1, len(triangles)))
-    for start in range(0, len(points), chunk):
-        p = points[start:start + chunk]
-        values = (_homogeneous(p) @ planes).reshape(len(p), len(triangles), 4)
-        crossed = (values[:, :, 1] > 0) & (values[:, :, 2] > 0) & (values[:, :, 3] > 0)
-        crossed &= values[:, :, 0] * side_of_q < 0
-        winding[start:start + chunk] += np.rint(crossed @ weight).astype(np.int64)
+    for rows, smallest, _ in _inside_all(points, planes):
+        winding[rows] += np.rint((smallest > 0) @ weight).astype(np.int64)
     return winding
 
 

@@ -1,0 +1,154 @@
+"""Geometry commands: bake, inspect, verify, export."""
+
+import json
+import time
+from pathlib import Path
+
+import click
+
+import svgeom
+from svgeom.errors import BadInput
+from svgeom.export import export_volumes
+from svgeom.intake import DEFAULT_WELD_TOL, load_scene
+from svgeom.lights import parse_light
+from svgeom.verify import all_agree, verify_bake
+
+from .output import Progress, emit_json, table
+
+
+def _lights(values) -> list:
+    return [parse_light(value) for value in values]
+
+
+def bake_table(bake) -> str:
+    """The statistics of a bake as the table ``svkit bake`` and ``svkit inspect`` print."""
+    stats = bake.statistics
+    intake, valence = stats["intake"], stats["edges"]["by_valence"]
+    rows = [
+        ("triangles in", intake["triangles_in"]),
+        ("vertices in / welded", f"{intake['vertices_in']} / {intake['welded_vertices']}"),
+        ("dropped triangles (collapsed / zero-area)",
+         f"{intake['dropped_collapsed'] + intake['dropped_zero_area']}"
+         f" ({intake['dropped_collapsed']} / {intake['dropped_zero_area']})"),
+        ("duplicate triangles (kept)", intake["duplicate_triangles"]),
+        ("objects", intake["objects"]),
+        ("edges (valence 1 / 2 / >=3)", f"{stats['edges']['total']} ({valence['1']} / {valence['2']} / {valence['>=3']})"),
+        ("components (closed)", f"{stats['components']['total']} ({stats['components']['closed']})"),
+    ]
+    for name, seconds in stats["timings"].items():
+        rows.append((f"time {name.removesuffix('_s').replace('_', ' ')}", f"{seconds * 1000:.1f} ms"))
+    out = [table(rows, "scene")]
+    for index, volume in enumerate(bake.volumes):
+        s = volume.stats
+        histogram = " ".join(f"{m}:{c}" for m, c in s["multiplicity_histogram"].items()) or "-"
+        schemes = s["schemes"]
+        light_rows = [
+            ("light", ",".join(f"{x:g}" for x in volume.light) + (" (directional)" if volume.directional else " (point)")),
+            ("schemes: one-sided / general components",
+             f"{schemes['one_sided_components']} / {schemes['general_components']}"
+             f"  ({schemes['one_sided_triangles']} / {schemes['general_triangles']} triangles)"),
+            ("silhouette edges kept", s["silhouette_edges"]),
+            ("side quads (with multiplicity)", s["side_quads"]),
+            ("cap triangles (light / dark)", f"{s['light_cap_triangles']} / {s['dark_cap_triangles']}"),
+            ("multiplicity histogram", histogram),
+            ("closedness certificate", s["certificate"]),
+            ("time volume / certificate", f"{s['time_volume_s'] * 1000:.1f} / {s['time_certificate_s'] * 1000:.1f} ms"),
+        ]
+        out.append(table(light_rows, f"light {index}"))
+    return "\n\n".join(out)
+
+
+def bake_summary(bake) -> dict:
+    return {
+        "inputs": bake.inputs,
+        "parameters": bake.parameters,
+        "statistics": bake.statistics,
+        "lights": [{"light": v.light.tolist(), "has_caps": v.has_caps,
+                    "groups": [g._asdict() for g in v.groups], "statistics": v.stats} for v in bake.volumes],
+    }
+
+
+@click.command()
+@click.argument("meshes", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option("--light", "lights", multiple=True, required=True, metavar="X,Y,Z,W",
+              help="Point light X,Y,Z,1 or directional light DX,DY,DZ,0 (toward the light). Repeatable.")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="Bake file to write (.svb).")
+@click.option("--no-caps", is_flag=True, help="Z-pass only: emit no light or dark caps.")
+@click.option("--general", is_flag=True, help="Use the general per-triangle scheme for closed components too.")
+@click.option("--weld-tol", type=float, default=DEFAULT_WELD_TOL, show_default=True,
+              help="Weld tolerance, relative to the scene's bounding-box diagonal.")
+@click.option("--json", "as_json", is_flag=True, help="Print the statistics as JSON.")
+def bake(meshes, lights, output, no_caps, general, weld_tol, as_json):
+    """Bake exact shadow volumes of MESHES for every --light into a .svb file."""
+    result = svgeom.bake(list(meshes), _lights(lights), weld_tol=weld_tol, caps=not no_caps, general=general,
+                         progress=Progress())
+    started = time.perf_counter()
+    result.save(output)
+    result.statistics["timings"]["write_s"] = time.perf_counter() - started
+    if as_json:
+        emit_json(bake_summary(result))
+    else:
+        click.echo(bake_table(result))
+        click.echo(f"\nwrote {output} ({Path(output).stat().st_size} bytes)")
+
+
+@click.command()
+@click.argument("bake_file", type=click.Path(dir_okay=False))
+@click.option("--json", "as_json", is_flag=True, help="Print everything as JSON.")
+def inspect(bake_file, as_json):
+    """Show what a .svb bake file holds: inputs, parameters, statistics, index ranges per light."""
+    result = svgeom.load_bake(bake_file)
+    if as_json:
+        emit_json(bake_summary(result))
+        return
+    click.echo(table([(s.path, s.sha256[:16]) for s in result.sources], "inputs (path, SHA-256 prefix)"))
+    click.echo(table([(k, v) for k, v in result.parameters.items()], "\nparameters"))
+    click.echo("\n" + bake_table(result))
+    for index, volume in enumerate(result.volumes):
+        rows = [("role", "multiplicity", "first triangle", "triangles")]
+        rows += [(svgeom.volumes.ROLE_NAMES[g.role], g.multiplicity, g.start, g.count) for g in volume.groups]
+        click.echo("\n" + table(rows, f"light {index} index ranges{'' if volume.has_caps else ' (no caps)'}"))
+
+
+@click.command()
+@click.argument("meshes", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option("--bake", "bake_file", required=True, type=click.Path(dir_okay=False), help="Bake file to check.")
+@click.option("--points", default=500, show_default=True, type=click.IntRange(1), help="Sample points per light.")
+@click.option("--seed", default=0, show_default=True, type=int, help="Random seed for the sample points.")
+@click.option("--json", "as_json", is_flag=True, help="Print the reports as JSON.")
+def verify(meshes, bake_file, points, seed, as_json):
+    """Check the invariant at random points: winding number of the bake = triangles crossed toward the light.
+
+    Exit code 1 on any disagreement.
+    """
+    result = svgeom.load_bake(bake_file)
+    scene = load_scene(list(meshes), weld_tol=result.parameters["weld_tol"])
+    reports = verify_bake(result, scene, points=points, seed=seed)
+    if as_json:
+        emit_json(reports)
+    else:
+        rows = [("light", "open edges", "points", "shadowed", "count mismatches", "shadow mismatches", "negative",
+                 "time")]
+        rows += [(r["light"], r["open_edges"], r["points"], r["shadowed"], r["count_mismatches"], r["shadow_mismatches"],
+                  r["negative"], f"{r['seconds']:.2f} s") for r in reports]
+        click.echo(table(rows))
+    ok = all_agree(reports)
+    click.echo("invariant holds at every point" if ok else "INVARIANT VIOLATED", err=not ok)
+    if not ok:
+        raise SystemExit(1)
+
+
+@click.command()
+@click.argument("bake_file", type=click.Path(dir_okay=False))
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="VOL.ply, VOL.obj or VOL.glb")
+@click.option("--distance", type=float, default=None,
+              help="Where points at infinity are placed [default: 10 x scene diagonal].")
+@click.option("--light", "light_indices", type=int, multiple=True, help="Export only these light indices.")
+def export(bake_file, output, distance, light_indices):
+    """Write baked volumes as an ordinary mesh, with multiplicity and role per face where the format allows."""
+    result = svgeom.load_bake(bake_file)
+    count = export_volumes(result, output, distance, list(light_indices) or None)
+    click.echo(f"wrote {output} ({count} triangles)")
+
+
+COMMANDS = [bake, inspect, verify, export]

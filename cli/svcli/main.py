@@ -1,0 +1,46 @@
+"""The ``svkit`` command: a click group whose commands are thin over the svgeom / svrender APIs.
+
+Every SvkitError (bad input, bad file, missing GL library) and every OS error on a named file becomes one
+line on stderr and exit code 2, with no traceback.
+"""
+
+import click
+
+from svgeom.errors import SvkitError
+
+
+class SvkitGroup(click.Group):
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except SvkitError as error:
+            click.echo(f"svkit: error: {error}", err=True)
+            ctx.exit(2)
+        except OSError as error:
+            name = f"{error.filename}: " if error.filename else ""
+            click.echo(f"svkit: error: {name}{error.strerror or error}", err=True)
+            ctx.exit(2)
+
+
+@click.group(cls=SvkitGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="svkit")
+def cli():
+    """svkit: exact stencil shadow volumes for any triangle mesh."""
+
+
+def _register() -> None:
+    from . import commands_geom
+
+    for command in commands_geom.COMMANDS:
+        cli.add_command(command)
+    try:
+        from . import render_cmd
+    except ImportError as error:  # the renderer is optional only while it is being built
+        if "render_cmd" not in str(error):
+            raise
+    else:
+        for command in render_cmd.COMMANDS:
+            cli.add_command(command)
+
+
+_register()

@@ -1,0 +1,44 @@
+"""Terminal output shared by the commands: aligned tables, JSON, and a progress bar on a terminal only."""
+
+import json
+import sys
+import time
+
+import click
+
+
+def table(rows: list[tuple], title: str | None = None) -> str:
+    """Two or more columns, left-aligned first column, right-aligned others."""
+    rows = [tuple(str(cell) for cell in row) for row in rows]
+    widths = [max(len(row[i]) for row in rows if len(row) > i) for i in range(max(map(len, rows)))]
+    lines = [title] if title else []
+    for row in rows:
+        cells = [row[0].ljust(widths[0])] + [cell.rjust(widths[i + 1]) for i, cell in enumerate(row[1:])]
+        lines.append("  ".join(cells).rstrip())
+    return "\n".join(lines)
+
+
+def emit_json(data) -> None:
+    click.echo(json.dumps(data, indent=2, sort_keys=False, default=float))
+
+
+class Progress:
+    """A bake progress callback that draws a bar on stderr for stages that take more than about a second."""
+
+    def __init__(self):
+        self.enabled = sys.stderr.isatty()
+        self.started: dict[str, float] = {}
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        start = self.started.setdefault(stage, now)
+        if now - start < 1.0 and done < total:
+            return
+        width = 30
+        filled = int(width * done / max(total, 1))
+        sys.stderr.write(f"\r{stage:12s} [{'#' * filled}{'.' * (width - filled)}] {done}/{total}")
+        if done >= total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
