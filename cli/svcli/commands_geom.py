@@ -129,8 +129,9 @@ def verify(meshes, bake_file, points, seed, as_json):
     else:
         rows = [("light", "open edges", "points", "shadowed", "count mismatches", "shadow mismatches", "negative",
                  "time")]
-        rows += [(r["light"], r["open_edges"], r["points"], r["shadowed"], r["count_mismatches"], r["shadow_mismatches"],
-                  r["negative"], f"{r['seconds']:.2f} s") for r in reports]
+        rows += [tuple("-" if value is None else value for value in (
+            r["light"], r["open_edges"], r["points"], r["shadowed"], r["count_mismatches"], r["shadow_mismatches"],
+            r["negative"])) + (f"{r['seconds']:.2f} s",) for r in reports]
         click.echo(table(rows))
     ok = all_agree(reports)
     click.echo("invariant holds at every point" if ok else "INVARIANT VIOLATED", err=not ok)

@@ -72,7 +72,11 @@ def check_scene_matches(bake, scene: SceneMesh) -> None:
 
 
 def verify_bake(bake, scene: SceneMesh, points: int = 500, seed: int = 0) -> list[dict]:
-    """One report per light: open edges (closedness), points checked, shadowed, mismatches of each kind, time."""
+    """One report per light: open edges (closedness), points checked, shadowed, mismatches of each kind, time.
+
+    A volume that is not closed gets no point checks (its winding number is not an integer): its report has
+    ``None`` for them and counts as a failure.
+    """
     check_scene_matches(bake, scene)
     rng = np.random.default_rng(seed)
     reports = []
@@ -80,20 +84,21 @@ def verify_bake(bake, scene: SceneMesh, points: int = 500, seed: int = 0) -> lis
         started = time.perf_counter()
         indices, multiplicity, _ = volume.with_caps().per_triangle()
         open_edges = open_edge_count(indices, multiplicity, len(volume.vertices), volume.directional)
-        samples, crossed, resampled = unambiguous_samples(scene, volume, points, rng)
-        winding = winding_numbers(samples, volume)
-        expected, crossed_any = crossed[:, 1], crossed[:, 0] > 0
-        reports.append({
-            "light": index,
-            "open_edges": open_edges,
-            "points": int(len(samples)),
-            "resampled": resampled,
-            "shadowed": int((winding > 0).sum()),
-            "count_mismatches": int((winding != expected).sum()),
-            "shadow_mismatches": int(((winding > 0) != crossed_any).sum()),
-            "negative": int((winding < 0).sum()),
-            "seconds": time.perf_counter() - started,
-        })
+        report = {"light": index, "open_edges": open_edges, "points": points, "resampled": 0, "shadowed": None,
+                  "count_mismatches": None, "shadow_mismatches": None, "negative": None}
+        if not open_edges:  # an open surface has no integral winding number: nothing more to check
+            samples, crossed, resampled = unambiguous_samples(scene, volume, points, rng)
+            winding = winding_numbers(samples, volume)
+            expected, crossed_any = crossed[:, 1], crossed[:, 0] > 0
+            report.update({
+                "resampled": resampled,
+                "shadowed": int((winding > 0).sum()),
+                "count_mismatches": int((winding != expected).sum()),
+                "shadow_mismatches": int(((winding > 0) != crossed_any).sum()),
+                "negative": int((winding < 0).sum()),
+            })
+        report["seconds"] = time.perf_counter() - started
+        reports.append(report)
     return reports
 
 

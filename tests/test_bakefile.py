@@ -1,0 +1,126 @@
+"""The .svb format: round trip, versions, corruption, truncation, atomic writes."""
+
+import numpy as np
+import pytest
+
+import svgeom
+from svgeom.bakefile import FORMAT_VERSION, MAGIC
+from svgeom.errors import BadFile
+
+from conftest import MESHES
+
+
+@pytest.fixture(scope="module")
+def baked():
+    return svgeom.bake([MESHES / "bunny.ply", MESHES / "spot.obj"], [(0.2, 0.5, 0.3, 1), (0.1, 1, 0.3, 0)])
+
+
+def test_round_trip_preserves_everything(baked, tmp_path):
+    path = tmp_path / "b.svb"
+    baked.save(path)
+    loaded = svgeom.load_bake(path)
+    assert np.array_equal(loaded.vertices, baked.vertices) and np.array_equal(loaded.faces, baked.faces)
+    assert np.array_equal(loaded.object_ids, baked.object_ids) and loaded.object_names == baked.object_names
+    assert loaded.inputs == baked.inputs and loaded.parameters == baked.parameters
+    for a, b in zip(loaded.volumes, baked.volumes):
+        assert np.array_equal(a.light, b.light)
+        assert np.array_equal(a.indices, b.indices) and a.groups == b.groups
+        ta, ma, ra = a.expand()
+        tb, mb, rb = b.expand()
+        assert np.array_equal(ta, tb) and np.array_equal(ma, mb) and np.array_equal(ra, rb)
+
+
+def test_file_stores_no_cap_geometry(baked, tmp_path):
+    """Per light only side edges and two bitsets: far smaller than explicit cap triangles would be."""
+    path = tmp_path / "b.svb"
+    baked.save(path)
+    caps = sum(int(v.casting.sum()) for v in baked.volumes)
+    scene_bytes = baked.vertices.nbytes + baked.faces.size * 4 + len(baked.faces) * 4
+    assert path.stat().st_size < scene_bytes + caps * 12 / 4 + 200_000
+
+
+def test_groups_order_sides_then_dark_then_light_caps(baked):
+    for volume in baked.volumes:
+        roles = [g.role for g in volume.groups]
+        expected = [svgeom.SIDE] * (len(roles) - (1 if volume.directional else 2))
+        expected += [] if volume.directional else [svgeom.DARK_CAP]
+        assert roles == expected + [svgeom.LIGHT_CAP]
+        starts = [g.start for g in volume.groups]
+        assert starts == sorted(starts) and volume.groups[-1].start + volume.groups[-1].count == len(volume.indices)
+
+
+def test_wrong_version_is_rejected(baked, tmp_path):
+    path = tmp_path / "b.svb"
+    baked.save(path)
+    data = bytearray(path.read_bytes())
+    data[8:12] = np.uint32(FORMAT_VERSION + 1).tobytes()
+    path.write_bytes(bytes(data))
+    with pytest.raises(BadFile, match="version 2 is not supported"):
+        svgeom.load_bake(path)
+
+
+def test_not_a_bake_is_rejected(tmp_path):
+    path = tmp_path / "x.svb"
+    path.write_bytes(b"hello world, definitely not a bake file")
+    with pytest.raises(BadFile, match="bad magic"):
+        svgeom.load_bake(path)
+
+
+@pytest.mark.parametrize("cut", [0.5, 0.99])
+def test_truncated_file_is_rejected(baked, tmp_path, cut):
+    path = tmp_path / "b.svb"
+    baked.save(path)
+    data = path.read_bytes()
+    path.write_bytes(data[: int(len(data) * cut)])
+    with pytest.raises(BadFile, match="truncated"):
+        svgeom.load_bake(path)
+
+
+def test_truncated_inside_header_is_rejected(baked, tmp_path):
+    path = tmp_path / "b.svb"
+    baked.save(path)
+    path.write_bytes(path.read_bytes()[:100])
+    with pytest.raises(BadFile, match="truncated"):
+        svgeom.load_bake(path)
+
+
+@pytest.mark.parametrize("where", ["header", "data"])
+def test_corrupt_file_is_rejected(baked, tmp_path, where):
+    path = tmp_path / "b.svb"
+    baked.save(path)
+    data = bytearray(path.read_bytes())
+    assert data[:8] == MAGIC
+    header_end = 24 + int(np.frombuffer(bytes(data[12:20]), "<u8")[0])
+    position = 40 if where == "header" else header_end + 100  # inside the vertex array
+    data[position] ^= 0xFF
+    path.write_bytes(bytes(data))
+    with pytest.raises(BadFile, match="corrupt"):
+        svgeom.load_bake(path)
+
+
+def test_failed_write_leaves_existing_file_untouched(baked, tmp_path, monkeypatch):
+    path = tmp_path / "b.svb"
+    path.write_bytes(b"precious")
+
+    def explode(*args, **kwargs):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr("svgeom.bakefile._encode", explode)
+    with pytest.raises(RuntimeError):
+        baked.save(path)
+    assert path.read_bytes() == b"precious"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b.svb"]  # no temporary file left behind
+
+
+def test_no_caps_bake_has_no_cap_groups_but_verifies(tmp_path):
+    from svgeom.intake import load_scene
+    from svgeom.verify import all_agree, verify_bake
+
+    scene = load_scene([MESHES / "Spider_binary.stl"])
+    result = svgeom.bake(scene, [(1, 5, 2, 1)], caps=False)
+    path = tmp_path / "nocaps.svb"
+    result.save(path)
+    loaded = svgeom.load_bake(path)
+    assert not loaded.volumes[0].has_caps
+    assert {g.role for g in loaded.volumes[0].groups} == {svgeom.SIDE}
+    assert all_agree(verify_bake(loaded, scene, points=300))
