@@ -29,17 +29,10 @@ def cli():
 
 
 def _register() -> None:
-    from . import commands_geom
+    from . import commands_geom, demo_cmd, render_cmd
 
-    for command in commands_geom.COMMANDS:
-        cli.add_command(command)
-    try:
-        from . import render_cmd
-    except ImportError as error:  # the renderer is optional only while it is being built
-        if "render_cmd" not in str(error):
-            raise
-    else:
-        for command in render_cmd.COMMANDS:
+    for module in (commands_geom, render_cmd, demo_cmd):
+        for command in module.COMMANDS:
             cli.add_command(command)
 
 
