@@ -1,13 +1,11 @@
 """Geometry commands: bake, inspect, verify, export."""
 
-import json
 import time
 from pathlib import Path
 
 import click
 
 import svgeom
-from svgeom.errors import BadInput
 from svgeom.export import export_volumes
 from svgeom.intake import DEFAULT_WELD_TOL, load_scene
 from svgeom.lights import parse_light

@@ -104,9 +104,7 @@ class Volume:
 
     def extended_vertices(self) -> np.ndarray:
         """(2N, 4) homogeneous positions of the extended buffer, as the vertex shader computes them."""
-        finite = np.concatenate([self.vertices, np.ones((len(self.vertices), 1))], axis=1)
-        infinite = np.concatenate([extrude(self.vertices, self.light), np.zeros((len(self.vertices), 1))], axis=1)
-        return np.concatenate([finite, infinite])
+        return extended_vertices(self.vertices, self.light)
 
     def per_triangle(self):
         """(indices, multiplicity, role) with one row per emitted triangle."""
@@ -119,6 +117,13 @@ class Volume:
         """(triangles (T,3,4) float64 homogeneous, multiplicity (T,) int, role (T,) uint8)."""
         indices, multiplicity, role = self.per_triangle()
         return self.extended_vertices()[indices.astype(np.int64)], multiplicity, role
+
+
+def extended_vertices(vertices: np.ndarray, light: np.ndarray) -> np.ndarray:
+    """(2N, 4): the scene vertices at w = 1, then the same vertices pushed to infinity (w = 0)."""
+    finite = np.concatenate([vertices, np.ones((len(vertices), 1))], axis=1)
+    infinite = np.concatenate([extrude(vertices, light), np.zeros((len(vertices), 1))], axis=1)
+    return np.concatenate([finite, infinite])
 
 
 def build_volume(

@@ -1,0 +1,182 @@
+"""``svkit render`` and ``svkit verify-render``: thin click commands over ``svrender``.
+
+Everything here is parsing and printing; ``render_files`` (used by ``render`` and by ``make demo``) and
+``svrender.verify.verify_render`` do the work and can be called from Python. Errors are svkit errors
+(BadInput, BadFile, GLUnavailable), which the ``svkit`` group prints as one line with exit code 2.
+"""
+
+import io
+import json
+
+import click
+import numpy as np
+
+from svgeom.bakefile import write_atomic
+from svgeom.errors import BadInput
+
+CAMERA_HELP = "Default: a camera framing the scene from light 0's side."
+
+
+def _png_bytes(image: np.ndarray) -> bytes:
+    from PIL import Image  # noqa: PLC0415
+
+    buffer = io.BytesIO()
+    Image.fromarray(image).save(buffer, format="PNG")
+    return buffer.getvalue()
+
+
+def _npy_bytes(array: np.ndarray) -> bytes:
+    buffer = io.BytesIO()
+    np.save(buffer, array)
+    return buffer.getvalue()
+
+
+def parse_vector(text, name: str):
+    if text is None:
+        return None
+    try:
+        values = [float(part) for part in str(text).split(",")]
+    except ValueError:
+        raise BadInput(f"--{name} {text!r}: expected three numbers X,Y,Z") from None
+    if len(values) != 3 or not np.all(np.isfinite(values)):
+        raise BadInput(f"--{name} {text!r}: expected three finite numbers X,Y,Z")
+    return np.array(values)
+
+
+def parse_size(text):
+    try:
+        width, height = (int(part) for part in str(text).lower().split("x"))
+    except ValueError:
+        raise BadInput(f"--size {text!r}: expected WxH, e.g. 640x480") from None
+    if not (0 < width <= 16384 and 0 < height <= 16384):
+        raise BadInput(f"--size {text!r}: width and height must be in 1..16384")
+    return width, height
+
+
+def make_camera(bake, eye, target, up, fov, size, near):
+    """The camera from CLI values; with no --eye, the default camera (then --target/--near still apply)."""
+    from svrender.camera import Camera, default_camera, scene_bounds  # noqa: PLC0415
+
+    width, height = parse_size(size)
+    eye, target, up = parse_vector(eye, "eye"), parse_vector(target, "target"), parse_vector(up, "up")
+    if eye is None:
+        camera = default_camera(bake, size=(width, height), fov=fov)
+        if target is not None or up is not None or near is not None:
+            camera = Camera(camera.eye, camera.target if target is None else target,
+                            camera.up if up is None else up, fov, width, height, near)
+        return camera
+    if target is None:
+        target, _ = scene_bounds(np.asarray(bake.vertices, np.float64))
+    return Camera(eye, target, np.array([0.0, 1.0, 0.0]) if up is None else up, fov, width, height, near)
+
+
+def load_checked(bake_file):
+    import svgeom  # noqa: PLC0415
+
+    bake = svgeom.load_bake(bake_file)
+    bake.check_inputs()
+    return bake
+
+
+def render_files(bake, camera, method="auto", backend="stencil", image=None, mask=None, counts=None,
+                 stats=None, lights=None):
+    """Render and write whichever outputs are named (atomically); returns the RenderResult."""
+    from svrender import render  # noqa: PLC0415
+
+    result = render(bake, camera, method, backend, lights)
+    if image:
+        write_atomic(image, _png_bytes(result.image))
+    if mask:
+        write_atomic(mask, _npy_bytes(result.mask))
+    if counts:
+        write_atomic(counts, _npy_bytes(result.counts))
+    if stats:
+        write_atomic(stats, json.dumps(result.stats, indent=2, default=float).encode())
+    return result
+
+
+def stats_table(stats) -> str:
+    lines = [f"{'pass':<14}{'light':>6}{'method':>14}{'draws':>7}{'gpu ms':>10}{'wall ms':>10}"
+             f"{'vol frags':>12}{'updates':>12}"]
+    for p in stats["passes"]:
+        fill = p.get("fill") or {}
+        frags = fill.get("volume_fragments", p.get("volume_fragments_weighted", ""))
+        lines.append(f"{p['pass']:<14}{p.get('light', ''):>6}{p.get('method', ''):>14}{p['draw_calls']:>7}"
+                     f"{p['gpu_ms']:>10.2f}{p['wall_ms']:>10.2f}{'' if frags is None else frags:>12}"
+                     f"{'' if fill.get('count_updates') is None else fill.get('count_updates', ''):>12}")
+    frame = stats["frame"]
+    lines.append(f"frame: {frame['draw_calls']} draw calls, {frame['gpu_ms']:.2f} ms GPU, "
+                 f"{frame['wall_ms']:.2f} ms wall ({stats['gl']['GL_RENDERER']})")
+    for light in stats["lights"]:
+        lines.append(f"light {light['light']}: {light['method']} — {light['why']}")
+    for warning in stats["warnings"]:
+        lines.append(f"warning: {warning}")
+    return "\n".join(lines)
+
+
+def camera_options(function):
+    options = [
+        click.option("--eye", metavar="X,Y,Z", help=f"Eye position. {CAMERA_HELP}"),
+        click.option("--target", metavar="X,Y,Z", help="Point looked at (default: the scene's centre)."),
+        click.option("--up", metavar="X,Y,Z", help="Up direction (default 0,1,0)."),
+        click.option("--fov", type=float, default=45.0, show_default=True, help="Vertical field of view, degrees."),
+        click.option("--size", default="640x480", show_default=True, metavar="WxH", help="Image size in pixels."),
+        click.option("--near", type=float, default=None,
+                     help="Near plane distance (default: 1% of the eye–target distance)."),
+        click.option("--method", type=click.Choice(["auto", "zpass", "zfail", "zpass-offset"]), default="auto",
+                     show_default=True, help="Counting method (auto: z-pass when provably safe, else z-fail)."),
+        click.option("--backend", type=click.Choice(["stencil", "counter"]), default="stencil", show_default=True,
+                     help="8-bit stencil, or an R32F float counter (no wrap)."),
+        click.option("--light", "lights", type=int, multiple=True, help="Light indices to draw (default: all)."),
+    ]
+    for option in reversed(options):
+        function = option(function)
+    return function
+
+
+@click.command()
+@click.argument("bake_file", metavar="FILE.svb", type=click.Path(dir_okay=False))
+@camera_options
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="IMAGE.png to write.")
+@click.option("--mask", type=click.Path(dir_okay=False),
+              help="MASK.npy: H×W uint8, row 0 at the top; 255 no geometry, 1 shadowed from light 0, 0 lit.")
+@click.option("--counts", type=click.Path(dir_okay=False), help="COUNTS.npy: H×W int32 counts of light 0.")
+@click.option("--stats", type=click.Path(dir_okay=False), help="STATS.json: per-pass fill, times, methods.")
+@click.option("--quiet", is_flag=True, help="Print nothing.")
+def render(bake_file, eye, target, up, fov, size, near, method, backend, lights, output, mask, counts, stats, quiet):
+    """Render FILE.svb headless with stencil shadow volumes; write IMAGE.png (and mask, counts, stats)."""
+    bake = load_checked(bake_file)
+    camera = make_camera(bake, eye, target, up, fov, size, near)
+    result = render_files(bake, camera, method, backend, output, mask, counts, stats, list(lights) or None)
+    if not quiet:
+        click.echo(stats_table(result.stats))
+        click.echo(f"wrote {output}")
+
+
+@click.command("verify-render")
+@click.argument("bake_file", metavar="FILE.svb", type=click.Path(dir_okay=False))
+@camera_options
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
+def verify_render_cmd(bake_file, eye, target, up, fov, size, near, method, backend, lights, as_json):
+    """Compare a render's shadow mask with CPU ray casting, pixel by pixel; exit 1 on any mismatch outside
+    the boundary band (pixels whose 3×3 neighbourhood crosses a shadow or depth boundary)."""
+    from svrender.verify import verify_render  # noqa: PLC0415
+
+    bake = load_checked(bake_file)
+    camera = make_camera(bake, eye, target, up, fov, size, near)
+    report = verify_render(bake, camera, method, backend, list(lights) or None)
+    if as_json:
+        click.echo(json.dumps(report, indent=2, default=float))
+    else:
+        click.echo(f"{'light':<6}{'method':>14}{'compared':>10}{'shadowed':>10}{'band':>8}{'away':>8}"
+                   f"{'mismatches':>12}")
+        for e in report["lights"]:
+            click.echo(f"{e['light']:<6}{e['method']:>14}{e['compared']:>10}{e['shadowed']:>10}{e['band']:>8}"
+                       f"{e['faces_away']:>8}{e['mismatches']:>12}")
+        click.echo("OK: no mismatching pixel outside the boundary band" if report["ok"]
+                   else f"FAIL: {report['mismatches']} mismatching pixels outside the boundary band")
+    if not report["ok"]:
+        click.get_current_context().exit(1)
+
+
+COMMANDS = [render, verify_render_cmd]

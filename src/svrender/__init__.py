@@ -1,0 +1,15 @@
+"""svrender: draw svgeom bakes headless with stencil (or float-counter) shadow volumes, verified per pixel.
+
+``render(bake, camera, method='auto', backend='stencil') -> RenderResult`` (image, mask, counts, stats);
+``Camera``/``camera_rays`` fix the pixel convention the CPU ray caster shares; ``verify.verify_render``
+compares a render with ray-cast ground truth. Importing this package needs no GL; rendering does
+(``context.GLUnavailable`` says what to install).
+"""
+
+from .camera import Camera, camera_rays, default_camera
+from .context import GLUnavailable
+from .renderer import BACKENDS, RenderResult, Renderer, render
+from .methods import METHODS
+
+__all__ = ["Camera", "camera_rays", "default_camera", "GLUnavailable", "render", "Renderer", "RenderResult",
+           "METHODS", "BACKENDS"]

@@ -1,0 +1,128 @@
+"""A light's volume as GPU draw ranges: the bake's index buffer, with light caps re-expressed in scene order.
+
+Why re-express the light caps: a light cap *is* a scene triangle, and z-fail relies on the cap failing the
+``GL_LESS`` depth test against the very surface it lies on (so a lit surface is not inside its own volume).
+GL's invariance rules make that exact only when the two are the *same primitive*: same vertices, same
+order, same vertex transform. llvmpipe interpolates depth from the first vertex, so a rotated or reversed
+triangle can come out one depth step nearer on some pixels (measured: ~0.5 % of pixels), which would speckle
+lit surfaces with false shadow. So every light cap is drawn with exactly the vertex order of the scene
+triangle it covers; caps whose winding is the reverse of the scene's are drawn as a separate range with
+``glFrontFace(GL_CW)`` (stencil) or a negative multiplicity (counter) — the same facing, the same pixels,
+the same depths as the depth pass. A light cap drawn this way always has depth >= the depth buffer, hence
+always counts as "behind the visible surface", which is what makes z-fail exact on lit surfaces.
+
+Range order (all contiguous): sides by multiplicity ascending, dark caps, light caps with the scene's
+winding, light caps with reversed winding. ``signed`` holds each triangle's multiplicity, negated for the
+reversed light caps, for the counter backend's one-draw-per-range path.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+SIDE, LIGHT_CAP, DARK_CAP = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class DrawRange:
+    role: int
+    multiplicity: int
+    start: int  # in triangles
+    count: int
+    clockwise: bool = False  # drawn with glFrontFace(GL_CW) on the stencil path
+
+
+@dataclass
+class DrawList:
+    light: np.ndarray
+    indices: np.ndarray  # (K, 3) uint32 into the extended 2N vertex buffer
+    signed: np.ndarray  # (K,) int32
+    ranges: list[DrawRange]
+    has_caps: bool
+    directional: bool
+    stats: dict = field(default_factory=dict)
+    scene_faces: np.ndarray | None = None  # (F, 3) the bake's scene triangles (for caps-less checks)
+
+    @property
+    def sides_end(self) -> int:
+        return sum(r.count for r in self.ranges if r.role == SIDE)
+
+    @property
+    def light_caps_start(self) -> int:
+        return next((r.start for r in self.ranges if r.role == LIGHT_CAP), len(self.indices))
+
+    def ranges_for(self, method: str) -> list[DrawRange]:
+        """z-fail: everything. z-pass: sides. z-pass-offset: sides and light caps (the renderer clips the
+        caps to the slab between the eye and the near plane: the scene triangles the near plane cut away
+        are the only caps that can lie between the eye and a visible surface)."""
+        if method == "zfail":
+            return [r for r in self.ranges if r.count]
+        if method == "zpass-offset":
+            return [r for r in self.ranges if r.role != DARK_CAP and r.count]
+        return [r for r in self.ranges if r.role == SIDE and r.count]
+
+    @property
+    def max_multiplicity(self) -> int:
+        return max((r.multiplicity for r in self.ranges if r.count), default=0)
+
+
+def match_scene_faces(caps: np.ndarray, faces: np.ndarray):
+    """For each cap triangle: the index of a scene face with the same three vertices (−1 if none) and
+    whether the cap's cyclic order equals that face's (True) or is its reverse (False)."""
+    caps = np.asarray(caps, np.int64).reshape(-1, 3)
+    faces = np.asarray(faces, np.int64).reshape(-1, 3)
+    if not len(caps):
+        return np.zeros(0, np.int64), np.zeros(0, bool)
+    keys = np.concatenate([np.sort(faces, axis=1), np.sort(caps, axis=1)])
+    _, inverse = np.unique(keys, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    face_key, cap_key = inverse[:len(faces)], inverse[len(faces):]
+    face_of_key = np.full(inverse.max() + 1, -1, np.int64)
+    face_of_key[face_key] = np.arange(len(faces))
+    match = face_of_key[cap_key]
+    found = match >= 0
+    scene = faces[np.where(found, match, 0)]
+    # Rotate the scene face so that it starts at the cap's first vertex; same winding iff the seconds agree.
+    shift = np.argmax(scene == caps[:, :1], axis=1)
+    second = scene[np.arange(len(caps)), (shift + 1) % 3]
+    same = second == caps[:, 1]
+    return np.where(found, match, -1), same & found
+
+
+def build_drawlist(volume, faces: np.ndarray) -> DrawList:
+    """Draw ranges for one ``svgeom`` Volume (groups: sides by multiplicity, dark caps, light caps)."""
+    indices = np.asarray(volume.indices, np.uint32).reshape(-1, 3)
+    blocks, ranges, signed, start = [], [], [], 0
+    light_caps = []
+    for group in volume.groups:
+        role, multiplicity, first, count = int(group[0]), int(group[1]), int(group[2]), int(group[3])
+        rows = indices[first:first + count]
+        if role == LIGHT_CAP:
+            light_caps.append((multiplicity, rows))
+            continue
+        blocks.append(rows)
+        ranges.append(DrawRange(role, multiplicity, start, count))
+        signed.append(np.full(count, multiplicity, np.int32))
+        start += count
+    unmatched = 0
+    for multiplicity, rows in light_caps:
+        match, same = match_scene_faces(rows, faces)
+        found = match >= 0
+        unmatched += int((~found).sum())
+        ordered = np.where(found[:, None], np.asarray(faces, np.int64)[np.where(found, match, 0)], rows)
+        # A cap with no matching scene face keeps its own order and winding (counted in stats).
+        keep_winding = same | ~found
+        for clockwise, select in ((False, keep_winding), (True, ~keep_winding)):
+            part = ordered[select].astype(np.uint32)
+            if not len(part):
+                continue
+            blocks.append(part)
+            ranges.append(DrawRange(LIGHT_CAP, multiplicity, start, len(part), clockwise))
+            signed.append(np.full(len(part), -multiplicity if clockwise else multiplicity, np.int32))
+            start += len(part)
+    all_indices = np.ascontiguousarray(np.concatenate(blocks) if blocks else np.zeros((0, 3), np.uint32), np.uint32)
+    light = np.asarray(volume.light, np.float64)
+    stats = {"triangles": int(len(all_indices)), "light_caps_unmatched": unmatched,
+             "light_caps_reversed": int(sum(r.count for r in ranges if r.clockwise))}
+    return DrawList(light, all_indices, np.concatenate(signed) if signed else np.zeros(0, np.int32), ranges,
+                    bool(volume.has_caps), bool(light[3] == 0.0), stats, np.asarray(faces, np.int64))

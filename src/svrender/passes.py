@@ -1,0 +1,353 @@
+"""The seed's three passes per light, plus the fill measurement, on GPU objects made once per bake.
+
+1. ``depth_ambient``: depth test ``<``, depth writes on, ambient colour; clears colour, depth and stencil.
+2. count, colour and depth writes off, depth test on, both faces drawn:
+   * ``stencil``: two-sided stencil ops with INCR_WRAP/DECR_WRAP; z-pass: front +1 / back −1 on depth
+     pass; z-fail: back +1 / front −1 on depth fail. A range of multiplicity m is drawn as m instances of
+     itself (one draw call per range), so every triangle counts m times.
+   * ``counter``: signed multiplicities (per triangle, from a storage buffer) added into an R32F target
+     with additive blending — no 8-bit wrap. z-pass keeps fragments passing ``<``; z-fail keeps exactly
+     the complement, ``>=`` (a blended fragment must pass the depth test, so "depth fail" is expressed as
+     the opposite test). One draw per depth-clamp state.
+   Depth clamp and clipping per range: see ``raster_state``.
+3. ``lit``: diffuse + specular added (blend ONE, ONE) where the count is 0, depth test ``==`` against the
+   depth pass (the same triangles through the same vertex shader).
+``fill``: the same volume draws with the depth test off, under a samples query, adding |m| into an R32F
+target: the samples are the fragments rasterised once each, the target's sum the fragments rasterised with
+multiplicity (what the stencil path costs), and its per-pixel value an upper bound on |count| there — a
+pixel where that bound is below 256 cannot wrap the 8-bit stencil.
+"""
+
+import time
+from dataclasses import dataclass
+
+import moderngl
+import numpy as np
+
+from . import rawgl, shaders
+from .drawlist import DARK_CAP, LIGHT_CAP, DrawList
+
+AMBIENT = (0.22, 0.22, 0.25)
+BACKGROUND = (0.10, 0.11, 0.13)
+
+
+class Programs:
+    """The four programs, all built on the one shared vertex shader."""
+
+    def __init__(self, ctx):
+        def build(fragment):
+            return ctx.program(vertex_shader=shaders.VERTEX, fragment_shader=fragment)
+
+        self.ambient = build(shaders.AMBIENT)
+        self.lit = build(shaders.LIT)
+        self.stencil = build(shaders.STENCIL_COUNT)
+        self.counter = build(shaders.COUNTER)
+
+
+def set_uniform(program, name, value):
+    if name in program:
+        member = program[name]
+        if isinstance(value, np.ndarray) and value.shape == (4, 4):
+            member.write(np.ascontiguousarray(value.T, np.float32).tobytes())  # column-major
+        else:
+            member.value = value
+
+
+class GpuScene:
+    """The extended vertex buffer (2N × vec4: w = 1 then w = 0), the scene's index buffer, and per-face data."""
+
+    def __init__(self, ctx, programs: Programs, vertices: np.ndarray, faces: np.ndarray, object_ids: np.ndarray):
+        vertices = np.asarray(vertices, np.float64)
+        faces = np.asarray(faces, np.int64).reshape(-1, 3)
+        n = len(vertices)
+        extended = np.zeros((2 * n, 4), np.float32)
+        extended[:n, :3], extended[:n, 3] = vertices, 1.0
+        extended[n:, :3] = vertices
+        self.vbo = ctx.buffer(extended.tobytes())
+        self.ibo = ctx.buffer(np.ascontiguousarray(faces, np.uint32).tobytes())
+        a, b, c = (vertices[faces[:, k]] for k in range(3))
+        normal = np.cross(b - a, c - a)
+        normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
+        face_data = np.concatenate([normal, np.asarray(object_ids, np.float64).reshape(-1, 1)], axis=1)
+        self.face_ssbo = ctx.buffer(np.ascontiguousarray(face_data, np.float32).tobytes() or b"\0" * 16)
+        self.n_faces = len(faces)
+        self.ambient = ctx.vertex_array(programs.ambient, [(self.vbo, "4f", "in_vert")], self.ibo)
+        self.lit = ctx.vertex_array(programs.lit, [(self.vbo, "4f", "in_vert")], self.ibo)
+
+    def release(self):
+        for obj in (self.ambient, self.lit, self.vbo, self.ibo, self.face_ssbo):
+            obj.release()
+
+
+class GpuVolume:
+    """One light's draw list on the GPU: index buffer and per-triangle signed multiplicities."""
+
+    def __init__(self, ctx, programs: Programs, scene: GpuScene, drawlist: DrawList):
+        self.drawlist = drawlist
+        self.ibo = ctx.buffer(drawlist.indices.tobytes() or b"\0" * 12)
+        self.mult_ssbo = ctx.buffer(np.ascontiguousarray(drawlist.signed, np.int32).tobytes() or b"\0" * 4)
+        self.stencil = ctx.vertex_array(programs.stencil, [(scene.vbo, "4f", "in_vert")], self.ibo)
+        self.counter = ctx.vertex_array(programs.counter, [(scene.vbo, "4f", "in_vert")], self.ibo)
+
+    def release(self):
+        for obj in (self.stencil, self.counter, self.ibo, self.mult_ssbo):
+            obj.release()
+
+
+@dataclass
+class Frame:
+    """What every pass of one image needs: context, targets, programs and the camera's uniforms."""
+
+    ctx: object
+    targets: object
+    programs: Programs
+    mvp: np.ndarray  # (4, 4) float64
+    eye: np.ndarray
+    near_slab: np.ndarray  # (4,) world plane, >= 0 between the eye and the near plane
+    queries: dict
+
+    def query(self, name, samples=False):
+        key = (name, samples)
+        if key not in self.queries:
+            self.queries[key] = self.ctx.query(samples=samples, time=True)
+        return self.queries[key]
+
+
+class Timed:
+    """A pass's GPU time (time-elapsed query), wall time (bracketed by glFinish) and samples passed."""
+
+    def __init__(self, frame: Frame, name: str, samples: bool = False):
+        self.frame, self.query = frame, frame.query(name, samples)
+        self.samples = samples
+        self.result = {}
+
+    def __enter__(self):
+        self.frame.ctx.finish()
+        self.started = time.perf_counter()
+        self.query.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        self.query.__exit__(*exc)
+        self.frame.ctx.finish()
+        self.result["wall_ms"] = (time.perf_counter() - self.started) * 1e3
+        self.result["gpu_ms"] = self.query.elapsed / 1e6
+        if self.samples:
+            self.result["samples"] = int(self.query.samples)
+        return False
+
+
+def raster_state(role: int, method: str) -> tuple[bool, bool]:
+    """(depth clamp, near-slab clip) for a range of ``role`` counted by ``method``.
+
+    Sides: clamped (nothing clipped at the near plane or at infinity) except in textbook z-pass, which
+    counts from the near plane. Dark caps: clamped (they lie at infinity, depth 1). Light caps: z-fail
+    draws them unclamped, so they are clipped and rasterised exactly like the scene triangles they
+    coincide with; z-pass-offset draws only their part between the eye and the near plane (clamped, so at
+    depth 0: always in front of the near-clipped scene), because there a scene triangle the near plane cut
+    away lies between the eye and the visible surface and must be counted.
+    """
+    if role == LIGHT_CAP:
+        return (True, True) if method == "zpass-offset" else (False, False)
+    if role == DARK_CAP:
+        return True, False
+    return method != "zpass", False
+
+
+KEEP_ALL = (0.0, 0.0, 0.0, 1.0)  # a clip "plane" that every vertex (w = 1 or 0) is on the kept side of
+
+
+def _apply_raster_state(state, program, frame) -> None:
+    # llvmpipe clips by a written gl_ClipDistance even with GL_CLIP_DISTANCE0 disabled, so the plane itself
+    # is switched too: everything passes (0, 0, 0, 1).
+    rawgl.depth_clamp(state[0])
+    rawgl.near_slab_clip(state[1])
+    set_uniform(program, "u_clip", tuple(float(x) for x in frame.near_slab) if state[1] else KEEP_ALL)
+
+
+def _segments(drawlist: DrawList, method: str):
+    """Maximal runs of consecutive ranges that share a raster state: [(state, start, count)]."""
+    runs = []
+    for r in drawlist.ranges_for(method):
+        state = raster_state(r.role, method)
+        if runs and runs[-1][0] == state and runs[-1][1] + runs[-1][2] == r.start:
+            runs[-1][2] += r.count
+        else:
+            runs.append([state, r.start, r.count])
+    return runs
+
+
+def _prepare_program(program, frame: Frame, light):
+    set_uniform(program, "u_mvp", frame.mvp)
+    set_uniform(program, "u_clip", KEEP_ALL)
+    set_uniform(program, "u_light", tuple(float(x) for x in light))
+
+
+def depth_ambient(frame: Frame, scene: GpuScene) -> dict:
+    ctx, fbo = frame.ctx, frame.targets.color
+    rawgl.reset_state()
+    fbo.color_mask = (True, True, True, True)
+    fbo.depth_mask = True
+    fbo.use()
+    ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
+    fbo.clear(*BACKGROUND, 0.0, depth=1.0)
+    rawgl.clear_stencil(0)
+    ctx.enable(moderngl.DEPTH_TEST)
+    ctx.depth_func = "<"
+    program = frame.programs.ambient
+    _prepare_program(program, frame, (0, 0, 0, 1))
+    set_uniform(program, "u_ambient", AMBIENT)
+    scene.face_ssbo.bind_to_storage_buffer(1)
+    with Timed(frame, "depth", samples=True) as timed:
+        scene.ambient.render(moderngl.TRIANGLES)
+    return {"pass": "depth+ambient", "draw_calls": 1, **timed.result}
+
+
+def _draw_counter(frame: Frame, volume: GpuVolume, method: str, name: str, absolute: bool, sign: float):
+    """Draw every range of ``method`` with the counter program, one draw per raster state; each triangle
+    adds its multiplicity (``absolute``: its magnitude, for fill) times ``sign``. Returns (draws, timing)."""
+    program = frame.programs.counter
+    _prepare_program(program, frame, volume.drawlist.light)
+    set_uniform(program, "u_absolute", int(absolute))
+    set_uniform(program, "u_sign", sign)
+    volume.mult_ssbo.bind_to_storage_buffer(0)
+    draws = 0
+    with Timed(frame, name, samples=True) as timed:
+        for state, start, count in _segments(volume.drawlist, method):
+            _apply_raster_state(state, program, frame)
+            set_uniform(program, "u_first", int(start))
+            volume.counter.render(moderngl.TRIANGLES, vertices=3 * count, first=3 * start)
+            draws += 1
+    rawgl.reset_state()
+    return draws, timed
+
+
+def fill(frame: Frame, volume: GpuVolume, method: str, backend: str) -> tuple[dict, np.ndarray]:
+    """Fill measurement (depth test off): fragments rasterised, with and without multiplicity, per pixel."""
+    ctx, fbo = frame.ctx, frame.targets.fill
+    rawgl.reset_state()
+    fbo.use()
+    fbo.clear(0.0, 0.0, 0.0, 0.0)
+    ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+    ctx.enable(moderngl.BLEND)
+    ctx.blend_func = moderngl.ONE, moderngl.ONE
+    ctx.blend_equation = moderngl.FUNC_ADD
+    draws, timed = _draw_counter(frame, volume, method, "fill", absolute=True, sign=1.0)
+    ctx.disable(moderngl.BLEND)
+    per_pixel = np.frombuffer(frame.targets.fill_tex.read(), np.float32).reshape(fbo.height, fbo.width)
+    weighted = int(np.rint(per_pixel.astype(np.float64).sum()))
+    unweighted = timed.result.pop("samples")
+    result = {"pass": "fill", "draw_calls": draws, **timed.result,
+              "volume_fragments_unweighted": unweighted, "volume_fragments_weighted": weighted,
+              "max_depth_complexity": int(per_pixel.max(initial=0))}
+    return result, per_pixel
+
+
+def stencil_count(frame: Frame, volume: GpuVolume, method: str, offset: int) -> dict:
+    ctx, fbo, dl = frame.ctx, frame.targets.color, volume.drawlist
+    rawgl.reset_state()
+    fbo.color_mask = (False, False, False, False)
+    fbo.depth_mask = False
+    fbo.use()
+    rawgl.clear_stencil(offset)
+    ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
+    ctx.enable(moderngl.DEPTH_TEST)
+    ctx.depth_func = "<"
+    rawgl.stencil_test(True)
+    rawgl.stencil_func("always", 0, 0xFF)
+    if method == "zfail":
+        rawgl.stencil_op("back", "keep", "incr_wrap", "keep")
+        rawgl.stencil_op("front", "keep", "decr_wrap", "keep")
+    else:
+        rawgl.stencil_op("front", "keep", "keep", "incr_wrap")
+        rawgl.stencil_op("back", "keep", "keep", "decr_wrap")
+    program = frame.programs.stencil
+    _prepare_program(program, frame, dl.light)
+    draws = 0
+    with Timed(frame, "count", samples=True) as timed:
+        for r in dl.ranges_for(method):
+            _apply_raster_state(raster_state(r.role, method), program, frame)
+            rawgl.front_face_clockwise(r.clockwise)
+            volume.stencil.render(moderngl.TRIANGLES, vertices=3 * r.count, first=3 * r.start,
+                                  instances=r.multiplicity)
+            draws += 1
+    rawgl.reset_state()
+    fbo.color_mask = (True, True, True, True)
+    return {"pass": "count", "backend": "stencil", "method": method, "draw_calls": draws, **timed.result}
+
+
+def read_coverage(frame: Frame) -> np.ndarray:
+    """(H, W) bool: the depth pass drew a scene triangle there, rows top-first."""
+    frame.targets.color.use()
+    return rawgl.read_depth(frame.targets.width, frame.targets.height)[::-1] < 1.0
+
+
+def read_stencil_counts(frame: Frame) -> np.ndarray:
+    """(H, W) uint8 stencil, rows top-first."""
+    frame.targets.color.use()
+    return rawgl.read_stencil(frame.targets.width, frame.targets.height)[::-1]
+
+
+def counter_count(frame: Frame, volume: GpuVolume, method: str, offset: int) -> dict:
+    ctx, fbo = frame.ctx, frame.targets.count
+    rawgl.reset_state()
+    fbo.use()
+    fbo.clear(float(offset), 0.0, 0.0, 0.0)
+    ctx.disable(moderngl.CULL_FACE)
+    ctx.enable(moderngl.DEPTH_TEST | moderngl.BLEND)
+    ctx.depth_func = ">=" if method == "zfail" else "<"
+    ctx.blend_func = moderngl.ONE, moderngl.ONE
+    ctx.blend_equation = moderngl.FUNC_ADD
+    draws, timed = _draw_counter(frame, volume, method, "count", absolute=False,
+                                 sign=-1.0 if method == "zfail" else 1.0)
+    ctx.disable(moderngl.BLEND)
+    ctx.depth_func = "<"
+    return {"pass": "count", "backend": "counter", "method": method, "draw_calls": draws, **timed.result}
+
+
+def read_counter_counts(frame: Frame) -> np.ndarray:
+    """(H, W) int32 counts from the R32F counter, rows top-first."""
+    t = frame.targets
+    values = np.frombuffer(t.count_tex.read(), np.float32).reshape(t.height, t.width)[::-1]
+    return np.rint(values).astype(np.int32)
+
+
+def lit(frame: Frame, scene: GpuScene, light, backend: str, light_color=(1.0, 1.0, 1.0)) -> dict:
+    ctx, fbo = frame.ctx, frame.targets.color
+    rawgl.reset_state()
+    fbo.color_mask = (True, True, True, True)
+    fbo.depth_mask = False
+    fbo.use()
+    ctx.disable(moderngl.CULL_FACE)
+    ctx.enable(moderngl.DEPTH_TEST | moderngl.BLEND)
+    ctx.depth_func = "=="
+    ctx.blend_func = moderngl.ONE, moderngl.ONE
+    ctx.blend_equation = moderngl.FUNC_ADD
+    program = frame.programs.lit
+    _prepare_program(program, frame, light)
+    set_uniform(program, "u_eye", tuple(float(x) for x in frame.eye))
+    set_uniform(program, "u_light_color", tuple(float(x) for x in light_color))
+    scene.face_ssbo.bind_to_storage_buffer(1)
+    if backend == "stencil":
+        set_uniform(program, "u_use_counter", 0)
+        rawgl.stencil_test(True)
+        rawgl.stencil_func("equal", 0, 0xFF)
+        rawgl.stencil_op("front_and_back", "keep", "keep", "keep")
+    else:
+        set_uniform(program, "u_use_counter", 1)
+        frame.targets.count_tex.use(location=0)
+        set_uniform(program, "u_counts", 0)
+    with Timed(frame, "lit") as timed:
+        scene.lit.render(moderngl.TRIANGLES)
+    rawgl.reset_state()
+    ctx.disable(moderngl.BLEND)
+    ctx.depth_func = "<"
+    fbo.depth_mask = True
+    return {"pass": "lit", "draw_calls": 1, **timed.result}
+
+
+def read_image(frame: Frame):
+    """(H, W, 3) uint8 image and (H, W) bool coverage (a scene triangle is visible), rows top-first."""
+    t = frame.targets
+    rgba = np.frombuffer(t.color_tex.read(), np.uint8).reshape(t.height, t.width, 4)[::-1]
+    return np.ascontiguousarray(rgba[:, :, :3]), rgba[:, :, 3] > 0

@@ -1,0 +1,214 @@
+"""``render(bake, camera) -> RenderResult``: draw a bake the way an engine would, and say what it cost.
+
+A ``Renderer`` uploads a bake once (vertex buffer, scene and per-light index buffers) and renders any
+number of frames from it — the benchmark's steady state. Per frame: depth + ambient; then per light: pick
+the method (methods.py), optionally measure fill, count (stencil or counter), add that light's diffuse
+and specular where its count is 0. Light 0's counts are read back for the mask; the stats record every
+pass's draw calls, GPU time (time-elapsed query), wall time and fill.
+
+Mask convention (``--mask``): (H, W) uint8, row 0 at the top; 255 where no scene triangle is visible,
+1 where light 0's count is non-zero (> 0 whenever the method is valid; a negative count, from z-pass used
+where it is not valid, is also marked shadowed), 0 where it is 0. Stencil counts are the count modulo 256.
+"""
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from svgeom.errors import BadInput
+
+from . import passes
+from .camera import Camera, default_camera
+from .context import Targets, get_context, gl_info
+from .drawlist import build_drawlist
+from .methods import METHODS, choose_method
+
+BACKENDS = ("stencil", "counter")
+STENCIL_RANGE = 256
+
+
+@dataclass
+class RenderResult:
+    image: np.ndarray  # (H, W, 3) uint8
+    mask: np.ndarray  # (H, W) uint8: 255 no geometry, 1 shadowed from light 0, 0 lit
+    counts: np.ndarray  # (H, W) int32: light 0's count (mod 256 for the stencil backend)
+    coverage: np.ndarray  # (H, W) bool: a scene triangle is visible
+    stats: dict = field(default_factory=dict)
+
+
+def make_mask(counts: np.ndarray, coverage: np.ndarray) -> np.ndarray:
+    return np.where(coverage, (counts != 0).astype(np.uint8), np.uint8(255)).astype(np.uint8)
+
+
+class Renderer:
+    """GPU resources for one bake; ``render`` draws frames. Use as a context manager or call ``release``."""
+
+    def __init__(self, bake):
+        if not len(bake.faces):
+            raise BadInput("bake has no scene triangles to render")
+        self.bake = bake
+        self.ctx = get_context()
+        self.programs = _programs(self.ctx)
+        self.scene = passes.GpuScene(self.ctx, self.programs, bake.vertices, bake.faces, bake.object_ids)
+        self.drawlists = [build_drawlist(v, bake.faces) for v in bake.volumes]
+        self._volumes = {}
+        self._targets = None
+        self._queries = {}
+        self._choices = {}
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.release()
+
+    def volume(self, index: int) -> passes.GpuVolume:
+        if index not in self._volumes:
+            self._volumes[index] = passes.GpuVolume(self.ctx, self.programs, self.scene, self.drawlists[index])
+        return self._volumes[index]
+
+    def targets(self, width: int, height: int) -> Targets:
+        if self._targets is None or (self._targets.width, self._targets.height) != (width, height):
+            if self._targets is not None:
+                self._targets.release()
+            self._targets = Targets(self.ctx, width, height)
+        return self._targets
+
+    def release(self):
+        for volume in self._volumes.values():
+            volume.release()
+        self._volumes.clear()
+        self.scene.release()
+        if self._targets is not None:
+            self._targets.release()
+            self._targets = None
+        for query in self._queries.values():
+            getattr(query, "release", lambda: None)()
+        self._queries.clear()
+
+    def render(self, camera: Camera | None = None, method: str = "auto", backend: str = "stencil",
+               lights=None, measure: bool = True, wrap_check: bool = True) -> RenderResult:
+        """Render one frame. ``lights``: indices into ``bake.volumes`` (default all). ``measure``: run the fill
+        pass (fill figures and the stencil wrap bound). ``wrap_check``: where the stencil might wrap (bound
+        ≥ 256 at some visible pixel), also count light 0 with the counter and report wrapped pixels."""
+        if method not in METHODS:
+            raise BadInput(f"method {method!r}: expected one of {', '.join(METHODS)}")
+        if backend not in BACKENDS:
+            raise BadInput(f"backend {backend!r}: expected one of {', '.join(BACKENDS)}")
+        bake = self.bake
+        if not bake.volumes:
+            raise BadInput("bake has no lights")
+        camera = camera or default_camera(bake)
+        lights = list(range(len(bake.volumes))) if lights is None else [int(i) for i in lights]
+        for i in lights:
+            if not 0 <= i < len(bake.volumes):
+                raise BadInput(f"light index {i} out of range (the bake has {len(bake.volumes)} lights)")
+        targets = self.targets(camera.width, camera.height)
+        frame = passes.Frame(self.ctx, targets, self.programs, camera.mvp(), camera.eye, camera.near_slab(),
+                             self._queries)
+        stats = {"size": [camera.width, camera.height], "backend": backend, "method_requested": method,
+                 "gl": gl_info(), "lights": [], "passes": [], "warnings": []}
+        stats["passes"].append(passes.depth_ambient(frame, self.scene))
+        counts = None
+        for order, index in enumerate(lights):
+            dl = self.drawlists[index]
+            volume = self.volume(index)
+            started = time.perf_counter()
+            key = (index, method, tuple(camera.eye), camera.near, camera.fov, camera.width, camera.height)
+            if key not in self._choices:  # the eye query and the near-ball test depend only on these
+                self._choices[key] = choose_method(method, bake.volumes[index], dl, bake.vertices, camera)
+            choice = self._choices[key]
+            choose_ms = (time.perf_counter() - started) * 1e3
+            chosen, offset = choice["method"], int(choice["eye_count"] or 0) if choice["method"] == "zpass-offset" else 0
+            entry = {"light": index, "vector": [float(x) for x in dl.light], "method": chosen, "why": choice["why"],
+                     "eye_count": choice["eye_count"], "choose_ms": choose_ms, "drawlist": dl.stats}
+            fill_info, per_pixel = (passes.fill(frame, volume, chosen, backend) if measure else (None, None))
+            if backend == "stencil":
+                count_pass = passes.stencil_count(frame, volume, chosen, offset)
+            else:
+                count_pass = passes.counter_count(frame, volume, chosen, offset)
+            count_pass["light"] = index
+            count_pass["fill"] = _fill_figures(fill_info, count_pass, backend, chosen)
+            if order == 0:
+                counts = (passes.read_stencil_counts(frame).astype(np.int32) if backend == "stencil"
+                          else passes.read_counter_counts(frame))
+            if fill_info is not None:
+                fill_info["light"] = index
+                stats["passes"].append(fill_info)
+            stats["passes"].append(count_pass)
+            if backend == "stencil" and per_pixel is not None:
+                entry["stencil_wrap"] = self._wrap_report(frame, volume, chosen, offset, per_pixel, counts,
+                                                          order == 0 and wrap_check, stats)
+            lit = passes.lit(frame, self.scene, dl.light, backend, _light_color(order, len(lights)))
+            lit["light"] = index
+            stats["passes"].append(lit)
+            stats["lights"].append(entry)
+        image, coverage = passes.read_image(frame)
+        mask = make_mask(counts, coverage)
+        frame_passes = [p for p in stats["passes"] if p["pass"] != "fill"]
+        stats["frame"] = {
+            "gpu_ms": sum(p["gpu_ms"] for p in frame_passes),
+            "wall_ms": sum(p["wall_ms"] for p in frame_passes),
+            "draw_calls": sum(p["draw_calls"] for p in frame_passes),
+            "choose_ms": sum(light["choose_ms"] for light in stats["lights"]),
+        }
+        stats["pixels"] = {"covered": int(coverage.sum()), "shadowed_light0": int((mask == 1).sum())}
+        return RenderResult(image, mask, counts, coverage, stats)
+
+    def _wrap_report(self, frame, volume, method, offset, per_pixel, counts, check, stats) -> dict:
+        """The 8-bit stencil counts modulo 256: a visible pixel can wrap only where the fill bound is ≥ 256.
+        With ``check``, light 0 is also counted by the counter and the pixels that wrapped to 0 reported."""
+        covered = passes.read_coverage(frame)
+        bound = np.where(covered, per_pixel[::-1] + abs(offset), 0)
+        at_risk = int((bound >= STENCIL_RANGE).sum())
+        report = {"max_bound": int(bound.max(initial=0)), "pixels_at_risk": at_risk, "checked": False}
+        if at_risk:
+            stats["warnings"].append(
+                f"light {self.drawlists.index(volume.drawlist)}: the 8-bit stencil may wrap at {at_risk} pixels "
+                f"(up to {report['max_bound']} volume layers there); --backend counter counts exactly")
+        if at_risk and check and counts is not None:
+            passes.counter_count(frame, volume, method, offset)
+            exact = passes.read_counter_counts(frame)
+            wrapped = covered & (exact != 0) & (counts == 0)
+            report.update(checked=True, wrapped_pixels=int(wrapped.sum()),
+                          mismatched_mod256=int((covered & ((exact % STENCIL_RANGE) != counts)).sum()))
+            if wrapped.any():
+                stats["warnings"].append(f"stencil wrapped to 0 at {int(wrapped.sum())} shadowed pixels "
+                                         "(counts that are non-zero multiples of 256)")
+        return report
+
+
+def _fill_figures(fill_info, count_pass, backend, method):
+    samples = count_pass.pop("samples")
+    if fill_info is None:
+        return {"volume_fragments": None, "count_updates": samples if method != "zfail" else None,
+                "depth_test_passed": samples}
+    total = fill_info["volume_fragments_weighted" if backend == "stencil" else "volume_fragments_unweighted"]
+    if backend == "counter":
+        updates = samples  # the counter's depth test already selects the updating fragments
+    else:
+        updates = samples if method != "zfail" else total - samples
+    return {"volume_fragments": total, "count_updates": updates, "depth_test_passed": samples}
+
+
+def _light_color(order: int, n: int):
+    """Every light the same colour, so an image with more lights is never darker anywhere."""
+    return (0.8, 0.8, 0.76)
+
+
+_PROGRAMS = {}
+
+
+def _programs(ctx):
+    key = id(ctx)
+    if key not in _PROGRAMS:
+        _PROGRAMS[key] = passes.Programs(ctx)
+    return _PROGRAMS[key]
+
+
+def render(bake, camera: Camera | None = None, method: str = "auto", backend: str = "stencil", lights=None,
+           **options) -> RenderResult:
+    """Render one frame of ``bake`` (see ``Renderer.render``); GPU resources are released afterwards."""
+    with Renderer(bake) as renderer:
+        return renderer.render(camera, method, backend, lights, **options)

@@ -1,0 +1,185 @@
+"""Unit tests of the renderer's parts: camera convention, draw lists, counting on hand-made index buffers,
+the z-pass safety test, caps-less bakes, and the GL-unavailable error."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import trimesh
+
+import svgeom
+from svgeom.errors import BadInput
+from svrender import Camera, camera_rays, default_camera
+from svrender.drawlist import DARK_CAP, LIGHT_CAP, SIDE, build_drawlist, match_scene_faces
+from svgeom.volumes import extended_vertices
+from svrender.methods import volume_within
+from svrender.renderer import Renderer, render
+from svrender.verify import compare, ground_truth
+
+
+# -- camera -------------------------------------------------------------------------------------------------
+def test_pixel_rays_project_to_the_documented_ndc():
+    camera = Camera((1.0, 2.0, 3.0), (0.2, 0.1, -0.5), (0, 1, 0), 50, 8, 6, near=0.1)
+    origins, directions = camera_rays(camera)
+    points = np.concatenate([origins + 2.5 * directions, np.ones((len(origins), 1))], axis=1)
+    clip = points @ camera.mvp().T
+    ndc = clip[:, :2] / clip[:, 3:]
+    i, j = np.meshgrid(np.arange(8), np.arange(6))
+    expected = np.stack([2 * (i.ravel() + 0.5) / 8 - 1, 1 - 2 * (j.ravel() + 0.5) / 6], axis=1)
+    np.testing.assert_allclose(ndc, expected, atol=1e-12)
+    _, _, forward = camera.basis()
+    np.testing.assert_allclose((origins - camera.eye) @ forward, 0.1)  # on the near plane
+    assert camera.near_slab() @ np.append(camera.eye, 1) == pytest.approx(0.1)
+
+
+def test_infinite_far_projection_sends_points_at_infinity_to_depth_one():
+    camera = Camera((0, 0, 5), (0, 0, 0), (0, 1, 0), 45, 4, 4)
+    clip = camera.mvp() @ np.array([0.1, -0.2, -1.0, 0.0])
+    assert clip[2] / clip[3] == pytest.approx(1.0)
+
+
+def test_camera_rejects_bad_values():
+    with pytest.raises(BadInput):
+        Camera((0, 0, 0), (0, 0, 0))
+    with pytest.raises(BadInput):
+        Camera((0, 0, 1), (0, 0, 0), (0, 0, 1))
+    with pytest.raises(BadInput):
+        Camera((0, 0, 1), (0, 0, 0), fov=180)
+
+
+def test_default_camera_sees_the_whole_scene(tmp_path):
+    box = trimesh.creation.box((1, 2, 1))
+    box.export(tmp_path / "box.ply")
+    bake = svgeom.bake([str(tmp_path / "box.ply")], [(3, 5, 2, 1)])
+    camera = default_camera(bake, size=(64, 48))
+    clip = np.concatenate([bake.vertices, np.ones((len(bake.vertices), 1))], axis=1) @ camera.mvp().T
+    assert (clip[:, 3] > camera.near).all()
+    assert (np.abs(clip[:, :2] / clip[:, 3:]) < 1).all()
+
+
+# -- draw lists ---------------------------------------------------------------------------------------------
+def test_caps_are_matched_to_scene_order():
+    faces = np.array([[0, 1, 2], [2, 3, 0], [4, 5, 6]])
+    caps = np.array([[1, 2, 0], [2, 0, 3], [6, 5, 4], [7, 8, 9]])
+    match, same = match_scene_faces(caps, faces)
+    assert match.tolist() == [0, 1, 2, -1]
+    assert same.tolist() == [True, False, False, False]
+
+
+def _fake_volume(light, indices, groups, has_caps=True):
+    return SimpleNamespace(light=np.asarray(light, float), indices=np.asarray(indices, np.uint32),
+                           groups=[svgeom.Group(*g) for g in groups], has_caps=has_caps)
+
+
+def test_drawlist_reorders_light_caps_and_negates_reversed_ones():
+    faces = np.array([[0, 1, 2], [0, 2, 3]])
+    indices = [[0, 4, 1], [5, 6, 4], [0, 1, 2], [0, 3, 2]]  # two sides, two light caps (one reversed)
+    volume = _fake_volume((0, 0, 5, 1), indices, [(SIDE, 2, 0, 2), (LIGHT_CAP, 1, 2, 2)])
+    dl = build_drawlist(volume, faces)
+    assert [(r.role, r.multiplicity, r.count, r.clockwise) for r in dl.ranges] == [
+        (SIDE, 2, 2, False), (LIGHT_CAP, 1, 1, False), (LIGHT_CAP, 1, 1, True)]
+    assert dl.indices[2:].tolist() == [[0, 1, 2], [0, 2, 3]]  # exactly the scene's vertex order
+    assert dl.signed.tolist() == [2, 2, 1, -1]
+    assert [r.role for r in dl.ranges_for("zpass")] == [SIDE]
+    assert [r.role for r in dl.ranges_for("zpass-offset")] == [SIDE, LIGHT_CAP, LIGHT_CAP]
+    assert DARK_CAP not in [r.role for r in dl.ranges_for("zpass-offset")]
+
+
+# -- counting on hand-made index buffers ----------------------------------------------------------------------
+@pytest.mark.parametrize("backend", ["stencil", "counter"])
+def test_multiplicities_count_m_times_and_wrap_only_in_the_stencil(backend):
+    """A floor at z = 0 seen from +z; two quads in front of it, one front-facing with multiplicity 300, one
+    back-facing with multiplicity 2. z-pass counts: 300 (stencil: 300 mod 256 = 44) and −2 (stencil 254)."""
+    floor = [[-2, -2, 0], [2, -2, 0], [2, 2, 0], [-2, 2, 0]]
+    front = [[-1, -1, 1], [0, -1, 1], [0, 1, 1], [-1, 1, 1]]  # left half, CCW seen from +z
+    back = [[0.1, -1, 1], [1, -1, 1], [1, 1, 1], [0.1, 1, 1]]  # right half, will be wound CW
+    vertices = np.array(floor + front + back, float)
+    faces = np.array([[0, 1, 2], [0, 2, 3]])
+    indices = [[8, 10, 9], [8, 11, 10], [4, 5, 6], [4, 6, 7]]  # ranges sorted by multiplicity: 2, then 300
+    volume = _fake_volume((0, 0, 10, 1), indices, [(SIDE, 2, 0, 2), (SIDE, 300, 2, 2)], has_caps=False)
+    bake = SimpleNamespace(vertices=vertices, faces=faces, object_ids=np.zeros(2, np.int32), volumes=[volume])
+    camera = Camera((0, 0, 5), (0, 0, 0), (0, 1, 0), 60, 40, 40)
+    result = render(bake, camera, "zpass", backend)
+    left, right = result.counts[20, 12], result.counts[20, 28]
+    if backend == "stencil":
+        assert (left, right) == (44, 254)
+        assert result.stats["passes"][2]["draw_calls"] == 2  # one instanced draw per multiplicity range
+    else:
+        assert (left, right) == (300, -2)
+        assert result.stats["passes"][2]["draw_calls"] == 1  # one draw, multiplicities from the buffer
+    assert result.mask[20, 12] == 1 and result.mask[20, 28] == 1
+    assert result.counts[2, 20] == 0  # the floor outside both quads
+
+
+# -- the z-pass safety test ---------------------------------------------------------------------------------
+def test_volume_within_agrees_with_dense_sampling():
+    rng = np.random.default_rng(3)
+    light = np.array([0.3, 2.0, -0.4, 1.0])
+    vertices = rng.normal(size=(30, 3))
+    ext = extended_vertices(vertices, light)
+    n = len(vertices)
+    tris = np.array([[a, b, c] for a, b, c in rng.integers(0, n, size=(60, 3))] +
+                    [[a, a + n, b] for a, b in rng.integers(0, n, size=(60, 2))] +
+                    [[a, b + n, a + n] for a, b in rng.integers(0, n, size=(60, 2))])
+    tris = tris[(tris[:, 0] % n != tris[:, 1] % n) & (tris[:, 1] % n != tris[:, 2] % n) & (tris[:, 0] % n != tris[:, 2] % n)]
+    homogeneous = ext[tris]
+    point, radius = np.array([0.1, 0.2, 0.3]), 0.8
+    fast = volume_within(point, radius, homogeneous)
+    # dense sampling of each (truncated far away) triangle: a sample within the radius proves "within"
+    u, v = np.meshgrid(np.linspace(0, 1, 120), np.linspace(0, 1, 120))
+    keep = u + v <= 1
+    u, v = u[keep], v[keep]
+    for k, tri in enumerate(homogeneous):
+        finite = np.where(tri[:, 3:] > 0.5, tri[:, :3], point + 50 * tri[:, :3] / np.linalg.norm(tri[:, :3], axis=1, keepdims=True))
+        pts = finite[0] + u[:, None] * (finite[1] - finite[0]) + v[:, None] * (finite[2] - finite[0])
+        sampled = np.linalg.norm(pts - point, axis=1).min()
+        if sampled <= radius * 0.97:
+            assert fast[k], k
+        if sampled >= radius * 1.5 and tri[:, 3].min() > 0.5:
+            assert not fast[k], k
+
+
+# -- caps-less bakes ----------------------------------------------------------------------------------------
+def test_capsless_bake_refuses_zfail_and_auto_uses_the_eye_count(tmp_path):
+    box = trimesh.creation.box((1, 1, 1))
+    box.apply_translation((0, 0.8, 0))
+    box.export(tmp_path / "box.ply")
+    floor = np.array([[-4, 0, -4], [4, 0, -4], [4, 0, 4], [-4, 0, 4]], float)
+    trimesh.Trimesh(floor, [[0, 2, 1], [0, 3, 2]], process=False).export(tmp_path / "floor.ply")
+    bake = svgeom.bake([str(tmp_path / "box.ply"), str(tmp_path / "floor.ply")], [(1, 4, 0.5, 1)], caps=False)
+    camera = Camera((-0.1, 0.15, 0.0), (3, 0, 3), (0, 1, 0), 60, 96, 72, near=0.01)  # inside the box's shadow
+    with pytest.raises(BadInput, match="caps"):
+        render(bake, camera, "zfail")
+    truth = ground_truth(bake, camera, 0)
+    with Renderer(bake) as renderer:
+        for backend in ("stencil", "counter"):
+            result = renderer.render(camera, "auto", backend)
+            light = result.stats["lights"][0]
+            assert light["method"] == "zpass-offset" and light["eye_count"] >= 1, light
+            assert compare(result.mask, truth)["mismatches"] == 0
+
+
+def test_bad_method_backend_and_light_are_bad_input(tmp_path):
+    box = trimesh.creation.box((1, 1, 1))
+    box.export(tmp_path / "box.ply")
+    bake = svgeom.bake([str(tmp_path / "box.ply")], [(2, 3, 1, 1)])
+    camera = Camera((3, 3, 3), (0, 0, 0), (0, 1, 0), 45, 16, 12)
+    for kwargs in ({"method": "zmagic"}, {"backend": "vulkan"}, {"lights": [3]}):
+        with pytest.raises(BadInput):
+            render(bake, camera, **kwargs)
+
+
+# -- GL unavailable -----------------------------------------------------------------------------------------
+def test_missing_gl_is_a_clear_error(monkeypatch):
+    import moderngl
+
+    from svrender import context
+
+    def broken(**kwargs):
+        raise Exception("libEGL.so.1: cannot open shared object file")
+
+    monkeypatch.setattr(context, "_CONTEXT", None)
+    monkeypatch.setattr(moderngl, "create_standalone_context", broken)
+    with pytest.raises(context.GLUnavailable, match="libegl1 libegl-mesa0 libgl1-mesa-dri"):
+        context.get_context()
+    assert issubclass(context.GLUnavailable, svgeom.errors.SvkitError)
