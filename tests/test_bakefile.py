@@ -42,8 +42,9 @@ def test_file_stores_no_cap_geometry(baked, tmp_path):
 def test_groups_order_sides_then_dark_then_light_caps(baked):
     for volume in baked.volumes:
         roles = [g.role for g in volume.groups]
-        expected = [svgeom.SIDE] * (len(roles) - (1 if volume.directional else 2))
-        expected += [] if volume.directional else [svgeom.DARK_CAP]
+        has_dark = svgeom.DARK_CAP in roles  # a directional light has dark caps only where clamped
+        expected = [svgeom.SIDE] * (len(roles) - (2 if has_dark else 1))
+        expected += [svgeom.DARK_CAP] if has_dark else []
         assert roles == expected + [svgeom.LIGHT_CAP]
         starts = [g.start for g in volume.groups]
         assert starts == sorted(starts) and volume.groups[-1].start + volume.groups[-1].count == len(volume.indices)

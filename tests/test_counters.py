@@ -14,6 +14,11 @@ from conftest import TETRA_FACES, TETRA_VERTICES, soup
 ABOVE = (0.3, 0.2, 10.0, 1.0)
 
 
+def plain_bake(meshes, lights, **options):
+    """These tests are about c_e and caps themselves: no culling or clamping."""
+    return svgeom.bake(meshes, lights, cull=False, clamp=False, **options)
+
+
 def side_counters(result, light_index=0):
     """{(u, v) oriented edge: multiplicity} of one light's side quads."""
     volume = result.volumes[light_index]
@@ -28,7 +33,7 @@ def assert_invariant(result, points=400, seed=1):
 
 
 def test_single_triangle_has_three_unit_sides_and_one_cap_pair():
-    result = svgeom.bake([soup([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])], [ABOVE])
+    result = plain_bake([soup([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])], [ABOVE])
     # The triangle faces the light, so it is used as wound: its edges 0->1, 1->2, 2->0 with c_e = +1.
     assert side_counters(result) == {(0, 1): 1, (1, 2): 1, (2, 0): 1}
     volume = result.volumes[0]
@@ -37,14 +42,14 @@ def test_single_triangle_has_three_unit_sides_and_one_cap_pair():
 
 
 def test_triangle_facing_away_is_reversed():
-    result = svgeom.bake([soup([[0, 0, 0], [0, 1, 0], [1, 0, 0]], [[0, 1, 2]])], [ABOVE])
+    result = plain_bake([soup([[0, 0, 0], [0, 1, 0], [1, 0, 0]], [[0, 1, 2]])], [ABOVE])
     assert side_counters(result) == {(1, 0): 1, (2, 1): 1, (0, 2): 1}
     assert result.volumes[0].cap_faces.tolist() == [[0, 2, 1]]
 
 
 def test_coplanar_pair_interior_edge_cancels():
     vertices = [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]]
-    result = svgeom.bake([soup(vertices, [[0, 1, 2], [0, 2, 3]])], [ABOVE])
+    result = plain_bake([soup(vertices, [[0, 1, 2], [0, 2, 3]])], [ABOVE])
     counters = side_counters(result)
     assert (0, 2) not in counters and (2, 0) not in counters  # the shared diagonal: c_e = +1 - 1 = 0
     assert counters == {(0, 1): 1, (1, 2): 1, (2, 3): 1, (3, 0): 1}
@@ -53,7 +58,7 @@ def test_coplanar_pair_interior_edge_cancels():
 
 def test_closed_tetrahedron_general_scheme_silhouette_is_two():
     light = (2.0, 2.0, 2.0, 1.0)  # sees only the face (1,2,3): silhouette = its three edges
-    result = svgeom.bake([soup(TETRA_VERTICES, TETRA_FACES)], [light], general=True)
+    result = plain_bake([soup(TETRA_VERTICES, TETRA_FACES)], [light], general=True)
     assert side_counters(result) == {(1, 2): 2, (2, 3): 2, (3, 1): 2}
     assert result.volumes[0].stats["schemes"]["general_components"] == 1
     assert_invariant(result)
@@ -61,7 +66,7 @@ def test_closed_tetrahedron_general_scheme_silhouette_is_two():
 
 def test_closed_tetrahedron_one_sided_scheme_silhouette_is_one():
     light = (2.0, 2.0, 2.0, 1.0)
-    result = svgeom.bake([soup(TETRA_VERTICES, TETRA_FACES)], [light])
+    result = plain_bake([soup(TETRA_VERTICES, TETRA_FACES)], [light])
     assert side_counters(result) == {(1, 2): 1, (2, 3): 1, (3, 1): 1}
     assert result.volumes[0].stats["schemes"]["one_sided_components"] == 1
     assert result.volumes[0].stats["light_cap_triangles"] == 1  # half the caps: only the lit face
@@ -69,7 +74,7 @@ def test_closed_tetrahedron_one_sided_scheme_silhouette_is_one():
 
 
 def test_light_inside_closed_component_falls_back_to_general():
-    result = svgeom.bake([soup(TETRA_VERTICES, TETRA_FACES)], [(0.1, 0.1, 0.1, 1.0)])
+    result = plain_bake([soup(TETRA_VERTICES, TETRA_FACES)], [(0.1, 0.1, 0.1, 1.0)])
     stats = result.volumes[0].stats["schemes"]
     assert stats == {"one_sided_components": 0, "general_components": 1, "one_sided_triangles": 0,
                      "general_triangles": 4}
@@ -99,7 +104,7 @@ def test_fin_edges_sum_signed_traversals(fin, expected):
     shared = int(np.flatnonzero((table.edges == [0, 1]).all(axis=1))[0])
     assert table.valence[shared] == len(fin)
     assert edge_counters(table, signs)[shared] == expected
-    result = svgeom.bake([soup(FIN_VERTICES, faces)], [FIN_LIGHT])
+    result = plain_bake([soup(FIN_VERTICES, faces)], [FIN_LIGHT])
     counters = side_counters(result)
     if expected == 0:
         assert (0, 1) not in counters and (1, 0) not in counters
@@ -119,8 +124,8 @@ def test_flipped_triangles_give_the_same_volumes_as_the_consistent_twin():
     chosen = rng.random(len(faces)) < 0.4
     flipped[chosen] = flipped[chosen][:, ::-1]
     lights = [(0.4, 0.3, 3.0, 1.0), (0.2, -0.5, 1.0, 0.0)]
-    consistent = svgeom.bake([soup(mesh.vertices, faces)], lights)
-    twisted = svgeom.bake([soup(mesh.vertices, flipped)], lights)
+    consistent = plain_bake([soup(mesh.vertices, faces)], lights)
+    twisted = plain_bake([soup(mesh.vertices, flipped)], lights)
     for a, b in zip(consistent.volumes, twisted.volumes):
         assert side_counters_of(a) == side_counters_of(b)
         assert sorted_caps(a) == sorted_caps(b)
@@ -141,15 +146,15 @@ def test_closed_mesh_with_flipped_faces_equals_general_scheme_of_twin():
     flipped = TETRA_FACES.copy()
     flipped[1] = flipped[1][::-1]
     light = (2.0, 2.0, 2.0, 1.0)
-    twisted = svgeom.bake([soup(TETRA_VERTICES, flipped)], [light])
-    twin = svgeom.bake([soup(TETRA_VERTICES, TETRA_FACES)], [light], general=True)
+    twisted = plain_bake([soup(TETRA_VERTICES, flipped)], [light])
+    twin = plain_bake([soup(TETRA_VERTICES, TETRA_FACES)], [light], general=True)
     assert twisted.volumes[0].stats["schemes"]["general_components"] == 1  # no longer consistently wound
     assert side_counters_of(twisted.volumes[0]) == side_counters_of(twin.volumes[0])
     assert sorted_caps(twisted.volumes[0]) == sorted_caps(twin.volumes[0])
 
 
 def test_directional_light_sides_are_triangles_and_dark_caps_vanish():
-    result = svgeom.bake([soup([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])], [(0.1, 0.2, 1.0, 0.0)])
+    result = plain_bake([soup([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])], [(0.1, 0.2, 1.0, 0.0)])
     volume = result.volumes[0]
     indices, multiplicity, role = volume.per_triangle()
     assert (role == svgeom.SIDE).sum() == 3  # one triangle (a, inf, b) per silhouette edge
@@ -162,7 +167,7 @@ def test_directional_light_sides_are_triangles_and_dark_caps_vanish():
 
 
 def test_edge_on_triangle_casts_nothing():
-    result = svgeom.bake([soup([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])], [(3.0, 4.0, 0.0, 1.0)])
+    result = plain_bake([soup([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])], [(3.0, 4.0, 0.0, 1.0)])
     volume = result.volumes[0]
     assert len(volume.side_edges) == 0 and volume.stats["casting_triangles"] == 0
 
@@ -176,16 +181,16 @@ def test_stl_soup_counts_change_correctly_after_welding(tmp_path):
     path = tmp_path / "tetra.stl"
     trimesh.Trimesh(corners, np.arange(12).reshape(4, 3), process=False).export(str(path))
     light = (2.0, 2.0, 2.0, 1.0)
-    unwelded = svgeom.bake([path], [light], weld_tol=0.0)
+    unwelded = plain_bake([path], [light], weld_tol=0.0)
     assert unwelded.statistics["intake"]["welded_vertices"] == 12
     assert unwelded.statistics["edges"]["by_valence"] == {"1": 12, "2": 0, ">=3": 0}
     # Four separate triangles: every edge is open, c_e = ±1 on all 12.
     assert sorted(unwelded.volumes[0].side_multiplicity.tolist()) == [1] * 12
-    welded = svgeom.bake([path], [light])
+    welded = plain_bake([path], [light])
     assert welded.statistics["intake"]["welded_vertices"] == 4
     assert welded.statistics["edges"]["by_valence"] == {"1": 0, "2": 6, ">=3": 0}
     assert sorted(welded.volumes[0].side_multiplicity.tolist()) == [1, 1, 1]  # one-sided: silhouette 1
-    general = svgeom.bake([path], [light], general=True)
+    general = plain_bake([path], [light], general=True)
     assert sorted(general.volumes[0].side_multiplicity.tolist()) == [2, 2, 2]
     for result in (unwelded, welded, general):
         assert_invariant(result)

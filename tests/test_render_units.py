@@ -68,7 +68,8 @@ def test_caps_are_matched_to_scene_order():
 
 def _fake_volume(light, indices, groups, has_caps=True):
     return SimpleNamespace(light=np.asarray(light, float), indices=np.asarray(indices, np.uint32),
-                           groups=[svgeom.Group(*g) for g in groups], has_caps=has_caps)
+                           groups=[svgeom.Group(*g) for g in groups], has_caps=has_caps, reach=None,
+                           vertex_clamp=None, casting=np.zeros(2, bool))
 
 
 def test_drawlist_reorders_light_caps_and_negates_reversed_ones():
@@ -97,7 +98,8 @@ def test_multiplicities_count_m_times_and_wrap_only_in_the_stencil(backend):
     faces = np.array([[0, 1, 2], [0, 2, 3]])
     indices = [[8, 10, 9], [8, 11, 10], [4, 5, 6], [4, 6, 7]]  # ranges sorted by multiplicity: 2, then 300
     volume = _fake_volume((0, 0, 10, 1), indices, [(SIDE, 2, 0, 2), (SIDE, 300, 2, 2)], has_caps=False)
-    bake = SimpleNamespace(vertices=vertices, faces=faces, object_ids=np.zeros(2, np.int32), volumes=[volume])
+    bake = SimpleNamespace(vertices=vertices, faces=faces, object_ids=np.zeros(2, np.int32), volumes=[volume],
+                           object_names=["floor"], object_roles=np.array([3], np.uint8))
     camera = Camera((0, 0, 5), (0, 0, 0), (0, 1, 0), 60, 40, 40)
     result = render(bake, camera, "zpass", backend)
     left, right = result.counts[20, 12], result.counts[20, 28]

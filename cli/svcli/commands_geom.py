@@ -6,6 +6,7 @@ from pathlib import Path
 import click
 
 import svgeom
+from svgeom.errors import BadInput
 from svgeom.export import export_volumes
 from svgeom.intake import DEFAULT_WELD_TOL, load_scene
 from svgeom.lights import parse_light
@@ -50,10 +51,24 @@ def bake_table(bake) -> str:
             ("cap triangles (light / dark)", f"{s['light_cap_triangles']} / {s['dark_cap_triangles']}"),
             ("multiplicity histogram", histogram),
             ("closedness certificate", s["certificate"]),
+            *reduction_rows(s.get("reduction")),
             ("time volume / certificate", f"{s['time_volume_s'] * 1000:.1f} / {s['time_certificate_s'] * 1000:.1f} ms"),
         ]
         out.append(table(light_rows, f"light {index}"))
     return "\n\n".join(out)
+
+
+def reduction_rows(reduction) -> list[tuple]:
+    """Culling and clamping figures of one light, for the bake table."""
+    if not reduction:
+        return []
+    return [
+        ("culled casters (no receiver reached / in shadow)",
+         f"{reduction['culled_by_reach']} / {reduction['culled_by_occlusion']}"),
+        ("clamped casters", reduction["clamped_casters"]),
+        ("volume triangles (plain -> culled and clamped)",
+         f"{reduction['volume_triangles_plain']} -> {reduction['volume_triangles']}"),
+    ]
 
 
 def bake_summary(bake) -> dict:
@@ -66,20 +81,37 @@ def bake_summary(bake) -> dict:
     }
 
 
+def _meshes_and_roles(meshes, casters, receivers):
+    paths = list(meshes) + list(casters) + list(receivers)
+    roles = ["both"] * len(meshes) + ["caster"] * len(casters) + ["receiver"] * len(receivers)
+    if not paths:
+        raise BadInput("no mesh given (MESH arguments, --caster or --receiver)")
+    return paths, roles
+
+
 @click.command()
-@click.argument("meshes", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.argument("meshes", nargs=-1, type=click.Path(dir_okay=False))
+@click.option("--caster", "casters", multiple=True, type=click.Path(dir_okay=False),
+              help="A mesh that casts shadows but receives none. Repeatable. (A plain MESH does both.)")
+@click.option("--receiver", "receivers", multiple=True, type=click.Path(dir_okay=False),
+              help="A mesh that receives shadows but casts none (it gets no volume). Repeatable.")
 @click.option("--light", "lights", multiple=True, required=True, metavar="X,Y,Z,W",
               help="Point light X,Y,Z,1 or directional light DX,DY,DZ,0 (toward the light). Repeatable.")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="Bake file to write (.svb).")
 @click.option("--no-caps", is_flag=True, help="Z-pass only: emit no light or dark caps.")
 @click.option("--general", is_flag=True, help="Use the general per-triangle scheme for closed components too.")
+@click.option("--cull/--no-cull", default=True, show_default=True,
+              help="Drop casters wholly in shadow of others or unable to reach any receiver box.")
+@click.option("--clamp/--no-clamp", default=True, show_default=True,
+              help="Cut each volume beyond the farthest receiver box it reaches.")
 @click.option("--weld-tol", type=float, default=DEFAULT_WELD_TOL, show_default=True,
               help="Weld tolerance, relative to the scene's bounding-box diagonal.")
 @click.option("--json", "as_json", is_flag=True, help="Print the statistics as JSON.")
-def bake(meshes, lights, output, no_caps, general, weld_tol, as_json):
+def bake(meshes, casters, receivers, lights, output, no_caps, general, cull, clamp, weld_tol, as_json):
     """Bake exact shadow volumes of MESHES for every --light into a .svb file."""
-    result = svgeom.bake(list(meshes), _lights(lights), weld_tol=weld_tol, caps=not no_caps, general=general,
-                         progress=Progress())
+    paths, roles = _meshes_and_roles(meshes, casters, receivers)
+    result = svgeom.bake(paths, _lights(lights), weld_tol=weld_tol, caps=not no_caps, general=general,
+                         roles=roles, cull=cull, clamp=clamp, progress=Progress())
     started = time.perf_counter()
     result.save(output)
     result.statistics["timings"]["write_s"] = time.perf_counter() - started
@@ -117,10 +149,15 @@ def inspect(bake_file, as_json):
 def verify(meshes, bake_file, points, seed, as_json):
     """Check the invariant at random points: winding number of the bake = triangles crossed toward the light.
 
+    Give the meshes in the order they were baked (plain MESH arguments first, then casters, then receivers).
+
     Exit code 1 on any disagreement.
     """
     result = svgeom.load_bake(bake_file)
-    scene = load_scene(list(meshes), weld_tol=result.parameters["weld_tol"])
+    roles = [source.role for source in result.sources]
+    if len(roles) != len(meshes):
+        raise BadInput(f"{bake_file}: baked from {len(roles)} meshes, {len(meshes)} given")
+    scene = load_scene(list(meshes), weld_tol=result.parameters["weld_tol"], roles=roles)
     reports = verify_bake(result, scene, points=points, seed=seed)
     if as_json:
         emit_json(reports)

@@ -12,12 +12,13 @@ import numpy as np
 from .bakefile import Bake
 from .certificate import certify
 from .components import GENERAL, ONE_SIDED, classify_components, schemes_for_light
+from .cull import BOX_PAD, clamp_planes, object_geometry, occlusion_cull, reach_matrix
 from .counters import facing, facing_signs
 from .edges import build_edge_table
 from .errors import BadInput
 from .intake import DEFAULT_WELD_TOL, SceneMesh, load_scene
 from .lights import parse_light
-from .volumes import build_volume
+from .volumes import DARK_CAP, LIGHT_CAP, build_volume
 
 Progress = Callable[[str, int, int], None]
 
@@ -41,12 +42,18 @@ def bake(
     weld_tol: float = DEFAULT_WELD_TOL,
     caps: bool = True,
     general: bool = False,
+    roles: Sequence[str] | None = None,
+    cull: bool = True,
+    clamp: bool = True,
     progress: Progress | None = None,
 ) -> Bake:
     """Bake exact shadow volumes of ``meshes`` (paths, or one ``SceneMesh``) for every light.
 
     ``caps=False`` makes a z-pass-only bake (no caps emitted); ``general=True`` uses the general per-triangle
-    scheme for closed components too.
+    scheme for closed components too. ``roles`` gives each mesh's role (``"both"``, ``"caster"``,
+    ``"receiver"``): receivers that are not casters get no volume. ``cull`` drops casters wholly in shadow
+    or unable to reach any receiver box; ``clamp`` cuts each volume beyond the receiver boxes it reaches.
+    Neither changes the shadow state of any point inside a receiver's box.
     """
     report = progress or (lambda stage, done, total: None)
     timings = {}
@@ -54,7 +61,7 @@ def bake(
     light_vectors = [parse_light(light) for light in lights]
     if not light_vectors:
         raise BadInput("no light given (use --light X,Y,Z,W)")
-    scene = meshes if isinstance(meshes, SceneMesh) else load_scene(meshes, weld_tol=weld_tol)
+    scene = meshes if isinstance(meshes, SceneMesh) else load_scene(meshes, weld_tol=weld_tol, roles=roles)
     timings["intake_s"] = time.perf_counter() - started
     report("edge table", 0, 1)
     started = time.perf_counter()
@@ -62,6 +69,8 @@ def bake(
     timings["edge_table_s"] = time.perf_counter() - started
     started = time.perf_counter()
     components = classify_components(scene.vertices, scene.faces, table)
+    geometry = object_geometry(scene.vertices, scene.faces, scene.object_ids, scene.object_roles)
+    caster_faces = geometry.casters[scene.object_ids]
     timings["components_s"] = time.perf_counter() - started
     report("edge table", 1, 1)
 
@@ -71,14 +80,35 @@ def bake(
         started = time.perf_counter()
         facing_values = facing(scene.vertices, scene.faces, light)
         schemes = schemes_for_light(scene.vertices, scene.faces, components, light, general)
-        weights = casting_weights(facing_values, schemes, components)
+        weights = np.where(caster_faces, casting_weights(facing_values, schemes, components), 0)
         volume = build_volume(scene.vertices, scene.faces, table, light, weights, caps=True)
+        reduction = {"culled_by_reach": 0, "culled_by_occlusion": 0, "clamped_casters": 0,
+                     "volume_triangles_plain": int(len(volume.indices))}
+        if cull or clamp:
+            reach = reach_matrix(scene.vertices, geometry, light)
+            casting_objects = np.bincount(scene.object_ids, weights=weights != 0, minlength=len(geometry.roles)) > 0
+            alive = casting_objects.copy()
+            if cull:
+                alive &= (reach & geometry.receivers[None, :]).any(axis=1)
+                reduction["culled_by_reach"] = int((casting_objects & ~alive).sum())
+                before = alive.sum()
+                alive = occlusion_cull(volume, geometry, alive, alive)
+                reduction["culled_by_occlusion"] = int(before - alive.sum())
+                weights = np.where(alive[scene.object_ids], weights, 0)
+            planes = clamp_planes(scene.vertices, geometry, light, reach, alive) if clamp else None
+            vertex_clamp = None if planes is None else planes[geometry.vertex_objects]
+            reduction["clamped_casters"] = 0 if planes is None else int(np.any(planes[:, :3] != 0, axis=1).sum())
+            volume = build_volume(scene.vertices, scene.faces, table, light, weights, caps=True,
+                                  vertex_clamp=vertex_clamp)
+            volume.reach, volume.clamp_planes = reach, planes
+        reduction["volume_triangles"] = int(len(volume.indices))
         built = time.perf_counter()
         certify(volume)
         certified = time.perf_counter()
         if not caps:
             volume.has_caps = False
         volume.stats = light_statistics(volume, schemes, components, built - started, certified - built)
+        volume.stats["reduction"] = reduction
         volumes.append(volume)
     report("lights", len(light_vectors), len(light_vectors))
 
@@ -102,9 +132,12 @@ def bake(
         "weld_tolerance_absolute": scene.report.weld_tolerance,
         "caps": caps,
         "general": general,
+        "cull": cull,
+        "clamp": clamp,
+        "box_pad": BOX_PAD,
     }
     return Bake(scene.vertices, scene.faces, scene.object_ids, scene.object_names, scene.sources,
-                parameters, statistics, volumes)
+                parameters, statistics, volumes, scene.object_roles)
 
 
 def light_statistics(volume, schemes, components, build_seconds, certificate_seconds) -> dict:
@@ -121,8 +154,8 @@ def light_statistics(volume, schemes, components, build_seconds, certificate_sec
         "casting_triangles": caps,
         "silhouette_edges": int(len(volume.side_edges)),
         "side_quads": int(volume.side_multiplicity.sum()),
-        "light_cap_triangles": caps if volume.has_caps else 0,
-        "dark_cap_triangles": caps if volume.has_caps and not volume.directional else 0,
+        "light_cap_triangles": sum(g.count for g in volume.groups if g.role == LIGHT_CAP),
+        "dark_cap_triangles": sum(g.count for g in volume.groups if g.role == DARK_CAP),
         "multiplicity_histogram": {str(int(m)): int(c) for m, c in zip(multiplicities, counts)},
         "certificate": "closed",
         "time_volume_s": build_seconds,

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import BadFile, BadInput
-from .intake import MEMORY_PREFIX, Source, sha256_of
+from .intake import BOTH, CASTER, MEMORY_PREFIX, RECEIVER, Source, sha256_of
 from .volumes import Volume
 
 MAGIC = b"SVKBAKE\x00"
@@ -38,10 +38,31 @@ class Bake:
     parameters: dict
     statistics: dict
     volumes: list[Volume] = field(default_factory=list)
+    object_roles: np.ndarray | None = None  # (O,) uint8 CASTER | RECEIVER flags; None: every object both
+
+    def __post_init__(self):
+        if self.object_roles is None:
+            self.object_roles = np.full(len(self.object_names), BOTH, np.uint8)
+
+    @property
+    def vertex_objects(self) -> np.ndarray:
+        """(N,) object of each vertex (objects never share vertices)."""
+        objects = np.zeros(len(self.vertices), np.int64)
+        objects[self.faces.reshape(-1)] = np.repeat(self.object_ids, 3)
+        return objects
+
+    @property
+    def caster_faces(self) -> np.ndarray:
+        """(F,) bool: the triangle belongs to a caster (only casters' triangles make shadows)."""
+        return (self.object_roles[self.object_ids] & CASTER) != 0
+
+    @property
+    def receiver_faces(self) -> np.ndarray:
+        return (self.object_roles[self.object_ids] & RECEIVER) != 0
 
     @property
     def inputs(self) -> list[dict]:
-        return [{"path": s.path, "sha256": s.sha256} for s in self.sources]
+        return [{"path": s.path, "sha256": s.sha256, "role": s.role} for s in self.sources]
 
     @property
     def lights(self) -> np.ndarray:
@@ -71,12 +92,17 @@ def _encode(bake: Bake) -> bytes:
         "vertices": bake.vertices.astype("<f8"),
         "faces": bake.faces.astype("<u4"),
         "object_ids": bake.object_ids.astype("<u4"),
+        "object_roles": bake.object_roles.astype("u1"),
     }
     lights = []
     for i, volume in enumerate(bake.volumes):
         arrays[f"light{i}.side_edges"] = volume.side_edges.astype("<u4")
         arrays[f"light{i}.casting"] = _packed(volume.casting)
         arrays[f"light{i}.flipped"] = _packed(volume.flipped)
+        if volume.clamp_planes is not None:
+            arrays[f"light{i}.clamp_planes"] = volume.clamp_planes.astype("<f8")
+        if volume.reach is not None:
+            arrays[f"light{i}.reach"] = _packed(volume.reach.reshape(-1))
         values, counts = np.unique(volume.side_multiplicity, return_counts=True)
         lights.append({
             "light": volume.light.tolist(),
@@ -178,9 +204,14 @@ def load_bake(path) -> Bake:
         n, f = len(vertices), len(faces)
         if faces.size and faces.max() >= n:
             raise BadFile(f"{path}: corrupt (triangle index out of range)")
+        objects = len(header["objects"])
+        roles = arrays["object_roles"].astype(np.uint8)
+        if len(roles) != objects or (object_ids.size and object_ids.max() >= objects):
+            raise BadFile(f"{path}: corrupt (object ids or roles do not match the objects)")
         bake = Bake(vertices, faces, object_ids, list(header["objects"]),
-                    [Source(s["path"], s["sha256"]) for s in header["inputs"]],
-                    header["parameters"], header["statistics"])
+                    [Source(s["path"], s["sha256"], s["role"]) for s in header["inputs"]],
+                    header["parameters"], header["statistics"], object_roles=roles)
+        vertex_objects = bake.vertex_objects
         for i, entry in enumerate(header["lights"]):
             edges = arrays[f"light{i}.side_edges"].astype(np.int64)
             multiplicity = np.concatenate(
@@ -189,8 +220,18 @@ def load_bake(path) -> Bake:
                 raise BadFile(f"{path}: corrupt (light {i} side edges do not match their runs)")
             casting = np.unpackbits(arrays[f"light{i}.casting"], count=f, bitorder="little").astype(bool)
             flipped = np.unpackbits(arrays[f"light{i}.flipped"], count=f, bitorder="little").astype(bool)
-            bake.volumes.append(Volume(np.array(entry["light"], np.float64), vertices, faces, edges, multiplicity,
-                                       casting, flipped, bool(entry["has_caps"]), entry["statistics"]))
+            planes = arrays.get(f"light{i}.clamp_planes")
+            reach = arrays.get(f"light{i}.reach")
+            if planes is not None and planes.shape != (objects, 4):
+                raise BadFile(f"{path}: corrupt (light {i} clamp planes do not match the objects)")
+            if reach is not None:
+                reach = np.unpackbits(reach, count=objects * objects, bitorder="little").astype(bool)
+                reach = reach.reshape(objects, objects)
+            bake.volumes.append(Volume(
+                np.array(entry["light"], np.float64), vertices, faces, edges, multiplicity, casting, flipped,
+                bool(entry["has_caps"]), entry["statistics"],
+                vertex_clamp=None if planes is None else planes.astype(np.float64)[vertex_objects],
+                clamp_planes=None if planes is None else planes.astype(np.float64), reach=reach))
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         raise BadFile(f"{path}: corrupt or incomplete header ({type(exc).__name__}: {exc})") from None
     return bake

@@ -12,11 +12,19 @@ import numpy as np
 from .errors import CertificateError
 
 
-def open_edge_count(indices: np.ndarray, multiplicity: np.ndarray, vertex_count: int, directional: bool) -> int:
-    """Number of edges whose signed multiplicity sum is not zero (0 for a closed surface)."""
+def open_edge_count(indices: np.ndarray, multiplicity: np.ndarray, vertex_count: int, directional: bool,
+                    clamped: np.ndarray | None = None) -> int:
+    """Number of edges whose signed multiplicity sum is not zero (0 for a closed surface).
+
+    ``clamped`` (N,) marks vertices whose far copy is finite: for a directional light only the others are
+    the one point at infinity.
+    """
     ids = indices.astype(np.int64)
     if directional:
-        ids = np.minimum(ids, vertex_count)  # every w = 0 vertex is the one point at infinity
+        at_infinity = ids >= vertex_count
+        if clamped is not None:
+            at_infinity &= ~clamped[np.where(at_infinity, ids - vertex_count, 0)]
+        ids = np.where(at_infinity, vertex_count, ids)  # every w = 0 vertex is the one point at infinity
     starts = ids.reshape(-1)
     ends = ids[:, [1, 2, 0]].reshape(-1)
     weight = np.repeat(multiplicity, 3) * np.sign(ends - starts)
@@ -26,10 +34,14 @@ def open_edge_count(indices: np.ndarray, multiplicity: np.ndarray, vertex_count:
     return int(np.count_nonzero(np.rint(sums)))
 
 
+def volume_open_edges(volume) -> int:
+    indices, multiplicity, _ = volume.with_caps().per_triangle()
+    return open_edge_count(indices, multiplicity, len(volume.vertices), volume.directional, volume.clamped_vertices)
+
+
 def certify(volume) -> None:
     """Raise CertificateError unless the volume (with its caps) is closed."""
-    indices, multiplicity, _ = volume.per_triangle()
-    bad = open_edge_count(indices, multiplicity, len(volume.vertices), volume.directional)
+    bad = volume_open_edges(volume)
     if bad:
         raise CertificateError(
             f"light {volume.light.tolist()}: shadow volume is not closed ({bad} edges with unbalanced multiplicity)"

@@ -16,6 +16,10 @@ from scipy.spatial import cKDTree
 
 from .errors import BadInput
 
+CASTER, RECEIVER = 1, 2
+BOTH = CASTER | RECEIVER
+ROLE_FLAGS = {"both": BOTH, "caster": CASTER, "receiver": RECEIVER}
+
 #: Default weld tolerance, relative to the scene's bounding-box diagonal. Small enough to keep distinct
 #: CAD features apart, large enough to close the float32 round-off seams of STL soups and glTF/OBJ splits.
 DEFAULT_WELD_TOL = 1e-6
@@ -27,6 +31,7 @@ class Source:
 
     path: str
     sha256: str
+    role: str = "both"  # "both", "caster" or "receiver"
 
 
 @dataclass
@@ -57,6 +62,11 @@ class SceneMesh:
     object_names: list[str]
     sources: list[Source]
     report: IntakeReport = field(default_factory=IntakeReport)
+    object_roles: np.ndarray | None = None  # (O,) uint8 flags CASTER | RECEIVER; None: every object both
+
+    def __post_init__(self):
+        if self.object_roles is None:
+            self.object_roles = np.full(len(self.object_names), BOTH, np.uint8)
 
 
 @dataclass
@@ -176,34 +186,39 @@ def objects_in_memory(index: int, mesh) -> tuple[Source, list[RawObject]]:
     return Source(name, digest), [RawObject(name, vertices, faces)]
 
 
-def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL) -> SceneMesh:
+def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None) -> SceneMesh:
     """Load, flatten, weld (per object) and clean every input; the single entry point of the intake stage.
 
     ``meshes`` are paths of files trimesh reads, or in-memory meshes (objects with ``vertices``/``faces``).
+    ``roles`` gives each mesh's role, ``"both"`` (default), ``"caster"`` or ``"receiver"``; every object of
+    a mesh takes its role.
     """
     if weld_tol < 0 or not np.isfinite(weld_tol):
         raise BadInput(f"weld tolerance {weld_tol}: must be a finite number >= 0")
     if not len(meshes):
         raise BadInput("no mesh given")
+    roles = ["both"] * len(meshes) if roles is None else list(roles)
+    if len(roles) != len(meshes) or any(role not in ROLE_FLAGS for role in roles):
+        raise BadInput(f"roles {roles}: one of 'both', 'caster', 'receiver' per mesh")
     raw, sources = [], []
-    for index, item in enumerate(meshes):
+    for index, (item, role) in enumerate(zip(meshes, roles)):
         if isinstance(item, (str, Path)):
             path = Path(item)
             raw.append((path, load_objects(path)))
-            sources.append(Source(str(path), sha256_of(path)))
+            sources.append(Source(str(path), sha256_of(path), role))
         else:
             source, objects = objects_in_memory(index, item)
             raw.append((Path(source.path), objects))
-            sources.append(source)
+            sources.append(Source(source.path, source.sha256, role))
     paths = [path for path, _ in raw]
     all_vertices = np.concatenate([obj.vertices for _, objs in raw for obj in objs])
     diagonal = float(np.linalg.norm(all_vertices.max(axis=0) - all_vertices.min(axis=0)))
     tolerance = weld_tol * diagonal
     area_epsilon = 1e-14 * diagonal * diagonal
     report = IntakeReport(weld_tolerance=tolerance)
-    vertex_blocks, face_blocks, id_blocks, names = [], [], [], []
+    vertex_blocks, face_blocks, id_blocks, names, object_roles = [], [], [], [], []
     offset = 0
-    for path, objects in raw:
+    for (path, objects), role in zip(raw, roles):
         for obj in objects:
             report.triangles_in += len(obj.faces)
             report.vertices_in += len(obj.vertices)
@@ -219,10 +234,12 @@ def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL) -> SceneMesh:
             face_blocks.append(faces + offset)
             id_blocks.append(np.full(len(faces), len(names), np.int32))
             names.append(obj.name)
+            object_roles.append(ROLE_FLAGS[role])
             offset += len(vertices)
     if not face_blocks:
         raise BadInput(f"{paths[0]}: every triangle is degenerate (collapsed or zero-area)")
     report.objects = len(names)
     vertices = np.concatenate(vertex_blocks)
     report.welded_vertices = len(vertices)
-    return SceneMesh(vertices, np.concatenate(face_blocks), np.concatenate(id_blocks), names, sources, report)
+    return SceneMesh(vertices, np.concatenate(face_blocks), np.concatenate(id_blocks), names, sources, report,
+                     np.array(object_roles, np.uint8))

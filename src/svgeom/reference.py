@@ -60,26 +60,30 @@ def _crossing_planes(vertices, faces, light):
 
 
 def _inside_all(points, planes):
-    """Yield (slice, m) over chunks of points: m (p, F) is the smallest of the four plane values, so the
-    point passes a triangle's four tests exactly where m > 0 and is on a test's boundary where m ≈ 0."""
+    """Yield (slice, m, values) over chunks of points: m (p, F) is the smallest of each triangle's plane
+    values (``planes`` is (k, F, 4)), so the point passes all k tests exactly where m > 0 and is on a test's
+    boundary where m ≈ 0."""
     count, faces = planes.shape[0], planes.shape[1]
     flat = planes.transpose(2, 0, 1).reshape(4, -1)  # (coeff, plane * F)
     chunk = max(1, _PAIRS_PER_CHUNK // max(1, faces))
     for start in range(0, len(points), chunk):
         p = points[start:start + chunk]
         values = (_homogeneous(p) @ flat).reshape(len(p), count, faces)
-        smallest = np.minimum(np.minimum(values[:, 0], values[:, 1]), np.minimum(values[:, 2], values[:, 3]))
+        smallest = values[:, 0].copy()
+        for k in range(1, count):
+            np.minimum(smallest, values[:, k], out=smallest)
         yield slice(start, start + len(p)), smallest, values
 
 
 def segment_crossings(points, light, vertices, faces, t_min: float = 0.0, weights=None,
-                      return_ambiguous: bool = False):
+                      return_ambiguous: bool = False, clamp_planes=None):
     """(P,) number of triangles crossed by the segment point → light (ray, for a directional light).
 
     Only crossings farther than ``t_min`` (world units) from the point count, so a point on a surface can
     ignore the surface it lies on. Edge-on triangles (the light in their plane) are never crossed.
     ``weights`` (F,) or (F, K) counts weighted crossings instead (K counts at once: one pass for several
-    subsets of the triangles).
+    subsets of the triangles). ``clamp_planes`` (F, 4), world planes (n, c) with n = 0 for none, counts a
+    triangle only for points with n · p <= c: the winding of a clamped volume.
 
     With ``return_ambiguous`` also a (P,) bool: the point lies within a relative 1e-9 of some triangle's
     plane or of the boundary of its light cone, where floating point cannot say whether it is crossed (the
@@ -95,6 +99,11 @@ def segment_crossings(points, light, vertices, faces, t_min: float = 0.0, weight
     ambiguous = np.zeros(len(points), bool)
     if len(faces) and len(points):
         planes = _crossing_planes(vertices, faces, light)
+        if clamp_planes is not None:
+            keep_side = np.where(np.any(clamp_planes[:, :3] != 0, axis=1)[:, None],
+                                 np.concatenate([-clamp_planes[:, :3], clamp_planes[:, 3:]], axis=1), (0, 0, 0, 1.0))
+            lengths = np.linalg.norm(keep_side[:, :3], axis=1, keepdims=True)
+            planes = np.concatenate([planes, (keep_side / np.where(lengths > 0, lengths, 1.0))[None]])
         scale = max(float(np.ptp(vertices, axis=0).max()), float(np.abs(points).max()), 1e-300)
         margin = 1e-9 * scale
         for rows, smallest, values in _inside_all(points, planes):
@@ -115,9 +124,16 @@ def _crossing_distance(points, light, beyond, unit_normals):
     return beyond / np.abs(direction @ unit_normals.T).clip(1e-300)
 
 
+def face_clamp_planes(volume):
+    """(F, 4) the clamp plane of each scene triangle's object in ``volume`` (None if nothing is clamped)."""
+    return None if volume.vertex_clamp is None else volume.vertex_clamp[volume.faces[:, 0]]
+
+
 def volume_crossings(points, volume, t_min: float = 0.0) -> np.ndarray:
-    """What the invariant says the winding number is: crossings of the triangles that cast in ``volume``."""
-    return segment_crossings(points, volume.light, volume.vertices, volume.faces, t_min, weights=volume.casting)
+    """What the invariant says the winding number is: crossings of the triangles that cast in ``volume``
+    (for a clamped object only while the point is on the light's side of its clamp plane)."""
+    return segment_crossings(points, volume.light, volume.vertices, volume.faces, t_min, weights=volume.casting,
+                             clamp_planes=face_clamp_planes(volume))
 
 
 def plane_of(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:

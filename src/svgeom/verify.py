@@ -1,63 +1,82 @@
 """Checking a bake against ground truth at sample points: the invariant, exactly, per light.
 
-For each light: winding(p) (software counter over the baked triangles) must equal the number of casting
-triangles the segment p → light crosses, and winding(p) > 0 must hold exactly where the segment crosses any
-scene triangle. Points are drawn half uniformly in the scene's enlarged box and half just behind scene
-triangles as seen from the light, so that many of them are shadowed.
+For each light:
+
+* **count** — everywhere, winding(p) (software counter over the baked triangles) equals the number of
+  casting triangles the segment p → light crosses (for a clamped caster, only while p is on the light's
+  side of its clamp plane);
+* **shadow** — winding(p) > 0 exactly where the segment crosses any caster triangle: everywhere for a plain
+  bake, inside the receivers' boxes for a culled or clamped one (outside them, culling and clamping may
+  change counts by design);
+* **sign** — winding(p) >= 0 everywhere.
+
+Points are a third uniform in the scene's enlarged box, a third just behind scene triangles as seen from
+the light (so that many are shadowed), and a third uniform in receiver boxes.
 """
 
 import time
 
 import numpy as np
 
-from .certificate import open_edge_count
+from .certificate import volume_open_edges
+from .cull import object_geometry
 from .errors import BadInput
-from .intake import SceneMesh
+from .intake import CASTER, SceneMesh
 from .lights import extrude
 from .reference import segment_crossings, winding_numbers
 
 
-def sample_points(vertices, faces, light, count: int, rng, behind_fraction: float = 0.5) -> np.ndarray:
-    """``count`` points: uniform in the box enlarged by 30 % of its diagonal, and just behind triangles."""
+def sample_points(vertices, faces, light, count: int, rng, boxes=None) -> np.ndarray:
+    """``count`` points: uniform in the box enlarged by 30 % of its diagonal, just behind triangles, and
+    (if ``boxes`` (B, 2, 3) are given) uniform in those boxes."""
     low, high = vertices.min(axis=0), vertices.max(axis=0)
     diagonal = float(np.linalg.norm(high - low)) or 1.0
-    behind = int(round(count * behind_fraction))
-    uniform = rng.uniform(low - 0.3 * diagonal, high + 0.3 * diagonal, size=(count - behind, 3))
-    chosen = faces[rng.integers(0, len(faces), behind)]
-    weights = rng.dirichlet(np.ones(3), behind)
+    parts = 3 if boxes is not None and len(boxes) else 2
+    sizes = [count // parts + (1 if i < count % parts else 0) for i in range(parts)]
+    uniform = rng.uniform(low - 0.3 * diagonal, high + 0.3 * diagonal, size=(sizes[0], 3))
+    chosen = faces[rng.integers(0, len(faces), sizes[1])]
+    weights = rng.dirichlet(np.ones(3), sizes[1])
     on_surface = np.einsum("pk,pki->pi", weights, vertices[chosen])
     away = extrude(on_surface, light)
     away /= np.linalg.norm(away, axis=1, keepdims=True)
-    offsets = diagonal * 10.0 ** rng.uniform(-4, -2, size=(behind, 1))
-    return np.concatenate([uniform, on_surface + away * offsets])
+    offsets = diagonal * 10.0 ** rng.uniform(-4, -2, size=(sizes[1], 1))
+    blocks = [uniform, on_surface + away * offsets]
+    if parts == 3:
+        box = boxes[rng.integers(0, len(boxes), sizes[2])]
+        blocks.append(box[:, 0] + rng.random((sizes[2], 3)) * (box[:, 1] - box[:, 0]))
+    return np.concatenate(blocks)
 
 
-def unambiguous_samples(scene: SceneMesh, volume, count: int, rng, rounds: int = 20):
-    """Sample points whose ground truth floating point decides: points grazing a triangle's edge or lying on
-    its plane (see ``segment_crossings``) are replaced by fresh samples.
+def unambiguous_samples(scene: SceneMesh, volume, count: int, rng, boxes=None, rounds: int = 20):
+    """Sample points whose ground truth floating point decides: points grazing a triangle's edge, lying on
+    its plane or on a clamp plane (see ``segment_crossings``) are replaced by fresh samples.
 
-    Returns the points, their crossing counts (column 0: all scene triangles, column 1: the volume's casting
-    triangles, i.e. what the winding number must be), and how many points were replaced.
+    Returns the points, their crossings of caster triangles, the count the winding number must have, and
+    how many points were replaced.
     """
-    weights = np.stack([np.ones(len(scene.faces)), volume.casting], axis=1)
+    casters = (scene.object_roles[scene.object_ids] & CASTER) != 0
 
     def crossings(points):
-        return segment_crossings(points, volume.light, scene.vertices, scene.faces, weights=weights,
-                                 return_ambiguous=True)
+        crossed, unsure = segment_crossings(points, volume.light, scene.vertices, scene.faces, weights=casters,
+                                            return_ambiguous=True)
+        expected, unsure_clamped = segment_crossings(
+            points, volume.light, scene.vertices, scene.faces, weights=volume.casting, return_ambiguous=True,
+            clamp_planes=None if volume.vertex_clamp is None else volume.vertex_clamp[scene.faces[:, 0]])
+        return crossed, expected, unsure | unsure_clamped
 
-    points = sample_points(scene.vertices, scene.faces, volume.light, count, rng)
-    crossed, ambiguous = crossings(points)
+    points = sample_points(scene.vertices, scene.faces, volume.light, count, rng, boxes)
+    crossed, expected, ambiguous = crossings(points)
     resampled = 0
     for _ in range(rounds):
         if not ambiguous.any():
             break
         redo = np.flatnonzero(ambiguous)
         resampled += len(redo)
-        points[redo] = sample_points(scene.vertices, scene.faces, volume.light, len(redo), rng)
-        crossed[redo], ambiguous[redo] = crossings(points[redo])
+        points[redo] = sample_points(scene.vertices, scene.faces, volume.light, len(redo), rng, boxes)
+        crossed[redo], expected[redo], ambiguous[redo] = crossings(points[redo])
     if ambiguous.any():
         raise BadInput(f"could not draw {count} sample points away from triangle edges")
-    return points, crossed, resampled
+    return points, crossed, expected, resampled
 
 
 def check_scene_matches(bake, scene: SceneMesh) -> None:
@@ -79,22 +98,28 @@ def verify_bake(bake, scene: SceneMesh, points: int = 500, seed: int = 0) -> lis
     """
     check_scene_matches(bake, scene)
     rng = np.random.default_rng(seed)
+    geometry = object_geometry(scene.vertices, scene.faces, scene.object_ids, scene.object_roles)
+    receiver_boxes = geometry.boxes[geometry.receivers]
+    reduced = bool(bake.parameters.get("cull") or bake.parameters.get("clamp"))
     reports = []
     for index, volume in enumerate(bake.volumes):
         started = time.perf_counter()
-        indices, multiplicity, _ = volume.with_caps().per_triangle()
-        open_edges = open_edge_count(indices, multiplicity, len(volume.vertices), volume.directional)
+        open_edges = volume_open_edges(volume)
         report = {"light": index, "open_edges": open_edges, "points": points, "resampled": 0, "shadowed": None,
-                  "count_mismatches": None, "shadow_mismatches": None, "negative": None}
+                  "in_receiver_boxes": None, "count_mismatches": None, "shadow_mismatches": None, "negative": None}
         if not open_edges:  # an open surface has no integral winding number: nothing more to check
-            samples, crossed, resampled = unambiguous_samples(scene, volume, points, rng)
+            samples, crossed, expected, resampled = unambiguous_samples(scene, volume, points, rng, receiver_boxes)
             winding = winding_numbers(samples, volume)
-            expected, crossed_any = crossed[:, 1], crossed[:, 0] > 0
+            in_boxes = np.zeros(len(samples), bool)
+            for low, high in receiver_boxes:
+                in_boxes |= np.all((samples >= low) & (samples <= high), axis=1)
+            checked = in_boxes if reduced else np.ones(len(samples), bool)
             report.update({
                 "resampled": resampled,
                 "shadowed": int((winding > 0).sum()),
+                "in_receiver_boxes": int(in_boxes.sum()),
                 "count_mismatches": int((winding != expected).sum()),
-                "shadow_mismatches": int(((winding > 0) != crossed_any).sum()),
+                "shadow_mismatches": int((checked & ((winding > 0) != (crossed > 0))).sum()),
                 "negative": int((winding < 0).sum()),
             })
         report["seconds"] = time.perf_counter() - started

@@ -10,6 +10,11 @@ Winding: every emitted triangle's ``(b - a) × (c - a)`` points out of the shado
 edge a → b of a light-facing triangle, the side quad is (a, a∞, b) + (b, a∞, b∞); a directional light sends
 every vertex to the one point at infinity, so its side is the single triangle (a, ∞, b) and its dark caps
 have no area and are not emitted.
+
+Clamped volumes (``vertex_clamp``): a vertex whose object is clamped is not pushed to infinity but to the
+point where its extrusion ray meets the object's clamp plane ``n · x = c`` — a finite point (w = 1). The
+volume is then the infinite one cut by that half-space: still closed, with the same topology, and with
+finite dark caps (also for directional lights, whose clamped sides are then true quads).
 """
 
 from dataclasses import dataclass, field
@@ -50,6 +55,25 @@ class Volume:
     flipped: np.ndarray  # (F,) bool: a casting triangle used with reversed winding (it faces away)
     has_caps: bool = True
     stats: dict = field(default_factory=dict)
+    vertex_clamp: np.ndarray | None = None  # (N, 4) world plane (n, c) per vertex, n = 0 where unclamped
+    clamp_planes: np.ndarray | None = None  # (O, 4) the same per object (what the file stores)
+    reach: np.ndarray | None = None  # (O, O) bool: caster i's volume may meet receiver j's box
+
+    def restricted(self, keep_vertices: np.ndarray) -> "Volume":
+        """The volume of the objects whose vertices are kept (objects never share vertices, so each
+        object's part is closed on its own): for skipping the volumes of receivers out of view."""
+        sides = keep_vertices[self.side_edges[:, 0]]
+        casting = self.casting & keep_vertices[self.faces[:, 0]]
+        return Volume(self.light, self.vertices, self.faces, self.side_edges[sides], self.side_multiplicity[sides],
+                      casting, self.flipped, self.has_caps, self.stats, self.vertex_clamp, self.clamp_planes,
+                      self.reach)
+
+    @property
+    def clamped_vertices(self) -> np.ndarray:
+        """(N,) bool: the vertex's far copy is finite (its object is clamped)."""
+        if self.vertex_clamp is None:
+            return np.zeros(len(self.vertices), bool)
+        return np.any(self.vertex_clamp[:, :3] != 0, axis=1)
 
     @property
     def cap_faces(self) -> np.ndarray:
@@ -60,7 +84,7 @@ class Volume:
     def with_caps(self) -> "Volume":
         """The same volume with its caps emitted (for verifying a z-pass-only bake)."""
         return Volume(self.light, self.vertices, self.faces, self.side_edges, self.side_multiplicity,
-                      self.casting, self.flipped, True, self.stats)
+                      self.casting, self.flipped, True, self.stats, self.vertex_clamp, self.clamp_planes, self.reach)
 
     @property
     def directional(self) -> bool:
@@ -70,14 +94,16 @@ class Volume:
     def _layout(self):
         n = len(self.vertices)
         a, b = self.side_edges[:, 0], self.side_edges[:, 1]
+        clamped = self.clamped_vertices
+        first = np.stack([a, a + n, b], axis=1)
+        second = np.stack([b, a + n, b + n], axis=1)
+        # Both triangles of each quad, except that a directional light's unclamped far edge is one point.
+        quads = np.stack([first, second], axis=1).reshape(-1, 3)
+        keep = np.ones((len(a), 2), bool)
         if self.directional:
-            sides = np.stack([a, a + n, b], axis=1)
-            side_mult = self.side_multiplicity
-        else:
-            first = np.stack([a, a + n, b], axis=1)
-            second = np.stack([b, a + n, b + n], axis=1)
-            sides = np.stack([first, second], axis=1).reshape(-1, 3)
-            side_mult = np.repeat(self.side_multiplicity, 2)
+            keep[:, 1] = clamped[a]
+        sides = quads[keep.reshape(-1)]
+        side_mult = np.repeat(self.side_multiplicity, 2)[keep.reshape(-1)]
         blocks, groups, start = [sides], [], 0
         values, counts = np.unique(side_mult, return_counts=True)
         for value, count in zip(values.tolist(), counts.tolist()):  # one group per distinct multiplicity
@@ -85,10 +111,11 @@ class Volume:
             start += count
         if self.has_caps:
             caps = self.cap_faces
-            if not self.directional:
-                blocks.append(caps[:, [0, 2, 1]] + n)
-                groups.append(Group(DARK_CAP, 1, start, len(caps)))
-                start += len(caps)
+            dark = caps if not self.directional else caps[clamped[caps[:, 0]]]
+            if len(dark):
+                blocks.append(dark[:, [0, 2, 1]] + n)
+                groups.append(Group(DARK_CAP, 1, start, len(dark)))
+                start += len(dark)
             blocks.append(caps)
             groups.append(Group(LIGHT_CAP, 1, start, len(caps)))
         return np.concatenate(blocks).astype(np.uint32), groups
@@ -104,7 +131,7 @@ class Volume:
 
     def extended_vertices(self) -> np.ndarray:
         """(2N, 4) homogeneous positions of the extended buffer, as the vertex shader computes them."""
-        return extended_vertices(self.vertices, self.light)
+        return extended_vertices(self.vertices, self.light, self.vertex_clamp)
 
     def per_triangle(self):
         """(indices, multiplicity, role) with one row per emitted triangle."""
@@ -119,11 +146,20 @@ class Volume:
         return self.extended_vertices()[indices.astype(np.int64)], multiplicity, role
 
 
-def extended_vertices(vertices: np.ndarray, light: np.ndarray) -> np.ndarray:
-    """(2N, 4): the scene vertices at w = 1, then the same vertices pushed to infinity (w = 0)."""
+def extended_vertices(vertices: np.ndarray, light: np.ndarray, vertex_clamp: np.ndarray | None = None) -> np.ndarray:
+    """(2N, 4): the scene vertices at w = 1, then their far copies: pushed to infinity (w = 0), or, where
+    ``vertex_clamp`` gives a plane, to the finite point where the extrusion ray meets it (w = 1)."""
     finite = np.concatenate([vertices, np.ones((len(vertices), 1))], axis=1)
-    infinite = np.concatenate([extrude(vertices, light), np.zeros((len(vertices), 1))], axis=1)
-    return np.concatenate([finite, infinite])
+    direction = extrude(vertices, light)
+    far = np.concatenate([direction, np.zeros((len(vertices), 1))], axis=1)
+    if vertex_clamp is not None:
+        clamped = np.any(vertex_clamp[:, :3] != 0, axis=1)
+        normal, offset = vertex_clamp[clamped, :3], vertex_clamp[clamped, 3]
+        origin = np.broadcast_to(light[:3], (int(clamped.sum()), 3)) if light[3] else vertices[clamped]
+        d = direction[clamped]
+        t = (offset - np.einsum("ij,ij->i", normal, origin)) / np.einsum("ij,ij->i", normal, d)
+        far[clamped] = np.concatenate([origin + t[:, None] * d, np.ones((len(d), 1))], axis=1)
+    return np.concatenate([finite, far])
 
 
 def build_volume(
@@ -133,6 +169,7 @@ def build_volume(
     light: np.ndarray,
     weights: np.ndarray,
     caps: bool,
+    vertex_clamp: np.ndarray | None = None,
 ) -> Volume:
     """Sides from c_e (multiplicity |c_e|, flipped where c_e < 0) and caps from the casting triangles.
 
@@ -145,4 +182,5 @@ def build_volume(
     edges = table.edges[kept]
     oriented = np.where((c > 0)[:, None], edges, edges[:, ::-1])
     order = np.argsort(np.abs(c), kind="stable")
-    return Volume(light, vertices, faces, oriented[order], np.abs(c)[order], weights != 0, weights < 0, caps)
+    return Volume(light, vertices, faces, oriented[order], np.abs(c)[order], weights != 0, weights < 0, caps,
+                  vertex_clamp=vertex_clamp)

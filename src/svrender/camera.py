@@ -102,6 +102,30 @@ class Camera:
         return np.array([centre + sx * half_w * s + sy * half_h * u for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
 
 
+def frustum_planes(camera: Camera) -> np.ndarray:
+    """(5, 4) world planes, positive inside the view frustum: the near plane and the four sides (the far
+    plane is at infinity)."""
+    _, _, f = camera.basis()
+    corners = camera.near_rectangle() - camera.eye
+    centre = f
+    sides = []
+    for i in range(4):
+        normal = np.cross(corners[i], corners[(i + 1) % 4])
+        normal *= np.sign(normal @ centre)
+        sides.append(np.append(normal, -normal @ camera.eye))
+    near = np.append(f, -(f @ camera.eye + camera.near))
+    return np.array([near] + sides)
+
+
+def boxes_in_view(camera: Camera, boxes: np.ndarray) -> np.ndarray:
+    """(B,) bool for (B, 2, 3) boxes: False only where the box is wholly outside one frustum plane."""
+    pick = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    corners = np.stack([boxes[:, pick[:, axis], axis] for axis in range(3)], axis=-1)  # (B, 8, 3)
+    planes = frustum_planes(camera)
+    values = corners @ planes[:, :3].T + planes[:, 3]  # (B, 8, 5)
+    return ~np.any(np.all(values < 0, axis=1), axis=1)
+
+
 def camera_rays(camera: Camera):
     """(origins, directions), each (H·W, 3) float64, row-major with row 0 at the top.
 

@@ -59,7 +59,7 @@ class GpuScene:
     def __init__(self, ctx, programs: Programs, vertices: np.ndarray, faces: np.ndarray, object_ids: np.ndarray):
         vertices = np.asarray(vertices, np.float64)
         faces = np.asarray(faces, np.int64).reshape(-1, 3)
-        n = len(vertices)
+        n = self.vertex_count = len(vertices)
         extended = np.zeros((2 * n, 4), np.float32)
         extended[:n, :3], extended[:n, 3] = vertices, 1.0
         extended[n:, :3] = vertices
@@ -82,15 +82,21 @@ class GpuScene:
 class GpuVolume:
     """One light's draw list on the GPU: index buffer and per-triangle signed multiplicities."""
 
-    def __init__(self, ctx, programs: Programs, scene: GpuScene, drawlist: DrawList):
+    def __init__(self, ctx, programs: Programs, scene: GpuScene, drawlist: DrawList, vertex_clamp=None):
         self.drawlist = drawlist
         self.ibo = ctx.buffer(drawlist.indices.tobytes() or b"\0" * 12)
         self.mult_ssbo = ctx.buffer(np.ascontiguousarray(drawlist.signed, np.int32).tobytes() or b"\0" * 4)
-        self.stencil = ctx.vertex_array(programs.stencil, [(scene.vbo, "4f", "in_vert")], self.ibo)
-        self.counter = ctx.vertex_array(programs.counter, [(scene.vbo, "4f", "in_vert")], self.ibo)
+        n = scene.vertex_count
+        clamp = np.zeros((2 * n, 4), np.float32)  # the far copies' clamp planes (zero: unclamped)
+        if vertex_clamp is not None:
+            clamp[n:] = vertex_clamp
+        self.clamp_vbo = ctx.buffer(clamp.tobytes())
+        attributes = [(scene.vbo, "4f", "in_vert"), (self.clamp_vbo, "4f", "in_clamp")]
+        self.stencil = ctx.vertex_array(programs.stencil, attributes, self.ibo)
+        self.counter = ctx.vertex_array(programs.counter, attributes, self.ibo)
 
     def release(self):
-        for obj in (self.stencil, self.counter, self.ibo, self.mult_ssbo):
+        for obj in (self.stencil, self.counter, self.ibo, self.mult_ssbo, self.clamp_vbo):
             obj.release()
 
 
@@ -105,6 +111,7 @@ class Frame:
     eye: np.ndarray
     near_slab: np.ndarray  # (4,) world plane, >= 0 between the eye and the near plane
     queries: dict
+    scene_clip: np.ndarray | None = None  # (4,) world plane: scene passes keep only >= 0 (a mirror's clip)
 
     def query(self, name, samples=False):
         key = (name, samples)
@@ -183,6 +190,19 @@ def _prepare_program(program, frame: Frame, light):
     set_uniform(program, "u_light", tuple(float(x) for x in light))
 
 
+def apply_scene_clip(program, frame: Frame) -> None:
+    """Clip a *scene* draw by ``frame.scene_clip`` (the plane of a mirror, for the reflected frame).
+
+    Only scene surfaces are clipped, never volume geometry: a shadow volume must stay whole for the counts
+    at the surfaces that remain to be right. Every scene pass that tests depth ``==`` against the depth
+    pass must call this too, so that it clips (and so rasterises) exactly as the depth pass did.
+    """
+    if frame.scene_clip is None:
+        return
+    set_uniform(program, "u_clip", tuple(float(x) for x in frame.scene_clip))
+    rawgl.near_slab_clip(True)
+
+
 def depth_ambient(frame: Frame, scene: GpuScene) -> dict:
     ctx, fbo = frame.ctx, frame.targets.color
     rawgl.reset_state()
@@ -197,9 +217,11 @@ def depth_ambient(frame: Frame, scene: GpuScene) -> dict:
     program = frame.programs.ambient
     _prepare_program(program, frame, (0, 0, 0, 1))
     set_uniform(program, "u_ambient", AMBIENT)
+    apply_scene_clip(program, frame)
     scene.face_ssbo.bind_to_storage_buffer(1)
     with Timed(frame, "depth", samples=True) as timed:
         scene.ambient.render(moderngl.TRIANGLES)
+    rawgl.near_slab_clip(False)
     return {"pass": "depth+ambient", "draw_calls": 1, **timed.result}
 
 
@@ -327,6 +349,7 @@ def lit(frame: Frame, scene: GpuScene, light, backend: str, light_color=(1.0, 1.
     _prepare_program(program, frame, light)
     set_uniform(program, "u_eye", tuple(float(x) for x in frame.eye))
     set_uniform(program, "u_light_color", tuple(float(x) for x in light_color))
+    apply_scene_clip(program, frame)
     scene.face_ssbo.bind_to_storage_buffer(1)
     if backend == "stencil":
         set_uniform(program, "u_use_counter", 0)

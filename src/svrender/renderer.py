@@ -16,10 +16,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from svgeom.cull import object_geometry
 from svgeom.errors import BadInput
 
 from . import passes
-from .camera import Camera, default_camera
+from .camera import Camera, boxes_in_view, default_camera
 from .context import Targets, get_context, gl_info
 from .drawlist import build_drawlist
 from .methods import METHODS, choose_method
@@ -52,6 +53,10 @@ class Renderer:
         self.programs = _programs(self.ctx)
         self.scene = passes.GpuScene(self.ctx, self.programs, bake.vertices, bake.faces, bake.object_ids)
         self.drawlists = [build_drawlist(v, bake.faces) for v in bake.volumes]
+        geometry = object_geometry(bake.vertices, bake.faces, bake.object_ids, bake.object_roles)
+        self.receiver_boxes, self.receivers = geometry.boxes, geometry.receivers
+        self.casting = [np.bincount(bake.object_ids, weights=v.casting, minlength=len(bake.object_names)) > 0
+                        for v in bake.volumes]
         self._volumes = {}
         self._targets = None
         self._queries = {}
@@ -63,10 +68,28 @@ class Renderer:
     def __exit__(self, *exc):
         self.release()
 
-    def volume(self, index: int) -> passes.GpuVolume:
-        if index not in self._volumes:
-            self._volumes[index] = passes.GpuVolume(self.ctx, self.programs, self.scene, self.drawlists[index])
-        return self._volumes[index]
+    def volume(self, index: int, keep_objects: np.ndarray | None = None):
+        """(Volume, GpuVolume) of light ``index``, restricted to the casters in ``keep_objects`` (None: all)."""
+        key = (index, None if keep_objects is None else keep_objects.tobytes())
+        if key not in self._volumes:
+            volume = self.bake.volumes[index]
+            drawlist = self.drawlists[index]
+            if keep_objects is not None:
+                volume = volume.restricted(keep_objects[self.bake.vertex_objects])
+                drawlist = build_drawlist(volume, self.bake.faces)
+            self._volumes[key] = volume, passes.GpuVolume(self.ctx, self.programs, self.scene, drawlist,
+                                                          volume.vertex_clamp)
+        return self._volumes[key]
+
+    def casters_in_view(self, index: int, camera: Camera):
+        """Receiver culling: the casters whose volume can reach a receiver box inside the view frustum
+        (None when the bake has no reach information, i.e. was baked without culling or clamping)."""
+        reach = self.bake.volumes[index].reach
+        if reach is None:
+            return None
+        visible = boxes_in_view(camera, self.receiver_boxes) & self.receivers
+        keep = (reach & visible[None, :]).any(axis=1)
+        return None if keep.all() else keep
 
     def targets(self, width: int, height: int) -> Targets:
         if self._targets is None or (self._targets.width, self._targets.height) != (width, height):
@@ -76,7 +99,7 @@ class Renderer:
         return self._targets
 
     def release(self):
-        for volume in self._volumes.values():
+        for _, volume in self._volumes.values():
             volume.release()
         self._volumes.clear()
         self.scene.release()
@@ -88,10 +111,15 @@ class Renderer:
         self._queries.clear()
 
     def render(self, camera: Camera | None = None, method: str = "auto", backend: str = "stencil",
-               lights=None, measure: bool = True, wrap_check: bool = True) -> RenderResult:
+               lights=None, measure: bool = True, wrap_check: bool = True, clip=None,
+               receiver_cull: bool = True) -> RenderResult:
         """Render one frame. ``lights``: indices into ``bake.volumes`` (default all). ``measure``: run the fill
         pass (fill figures and the stencil wrap bound). ``wrap_check``: where the stencil might wrap (bound
-        ≥ 256 at some visible pixel), also count light 0 with the counter and report wrapped pixels."""
+        ≥ 256 at some visible pixel), also count light 0 with the counter and report wrapped pixels.
+        ``clip``: a world plane (4,); scene surfaces where it is negative are not drawn (volumes are drawn
+        whole) — the mirror's clip plane for a reflected frame (svrender.reflection). ``receiver_cull``: skip
+        the volumes of casters that can reach no receiver box in view (bakes with culling or clamping record
+        which receivers each caster reaches); no receiver pixel changes."""
         if method not in METHODS:
             raise BadInput(f"method {method!r}: expected one of {', '.join(METHODS)}")
         if backend not in BACKENDS:
@@ -106,23 +134,26 @@ class Renderer:
                 raise BadInput(f"light index {i} out of range (the bake has {len(bake.volumes)} lights)")
         targets = self.targets(camera.width, camera.height)
         frame = passes.Frame(self.ctx, targets, self.programs, camera.mvp(), camera.eye, camera.near_slab(),
-                             self._queries)
+                             self._queries, None if clip is None else np.asarray(clip, np.float64))
         stats = {"size": [camera.width, camera.height], "backend": backend, "method_requested": method,
                  "gl": gl_info(), "lights": [], "passes": [], "warnings": []}
         stats["passes"].append(passes.depth_ambient(frame, self.scene))
         counts = None
         for order, index in enumerate(lights):
-            dl = self.drawlists[index]
-            volume = self.volume(index)
+            keep = self.casters_in_view(index, camera) if receiver_cull else None
+            source, volume = self.volume(index, keep)
+            dl = volume.drawlist
             started = time.perf_counter()
-            key = (index, method, tuple(camera.eye), camera.near, camera.fov, camera.width, camera.height)
+            key = (index, method, tuple(camera.eye), camera.near, camera.fov, camera.width, camera.height,
+                   None if keep is None else keep.tobytes())
             if key not in self._choices:  # the eye query and the near-ball test depend only on these
-                self._choices[key] = choose_method(method, bake.volumes[index], dl, bake.vertices, camera)
+                self._choices[key] = choose_method(method, source, dl, bake.vertices, camera)
             choice = self._choices[key]
             choose_ms = (time.perf_counter() - started) * 1e3
             chosen, offset = choice["method"], int(choice["eye_count"] or 0) if choice["method"] == "zpass-offset" else 0
             entry = {"light": index, "vector": [float(x) for x in dl.light], "method": chosen, "why": choice["why"],
-                     "eye_count": choice["eye_count"], "choose_ms": choose_ms, "drawlist": dl.stats}
+                     "eye_count": choice["eye_count"], "choose_ms": choose_ms, "drawlist": dl.stats,
+                     "receiver_culling": {"casters_skipped": 0 if keep is None else int((~keep & self.casting[index]).sum())}}
             fill_info, per_pixel = (passes.fill(frame, volume, chosen, backend) if measure else (None, None))
             if backend == "stencil":
                 count_pass = passes.stencil_count(frame, volume, chosen, offset)
@@ -138,7 +169,7 @@ class Renderer:
                 stats["passes"].append(fill_info)
             stats["passes"].append(count_pass)
             if backend == "stencil" and per_pixel is not None:
-                entry["stencil_wrap"] = self._wrap_report(frame, volume, chosen, offset, per_pixel, counts,
+                entry["stencil_wrap"] = self._wrap_report(frame, index, volume, chosen, offset, per_pixel, counts,
                                                           order == 0 and wrap_check, stats)
             lit = passes.lit(frame, self.scene, dl.light, backend, _light_color(order, len(lights)))
             lit["light"] = index
@@ -156,7 +187,7 @@ class Renderer:
         stats["pixels"] = {"covered": int(coverage.sum()), "shadowed_light0": int((mask == 1).sum())}
         return RenderResult(image, mask, counts, coverage, stats)
 
-    def _wrap_report(self, frame, volume, method, offset, per_pixel, counts, check, stats) -> dict:
+    def _wrap_report(self, frame, index, volume, method, offset, per_pixel, counts, check, stats) -> dict:
         """The 8-bit stencil counts modulo 256: a visible pixel can wrap only where the fill bound is ≥ 256.
         With ``check``, light 0 is also counted by the counter and the pixels that wrapped to 0 reported."""
         covered = passes.read_coverage(frame)
@@ -165,7 +196,7 @@ class Renderer:
         report = {"max_bound": int(bound.max(initial=0)), "pixels_at_risk": at_risk, "checked": False}
         if at_risk:
             stats["warnings"].append(
-                f"light {self.drawlists.index(volume.drawlist)}: the 8-bit stencil may wrap at {at_risk} pixels "
+                f"light {index}: the 8-bit stencil may wrap at {at_risk} pixels "
                 f"(up to {report['max_bound']} volume layers there); --backend counter counts exactly")
         if at_risk and check and counts is not None:
             passes.counter_count(frame, volume, method, offset)

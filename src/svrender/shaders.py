@@ -4,7 +4,8 @@ Why one shader: the depth pass, the lit pass and the light caps of the z-fail co
 bit-identical depths for the same triangle; ``invariant gl_Position`` guarantees that only when the same
 expression computes it from the same inputs. The shader also does the Doom 3 BFG extrusion: a vertex with
 w = 0 in the bake's extended buffer goes to the point at infinity ``(v.xyz * L.w - L.xyz, 0)`` — for the
-scene's own vertices (w = 1) it is the identity, so the scene and the volumes share one vertex buffer.
+scene's own vertices (w = 1) it is the identity, so the scene and the volumes share one vertex buffer. A
+clamped caster's far vertices (``in_clamp``, a per-light attribute) stop at its clamp plane instead.
 
 Per-triangle data (multiplicities, face normals, object ids) live in shader storage buffers indexed by
 ``gl_PrimitiveID``, which counts triangles from the start of each draw (``u_first`` adds the offset).
@@ -16,11 +17,23 @@ uniform mat4 u_mvp;
 uniform vec4 u_light;
 uniform vec4 u_clip;       // world-space plane, used only while GL_CLIP_DISTANCE0 is enabled
 in vec4 in_vert;           // xyz, and w = 1 (finite) or 0 (extrude to infinity away from the light)
+in vec4 in_clamp;          // clamp plane (n, c) of a w = 0 vertex's caster; n = 0 (the default): unclamped
 out vec3 v_world;
 out float gl_ClipDistance[1];
 invariant gl_Position;
 void main() {
-    vec4 p = in_vert.w > 0.5 ? vec4(in_vert.xyz, 1.0) : vec4(in_vert.xyz * u_light.w - u_light.xyz, 0.0);
+    vec4 p;
+    if (in_vert.w > 0.5) {
+        p = vec4(in_vert.xyz, 1.0);
+    } else {
+        vec3 d = in_vert.xyz * u_light.w - u_light.xyz;
+        if (dot(in_clamp.xyz, in_clamp.xyz) > 0.0) {   // clamped volume: stop where the ray meets n·x = c
+            vec3 origin = u_light.w > 0.5 ? u_light.xyz : in_vert.xyz;
+            p = vec4(origin + d * ((in_clamp.w - dot(in_clamp.xyz, origin)) / dot(in_clamp.xyz, d)), 1.0);
+        } else {
+            p = vec4(d, 0.0);
+        }
+    }
     v_world = in_vert.xyz;
     gl_ClipDistance[0] = dot(u_clip, p);
     gl_Position = u_mvp * p;

@@ -7,8 +7,10 @@ scene triangles (``svgeom.reference.first_hits``, Embree when installed). A hit 
 * ``AWAY`` — the visible side of the hit triangle faces away from the light (or is edge-on): it is dark
   whatever the count says, and the count on a surface that is its own volume's boundary is a convention,
   so these pixels are reported but not compared;
-* ``LIT`` / ``SHADOWED`` — the segment from the hit point to the light crosses no / some scene triangle
-  (``svgeom.reference.segment_crossings`` with a small ``t_min`` so the surface itself does not count).
+* ``LIT`` / ``SHADOWED`` — the segment from the hit point to the light crosses no / some caster triangle
+  (``svgeom.reference.segment_crossings`` with a small ``t_min`` so the surface itself does not count);
+* ``NOT_RECEIVER`` — the hit triangle belongs to an object that is only a caster: its shadow state is not
+  defined (culling and clamping may change it), so it is not compared.
 
 The boundary band is every pixel whose 3×3 neighbourhood holds more than one class, or touches a depth
 discontinuity (a jump in 1/depth, which is exactly linear in screen space on a plane, so its second
@@ -22,7 +24,7 @@ import numpy as np
 
 from .camera import Camera, camera_rays, scene_bounds
 
-MISS, LIT, SHADOWED, AWAY = -1, 0, 1, 2
+MISS, LIT, SHADOWED, AWAY, NOT_RECEIVER = -1, 0, 1, 2, 3
 #: Relative second difference of 1/depth above which a pixel sits on a depth discontinuity.
 DEPTH_JUMP = 5e-3
 #: Crossings nearer to the hit point than this fraction of the scene diagonal are the surface itself.
@@ -34,7 +36,7 @@ EXACT_PAIRS_LIMIT = 3e7
 
 @dataclass
 class GroundTruth:
-    classes: np.ndarray  # (H, W) int8: MISS, LIT, SHADOWED, AWAY
+    classes: np.ndarray  # (H, W) int8: MISS, LIT, SHADOWED, AWAY, NOT_RECEIVER
     band: np.ndarray  # (H, W) bool: excluded from the comparison
     depth: np.ndarray  # (H, W) float64 distance along the view direction (inf on a miss)
     face: np.ndarray  # (H, W) int64 hit triangle (−1 on a miss)
@@ -118,9 +120,12 @@ def ground_truth(bake, camera: Camera, light_index: int = 0) -> GroundTruth:
     facing = np.einsum("ij,ij->i", normal, to_light) > 1e-9
     classes = np.full(h * w, MISS, np.int8)
     classes[hit & ~facing] = AWAY
-    candidates = np.flatnonzero(hit & facing)
+    receiver = np.asarray(bake.receiver_faces)[np.where(hit, face, 0)]
+    classes[hit & ~receiver] = NOT_RECEIVER
+    candidates = np.flatnonzero(hit & facing & receiver)
     _, radius = scene_bounds(vertices)
-    shadowed = shadow_truth(points[candidates], light, vertices, faces, SELF_TOLERANCE * 2 * radius)
+    casters = faces[np.asarray(bake.caster_faces)]
+    shadowed = shadow_truth(points[candidates], light, vertices, casters, SELF_TOLERANCE * 2 * radius)
     classes[candidates] = np.where(shadowed, SHADOWED, LIT)
     classes = classes.reshape(h, w)
     _, _, forward = camera.basis()
