@@ -79,11 +79,18 @@ def load_checked(bake_file):
 
 
 def render_files(bake, camera, method="auto", backend="stencil", image=None, mask=None, counts=None,
-                 stats=None, lights=None):
-    """Render and write whichever outputs are named (atomically); returns the RenderResult."""
-    from svrender import render  # noqa: PLC0415
+                 stats=None, lights=None, technique="volumes", shadowmap=None, plane=None, mirror=None,
+                 mirror_opacity=None):
+    """Render and write whichever outputs are named (atomically); returns the RenderResult.
 
-    result = render(bake, camera, method, backend, lights)
+    ``technique``: volumes (default), shadowmap (``shadowmap``: size, bias, slope_bias, pcf) or planar
+    (``plane``); ``mirror``: a plane (4,) for a planar reflection on any technique."""
+    from svrender import Renderer  # noqa: PLC0415
+    from svrender.compare import render_technique  # noqa: PLC0415
+
+    with Renderer(bake) as renderer:
+        result = render_technique(renderer, camera, technique, method=method, backend=backend, lights=lights,
+                                  shadowmap=shadowmap, plane=plane, mirror=mirror, mirror_opacity=mirror_opacity)
     if image:
         write_atomic(image, _png_bytes(result.image))
     if mask:
@@ -108,7 +115,18 @@ def stats_table(stats) -> str:
     lines.append(f"frame: {frame['draw_calls']} draw calls, {frame['gpu_ms']:.2f} ms GPU, "
                  f"{frame['wall_ms']:.2f} ms wall ({stats['gl']['GL_RENDERER']})")
     for light in stats["lights"]:
-        lines.append(f"light {light['light']}: {light['method']} — {light['why']}")
+        if "method" in light:
+            lines.append(f"light {light['light']}: {light['method']} — {light['why']}")
+        elif "kind" in light:
+            sm = stats.get("shadowmap", {})
+            lines.append(f"light {light['light']}: {light['kind']} shadow map {sm.get('size')}², PCF "
+                         f"{sm.get('pcf')}×{sm.get('pcf')}, bias {sm.get('bias')}, slope bias {sm.get('slope_bias')}")
+        else:
+            lines.append(f"light {light['light']}: planar shadow, {light.get('casters')} caster triangles onto "
+                         f"{light.get('receivers')} receiver triangles")
+    if "mirror" in stats:
+        m = stats["mirror"]
+        lines.append(f"mirror: {m['triangles']} triangles, {m['pixels']} pixels, opacity {m['opacity']}")
     for warning in stats["warnings"]:
         lines.append(f"warning: {warning}")
     return "\n".join(lines)
@@ -142,12 +160,38 @@ def camera_options(function):
               help="MASK.npy: H×W uint8, row 0 at the top; 255 no geometry, 1 shadowed from light 0, 0 lit.")
 @click.option("--counts", type=click.Path(dir_okay=False), help="COUNTS.npy: H×W int32 counts of light 0.")
 @click.option("--stats", type=click.Path(dir_okay=False), help="STATS.json: per-pass fill, times, methods.")
+@click.option("--technique", type=click.Choice(["volumes", "shadowmap", "planar"]), default="volumes",
+              show_default=True, help="Shadow volumes (exact), shadow maps, or planar projected shadows.")
+@click.option("--shadowmap-size", type=int, default=1024, show_default=True, help="Shadow map N×N (per cube face).")
+@click.option("--bias", type=float, default=1.0, show_default=True, help="Shadow-map constant bias, in texels.")
+@click.option("--slope-bias", type=float, default=1.0, show_default=True,
+              help="Shadow-map slope-scaled bias, in texels per unit tan(angle), times (PCF radius + 1).")
+@click.option("--pcf", type=int, default=3, show_default=True, help="PCF kernel N (N×N taps): 1, 3 or 5.")
+@click.option("--plane", metavar="A,B,C,D", help="Receiver plane Ax+By+Cz+D=0 of --technique planar.")
+@click.option("--mirror", metavar="A,B,C,D", help="A planar mirror: the scene triangles on this plane reflect.")
+@click.option("--mirror-opacity", type=float, default=None,
+              help="How much of the mirror's own surface shows over the reflection (default 0.25).")
 @click.option("--quiet", is_flag=True, help="Print nothing.")
-def render(bake_file, eye, target, up, fov, size, near, method, backend, lights, output, mask, counts, stats, quiet):
-    """Render FILE.svb headless with stencil shadow volumes; write IMAGE.png (and mask, counts, stats)."""
+def render(bake_file, eye, target, up, fov, size, near, method, backend, lights, output, mask, counts, stats,
+           technique, shadowmap_size, bias, slope_bias, pcf, plane, mirror, mirror_opacity, quiet):
+    """Render FILE.svb headless (stencil shadow volumes by default); write IMAGE.png (and mask, counts, stats).
+
+    --mask is light 0's: 255 no geometry, 1 shadowed, 0 lit (shadow maps: PCF shadow fraction > 0.5;
+    planar: only the receiver plane is shadowed)."""
+    from svrender.planar import parse_plane  # noqa: PLC0415
+
+    if technique == "planar" and plane is None:
+        raise BadInput("--technique planar needs --plane A,B,C,D")
+    if plane is not None and technique != "planar":
+        raise BadInput("--plane is the receiver of --technique planar")
     bake = load_checked(bake_file)
     camera = make_camera(bake, eye, target, up, fov, size, near)
-    result = render_files(bake, camera, method, backend, output, mask, counts, stats, list(lights) or None)
+    result = render_files(bake, camera, method, backend, output, mask, counts, stats, list(lights) or None,
+                          technique=technique,
+                          shadowmap={"size": shadowmap_size, "bias": bias, "slope_bias": slope_bias, "pcf": pcf},
+                          plane=None if plane is None else parse_plane(plane, "plane"),
+                          mirror=None if mirror is None else parse_plane(mirror, "mirror"),
+                          mirror_opacity=mirror_opacity)
     if not quiet:
         click.echo(stats_table(result.stats))
         click.echo(f"wrote {output}")

@@ -3,18 +3,20 @@
 All tests are conservative in exact geometry, at one resolution — no depth map, no sampling:
 
 * **Reach** — a caster's volume is the set of points behind it as seen from the light, so it lies inside
-  the light's cone (point light) or prism (directional light) around the caster, and farther from the light
-  than the caster's box. A receiver box whose bounding sphere lies outside that cone, or wholly nearer than
-  the caster, cannot meet the volume. A caster that reaches no receiver box is culled.
+  a *wedge*: the pyramid from a point light bounding the caster's perspective footprint, or the prism along
+  a directional light bounding its parallel footprint. A receiver box the wedge does not meet cannot meet
+  the volume (a bounding-sphere test first, then an exact linear programme over the box and the wedge).
+  A caster that reaches no receiver box is culled.
 * **Occlusion** — a caster O whose (padded) box is wholly inside the volume V_S of the other remaining
   casters S is culled: every point behind O is then behind S, so V_O ⊆ V_S and removing V_O changes no
   count from 0 to > 0. "Wholly inside" is proven as: no triangle of V_S's surface meets the box (exact
   triangle–box separating-axis tests on sides truncated where they can no longer reach the box) and the
   box's centre is shadowed by S. Casters are tested one at a time against the casters not yet culled, so
   the union of all volumes never changes, whatever the order.
-* **Clamping** — each remaining caster's volume is cut by one plane beyond the farthest receiver box it
-  reaches: ``n · x <= c`` with n the direction from the light to the caster (the light direction for a
-  directional light). Inside every receiver box the clamped volume equals the infinite one.
+* **Clamping** — each remaining caster's volume is cut by one plane ``n · x <= c`` (n: the caster's axis
+  away from the light) beyond the farthest point, along n, of (wedge ∩ receiver box) over the boxes it
+  reaches — Lloyd et al.'s continuous clamping, bounded by the same linear programmes. Inside every
+  receiver box the clamped volume equals the infinite one.
 """
 
 from dataclasses import dataclass
@@ -27,8 +29,8 @@ from .reference import segment_crossings
 #: Receiver and caster boxes are padded by this fraction of the scene diagonal, so that flat receivers
 #: (a floor) have thickness and points on them are strictly inside.
 BOX_PAD = 1e-3
-#: A point light's clamp plane is used only if every vertex of the caster lies within this angle of the
-#: axis (a caster that surrounds the light cannot be cut by one plane).
+#: A point light's wedge (and so culling by reach and clamping) exists only if every vertex of the caster lies
+#: within this angle of its axis (a caster that surrounds the light cannot be bounded by one pyramid).
 MAX_CLAMP_ANGLE_DEG = 80.0
 
 
@@ -67,8 +69,113 @@ def _box_corners(boxes: np.ndarray) -> np.ndarray:
     return np.stack([boxes[:, pick[:, axis], axis] for axis in range(3)], axis=-1)
 
 
-def reach_matrix(vertices, geometry: ObjectGeometry, light: np.ndarray) -> np.ndarray:
-    """(O, O) bool: caster i's volume may meet receiver j's box (conservative: True when unsure)."""
+@dataclass
+class Wedges:
+    """Per caster, a convex region of space that contains its whole volume: for a point light the pyramid
+    from the light bounding the caster's perspective footprint, for a directional light the prism bounding
+    its parallel footprint. ``depth_axis`` is the caster's axis away from the light; ``planes`` (O, 4, 4) are
+    half-spaces g · x <= h as (g, h); ``usable`` is False where no such wedge exists (the caster surrounds
+    the light), and such casters are never culled or clamped."""
+
+    depth_axis: np.ndarray  # (O, 3) unit
+    origin: np.ndarray  # (O, 3): depth is measured as depth_axis · (x - origin)
+    planes: np.ndarray  # (O, 4, 4)
+    usable: np.ndarray  # (O,) bool
+
+
+def caster_wedges(vertices, geometry: ObjectGeometry, light: np.ndarray) -> Wedges:
+    count = len(geometry.boxes)
+    objects = geometry.vertex_objects
+    if light[3] == 0.0:
+        axis = np.broadcast_to(-light[:3] / np.linalg.norm(light[:3]), (count, 3)).copy()
+        origin = np.zeros((count, 3))
+    else:
+        origin = np.broadcast_to(light[:3], (count, 3)).copy()
+        axis = geometry.boxes.mean(axis=1) - light[:3]
+        axis /= np.maximum(np.linalg.norm(axis, axis=1, keepdims=True), 1e-300)
+    helper = np.where(np.abs(axis[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
+    e1 = np.cross(axis, helper)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(axis, e1)
+    q = vertices - origin[objects]
+    depth = np.einsum("ij,ij->i", q, axis[objects])
+    if light[3] == 0.0:
+        scale = np.ones(len(vertices))
+        usable = np.ones(count, bool)
+    else:
+        cosine = depth / np.maximum(np.linalg.norm(q, axis=1), 1e-300)
+        widest = np.full(count, 1.0)
+        np.minimum.at(widest, objects, cosine)
+        usable = widest > np.cos(np.radians(MAX_CLAMP_ANGLE_DEG))
+        scale = np.where(depth > 0, depth, 1.0)
+    footprint = []
+    for e in (e1, e2):
+        coordinate = np.einsum("ij,ij->i", q, e[objects]) / scale
+        low, high = np.full(count, np.inf), np.full(count, -np.inf)
+        np.minimum.at(low, objects, coordinate)
+        np.maximum.at(high, objects, coordinate)
+        footprint.append((low, high))
+    planes = []
+    for e, (low, high) in zip((e1, e2), footprint):
+        if light[3] == 0.0:  # low <= e · x <= high
+            planes += [np.concatenate([e, high[:, None]], axis=1), np.concatenate([-e, -low[:, None]], axis=1)]
+        else:  # low <= e · (x - L) / axis · (x - L) <= high, i.e. (e - high axis) · (x - L) <= 0, ...
+            for g in (e - high[:, None] * axis, low[:, None] * axis - e):
+                planes.append(np.concatenate([g, np.einsum("ij,ij->i", g, origin)[:, None]], axis=1))
+    return Wedges(axis, origin, np.stack(planes, axis=1), usable)
+
+
+def _box_planes(boxes: np.ndarray) -> np.ndarray:
+    """(B, 6, 4) half-spaces g · x <= h of (B, 2, 3) boxes."""
+    eye = np.eye(3)
+    planes = [np.concatenate([np.broadcast_to(eye[k], (len(boxes), 3)), boxes[:, 1, k:k + 1]], axis=1)
+              for k in range(3)]
+    planes += [np.concatenate([np.broadcast_to(-eye[k], (len(boxes), 3)), -boxes[:, 0, k:k + 1]], axis=1)
+               for k in range(3)]
+    return np.stack(planes, axis=1)
+
+
+_TRIPLES = np.array([(i, j, k) for i in range(10) for j in range(i + 1, 10) for k in range(j + 1, 10)])
+
+
+def farthest_depth(wedges: Wedges, boxes: np.ndarray, casters: np.ndarray, receivers: np.ndarray,
+                   scale: float) -> np.ndarray:
+    """(len(casters),) the largest depth along each caster's axis of (its wedge ∩ its receiver's box), or
+    -inf where they do not meet: a linear programme over 10 half-spaces, solved exactly by enumerating the
+    vertices (every 3 of the planes) of the bounded polytope."""
+    planes = np.concatenate([_box_planes(boxes[receivers]), wedges.planes[casters]], axis=1)  # (P, 10, 4)
+    planes[:, :, 3] += 1e-9 * scale * np.linalg.norm(planes[:, :, :3], axis=2)  # inflate: stay conservative
+    chosen = planes[:, _TRIPLES]  # (P, 120, 3, 4)
+    matrix, rhs = chosen[..., :3], chosen[..., 3]
+    determinant = np.linalg.det(matrix)
+    regular = np.abs(determinant) > 1e-12 * np.abs(matrix).max(axis=(2, 3)) ** 3
+    safe = np.where(regular[..., None, None], matrix, np.eye(3))
+    corners = np.linalg.solve(safe, np.where(regular[..., None], rhs, 0.0)[..., None])[..., 0]  # (P, 120, 3)
+    slack = np.einsum("pvi,pci->pvc", corners, planes[:, :, :3]) - planes[:, None, :, 3]
+    feasible = regular & np.all(slack <= 2e-9 * scale, axis=2)
+    depth = np.einsum("pvi,pi->pv", corners - wedges.origin[casters][:, None, :], wedges.depth_axis[casters])
+    return np.where(feasible, depth, -np.inf).max(axis=1)
+
+
+def reach_and_depth(vertices, geometry: ObjectGeometry, light: np.ndarray):
+    """(reach (O, O) bool, depth (O, O)): caster i's volume may meet receiver j's box, and the farthest depth
+    along caster i's axis at which it can (−inf where it cannot, +inf where the caster has no wedge)."""
+    count = len(geometry.boxes)
+    rough = rough_reach(vertices, geometry, light)
+    wedges = caster_wedges(vertices, geometry, light)
+    depth = np.full((count, count), -np.inf)
+    depth[~wedges.usable] = np.inf
+    pairs = np.argwhere(rough & wedges.usable[:, None] & geometry.receivers[None, :])
+    scale = float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0))) + float(np.abs(vertices).max())
+    for start in range(0, len(pairs), 2048):  # bounded memory: 120 vertices per pair
+        block = pairs[start:start + 2048]
+        depth[block[:, 0], block[:, 1]] = farthest_depth(wedges, geometry.boxes, block[:, 0], block[:, 1], scale)
+    reach = rough & (depth > -np.inf)
+    return reach, depth, wedges
+
+
+def rough_reach(vertices, geometry: ObjectGeometry, light: np.ndarray) -> np.ndarray:
+    """(O, O) bool: caster i's volume may meet receiver j's box, by bounding spheres (conservative)."""
     boxes = geometry.boxes
     centres = boxes.mean(axis=1)
     radii = np.linalg.norm(boxes[:, 1] - boxes[:, 0], axis=1) / 2
@@ -197,37 +304,24 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     return alive
 
 
-def clamp_planes(vertices, geometry: ObjectGeometry, light: np.ndarray, reach: np.ndarray,
+def clamp_planes(vertices, geometry: ObjectGeometry, wedges: Wedges, reach: np.ndarray, depth: np.ndarray,
                  alive: np.ndarray) -> np.ndarray:
-    """(O, 4) world planes (n, c): caster o's volume is kept where n · x <= c. n = 0: not clamped."""
+    """(O, 4) world planes (n, c): caster o's volume is kept where n · x <= c, n = 0 where not clamped.
+
+    The plane is beyond the farthest point of every receiver box the volume can meet (``depth``, exact
+    linear programmes over the caster's wedge and each box) and beyond the caster itself, so inside every
+    receiver box the clamped volume equals the infinite one.
+    """
     count = len(geometry.boxes)
-    planes = np.zeros((count, 4))
-    receivers = geometry.receivers
-    corners = _box_corners(geometry.boxes)  # (O, 8, 3)
     objects = geometry.vertex_objects
-    if light[3] == 0.0:
-        normals = np.broadcast_to(-light[:3] / np.linalg.norm(light[:3]), (count, 3)).copy()
-        origins = np.zeros((count, 3))
-        usable = np.ones(count, bool)
-    else:
-        origins = np.broadcast_to(light[:3], (count, 3))
-        axis = geometry.boxes.mean(axis=1) - light[:3]
-        normals = axis / np.maximum(np.linalg.norm(axis, axis=1, keepdims=True), 1e-300)
-        to_vertex = vertices - light[:3]
-        cosine = np.einsum("ij,ij->i", to_vertex, normals[objects]) / np.maximum(
-            np.linalg.norm(to_vertex, axis=1), 1e-300)
-        widest = np.full(count, 1.0)
-        np.minimum.at(widest, objects, cosine)
-        usable = widest > np.cos(np.radians(MAX_CLAMP_ANGLE_DEG))
     own = np.full(count, -np.inf)
-    np.maximum.at(own, objects, np.einsum("ij,ij->i", vertices - origins[objects], normals[objects]))
-    # Depth along each caster's normal of every receiver corner: (caster, receiver, corner).
-    depth = np.einsum("rki,oi->ork", corners, normals) - np.einsum("oi,oi->o", origins, normals)[:, None, None]
-    reached = reach & receivers[None, :]
-    farthest = np.where(reached, depth.max(axis=2), -np.inf).max(axis=1)
-    clamped = alive & usable & reached.any(axis=1)
+    np.maximum.at(own, objects, np.einsum("ij,ij->i", vertices - wedges.origin[objects], wedges.depth_axis[objects]))
+    reached = reach & geometry.receivers[None, :]
+    farthest = np.where(reached, depth, -np.inf).max(axis=1)
+    clamped = alive & wedges.usable & reached.any(axis=1) & np.isfinite(farthest)
     far = np.maximum(farthest, own)
-    far = far + 1e-9 * np.abs(far) + 1e-12  # strictly beyond the last receiver corner
-    planes[clamped, :3] = normals[clamped]
-    planes[clamped, 3] = far[clamped] + np.einsum("oi,oi->o", normals, origins)[clamped]
+    far = far + 1e-9 * np.abs(far) + 1e-12  # strictly beyond
+    planes = np.zeros((count, 4))
+    planes[clamped, :3] = wedges.depth_axis[clamped]
+    planes[clamped, 3] = far[clamped] + np.einsum("oi,oi->o", wedges.depth_axis, wedges.origin)[clamped]
     return planes

@@ -110,6 +110,22 @@ class Renderer:
             getattr(query, "release", lambda: None)()
         self._queries.clear()
 
+    def begin_frame(self, camera: Camera | None, lights, clip=None):
+        """(camera, light indices, Frame) for one image of any technique: the default camera if none,
+        every light if none, validated indices, targets of the camera's size."""
+        bake = self.bake
+        if not bake.volumes:
+            raise BadInput("bake has no lights")
+        camera = camera or default_camera(bake)
+        lights = list(range(len(bake.volumes))) if lights is None else [int(i) for i in lights]
+        for i in lights:
+            if not 0 <= i < len(bake.volumes):
+                raise BadInput(f"light index {i} out of range (the bake has {len(bake.volumes)} lights)")
+        targets = self.targets(camera.width, camera.height)
+        frame = passes.Frame(self.ctx, targets, self.programs, camera.mvp(), camera.eye, camera.near_slab(),
+                             self._queries, None if clip is None else np.asarray(clip, np.float64))
+        return camera, lights, frame
+
     def render(self, camera: Camera | None = None, method: str = "auto", backend: str = "stencil",
                lights=None, measure: bool = True, wrap_check: bool = True, clip=None,
                receiver_cull: bool = True) -> RenderResult:
@@ -125,16 +141,7 @@ class Renderer:
         if backend not in BACKENDS:
             raise BadInput(f"backend {backend!r}: expected one of {', '.join(BACKENDS)}")
         bake = self.bake
-        if not bake.volumes:
-            raise BadInput("bake has no lights")
-        camera = camera or default_camera(bake)
-        lights = list(range(len(bake.volumes))) if lights is None else [int(i) for i in lights]
-        for i in lights:
-            if not 0 <= i < len(bake.volumes):
-                raise BadInput(f"light index {i} out of range (the bake has {len(bake.volumes)} lights)")
-        targets = self.targets(camera.width, camera.height)
-        frame = passes.Frame(self.ctx, targets, self.programs, camera.mvp(), camera.eye, camera.near_slab(),
-                             self._queries, None if clip is None else np.asarray(clip, np.float64))
+        camera, lights, frame = self.begin_frame(camera, lights, clip)
         stats = {"size": [camera.width, camera.height], "backend": backend, "method_requested": method,
                  "gl": gl_info(), "lights": [], "passes": [], "warnings": []}
         stats["passes"].append(passes.depth_ambient(frame, self.scene))

@@ -1,0 +1,200 @@
+"""Fill benchmark for culling and clamping: fill without and with them, over many views, and the masks.
+
+Four scenes are built from shipped meshes (written to a temporary folder as PLY files):
+
+  (a) crowd    — 100 copies of spot.obj on a large ground, a low directional light;
+  (b) single   — the bunny (16k triangles, open and non-manifold) over a ground box, a point light;
+  (c) room     — a closed room (its walls receive only: with the light inside, they cannot shadow anything
+                 in it) with furniture casters, a point light near the ceiling;
+  (d) foliage  — open cards (single quads: c_e = ±1; back-to-back pairs: ±2) over a ground, directional.
+
+For each scene and each of 20 orbit views: ``fill.volume_fragments`` of the z-fail count pass (every volume
+triangle rasterised with the depth test off, weighted by multiplicity) for the plain bake and for the bake
+with culling and clamping (and receiver culling at render time), their ratio, and whether the shadow
+masks are identical on every receiver pixel. Run: ``.venv/bin/python bench/fill.py [--size 480x270]``.
+Prints a table and writes ``bench/results/fill.json``.
+"""
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+import svgeom
+from svrender import Camera
+from svrender.renderer import Renderer
+from svrender.verify import LIT, SHADOWED, ground_truth
+
+ROOT = Path(__file__).resolve().parent.parent
+MESHES = ROOT / "data" / "meshes"
+
+
+def _save(folder: Path, name: str, mesh: trimesh.Trimesh) -> Path:
+    path = folder / f"{name}.ply"
+    mesh.export(str(path))
+    return path
+
+
+def _shipped(name: str, size: float) -> trimesh.Trimesh:
+    """A shipped mesh scaled to ``size`` (largest extent), resting on y = 0, centred in x and z."""
+    mesh = trimesh.load(str(MESHES / name), force="mesh", process=False)
+    mesh.apply_scale(size / mesh.extents.max())
+    low, high = mesh.bounds
+    mesh.apply_translation([-(low[0] + high[0]) / 2, -low[1], -(low[2] + high[2]) / 2])
+    return mesh
+
+
+def _box(extents, centre) -> trimesh.Trimesh:
+    mesh = trimesh.creation.box(extents=extents)
+    mesh.apply_translation(centre)
+    return mesh
+
+
+def crowd(folder: Path):
+    rng = np.random.default_rng(1)
+    base = _shipped("spot.obj", 1.0)
+    files, roles = [_save(folder, "ground", _box((40, 0.2, 40), (0, -0.1, 0)))], ["receiver"]
+    for i in range(100):
+        cow = base.copy()
+        cow.apply_transform(trimesh.transformations.rotation_matrix(rng.uniform(0, 2 * np.pi), (0, 1, 0)))
+        cow.apply_translation([rng.uniform(-15, 15), 0, rng.uniform(-15, 15)])
+        files.append(_save(folder, f"cow{i:03d}", cow))
+        roles.append("both")
+    return files, roles, [(0.6, 0.35, 0.25, 0.0)], (0.0, 0.0, 0.0), 22.0
+
+
+def single(folder: Path):
+    bunny = _shipped("bunny.ply", 2.0)
+    bunny.apply_translation([0, 0.6, 0])
+    files = [_save(folder, "bunny", bunny), _save(folder, "ground", _box((8, 0.5, 8), (0, -0.25, 0)))]
+    return files, ["both", "receiver"], [(1.5, 5.0, 1.0, 1.0)], (0.0, 0.5, 0.0), 7.0
+
+
+def room(folder: Path):
+    walls = trimesh.creation.box(extents=(10, 4, 10))
+    walls.apply_translation((0, 2, 0))
+    walls.invert()  # faces point into the room
+    files, roles = [_save(folder, "room", walls)], ["receiver"]
+    furniture = [((1.6, 0.8, 1.0), (-2.5, 0.4, -2.0)), ((0.4, 1.6, 0.4), (2.5, 0.8, 2.5)),
+                 ((2.5, 0.1, 1.2), (1.5, 0.9, -1.5)), ((0.1, 0.8, 0.1), (0.4, 0.4, -1.0)),
+                 ((0.1, 0.8, 0.1), (2.6, 0.4, -1.0)), ((1.0, 2.0, 0.5), (-4.2, 1.0, 3.5))]
+    for i, (extents, centre) in enumerate(furniture):
+        files.append(_save(folder, f"furniture{i}", _box(extents, centre)))
+        roles.append("both")
+    cow = _shipped("spot.obj", 1.2)
+    cow.apply_translation([-1.0, 0.0, 1.5])
+    files.append(_save(folder, "cow", cow))
+    roles.append("both")
+    return files, roles, [(0.5, 3.7, 0.3, 1.0)], (0.0, 1.2, 0.0), 4.0
+
+
+def foliage(folder: Path):
+    rng = np.random.default_rng(2)
+    files, roles = [_save(folder, "ground", _box((20, 0.2, 20), (0, -0.1, 0)))], ["receiver"]
+    quad = np.array([[-0.5, 0, 0], [0.5, 0, 0], [0.5, 1, 0], [-0.5, 1, 0]], float)
+    for i in range(60):
+        angle = rng.uniform(0, np.pi)
+        rotation = trimesh.transformations.rotation_matrix(angle, (0, 1, 0))[:3, :3]
+        corners = quad @ rotation.T * rng.uniform(0.8, 1.6) + [rng.uniform(-7, 7), rng.uniform(0, 0.5),
+                                                                 rng.uniform(-7, 7)]
+        faces = [[0, 1, 2], [0, 2, 3]]
+        if i % 3 == 0:  # a back-to-back card: c_e = ±2 on its outline
+            faces += [[0, 2, 1], [0, 3, 2]]
+        card = trimesh.Trimesh(corners, faces, process=False)
+        files.append(_save(folder, f"card{i:02d}", card))
+        roles.append("both")
+    return files, roles, [(0.4, 0.5, 0.3, 0.0)], (0.0, 0.5, 0.0), 12.0
+
+
+METHOD = "zfail"
+SCENES = {"crowd": crowd, "single": single, "room": room, "foliage": foliage}
+TARGETS = {"crowd": 7.0, "single": 10.0, "room": 3.0, "foliage": None}
+
+
+def views(centre, radius, count, size, inside: bool):
+    """``count`` orbit cameras around ``centre`` (inside a room: from its middle, looking outward)."""
+    width, height = size
+    cameras = []
+    for i in range(count):
+        angle = 2 * np.pi * i / count
+        elevation = 0.25 + 0.5 * ((i * 7) % count) / count
+        if inside:
+            eye = np.array(centre) + [1.5 * np.cos(angle), 0.6 * elevation, 1.5 * np.sin(angle)]
+            target = np.array(centre) + [4 * np.cos(angle + 2.5), -1.0, 4 * np.sin(angle + 2.5)]
+        else:
+            eye = np.array(centre) + radius * np.array([np.cos(angle), elevation, np.sin(angle)])
+            target = np.array(centre)
+        cameras.append(Camera(eye, target, (0, 1, 0), 55, width, height))
+    return cameras
+
+
+def count_fill(stats) -> int:
+    return sum(p["fill"]["volume_fragments"] for p in stats["passes"] if p["pass"] == "count")
+
+
+def measure(name, size, count):
+    with tempfile.TemporaryDirectory() as folder:
+        files, roles, lights, centre, radius = SCENES[name](Path(folder))
+        started = time.perf_counter()
+        plain = svgeom.bake(files, lights, roles=roles, cull=False, clamp=False)
+        plain_s = time.perf_counter() - started
+        started = time.perf_counter()
+        reduced = svgeom.bake(files, lights, roles=roles)
+        reduced_s = time.perf_counter() - started
+        reduction = reduced.volumes[0].stats["reduction"]
+        rows = []
+        with Renderer(plain) as before, Renderer(reduced) as after:
+            for camera in views(centre, radius, count, size, inside=(name == "room")):
+                a = before.render(camera, METHOD)
+                b = after.render(camera, METHOD)
+                truth = ground_truth(plain, camera)
+                receivers = (truth.classes == LIT) | (truth.classes == SHADOWED)
+                differ = receivers & (a.mask != b.mask)
+                rows.append({
+                    "fill_plain": count_fill(a.stats), "fill_reduced": count_fill(b.stats),
+                    "receiver_pixels": int(receivers.sum()),
+                    "mask_identical": bool(not (differ & ~truth.band).any()),
+                    "differing_pixels_in_boundary_band": int((differ & truth.band).sum()),
+                    "frame_ms_plain": a.stats["frame"]["wall_ms"], "frame_ms_reduced": b.stats["frame"]["wall_ms"],
+                    "casters_skipped_in_view": b.stats["lights"][0]["receiver_culling"]["casters_skipped"],
+                })
+    ratios = np.array([r["fill_plain"] / max(r["fill_reduced"], 1) for r in rows])
+    return {
+        "scene": name, "triangles": int(len(plain.faces)), "objects": len(plain.object_names),
+        "views": len(rows), "bake_plain_s": plain_s, "bake_reduced_s": reduced_s, "reduction": reduction,
+        "median_ratio": float(np.median(ratios)), "min_ratio": float(ratios.min()),
+        "masks_identical": all(r["mask_identical"] for r in rows),
+        "band_pixels_differing": int(sum(r["differing_pixels_in_boundary_band"] for r in rows)),
+        "target": TARGETS[name], "per_view": rows,
+    }
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--size", default="480x270")
+    parser.add_argument("--views", type=int, default=20)
+    parser.add_argument("--scenes", default=",".join(SCENES))
+    args = parser.parse_args()
+    size = tuple(int(v) for v in args.size.split("x"))
+    results = [measure(name, size, args.views) for name in args.scenes.split(",")]
+    print(f"{'scene':8s} {'tris':>8s} {'objects':>7s} {'culled reach/occl':>17s} {'clamped':>7s} "
+          f"{'median fill ratio':>17s} {'min':>6s} {'target':>6s} {'masks identical':>15s} {'band px':>7s}")
+    for r in results:
+        red = r["reduction"]
+        target = "-" if r["target"] is None else f">={r['target']:g}x"
+        print(f"{r['scene']:8s} {r['triangles']:8d} {r['objects']:7d} "
+              f"{red['culled_by_reach']:>8d}/{red['culled_by_occlusion']:<8d} {red['clamped_casters']:7d} "
+              f"{r['median_ratio']:16.2f}x {r['min_ratio']:5.2f}x {target:>6s} {str(r['masks_identical']):>15s} "
+              f"{r['band_pixels_differing']:7d}")
+    out = ROOT / "bench" / "results" / "fill.json"
+    out.write_text(json.dumps({"size": size, "views": args.views, "method": "zfail", "backend": "stencil",
+                               "results": results}, indent=2))
+    print(f"wrote {out.relative_to(ROOT)}")
+
+
+if __name__ == "__main__":
+    main()
