@@ -3,7 +3,7 @@
 Four scenes are built from shipped meshes (written to a temporary folder as PLY files):
 
   (a) crowd    — 100 copies of spot.obj on a large ground, a low directional light;
-  (b) single   — the bunny (16k triangles, open and non-manifold) over a ground box, a point light;
+  (b) single   — the bunny (16k triangles, open and non-manifold) on a ground box, a point light;
   (c) room     — a closed room (its walls receive only: with the light inside, they cannot shadow anything
                  in it) with furniture casters, a point light near the ceiling;
   (d) foliage  — open cards (single quads: c_e = ±1; back-to-back pairs: ±2) over a ground, directional.
@@ -68,8 +68,7 @@ def crowd(folder: Path):
 
 
 def single(folder: Path):
-    bunny = _shipped("bunny.ply", 2.0)
-    bunny.apply_translation([0, 0.6, 0])
+    bunny = _shipped("bunny.ply", 2.0)  # resting on the ground box
     files = [_save(folder, "bunny", bunny), _save(folder, "ground", _box((8, 0.5, 8), (0, -0.25, 0)))]
     return files, ["both", "receiver"], [(1.5, 5.0, 1.0, 1.0)], (0.0, 0.5, 0.0), 7.0
 
@@ -154,11 +153,16 @@ def measure(name, size, count):
                 truth = ground_truth(plain, camera)
                 receivers = (truth.classes == LIT) | (truth.classes == SHADOWED)
                 differ = receivers & (a.mask != b.mask)
+                expected = (truth.classes == SHADOWED).astype(np.uint8)
+                outside = receivers & ~truth.band
                 rows.append({
                     "fill_plain": count_fill(a.stats), "fill_reduced": count_fill(b.stats),
                     "receiver_pixels": int(receivers.sum()),
                     "mask_identical": bool(not (differ & ~truth.band).any()),
+                    "differing_pixels_outside_band": int((differ & ~truth.band).sum()),
                     "differing_pixels_in_boundary_band": int((differ & truth.band).sum()),
+                    "plain_wrong_vs_ray_casting": int((outside & (a.mask != expected)).sum()),
+                    "reduced_wrong_vs_ray_casting": int((outside & (b.mask != expected)).sum()),
                     "frame_ms_plain": a.stats["frame"]["wall_ms"], "frame_ms_reduced": b.stats["frame"]["wall_ms"],
                     "casters_skipped_in_view": b.stats["lights"][0]["receiver_culling"]["casters_skipped"],
                 })
@@ -169,6 +173,9 @@ def measure(name, size, count):
         "median_ratio": float(np.median(ratios)), "min_ratio": float(ratios.min()),
         "masks_identical": all(r["mask_identical"] for r in rows),
         "band_pixels_differing": int(sum(r["differing_pixels_in_boundary_band"] for r in rows)),
+        "pixels_differing_outside_band": int(sum(r["differing_pixels_outside_band"] for r in rows)),
+        "plain_wrong": int(sum(r["plain_wrong_vs_ray_casting"] for r in rows)),
+        "reduced_wrong": int(sum(r["reduced_wrong_vs_ray_casting"] for r in rows)),
         "target": TARGETS[name], "per_view": rows,
     }
 
@@ -182,14 +189,16 @@ def main():
     size = tuple(int(v) for v in args.size.split("x"))
     results = [measure(name, size, args.views) for name in args.scenes.split(",")]
     print(f"{'scene':8s} {'tris':>8s} {'objects':>7s} {'culled reach/occl':>17s} {'clamped':>7s} "
-          f"{'median fill ratio':>17s} {'min':>6s} {'target':>6s} {'masks identical':>15s} {'band px':>7s}")
+          f"{'median fill ratio':>17s} {'min':>6s} {'target':>6s} {'differ (out/in band)':>20s} "
+          f"{'wrong vs rays (plain/reduced)':>29s}")
     for r in results:
         red = r["reduction"]
         target = "-" if r["target"] is None else f">={r['target']:g}x"
         print(f"{r['scene']:8s} {r['triangles']:8d} {r['objects']:7d} "
               f"{red['culled_by_reach']:>8d}/{red['culled_by_occlusion']:<8d} {red['clamped_casters']:7d} "
-              f"{r['median_ratio']:16.2f}x {r['min_ratio']:5.2f}x {target:>6s} {str(r['masks_identical']):>15s} "
-              f"{r['band_pixels_differing']:7d}")
+              f"{r['median_ratio']:16.2f}x {r['min_ratio']:5.2f}x {target:>6s} "
+              f"{r['pixels_differing_outside_band']:>11d}/{r['band_pixels_differing']:<8d} "
+              f"{r['plain_wrong']:>14d}/{r['reduced_wrong']:<14d}")
     out = ROOT / "bench" / "results" / "fill.json"
     out.write_text(json.dumps({"size": size, "views": args.views, "method": "zfail", "backend": "stencil",
                                "results": results}, indent=2))

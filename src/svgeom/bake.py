@@ -12,7 +12,7 @@ import numpy as np
 from .bakefile import Bake
 from .certificate import certify
 from .components import GENERAL, ONE_SIDED, classify_components, schemes_for_light
-from .cull import BOX_PAD, clamp_planes, object_geometry, occlusion_cull, reach_and_depth
+from .cull import BOX_PAD, clamp_planes, object_geometry, occlusion_cull, reach_and_extents
 from .counters import facing, facing_signs
 from .edges import build_edge_table
 from .errors import BadInput
@@ -85,7 +85,7 @@ def bake(
         reduction = {"culled_by_reach": 0, "culled_by_occlusion": 0, "clamped_casters": 0,
                      "volume_triangles_plain": int(len(volume.indices))}
         if cull or clamp:
-            reach, depth, wedges = reach_and_depth(scene.vertices, geometry, light)
+            reach, extents, wedges = reach_and_extents(scene.vertices, geometry, light)
             casting_objects = np.bincount(scene.object_ids, weights=weights != 0, minlength=len(geometry.roles)) > 0
             alive = casting_objects.copy()
             if cull:
@@ -95,7 +95,7 @@ def bake(
                 alive = occlusion_cull(volume, geometry, alive, alive)
                 reduction["culled_by_occlusion"] = int(before - alive.sum())
                 weights = np.where(alive[scene.object_ids], weights, 0)
-            planes = clamp_planes(scene.vertices, geometry, wedges, reach, depth, alive) if clamp else None
+            planes = clamp_planes(scene.vertices, geometry, light, wedges, reach, extents, alive) if clamp else None
             vertex_clamp = None if planes is None else planes[geometry.vertex_objects]
             reduction["clamped_casters"] = 0 if planes is None else int(np.any(planes[:, :3] != 0, axis=1).sum())
             volume = build_volume(scene.vertices, scene.faces, table, light, weights, caps=True,

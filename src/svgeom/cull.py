@@ -63,7 +63,7 @@ def object_geometry(vertices, faces, object_ids, roles) -> ObjectGeometry:
     return ObjectGeometry(vertex_objects, np.stack([low - pad, high + pad], axis=1), np.asarray(roles, np.uint8))
 
 
-def _box_corners(boxes: np.ndarray) -> np.ndarray:
+def box_corners(boxes: np.ndarray) -> np.ndarray:
     """(B, 8, 3) corners of (B, 2, 3) boxes."""
     pick = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
     return np.stack([boxes[:, pick[:, axis], axis] for axis in range(3)], axis=-1)
@@ -138,11 +138,18 @@ def _box_planes(boxes: np.ndarray) -> np.ndarray:
 _TRIPLES = np.array([(i, j, k) for i in range(10) for j in range(i + 1, 10) for k in range(j + 1, 10)])
 
 
-def farthest_depth(wedges: Wedges, boxes: np.ndarray, casters: np.ndarray, receivers: np.ndarray,
-                   scale: float) -> np.ndarray:
-    """(len(casters),) the largest depth along each caster's axis of (its wedge ∩ its receiver's box), or
-    -inf where they do not meet: a linear programme over 10 half-spaces, solved exactly by enumerating the
-    vertices (every 3 of the planes) of the bounded polytope."""
+#: Clamp-plane normals tried besides each caster's own axis: the six axis directions, so that a volume
+#: falling on a floor or wall can end on it rather than on a plane square to the light.
+AXIS_NORMALS = np.concatenate([np.eye(3), -np.eye(3)])
+
+
+def farthest_extents(wedges: Wedges, boxes: np.ndarray, casters: np.ndarray, receivers: np.ndarray,
+                     scale: float) -> np.ndarray:
+    """(P, 7): for each (caster, receiver) pair the largest value of n · x over (the caster's wedge ∩ the
+    receiver's box) for n = the caster's axis and the six axis normals, or -inf where they do not meet.
+
+    A linear programme over 10 half-spaces, solved exactly by enumerating the vertices (every 3 of the
+    planes) of the bounded polytope; the vertices serve every objective at once."""
     planes = np.concatenate([_box_planes(boxes[receivers]), wedges.planes[casters]], axis=1)  # (P, 10, 4)
     planes[:, :, 3] += 1e-9 * scale * np.linalg.norm(planes[:, :, :3], axis=2)  # inflate: stay conservative
     chosen = planes[:, _TRIPLES]  # (P, 120, 3, 4)
@@ -153,25 +160,28 @@ def farthest_depth(wedges: Wedges, boxes: np.ndarray, casters: np.ndarray, recei
     corners = np.linalg.solve(safe, np.where(regular[..., None], rhs, 0.0)[..., None])[..., 0]  # (P, 120, 3)
     slack = np.einsum("pvi,pci->pvc", corners, planes[:, :, :3]) - planes[:, None, :, 3]
     feasible = regular & np.all(slack <= 2e-9 * scale, axis=2)
-    depth = np.einsum("pvi,pi->pv", corners - wedges.origin[casters][:, None, :], wedges.depth_axis[casters])
-    return np.where(feasible, depth, -np.inf).max(axis=1)
+    normals = np.concatenate([wedges.depth_axis[casters][:, None, :],
+                              np.broadcast_to(AXIS_NORMALS, (len(casters), 6, 3))], axis=1)  # (P, 7, 3)
+    values = np.einsum("pvi,pki->pkv", corners, normals)
+    return np.where(feasible[:, None, :], values, -np.inf).max(axis=2)
 
 
-def reach_and_depth(vertices, geometry: ObjectGeometry, light: np.ndarray):
-    """(reach (O, O) bool, depth (O, O)): caster i's volume may meet receiver j's box, and the farthest depth
-    along caster i's axis at which it can (−inf where it cannot, +inf where the caster has no wedge)."""
+def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray):
+    """(reach (O, O) bool, extents (O, O, 7), wedges): caster i's volume may meet receiver j's box, and the
+    largest n · x at which it can for each candidate clamp normal n (see ``farthest_extents``)."""
     count = len(geometry.boxes)
     rough = rough_reach(vertices, geometry, light)
     wedges = caster_wedges(vertices, geometry, light)
-    depth = np.full((count, count), -np.inf)
-    depth[~wedges.usable] = np.inf
+    extents = np.full((count, count, 7), -np.inf)
+    extents[~wedges.usable] = np.inf
     pairs = np.argwhere(rough & wedges.usable[:, None] & geometry.receivers[None, :])
     scale = float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0))) + float(np.abs(vertices).max())
     for start in range(0, len(pairs), 2048):  # bounded memory: 120 vertices per pair
         block = pairs[start:start + 2048]
-        depth[block[:, 0], block[:, 1]] = farthest_depth(wedges, geometry.boxes, block[:, 0], block[:, 1], scale)
-    reach = rough & (depth > -np.inf)
-    return reach, depth, wedges
+        extents[block[:, 0], block[:, 1]] = farthest_extents(wedges, geometry.boxes, block[:, 0], block[:, 1],
+                                                             scale)
+    reach = rough & (extents[:, :, 0] > -np.inf)
+    return reach, extents, wedges
 
 
 def rough_reach(vertices, geometry: ObjectGeometry, light: np.ndarray) -> np.ndarray:
@@ -277,7 +287,7 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
         return alive  # nothing to cull, or no other caster to be in the shadow of
     light = volume.light
     boxes = geometry.boxes
-    corners = _box_corners(boxes[alive | candidates]).reshape(-1, 3)
+    corners = box_corners(boxes[alive | candidates]).reshape(-1, 3)
     if light[3] == 0.0:
         reach_distance = float((corners @ (-light[:3] / np.linalg.norm(light[:3]))).max())
     else:
@@ -304,24 +314,42 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     return alive
 
 
-def clamp_planes(vertices, geometry: ObjectGeometry, wedges: Wedges, reach: np.ndarray, depth: np.ndarray,
-                 alive: np.ndarray) -> np.ndarray:
+def clamp_planes(vertices, geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, reach: np.ndarray,
+                 extents: np.ndarray, alive: np.ndarray) -> np.ndarray:
     """(O, 4) world planes (n, c): caster o's volume is kept where n · x <= c, n = 0 where not clamped.
 
-    The plane is beyond the farthest point of every receiver box the volume can meet (``depth``, exact
-    linear programmes over the caster's wedge and each box) and beyond the caster itself, so inside every
-    receiver box the clamped volume equals the infinite one.
+    For each candidate normal n (the caster's axis, the six axis directions) the plane is put beyond the
+    farthest point of every receiver box the volume can meet (``extents``: exact linear programmes over the
+    caster's wedge and each box) and beyond the caster itself, so inside every receiver box the clamped
+    volume equals the infinite one. A normal is usable if every extrusion ray of the caster meets the plane
+    at a slant of at most 80° from its normal; of the usable ones, the one with the shortest mean extrusion
+    is kept.
     """
     count = len(geometry.boxes)
     objects = geometry.vertex_objects
-    own = np.full(count, -np.inf)
-    np.maximum.at(own, objects, np.einsum("ij,ij->i", vertices - wedges.origin[objects], wedges.depth_axis[objects]))
     reached = reach & geometry.receivers[None, :]
-    farthest = np.where(reached, depth, -np.inf).max(axis=1)
-    clamped = alive & wedges.usable & reached.any(axis=1) & np.isfinite(farthest)
+    farthest = np.where(reached[:, :, None], extents, -np.inf).max(axis=1)  # (O, 7)
+    normals = np.concatenate([wedges.depth_axis[:, None, :], np.broadcast_to(AXIS_NORMALS, (count, 6, 3))], axis=1)
+    direction = vertices - light[:3] if light[3] else np.broadcast_to(-light[:3], vertices.shape)
+    direction = direction / np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-300)
+    slant = np.einsum("vi,vki->vk", direction, normals[objects])  # cosine between each ray and each normal
+    position = np.einsum("vi,vki->vk", vertices, normals[objects])
+    own = np.full((count, 7), -np.inf)
+    np.maximum.at(own, objects, position)
+    steepest = np.full((count, 7), np.inf)
+    np.minimum.at(steepest, objects, slant)
     far = np.maximum(farthest, own)
-    far = far + 1e-9 * np.abs(far) + 1e-12  # strictly beyond
+    far = far + 1e-9 * np.abs(far) + 1e-12 * (1 + np.abs(far))  # strictly beyond
+    with np.errstate(divide="ignore", invalid="ignore"):
+        length = (far[objects] - position) / slant  # extrusion length of each vertex for each normal
+    mean_length = np.zeros((count, 7))
+    np.add.at(mean_length, objects, np.where(np.isfinite(length), length, np.inf))
+    usable = (steepest > np.cos(np.radians(MAX_CLAMP_ANGLE_DEG))) & np.isfinite(far) & np.isfinite(mean_length)
+    usable[:, 0] &= wedges.usable
+    mean_length = np.where(usable, mean_length, np.inf)
+    best = np.argmin(mean_length, axis=1)
+    clamped = alive & usable[np.arange(count), best] & reached.any(axis=1)
     planes = np.zeros((count, 4))
-    planes[clamped, :3] = wedges.depth_axis[clamped]
-    planes[clamped, 3] = far[clamped] + np.einsum("oi,oi->o", wedges.depth_axis, wedges.origin)[clamped]
+    planes[clamped, :3] = normals[clamped, best[clamped]]
+    planes[clamped, 3] = far[clamped, best[clamped]]
     return planes

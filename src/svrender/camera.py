@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from svgeom.cull import box_corners
 from svgeom.errors import BadInput
 
 DEFAULT_NEAR_FRACTION = 0.01
@@ -119,8 +120,7 @@ def frustum_planes(camera: Camera) -> np.ndarray:
 
 def boxes_in_view(camera: Camera, boxes: np.ndarray) -> np.ndarray:
     """(B,) bool for (B, 2, 3) boxes: False only where the box is wholly outside one frustum plane."""
-    pick = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
-    corners = np.stack([boxes[:, pick[:, axis], axis] for axis in range(3)], axis=-1)  # (B, 8, 3)
+    corners = box_corners(boxes)  # (B, 8, 3)
     planes = frustum_planes(camera)
     values = corners @ planes[:, :3].T + planes[:, 3]  # (B, 8, 5)
     return ~np.any(np.all(values < 0, axis=1), axis=1)
