@@ -1,7 +1,8 @@
-"""Benchmark (not a test): exact volumes vs shadow maps, wrong pixels against ray casting, two scenes.
+"""Benchmark (not a test): exact volumes vs shadow maps, wrong pixels against ray casting, three scenes.
 
 Scenes: the demo (data/scenes/demo.json: spot over a floor, light [1.6, 2.4, 1.2, 1]) and a game level
-(data/meshes/zdm2.obj, a point light inside one of its rooms). For each: volumes (auto, stencil) and
+(data/meshes/zdm2.obj) twice: a point light inside one of its rooms, and a directional sun over the
+whole level. For each: volumes (auto, stencil) and
 shadow maps of 512², 1024², 2048² with 1×1, 3×3 and 5×5 PCF (default bias), compared with the ray-cast
 reference by svrender.compare. Writes bench/results/compare.json, the demo's sheet to
 docs/images/compare.png, and prints the Markdown tables for docs/TECHNIQUES.md.
@@ -27,6 +28,8 @@ SCENES = {
              "eye": (1.2, 1.5, -3.2), "target": (-0.4, -0.4, -0.2), "up": (0, 1, 0), "fov": 40.0},
     "zdm2": {"meshes": ["data/meshes/zdm2.obj"], "light": (-103.6, 100.0, 0.0, 1),
              "eye": (-150.0, 100.0, -90.0), "target": (-80.0, 48.0, 40.0), "up": (0, 1, 0), "fov": 75.0},
+    "zdm2-sun": {"meshes": ["data/meshes/zdm2.obj"], "light": (0.35, 1.0, 0.25, 0),
+                 "eye": (200.0, 120.0, 150.0), "target": (0.0, 30.0, 0.0), "up": (0, 1, 0), "fov": 60.0},
 }
 
 
@@ -34,7 +37,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", default="640x360")
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--scenes", default="demo,zdm2")
+    parser.add_argument("--scenes", default="demo,zdm2,zdm2-sun")
     args = parser.parse_args()
     width, height = (int(v) for v in args.size.split("x"))
     results = {"size": [width, height], "scenes": {}}

@@ -143,6 +143,9 @@ def write_atomic(path, data: bytes) -> None:
     try:
         with os.fdopen(handle, "wb") as out:
             out.write(data)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(temporary, 0o666 & ~umask)  # mkstemp's 0600 would make outputs private
         os.replace(temporary, path)
     except BaseException:
         if os.path.exists(temporary):
