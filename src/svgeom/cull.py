@@ -22,6 +22,7 @@ All tests are conservative in exact geometry, at one resolution — no depth map
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse
 
 from .intake import CASTER, RECEIVER
 from .reference import segment_crossings
@@ -248,6 +249,12 @@ def triangles_meet_box(triangles: np.ndarray, low: np.ndarray, high: np.ndarray)
     return ~separated
 
 
+def any_triangle_meets_box(triangles: np.ndarray, low: np.ndarray, high: np.ndarray, chunk: int = 4096) -> bool:
+    """Whether any triangle overlaps the box, tested in chunks so that the first overlap ends the search."""
+    return any(triangles_meet_box(triangles[start:start + chunk], low, high).any()
+               for start in range(0, len(triangles), chunk))
+
+
 def truncated_surface(volume, vertex_objects, reach_distance: float):
     """The finite part of a volume's surface that can come within ``reach_distance`` of the light (point
     light) or before the plane ``x · u = reach_distance`` (directional): (T, 3, 3) triangles, their object,
@@ -296,20 +303,23 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     low, high = triangles.min(axis=1), triangles.max(axis=1)
     face_objects = geometry.vertex_objects[volume.faces[:, 0]]
     order = np.flatnonzero(candidates)
-    for o in order[np.argsort(-np.linalg.norm(boxes[order].mean(axis=1) - light[:3] * light[3], axis=1))]:
+    order = order[np.argsort(-np.linalg.norm(boxes[order].mean(axis=1) - light[:3] * light[3], axis=1))]
+    # Crossings of every candidate's box centre with every object's casting triangles, in one pass.
+    by_object = scipy.sparse.csr_matrix(
+        (volume.casting.astype(np.float64), (np.arange(len(face_objects)), face_objects)),
+        shape=(len(face_objects), len(boxes)))
+    centres = boxes[order].mean(axis=1)
+    crossed = segment_crossings(centres, light, volume.vertices, volume.faces, weights=by_object)  # (C, O)
+    for o, crossings in zip(order, crossed):
         others = alive.copy()
         others[o] = False
-        if not others.any():
-            continue
-        box_low, box_high = boxes[o]
-        centre = (box_low + box_high) / 2
-        weights = volume.casting & others[face_objects]
-        if segment_crossings(centre[None], light, volume.vertices, volume.faces, weights=weights)[0] <= 0:
+        if crossings[others].sum() <= 0:
             continue  # the box's centre is lit by the others: O is not wholly in their shadow
+        box_low, box_high = boxes[o]
         nearby = others[objects] & np.all(low <= box_high, axis=1) & np.all(high >= box_low, axis=1)
         if (nearby & unbounded).any():
             continue
-        if not triangles_meet_box(triangles[nearby], box_low, box_high).any():
+        if not any_triangle_meets_box(triangles[nearby], box_low, box_high):
             alive[o] = False
     return alive
 

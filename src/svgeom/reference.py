@@ -81,8 +81,8 @@ def segment_crossings(points, light, vertices, faces, t_min: float = 0.0, weight
 
     Only crossings farther than ``t_min`` (world units) from the point count, so a point on a surface can
     ignore the surface it lies on. Edge-on triangles (the light in their plane) are never crossed.
-    ``weights`` (F,) or (F, K) counts weighted crossings instead (K counts at once: one pass for several
-    subsets of the triangles). ``clamp_planes`` (F, 4), world planes (n, c) with n = 0 for none, counts a
+    ``weights`` (F,) or (F, K), dense or scipy sparse, counts weighted crossings instead (K counts at once:
+    one pass for several subsets of the triangles). ``clamp_planes`` (F, 4), world planes (n, c) with n = 0 for none, counts a
     triangle only for points with n · p <= c: the winding of a clamped volume.
 
     With ``return_ambiguous`` also a (P,) bool: the point lies within a relative 1e-9 of some triangle's
@@ -94,7 +94,10 @@ def segment_crossings(points, light, vertices, faces, t_min: float = 0.0, weight
     light = np.asarray(light, np.float64)
     faces = np.asarray(faces).reshape(-1, 3)
     vertices = np.asarray(vertices, np.float64)
-    weights = np.ones(len(faces)) if weights is None else np.asarray(weights, np.float64)
+    if weights is None:
+        weights = np.ones(len(faces))
+    elif not hasattr(weights, "tocsr"):  # a scipy sparse (F, K) matrix stays sparse
+        weights = np.asarray(weights, np.float64)
     result = np.zeros((len(points),) + weights.shape[1:], np.int64)
     ambiguous = np.zeros(len(points), bool)
     if len(faces) and len(points):
@@ -110,7 +113,7 @@ def segment_crossings(points, light, vertices, faces, t_min: float = 0.0, weight
             crossed = smallest > 0
             if t_min > 0:
                 crossed &= _crossing_distance(points[rows], light, values[:, 0], planes[0, :, :3]) > t_min
-            result[rows] = np.rint(crossed @ weights).astype(np.int64)
+            result[rows] = np.rint(np.asarray(crossed @ weights)).astype(np.int64)
             if return_ambiguous:
                 ambiguous[rows] = (np.abs(smallest) < margin).any(axis=1)
     return (result, ambiguous) if return_ambiguous else result
