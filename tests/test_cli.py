@@ -170,3 +170,43 @@ def test_verify_catches_a_closed_but_wrong_volume(spot_bake, tmp_path):
     assert result.exit_code == 1
     reports = json.loads(result.output.split("INVARIANT")[0])
     assert reports[0]["open_edges"] == 0 and reports[0]["count_mismatches"] > 0
+
+
+def test_output_that_is_an_input_is_refused(tmp_path):
+    import shutil
+
+    mesh = tmp_path / "spot.obj"
+    shutil.copy(SPOT, mesh)
+    before = mesh.read_bytes()
+    assert_one_line_error(run("bake", mesh, "--light", "0,5,0,1", "-o", mesh), "is also an input")
+    assert mesh.read_bytes() == before
+
+
+def test_export_of_an_empty_volume_is_an_error(tmp_path):
+    bake_path = tmp_path / "receivers.svb"
+    assert run("bake", "--receiver", PLANE, "--light", "0,5,0,1", "-o", bake_path).exit_code == 0
+    assert_one_line_error(run("export", bake_path, "-o", tmp_path / "v.glb"), "nothing to export")
+
+
+def test_render_outputs_are_all_or_nothing(spot_bake, tmp_path):
+    image = tmp_path / "r.png"
+    image.write_bytes(b"old")
+    result = run("render", spot_bake, "--size", "32x24", "-o", image, "--mask", tmp_path / "no" / "m.npy")
+    assert_one_line_error(result, "does not exist")
+    assert image.read_bytes() == b"old"
+    assert_one_line_error(run("render", spot_bake, "--size", "32x24", "-o", tmp_path / "r.jpg"), "PNG")
+    assert_one_line_error(run("render", spot_bake, "--fov", "0", "-o", image), "--fov")
+
+
+@pytest.mark.parametrize("scene, message", [
+    ({"meshes": "x.obj", "lights": [[0, 1, 0, 1]], "camera": {}}, "meshes must be"),
+    ({"meshes": ["x.obj"], "camera": {}}, "KeyError"),
+    ({"meshes": ["x.obj"], "lights": [[0, 1, 0, 1]],
+      "camera": {"eye": [3, 3], "target": [0, 0, 0], "up": [0, 1, 0], "fov": 40}}, "camera.eye"),
+])
+def test_demo_refuses_malformed_scenes(tmp_path, scene, message):
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(scene))
+    result = run("demo", "--scene", path, "--out", tmp_path / "out")
+    assert_one_line_error(result, message)
+    assert not (tmp_path / "out").exists()

@@ -194,3 +194,24 @@ def test_stl_soup_counts_change_correctly_after_welding(tmp_path):
     assert sorted(general.volumes[0].side_multiplicity.tolist()) == [2, 2, 2]
     for result in (unwelded, welded, general):
         assert_invariant(result)
+
+
+@pytest.mark.parametrize("light", [(0.5, 0.0, 0.0, 1.0), (1.0, 0.0, 0.0, 1.0), (0.2, 0.2, 0.0, 1.0)],
+                         ids=["on an edge", "on a vertex", "on a face"])
+def test_light_on_a_closed_surface_uses_the_general_scheme(light):
+    """On the surface the light's winding number is a fraction (dihedral/2π on an edge, the solid angle at
+    a vertex, 1/2 on a face): the one-sided scheme would miss shadows there."""
+    result = plain_bake([soup(TETRA_VERTICES, TETRA_FACES)], [light])
+    assert result.volumes[0].stats["schemes"]["one_sided_components"] == 0
+    assert_invariant(result)
+    from svgeom.intake import load_scene
+    from svgeom.verify import all_agree, verify_bake
+
+    assert all_agree(verify_bake(result, load_scene([soup(TETRA_VERTICES, TETRA_FACES)]), points=400))
+
+
+def test_no_caps_bake_emits_no_cap_groups_in_memory():
+    result = plain_bake([soup(TETRA_VERTICES, TETRA_FACES)], [(2.0, 2.0, 2.0, 1.0)], caps=False)
+    volume = result.volumes[0]
+    assert {g.role for g in volume.groups} == {svgeom.SIDE}
+    assert volume.stats["light_cap_triangles"] == 0 and volume.stats["dark_cap_triangles"] == 0

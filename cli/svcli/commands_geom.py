@@ -12,7 +12,7 @@ from svgeom.intake import DEFAULT_WELD_TOL, load_scene
 from svgeom.lights import parse_light
 from svgeom.verify import all_agree, verify_bake
 
-from .output import Progress, emit_json, table
+from .output import Progress, check_output, emit_json, table
 
 
 def _lights(values) -> list:
@@ -110,6 +110,7 @@ def _meshes_and_roles(meshes, casters, receivers):
 def bake(meshes, casters, receivers, lights, output, no_caps, general, cull, clamp, weld_tol, as_json):
     """Bake exact shadow volumes of MESHES for every --light into a .svb file."""
     paths, roles = _meshes_and_roles(meshes, casters, receivers)
+    check_output(output, paths)
     result = svgeom.bake(paths, _lights(lights), weld_tol=weld_tol, caps=not no_caps, general=general,
                          roles=roles, cull=cull, clamp=clamp, progress=Progress())
     started = time.perf_counter()
@@ -144,7 +145,7 @@ def inspect(bake_file, as_json):
 @click.argument("meshes", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @click.option("--bake", "bake_file", required=True, type=click.Path(dir_okay=False), help="Bake file to check.")
 @click.option("--points", default=500, show_default=True, type=click.IntRange(1), help="Sample points per light.")
-@click.option("--seed", default=0, show_default=True, type=int, help="Random seed for the sample points.")
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(0), help="Random seed for the sample points.")
 @click.option("--json", "as_json", is_flag=True, help="Print the reports as JSON.")
 def verify(meshes, bake_file, points, seed, as_json):
     """Check the invariant at random points: winding number of the bake = triangles crossed toward the light.
@@ -182,6 +183,7 @@ def verify(meshes, bake_file, points, seed, as_json):
 @click.option("--light", "light_indices", type=int, multiple=True, help="Export only these light indices.")
 def export(bake_file, output, distance, light_indices):
     """Write baked volumes as an ordinary mesh, with multiplicity and role per face where the format allows."""
+    check_output(output, [bake_file])
     result = svgeom.load_bake(bake_file)
     count = export_volumes(result, output, distance, list(light_indices) or None)
     click.echo(f"wrote {output} ({count} triangles)")

@@ -4,9 +4,10 @@ import json
 
 import click
 
-from svgeom.bakefile import write_atomic
+from svgeom.bakefile import write_all_atomic
 from svgeom.errors import BadInput
 
+from .output import check_outputs
 from .render_cmd import camera_options, load_checked, make_camera
 
 
@@ -41,13 +42,15 @@ def compare(bake_file, eye, target, up, fov, size, near, method, backend, lights
 
     if repeats < 1:
         raise BadInput(f"--repeats {repeats}: expected at least 1")
+    check_outputs([output, json_path], [bake_file])
     bake = load_checked(bake_file)
     camera = make_camera(bake, eye, target, up, fov, size, near)
     report = run_compare(bake, camera, _int_list(sizes, "sizes"), _int_list(kernels, "pcf"), bias, slope_bias,
                          method, backend, lights[0] if lights else 0, repeats)
-    write_atomic(output, sheet_png(report))
+    files = {output: sheet_png(report)}
     if json_path:
-        write_atomic(json_path, json.dumps(report_json(report), indent=2, default=float).encode())
+        files[json_path] = json.dumps(report_json(report), indent=2, default=float).encode()
+    write_all_atomic(files)
     if not quiet:
         click.echo(table(report))
         click.echo(f"wrote {output}" + (f" and {json_path}" if json_path else ""))

@@ -15,16 +15,38 @@ from .output import Progress
 DEFAULT_SCENE = Path(__file__).resolve().parents[2] / "data" / "scenes" / "demo.json"
 
 
+def _vector(scene_path, value, name, length):
+    array = np.asarray(value, dtype=float).reshape(-1)
+    if array.shape != (length,) or not np.all(np.isfinite(array)):
+        raise BadInput(f"{scene_path}: {name} must be {length} finite numbers")
+    return array
+
+
 def read_scene(path: Path) -> dict:
-    """A scene description: meshes (paths relative to the file), lights, camera, image size."""
+    """A scene description, validated: meshes (paths relative to the file), lights, camera, image size."""
     try:
         scene = json.loads(path.read_text())
-        meshes = [str((path.parent / mesh).resolve()) for mesh in scene["meshes"]]
-        return {**scene, "meshes": meshes}
     except FileNotFoundError:
         raise BadInput(f"{path}: no such scene file") from None
-    except (ValueError, KeyError, TypeError) as error:
+    except (OSError, ValueError) as error:
         raise BadInput(f"{path}: not a valid scene description ({error})") from None
+    try:
+        if not isinstance(scene, dict):
+            raise ValueError("expected a JSON object")
+        meshes = scene["meshes"]
+        if not isinstance(meshes, list) or not meshes or not all(isinstance(m, str) for m in meshes):
+            raise ValueError("meshes must be a non-empty list of paths")
+        lights = [_vector(path, light, "each light", 4) for light in scene["lights"]]
+        view = scene["camera"]
+        camera = {name: _vector(path, view[name], f"camera.{name}", 3) for name in ("eye", "target", "up")}
+        camera["fov"] = float(view["fov"])
+        size = [int(v) for v in scene.get("size", [960, 540])]
+        if len(size) != 2:
+            raise ValueError("size must be [width, height]")
+    except (KeyError, TypeError, ValueError) as error:
+        raise BadInput(f"{path}: not a valid scene description ({type(error).__name__}: {error})") from None
+    return {"meshes": [str((path.parent / mesh).resolve()) for mesh in meshes], "lights": lights,
+            "camera": camera, "size": size}
 
 
 @click.command()
@@ -39,15 +61,13 @@ def demo(scene_path, out_dir):
     from .render_cmd import render_files, stats_table
 
     scene = read_scene(scene_path)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    view = scene["camera"]
+    camera = Camera(view["eye"], view["target"], view["up"], view["fov"], *scene["size"])  # validates first
     result = svgeom.bake(scene["meshes"], scene["lights"], progress=Progress())
+    out_dir.mkdir(parents=True, exist_ok=True)
     result.save(out_dir / "demo.svb")
     click.echo(bake_table(result))
     click.echo(f"\nwrote {out_dir / 'demo.svb'}")
-    view = scene["camera"]
-    width, height = scene.get("size", [960, 540])
-    camera = Camera(np.array(view["eye"], float), np.array(view["target"], float), np.array(view["up"], float),
-                    float(view["fov"]), int(width), int(height))
     rendered = render_files(result, camera, image=out_dir / "demo.png", stats=out_dir / "demo-stats.json")
     click.echo("\n" + stats_table(rendered.stats))
     click.echo(f"wrote {out_dir / 'demo.png'} and {out_dir / 'demo-stats.json'}")

@@ -3,8 +3,11 @@
 import json
 import sys
 import time
+from pathlib import Path
 
 import click
+
+from svgeom.errors import BadInput
 
 
 def table(rows: list[tuple], title: str | None = None) -> str:
@@ -42,3 +45,21 @@ class Progress:
         if done >= total:
             sys.stderr.write("\n")
         sys.stderr.flush()
+
+
+def check_output(output, inputs=()) -> None:
+    """Refuse, before any work, an output whose directory is missing or that would overwrite an input."""
+    path = Path(output)
+    directory = path.parent if str(path.parent) else Path(".")
+    if not directory.is_dir():
+        raise BadInput(f"{path}: directory {directory} does not exist")
+    for source in inputs:
+        if Path(source).exists() and path.exists() and path.resolve() == Path(source).resolve():
+            raise BadInput(f"{path}: is also an input; refusing to overwrite it")
+
+
+def check_outputs(outputs, inputs=()) -> None:
+    """``check_output`` for every named output (None: not requested)."""
+    for output in outputs:
+        if output:
+            check_output(output, inputs)

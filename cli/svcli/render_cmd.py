@@ -7,12 +7,15 @@ Everything here is parsing and printing; ``render_files`` (used by ``render`` an
 
 import io
 import json
+from pathlib import Path
 
 import click
 import numpy as np
 
-from svgeom.bakefile import write_atomic
+from svgeom.bakefile import write_all_atomic
 from svgeom.errors import BadInput
+
+from .output import check_outputs
 
 CAMERA_HELP = "Default: a camera framing the scene from light 0's side."
 
@@ -58,6 +61,8 @@ def make_camera(bake, eye, target, up, fov, size, near):
     from svrender.camera import Camera, default_camera, scene_bounds  # noqa: PLC0415
 
     width, height = parse_size(size)
+    if not 0 < fov < 180:  # also catches NaN
+        raise BadInput(f"--fov {fov}: must be in (0, 180) degrees")
     eye, target, up = parse_vector(eye, "eye"), parse_vector(target, "target"), parse_vector(up, "up")
     if eye is None:
         camera = default_camera(bake, size=(width, height), fov=fov)
@@ -91,14 +96,10 @@ def render_files(bake, camera, method="auto", backend="stencil", image=None, mas
     with Renderer(bake) as renderer:
         result = render_technique(renderer, camera, technique, method=method, backend=backend, lights=lights,
                                   shadowmap=shadowmap, plane=plane, mirror=mirror, mirror_opacity=mirror_opacity)
-    if image:
-        write_atomic(image, _png_bytes(result.image))
-    if mask:
-        write_atomic(mask, _npy_bytes(result.mask))
-    if counts:
-        write_atomic(counts, _npy_bytes(result.counts))
-    if stats:
-        write_atomic(stats, json.dumps(result.stats, indent=2, default=float).encode())
+    outputs = {image: lambda: _png_bytes(result.image), mask: lambda: _npy_bytes(result.mask),
+               counts: lambda: _npy_bytes(result.counts),
+               stats: lambda: json.dumps(result.stats, indent=2, default=float).encode()}
+    write_all_atomic({path: encode() for path, encode in outputs.items() if path})
     return result
 
 
@@ -184,6 +185,9 @@ def render(bake_file, eye, target, up, fov, size, near, method, backend, lights,
         raise BadInput("--technique planar needs --plane A,B,C,D")
     if plane is not None and technique != "planar":
         raise BadInput("--plane is the receiver of --technique planar")
+    if Path(output).suffix.lower() != ".png":
+        raise BadInput(f"{output}: the image is written as PNG; name it .png")
+    check_outputs([output, mask, counts, stats], [bake_file])
     bake = load_checked(bake_file)
     camera = make_camera(bake, eye, target, up, fov, size, near)
     result = render_files(bake, camera, method, backend, output, mask, counts, stats, list(lights) or None,

@@ -81,9 +81,9 @@ def bake(
         facing_values = facing(scene.vertices, scene.faces, light)
         schemes = schemes_for_light(scene.vertices, scene.faces, components, light, general)
         weights = np.where(caster_faces, casting_weights(facing_values, schemes, components), 0)
-        volume = build_volume(scene.vertices, scene.faces, table, light, weights, caps=True)
+        volume = build_volume(scene.vertices, scene.faces, table, light, weights, caps=caps)
         reduction = {"culled_by_reach": 0, "culled_by_occlusion": 0, "clamped_casters": 0,
-                     "volume_triangles_plain": int(len(volume.indices))}
+                     "volume_triangles_plain": int(len(volume.with_caps().indices))}
         if cull or clamp:
             reach, extents, wedges = reach_and_extents(scene.vertices, geometry, light)
             casting_objects = np.bincount(scene.object_ids, weights=weights != 0, minlength=len(geometry.roles)) > 0
@@ -98,15 +98,13 @@ def bake(
             planes = clamp_planes(scene.vertices, geometry, light, wedges, reach, extents, alive) if clamp else None
             vertex_clamp = None if planes is None else planes[geometry.vertex_objects]
             reduction["clamped_casters"] = 0 if planes is None else int(np.any(planes[:, :3] != 0, axis=1).sum())
-            volume = build_volume(scene.vertices, scene.faces, table, light, weights, caps=True,
+            volume = build_volume(scene.vertices, scene.faces, table, light, weights, caps=caps,
                                   vertex_clamp=vertex_clamp)
             volume.reach, volume.clamp_planes = reach, planes
-        reduction["volume_triangles"] = int(len(volume.indices))
+        reduction["volume_triangles"] = int(len(volume.with_caps().indices))
         built = time.perf_counter()
-        certify(volume)
+        certify(volume)  # always on the capped volume: a z-pass-only bake's caps are implicit, not absent
         certified = time.perf_counter()
-        if not caps:
-            volume.has_caps = False
         volume.stats = light_statistics(volume, schemes, components, built - started, certified - built)
         volume.stats["reduction"] = reduction
         volumes.append(volume)

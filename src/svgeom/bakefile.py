@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import BadFile, BadInput
-from .intake import BOTH, CASTER, MEMORY_PREFIX, RECEIVER, Source, sha256_of
+from .lights import parse_light
+from .intake import BOTH, MEMORY_PREFIX, RECEIVER, Source, caster_faces, sha256_of, vertex_objects
 from .volumes import Volume
 
 MAGIC = b"SVKBAKE\x00"
@@ -46,15 +47,11 @@ class Bake:
 
     @property
     def vertex_objects(self) -> np.ndarray:
-        """(N,) object of each vertex (objects never share vertices)."""
-        objects = np.zeros(len(self.vertices), np.int64)
-        objects[self.faces.reshape(-1)] = np.repeat(self.object_ids, 3)
-        return objects
+        return vertex_objects(self.faces, self.object_ids, len(self.vertices))
 
     @property
     def caster_faces(self) -> np.ndarray:
-        """(F,) bool: the triangle belongs to a caster (only casters' triangles make shadows)."""
-        return (self.object_roles[self.object_ids] & CASTER) != 0
+        return caster_faces(self.object_roles, self.object_ids)
 
     @property
     def receiver_faces(self) -> np.ndarray:
@@ -135,22 +132,32 @@ def _encode(bake: Bake) -> bytes:
 
 def write_atomic(path, data: bytes) -> None:
     """Write to a temporary file beside ``path``, then rename: a reader never sees a partial file."""
-    path = Path(path)
-    directory = path.parent if str(path.parent) else Path(".")
-    if not directory.is_dir():
-        raise BadInput(f"{path}: directory {directory} does not exist")
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+    write_all_atomic({path: data})
+
+
+def write_all_atomic(files: dict) -> None:
+    """Write several outputs so that either all of them are replaced or none is: every directory is checked
+    and every temporary file written before the first rename."""
+    staged = []
     try:
-        with os.fdopen(handle, "wb") as out:
-            out.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(temporary, 0o666 & ~umask)  # mkstemp's 0600 would make outputs private
-        os.replace(temporary, path)
-    except BaseException:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
-        raise
+        for path, data in files.items():
+            path = Path(path)
+            directory = path.parent if str(path.parent) else Path(".")
+            if not directory.is_dir():
+                raise BadInput(f"{path}: directory {directory} does not exist")
+            handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+            staged.append((temporary, path))
+            with os.fdopen(handle, "wb") as out:
+                out.write(data)
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(temporary, 0o666 & ~umask)
+        for temporary, path in staged:
+            os.replace(temporary, path)
+    finally:
+        for temporary, _ in staged:
+            if os.path.exists(temporary):
+                os.unlink(temporary)
 
 
 def write_bake(bake: Bake, path) -> None:
@@ -221,8 +228,10 @@ def load_bake(path) -> Bake:
                 [np.full(count, value, np.int64) for value, count in entry["side_runs"]] or [np.zeros(0, np.int64)])
             if len(multiplicity) != len(edges) or (edges.size and edges.max() >= n):
                 raise BadFile(f"{path}: corrupt (light {i} side edges do not match their runs)")
-            casting = np.unpackbits(arrays[f"light{i}.casting"], count=f, bitorder="little").astype(bool)
-            flipped = np.unpackbits(arrays[f"light{i}.flipped"], count=f, bitorder="little").astype(bool)
+            packed = [arrays[f"light{i}.casting"], arrays[f"light{i}.flipped"]]
+            if any(bits.size != (f + 7) // 8 for bits in packed):
+                raise BadFile(f"{path}: corrupt (light {i} bitsets do not match the triangles)")
+            casting, flipped = (np.unpackbits(bits, count=f, bitorder="little").astype(bool) for bits in packed)
             planes = arrays.get(f"light{i}.clamp_planes")
             reach = arrays.get(f"light{i}.reach")
             if planes is not None and planes.shape != (objects, 4):
@@ -230,8 +239,12 @@ def load_bake(path) -> Bake:
             if reach is not None:
                 reach = np.unpackbits(reach, count=objects * objects, bitorder="little").astype(bool)
                 reach = reach.reshape(objects, objects)
+            try:
+                light = parse_light(entry["light"])
+            except BadInput as error:
+                raise BadFile(f"{path}: corrupt ({error})") from None
             bake.volumes.append(Volume(
-                np.array(entry["light"], np.float64), vertices, faces, edges, multiplicity, casting, flipped,
+                light, vertices, faces, edges, multiplicity, casting, flipped,
                 bool(entry["has_caps"]), entry["statistics"],
                 vertex_clamp=None if planes is None else planes.astype(np.float64)[vertex_objects],
                 clamp_planes=None if planes is None else planes.astype(np.float64), reach=reach))

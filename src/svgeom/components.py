@@ -76,5 +76,7 @@ def schemes_for_light(
     winding = np.bincount(
         components.labels[in_closed], weights=angles, minlength=components.count
     ) / (4 * np.pi)
-    schemes[np.abs(winding) > 0.25] = GENERAL
+    # Inside (winding 1) or on the surface (a fraction: 1/2 on a face, dihedral/2π on an edge, the solid
+    # angle at a vertex): the one-sided count would miss shadows, so only a clear 0 stays one-sided.
+    schemes[np.abs(winding) > 1e-6] = GENERAL
     return schemes

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse
 
-from .intake import CASTER, RECEIVER
+from .intake import CASTER, RECEIVER, vertex_objects
 from .reference import segment_crossings
 
 #: Receiver and caster boxes are padded by this fraction of the scene diagonal, so that flat receivers
@@ -53,15 +53,14 @@ class ObjectGeometry:
 
 
 def object_geometry(vertices, faces, object_ids, roles) -> ObjectGeometry:
-    vertex_objects = np.zeros(len(vertices), np.int64)
-    vertex_objects[faces.reshape(-1)] = np.repeat(object_ids, 3)
+    objects = vertex_objects(faces, object_ids, len(vertices))
     count = len(roles)
     low = np.full((count, 3), np.inf)
     high = np.full((count, 3), -np.inf)
-    np.minimum.at(low, vertex_objects, vertices)
-    np.maximum.at(high, vertex_objects, vertices)
+    np.minimum.at(low, objects, vertices)
+    np.maximum.at(high, objects, vertices)
     pad = BOX_PAD * float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0)))
-    return ObjectGeometry(vertex_objects, np.stack([low - pad, high + pad], axis=1), np.asarray(roles, np.uint8))
+    return ObjectGeometry(objects, np.stack([low - pad, high + pad], axis=1), np.asarray(roles, np.uint8))
 
 
 def box_corners(boxes: np.ndarray) -> np.ndarray:
@@ -255,7 +254,7 @@ def any_triangle_meets_box(triangles: np.ndarray, low: np.ndarray, high: np.ndar
                for start in range(0, len(triangles), chunk))
 
 
-def truncated_surface(volume, vertex_objects, reach_distance: float):
+def truncated_surface(volume, object_of_vertex, reach_distance: float):
     """The finite part of a volume's surface that can come within ``reach_distance`` of the light (point
     light) or before the plane ``x · u = reach_distance`` (directional): (T, 3, 3) triangles, their object,
     and a flag for sides that cannot be bounded (an edge through the light)."""
@@ -277,9 +276,9 @@ def truncated_surface(volume, vertex_objects, reach_distance: float):
         scale = np.maximum(reach_distance / np.where(unbounded, 1.0, height), 1.0)[:, None]
         far_a, far_b = position + scale * (a - position), position + scale * (b - position)
     sides = np.concatenate([np.stack([a, far_a, b], axis=1), np.stack([b, far_a, far_b], axis=1)])
-    side_objects = np.tile(vertex_objects[volume.side_edges[:, 0]], 2)
+    side_objects = np.tile(object_of_vertex[volume.side_edges[:, 0]], 2)
     caps = volume.vertices[volume.faces[volume.casting]]
-    cap_objects = vertex_objects[volume.faces[volume.casting][:, 0]]
+    cap_objects = object_of_vertex[volume.faces[volume.casting][:, 0]]
     return (np.concatenate([sides, caps]), np.concatenate([side_objects, cap_objects]),
             np.concatenate([np.tile(unbounded, 2), np.zeros(len(caps), bool)]))
 

@@ -78,8 +78,8 @@ def export_volumes(bake, path, distance: float | None = None, lights=None) -> in
         raise BadInput(f"{path}: unsupported export format {suffix or '(none)'} (use .ply, .obj or .glb)")
     if distance is None:
         distance = 10.0 * float(np.linalg.norm(np.ptp(bake.vertices, axis=0)))
-    if not distance > 0:
-        raise BadInput(f"export distance {distance}: must be > 0")
+    if not (np.isfinite(distance) and distance > 0):
+        raise BadInput(f"export distance {distance}: must be a finite number > 0")
     chosen = range(len(bake.volumes)) if lights is None else lights
     blocks = []
     for index in chosen:
@@ -88,6 +88,8 @@ def export_volumes(bake, path, distance: float | None = None, lights=None) -> in
         positions, multiplicity, role = finite_triangles(bake.volumes[index], distance)
         blocks.append((positions, multiplicity, role, np.full(len(role), index, np.int64)))
     positions, multiplicity, role, light_index = (np.concatenate(parts) for parts in zip(*blocks))
+    if not len(positions):
+        raise BadInput(f"{path}: nothing to export (the chosen lights' volumes are empty: no caster casts)")
     writer = {".ply": _ply_bytes, ".obj": _obj_bytes, ".glb": _glb_bytes}[suffix]
     write_atomic(path, writer(positions, multiplicity, role, light_index))
     return len(positions)

@@ -15,6 +15,7 @@ import scipy.sparse.csgraph
 from scipy.spatial import cKDTree
 
 from .errors import BadInput
+from .lights import MAX_COORDINATE
 
 CASTER, RECEIVER = 1, 2
 BOTH = CASTER | RECEIVER
@@ -23,6 +24,18 @@ ROLE_FLAGS = {"both": BOTH, "caster": CASTER, "receiver": RECEIVER}
 #: Default weld tolerance, relative to the scene's bounding-box diagonal. Small enough to keep distinct
 #: CAD features apart, large enough to close the float32 round-off seams of STL soups and glTF/OBJ splits.
 DEFAULT_WELD_TOL = 1e-6
+
+
+def vertex_objects(faces: np.ndarray, object_ids: np.ndarray, vertex_count: int) -> np.ndarray:
+    """(N,) object of each vertex: objects never share vertices (welding stays inside an object)."""
+    objects = np.zeros(vertex_count, np.int64)
+    objects[faces.reshape(-1)] = np.repeat(object_ids, 3)
+    return objects
+
+
+def caster_faces(object_roles: np.ndarray, object_ids: np.ndarray) -> np.ndarray:
+    """(F,) bool: the triangle belongs to a caster (only casters' triangles make shadows)."""
+    return (object_roles[object_ids] & CASTER) != 0
 
 
 @dataclass(frozen=True)
@@ -46,10 +59,6 @@ class IntakeReport:
     duplicate_triangles: int = 0
     objects: int = 0
     weld_tolerance: float = 0.0
-
-    @property
-    def dropped_triangles(self) -> int:
-        return self.collapsed_triangles + self.zero_area_triangles
 
 
 @dataclass
@@ -86,6 +95,14 @@ def sha256_of(path: Path) -> str:
     return digest.hexdigest()
 
 
+def check_coordinates(name, vertices: np.ndarray, part: str) -> None:
+    bad = ~np.isfinite(vertices).all(axis=1)
+    if bad.any():
+        raise BadInput(f"{name}: {int(bad.sum())} vertices have NaN or Inf coordinates ({part})")
+    if vertices.size and np.abs(vertices).max() > MAX_COORDINATE:
+        raise BadInput(f"{name}: coordinates larger than {MAX_COORDINATE:g} ({part})")
+
+
 def load_objects(path) -> list[RawObject]:
     """Read any format trimesh reads; a scene is flattened with its node transforms, one object per node."""
     import trimesh
@@ -112,9 +129,7 @@ def load_objects(path) -> list[RawObject]:
     if not objects:
         raise BadInput(f"{path}: contains no triangles")
     for obj in objects:
-        bad = ~np.isfinite(obj.vertices).all(axis=1)
-        if bad.any():
-            raise BadInput(f"{path}: {int(bad.sum())} vertices have NaN or Inf coordinates ({obj.name})")
+        check_coordinates(path, obj.vertices, obj.name)
         if obj.faces.size and (obj.faces.min() < 0 or obj.faces.max() >= len(obj.vertices)):
             raise BadInput(f"{path}: triangle indices out of range ({obj.name})")
     return objects
@@ -178,8 +193,7 @@ def objects_in_memory(index: int, mesh) -> tuple[Source, list[RawObject]]:
     name = f"{MEMORY_PREFIX} {index}>"
     if not len(faces):
         raise BadInput(f"{name}: contains no triangles")
-    if not np.isfinite(vertices).all():
-        raise BadInput(f"{name}: {int((~np.isfinite(vertices).all(axis=1)).sum())} vertices have NaN or Inf coordinates")
+    check_coordinates(name, vertices, "in memory")
     if faces.min() < 0 or faces.max() >= len(vertices):
         raise BadInput(f"{name}: triangle indices out of range")
     digest = hashlib.sha256(vertices.tobytes() + faces.tobytes()).hexdigest()
@@ -205,7 +219,7 @@ def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None) -> SceneM
         if isinstance(item, (str, Path)):
             path = Path(item)
             raw.append((path, load_objects(path)))
-            sources.append(Source(str(path), sha256_of(path), role))
+            sources.append(Source(str(path.resolve()), sha256_of(path), role))  # valid from any directory
         else:
             source, objects = objects_in_memory(index, item)
             raw.append((Path(source.path), objects))

@@ -9,6 +9,9 @@ import numpy as np
 
 from .errors import BadInput
 
+#: Coordinates beyond this (lights and mesh vertices) are refused: squares of them must stay finite.
+MAX_COORDINATE = 1e100
+
 
 def parse_light(value) -> np.ndarray:
     """Return a validated float64 (4,) light from a sequence or a ``"x,y,z,w"`` string."""
@@ -17,13 +20,17 @@ def parse_light(value) -> np.ndarray:
             value = [float(part) for part in value.split(",")]
         except ValueError:
             raise BadInput(f"light {value!r}: expected four numbers X,Y,Z,W") from None
-    light = np.asarray(value, dtype=np.float64).reshape(-1)
+    try:
+        light = np.asarray(value, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise BadInput(f"light {value!r}: expected four numbers X,Y,Z,W") from None
+    shown = ",".join(f"{x:g}" for x in light)
     if light.shape != (4,):
-        raise BadInput(f"light {list(light)}: expected four numbers X,Y,Z,W")
-    if not np.all(np.isfinite(light)):
-        raise BadInput(f"light {list(light)}: coordinates must be finite")
+        raise BadInput(f"light {shown}: expected four numbers X,Y,Z,W")
+    if not np.all(np.isfinite(light)) or np.abs(light).max() > MAX_COORDINATE:
+        raise BadInput(f"light {shown}: coordinates must be finite and at most {MAX_COORDINATE:g} in size")
     if light[3] not in (0.0, 1.0):
-        raise BadInput(f"light {list(light)}: W must be 1 (point light) or 0 (directional light)")
+        raise BadInput(f"light {shown}: W must be 1 (point light) or 0 (directional light)")
     if light[3] == 0.0 and not np.any(light[:3]):
         raise BadInput("directional light (0,0,0,0): the direction must not be zero")
     return light

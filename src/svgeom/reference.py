@@ -17,6 +17,7 @@ import numpy as np
 
 from .components import triangle_solid_angles
 from .counters import facing, facing_signs
+from .errors import BadInput
 
 _PAIRS_PER_CHUNK = 4_000_000
 
@@ -132,11 +133,11 @@ def face_clamp_planes(volume):
     return None if volume.vertex_clamp is None else volume.vertex_clamp[volume.faces[:, 0]]
 
 
-def volume_crossings(points, volume, t_min: float = 0.0) -> np.ndarray:
+def volume_crossings(points, volume, t_min: float = 0.0, return_ambiguous: bool = False):
     """What the invariant says the winding number is: crossings of the triangles that cast in ``volume``
     (for a clamped object only while the point is on the light's side of its clamp plane)."""
     return segment_crossings(points, volume.light, volume.vertices, volume.faces, t_min, weights=volume.casting,
-                             clamp_planes=face_clamp_planes(volume))
+                             return_ambiguous=return_ambiguous, clamp_planes=face_clamp_planes(volume))
 
 
 def plane_of(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
@@ -161,7 +162,7 @@ def _reference_point(volume, triangles, multiplicity, rng):
         raw = float(triangle_solid_angles(*corners) @ multiplicity) / (4 * np.pi)
         if abs(raw - round(raw)) < 1e-6:
             return q, int(round(raw))
-    raise RuntimeError("no generic reference point found for the winding number")
+    raise BadInput("no generic reference point found for the winding number (is the volume degenerate?)")
 
 
 def winding_numbers(points, volume, seed: int = 12345) -> np.ndarray:
@@ -193,12 +194,6 @@ def winding_numbers(points, volume, seed: int = 12345) -> np.ndarray:
     for rows, smallest, _ in _inside_all(points, planes):
         winding[rows] += np.rint((smallest > 0) @ weight).astype(np.int64)
     return winding
-
-
-def is_shadowed(points, bake, light_index: int = 0, t_min: float = 0.0) -> np.ndarray:
-    """(P,) bool: the segment from the point to light ``light_index`` crosses any scene triangle."""
-    light = bake.volumes[light_index].light
-    return segment_crossings(points, light, bake.vertices, bake.faces, t_min) > 0
 
 
 def first_hits(origins, directions, vertices, faces):

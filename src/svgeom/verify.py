@@ -21,9 +21,9 @@ import numpy as np
 from .certificate import volume_open_edges
 from .cull import object_geometry
 from .errors import BadInput
-from .intake import CASTER, SceneMesh
+from .intake import SceneMesh, caster_faces
 from .lights import extrude
-from .reference import segment_crossings, winding_numbers
+from .reference import segment_crossings, volume_crossings, winding_numbers
 
 
 def sample_points(vertices, faces, light, count: int, rng, boxes=None) -> np.ndarray:
@@ -54,14 +54,12 @@ def unambiguous_samples(scene: SceneMesh, volume, count: int, rng, boxes=None, r
     Returns the points, their crossings of caster triangles, the count the winding number must have, and
     how many points were replaced.
     """
-    casters = (scene.object_roles[scene.object_ids] & CASTER) != 0
+    casters = caster_faces(scene.object_roles, scene.object_ids)
 
     def crossings(points):
         crossed, unsure = segment_crossings(points, volume.light, scene.vertices, scene.faces, weights=casters,
                                             return_ambiguous=True)
-        expected, unsure_clamped = segment_crossings(
-            points, volume.light, scene.vertices, scene.faces, weights=volume.casting, return_ambiguous=True,
-            clamp_planes=None if volume.vertex_clamp is None else volume.vertex_clamp[scene.faces[:, 0]])
+        expected, unsure_clamped = volume_crossings(points, volume, return_ambiguous=True)
         return crossed, expected, unsure | unsure_clamped
 
     points = sample_points(scene.vertices, scene.faces, volume.light, count, rng, boxes)

@@ -170,4 +170,4 @@ def default_camera(bake, light_index: int = 0, size=DEFAULT_SIZE, fov: float = D
     half = np.radians(fov) / 2
     narrow = min(half, np.arctan(np.tan(half) * width / height))
     distance = 1.1 * radius / np.sin(narrow)
-    return Camera(centre + distance * direction, centre, up, fov, width, height, near=0.02 * distance)
+    return Camera(centre + distance * direction, centre, up, fov, width, height)
