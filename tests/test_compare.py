@@ -74,7 +74,7 @@ def test_render_techniques_write_masks(scene, extra):
     (["--technique", "planar", "--plane", "0,1,0,-9"], "no scene triangle"),
     (["--plane", "0,1,0,0"], "receiver of --technique planar"),
     (["--technique", "shadowmap", "--pcf", "4"], "PCF kernel 4"),
-    (["--mirror", "1,2"], "four finite numbers"),
+    (["--mirror", "1,2"], "expected four numbers"),
 ])
 def test_render_technique_errors(scene, extra, message):
     result = CliRunner().invoke(cli, ["render", str(scene / "scene.svb"), *CAMERA, *extra, "-o",

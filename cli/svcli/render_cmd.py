@@ -14,6 +14,7 @@ import numpy as np
 
 from svgeom.bakefile import write_all_atomic
 from svgeom.errors import BadInput
+from svgeom.lights import parse_numbers
 
 from .output import check_outputs
 
@@ -35,15 +36,7 @@ def _npy_bytes(array: np.ndarray) -> bytes:
 
 
 def parse_vector(text, name: str):
-    if text is None:
-        return None
-    try:
-        values = [float(part) for part in str(text).split(",")]
-    except ValueError:
-        raise BadInput(f"--{name} {text!r}: expected three numbers X,Y,Z") from None
-    if len(values) != 3 or not np.all(np.isfinite(values)):
-        raise BadInput(f"--{name} {text!r}: expected three finite numbers X,Y,Z")
-    return np.array(values)
+    return None if text is None else parse_numbers(text, 3, f"--{name}", "X,Y,Z")
 
 
 def parse_size(text):

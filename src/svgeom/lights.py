@@ -13,22 +13,26 @@ from .errors import BadInput
 MAX_COORDINATE = 1e100
 
 
+def parse_numbers(value, count: int, name: str, meaning: str) -> np.ndarray:
+    """``count`` finite numbers from ``"a,b,c"`` or a sequence, as float64; BadInput naming ``name`` and
+    what the numbers mean otherwise. The one parser behind lights, camera vectors and planes."""
+    words = {3: "three", 4: "four"}.get(count, str(count))
+    try:
+        parts = value.split(",") if isinstance(value, str) else value
+        numbers = np.asarray([float(part) for part in parts], np.float64)
+    except (TypeError, ValueError):
+        raise BadInput(f"{name} {value!r}: expected {words} numbers {meaning}") from None
+    if numbers.shape != (count,):
+        raise BadInput(f"{name} {value!r}: expected {words} numbers {meaning}")
+    if not np.all(np.isfinite(numbers)) or np.abs(numbers).max() > MAX_COORDINATE:
+        raise BadInput(f"{name} {value!r}: numbers must be finite and at most {MAX_COORDINATE:g} in size")
+    return numbers
+
+
 def parse_light(value) -> np.ndarray:
     """Return a validated float64 (4,) light from a sequence or a ``"x,y,z,w"`` string."""
-    if isinstance(value, str):
-        try:
-            value = [float(part) for part in value.split(",")]
-        except ValueError:
-            raise BadInput(f"light {value!r}: expected four numbers X,Y,Z,W") from None
-    try:
-        light = np.asarray(value, dtype=np.float64).reshape(-1)
-    except (TypeError, ValueError):
-        raise BadInput(f"light {value!r}: expected four numbers X,Y,Z,W") from None
+    light = parse_numbers(value, 4, "light", "X,Y,Z,W")
     shown = ",".join(f"{x:g}" for x in light)
-    if light.shape != (4,):
-        raise BadInput(f"light {shown}: expected four numbers X,Y,Z,W")
-    if not np.all(np.isfinite(light)) or np.abs(light).max() > MAX_COORDINATE:
-        raise BadInput(f"light {shown}: coordinates must be finite and at most {MAX_COORDINATE:g} in size")
     if light[3] not in (0.0, 1.0):
         raise BadInput(f"light {shown}: W must be 1 (point light) or 0 (directional light)")
     if light[3] == 0.0 and not np.any(light[:3]):

@@ -31,6 +31,7 @@ import moderngl
 import numpy as np
 
 from svgeom.errors import BadInput
+from svgeom.lights import parse_numbers
 
 from . import passes, rawgl
 from .camera import Camera, scene_bounds
@@ -43,13 +44,7 @@ PLANE_TOLERANCE = 1e-5
 
 def parse_plane(text, name: str = "plane") -> np.ndarray:
     """``A,B,C,D`` → (4,) float64 with a unit normal (BadInput on anything else)."""
-    try:
-        values = np.array([float(part) for part in str(text).split(",")])
-    except ValueError:
-        raise BadInput(f"--{name} {text!r}: expected four numbers A,B,C,D (the plane Ax+By+Cz+D=0)") from None
-    if values.shape != (4,) or not np.all(np.isfinite(values)):
-        raise BadInput(f"--{name} {text!r}: expected four finite numbers A,B,C,D")
-    return normalize_plane(values, name)
+    return normalize_plane(parse_numbers(text, 4, f"--{name}", "A,B,C,D (the plane Ax+By+Cz+D=0)"), name)
 
 
 def normalize_plane(plane, name: str = "plane") -> np.ndarray:
