@@ -3,9 +3,10 @@
 Four scenes are built from shipped meshes (written to a temporary folder as PLY files):
 
   (a) crowd    — 100 copies of spot.obj on a large ground, a low directional light;
-  (b) single   — the bunny (16k triangles, open and non-manifold) on a ground box, a point light;
-  (c) room     — a closed room (its walls receive only: with the light inside, they cannot shadow anything
-                 in it) with furniture casters, a point light near the ceiling;
+  (b) single   — the bunny (16k triangles, open and non-manifold) 0.6 over a ground box, a point light;
+  (c) room     — a closed room of six walls (receivers only: with the light inside, they cannot shadow
+                 anything in it) with furniture casters — a cabinet, a table and two chairs on legs, a wall
+                 shelf, a cow —, a point light near the ceiling;
   (d) foliage  — open cards (single quads: c_e = ±1; back-to-back pairs: ±2) over a ground, directional.
 
 For each scene and each of 20 orbit views: ``fill.volume_fragments`` of the z-fail count pass (every volume
@@ -68,26 +69,33 @@ def crowd(folder: Path):
 
 
 def single(folder: Path):
-    bunny = _shipped("bunny.ply", 2.0)  # resting on the ground box
+    bunny = _shipped("bunny.ply", 2.0)
+    bunny.apply_translation([0, 0.6, 0])  # over the ground box
     files = [_save(folder, "bunny", bunny), _save(folder, "ground", _box((8, 0.5, 8), (0, -0.25, 0)))]
-    return files, ["both", "receiver"], [(1.5, 5.0, 1.0, 1.0)], (0.0, 0.5, 0.0), 7.0
+    return files, [CASTER_ROLE, "receiver"], [(1.5, 5.0, 1.0, 1.0)], (0.0, 0.5, 0.0), 7.0
 
 
 def room(folder: Path):
-    walls = trimesh.creation.box(extents=(10, 4, 10))
-    walls.apply_translation((0, 2, 0))
-    walls.invert()  # faces point into the room
-    files, roles = [_save(folder, "room", walls)], ["receiver"]
-    furniture = [((1.6, 0.8, 1.0), (-2.5, 0.4, -2.0)), ((0.4, 1.6, 0.4), (2.5, 0.8, 2.5)),
-                 ((2.5, 0.1, 1.2), (1.5, 0.9, -1.5)), ((0.1, 0.8, 0.1), (0.4, 0.4, -1.0)),
-                 ((0.1, 0.8, 0.1), (2.6, 0.4, -1.0)), ((1.0, 2.0, 0.5), (-4.2, 1.0, 3.5))]
+    files, roles = [], []
+    for name, extents, centre in (("floor", (10, 0.2, 10), (0, -0.1, 0)), ("ceiling", (10, 0.2, 10), (0, 4.1, 0)),
+                                  ("wall_w", (0.2, 4, 10), (-5.1, 2, 0)), ("wall_e", (0.2, 4, 10), (5.1, 2, 0)),
+                                  ("wall_n", (10, 4, 0.2), (0, 2, -5.1)), ("wall_s", (10, 4, 0.2), (0, 2, 5.1))):
+        files.append(_save(folder, name, _box(extents, centre)))  # one receiver box per wall: tighter reach
+        roles.append("receiver")
+    furniture = [((1.6, 0.8, 1.0), (-2.5, 0.4, -2.0)),  # a cabinet on the floor
+                 ((2.5, 0.08, 1.2), (1.5, 0.9, -1.5))]  # a table top on four legs
+    furniture += [((0.08, 0.86, 0.08), (1.5 + dx, 0.43, -1.5 + dz)) for dx in (-1.1, 1.1) for dz in (-0.5, 0.5)]
+    for cx, cz in ((1.5, -0.3), (1.5, -2.7)):  # two chairs: seat, back, four legs
+        furniture += [((0.5, 0.06, 0.5), (cx, 0.48, cz)), ((0.5, 0.6, 0.06), (cx, 0.81, cz + 0.22 * np.sign(cz)))]
+        furniture += [((0.05, 0.45, 0.05), (cx + dx, 0.225, cz + dz)) for dx in (-0.2, 0.2) for dz in (-0.2, 0.2)]
+    furniture += [((2.0, 0.05, 0.4), (-2.0, h, 4.75)) for h in (1.4, 2.2)]  # a wall shelf: two boards
     for i, (extents, centre) in enumerate(furniture):
-        files.append(_save(folder, f"furniture{i}", _box(extents, centre)))
-        roles.append("both")
+        files.append(_save(folder, f"furniture{i:02d}", _box(extents, centre)))
+        roles.append(CASTER_ROLE)
     cow = _shipped("spot.obj", 1.2)
     cow.apply_translation([-1.0, 0.0, 1.5])
     files.append(_save(folder, "cow", cow))
-    roles.append("both")
+    roles.append(CASTER_ROLE)
     return files, roles, [(0.5, 3.7, 0.3, 1.0)], (0.0, 1.2, 0.0), 4.0
 
 
@@ -110,6 +118,10 @@ def foliage(folder: Path):
 
 
 METHOD = "zfail"
+#: The role of the casters of scenes (b) and (c): "caster" as the issue names them (they cast, and their
+#: own pixels are not receivers), or "both" (they also receive, so their volumes must keep the stretch
+#: between caster and receiver: no near plane).
+CASTER_ROLE = "caster"
 SCENES = {"crowd": crowd, "single": single, "room": room, "foliage": foliage}
 TARGETS = {"crowd": 7.0, "single": 10.0, "room": 3.0, "foliage": None}
 
@@ -185,7 +197,12 @@ def main():
     parser.add_argument("--size", default="480x270")
     parser.add_argument("--views", type=int, default=20)
     parser.add_argument("--scenes", default=",".join(SCENES))
+    parser.add_argument("--caster-role", choices=["caster", "both"], default="caster",
+                        help="role of the casters in scenes (b) and (c)")
+    parser.add_argument("--output", default=str(ROOT / "bench" / "results" / "fill.json"))
     args = parser.parse_args()
+    global CASTER_ROLE
+    CASTER_ROLE = args.caster_role
     size = tuple(int(v) for v in args.size.split("x"))
     results = [measure(name, size, args.views) for name in args.scenes.split(",")]
     print(f"{'scene':8s} {'tris':>8s} {'objects':>7s} {'culled reach/occl':>17s} {'clamped':>7s} "
@@ -199,10 +216,10 @@ def main():
               f"{r['median_ratio']:16.2f}x {r['min_ratio']:5.2f}x {target:>6s} "
               f"{r['pixels_differing_outside_band']:>11d}/{r['band_pixels_differing']:<8d} "
               f"{r['plain_wrong']:>14d}/{r['reduced_wrong']:<14d}")
-    out = ROOT / "bench" / "results" / "fill.json"
+    out = Path(args.output)
     out.write_text(json.dumps({"size": size, "views": args.views, "method": "zfail", "backend": "stencil",
-                               "results": results}, indent=2))
-    print(f"wrote {out.relative_to(ROOT)}")
+                               "caster_role": CASTER_ROLE, "results": results}, indent=2))
+    print(f"wrote {out}")
 
 
 if __name__ == "__main__":

@@ -120,3 +120,25 @@ def test_rendered_masks_identical_on_receiver_pixels(scene_files, light, view):
     fill = [p["fill"]["volume_fragments"] for p in fills["zfail", "stencil"][0]["passes"] if p["pass"] == "count"]
     fill_after = [p["fill"]["volume_fragments"] for p in fills["zfail", "stencil"][1]["passes"] if p["pass"] == "count"]
     assert fill_after[0] < fill[0]  # culling and clamping always save fill here
+
+
+@pytest.mark.parametrize("light", [ABOVE, SUN], ids=["point", "directional"])
+def test_caster_only_volume_starts_at_the_receivers(tmp_path, light):
+    """A caster that receives nothing and hovers over a floor: its volume is only needed inside the
+    floor's box, so it gets a near plane too; shadow state and rendered masks stay the same."""
+    files = {"cube": box(tmp_path / "cube.ply", (0.6, 0.6, 0.6), (0.2, 1.6, 0.1)),
+             "floor": box(tmp_path / "floor.ply", (4, 0.1, 4), (0, -0.05, 0))}
+    paths, roles = [files["cube"], files["floor"]], ["caster", "receiver"]
+    plain = svgeom.bake(paths, [light], roles=roles, cull=False, clamp=False)
+    reduced = svgeom.bake(paths, [light], roles=roles)
+    assert reduced.volumes[0].stats["reduction"]["near_clamped_casters"] == 1
+    assert all_agree(verify_bake(reduced, load_scene(paths, roles=roles), points=600, seed=2))
+    camera = Camera((3.0, 2.5, 3.5), (0.0, 0.0, 0.0), (0, 1, 0), 50, 96, 72)
+    truth = ground_truth(plain, camera)
+    receivers = (truth.classes == LIT) | (truth.classes == SHADOWED)
+    for method in ("zfail", "zpass-offset", "auto", "zpass"):
+        before, after = render(plain, camera, method), render(reduced, camera, method)
+        assert np.array_equal(before.mask[receivers & ~truth.band], after.mask[receivers & ~truth.band]), method
+        fill = [p["fill"]["volume_fragments"] for p in before.stats["passes"] if p["pass"] == "count"][0]
+        fill_after = [p["fill"]["volume_fragments"] for p in after.stats["passes"] if p["pass"] == "count"][0]
+        assert fill_after < fill / 2, method

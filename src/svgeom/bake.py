@@ -83,6 +83,7 @@ def bake(
         weights = np.where(caster_faces, casting_weights(facing_values, schemes, components), 0)
         volume = build_volume(scene.vertices, scene.faces, table, light, weights, caps=caps)
         reduction = {"culled_by_reach": 0, "culled_by_occlusion": 0, "clamped_casters": 0,
+                     "near_clamped_casters": 0,
                      "volume_triangles_plain": int(len(volume.with_caps().indices))}
         if cull or clamp:
             reach, extents, wedges = reach_and_extents(scene.vertices, geometry, light)
@@ -95,12 +96,14 @@ def bake(
                 alive = occlusion_cull(volume, geometry, alive, alive)
                 reduction["culled_by_occlusion"] = int(before - alive.sum())
                 weights = np.where(alive[scene.object_ids], weights, 0)
-            planes = clamp_planes(scene.vertices, geometry, light, wedges, reach, extents, alive) if clamp else None
-            vertex_clamp = None if planes is None else planes[geometry.vertex_objects]
+            planes, near = (clamp_planes(scene.vertices, geometry, light, wedges, reach, extents, alive)
+                            if clamp else (None, None))
             reduction["clamped_casters"] = 0 if planes is None else int(np.any(planes[:, :3] != 0, axis=1).sum())
+            reduction["near_clamped_casters"] = 0 if near is None else int(np.any(near[:, :3] != 0, axis=1).sum())
             volume = build_volume(scene.vertices, scene.faces, table, light, weights, caps=caps,
-                                  vertex_clamp=vertex_clamp)
-            volume.reach, volume.clamp_planes = reach, planes
+                                  vertex_clamp=None if planes is None else planes[geometry.vertex_objects],
+                                  vertex_near=None if near is None else near[geometry.vertex_objects])
+            volume.reach, volume.clamp_planes, volume.near_planes = reach, planes, near
         reduction["volume_triangles"] = int(len(volume.with_caps().indices))
         built = time.perf_counter()
         certify(volume)  # always on the capped volume: a z-pass-only bake's caps are implicit, not absent

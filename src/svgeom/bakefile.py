@@ -98,6 +98,8 @@ def _encode(bake: Bake) -> bytes:
         arrays[f"light{i}.flipped"] = _packed(volume.flipped)
         if volume.clamp_planes is not None:
             arrays[f"light{i}.clamp_planes"] = volume.clamp_planes.astype("<f8")
+        if volume.near_planes is not None:
+            arrays[f"light{i}.near_planes"] = volume.near_planes.astype("<f8")
         if volume.reach is not None:
             arrays[f"light{i}.reach"] = _packed(volume.reach.reshape(-1))
         values, counts = np.unique(volume.side_multiplicity, return_counts=True)
@@ -233,8 +235,9 @@ def load_bake(path) -> Bake:
                 raise BadFile(f"{path}: corrupt (light {i} bitsets do not match the triangles)")
             casting, flipped = (np.unpackbits(bits, count=f, bitorder="little").astype(bool) for bits in packed)
             planes = arrays.get(f"light{i}.clamp_planes")
+            near = arrays.get(f"light{i}.near_planes")
             reach = arrays.get(f"light{i}.reach")
-            if planes is not None and planes.shape != (objects, 4):
+            if any(p is not None and p.shape != (objects, 4) for p in (planes, near)):
                 raise BadFile(f"{path}: corrupt (light {i} clamp planes do not match the objects)")
             if reach is not None:
                 reach = np.unpackbits(reach, count=objects * objects, bitorder="little").astype(bool)
@@ -247,7 +250,9 @@ def load_bake(path) -> Bake:
                 light, vertices, faces, edges, multiplicity, casting, flipped,
                 bool(entry["has_caps"]), entry["statistics"],
                 vertex_clamp=None if planes is None else planes.astype(np.float64)[vertex_objects],
-                clamp_planes=None if planes is None else planes.astype(np.float64), reach=reach))
+                clamp_planes=None if planes is None else planes.astype(np.float64), reach=reach,
+                vertex_near=None if near is None else near.astype(np.float64)[vertex_objects],
+                near_planes=None if near is None else near.astype(np.float64)))
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         raise BadFile(f"{path}: corrupt or incomplete header ({type(exc).__name__}: {exc})") from None
     return bake

@@ -145,8 +145,9 @@ AXIS_NORMALS = np.concatenate([np.eye(3), -np.eye(3)])
 
 def farthest_extents(wedges: Wedges, boxes: np.ndarray, casters: np.ndarray, receivers: np.ndarray,
                      scale: float) -> np.ndarray:
-    """(P, 7): for each (caster, receiver) pair the largest value of n · x over (the caster's wedge ∩ the
-    receiver's box) for n = the caster's axis and the six axis normals, or -inf where they do not meet.
+    """(P, 7, 2): for each (caster, receiver) pair the largest and the smallest value of n · x over (the
+    caster's wedge ∩ the receiver's box) for n = the caster's axis and the six axis normals; (-inf, inf)
+    where they do not meet.
 
     A linear programme over 10 half-spaces, solved exactly by enumerating the vertices (every 3 of the
     planes) of the bounded polytope; the vertices serve every objective at once."""
@@ -163,24 +164,27 @@ def farthest_extents(wedges: Wedges, boxes: np.ndarray, casters: np.ndarray, rec
     normals = np.concatenate([wedges.depth_axis[casters][:, None, :],
                               np.broadcast_to(AXIS_NORMALS, (len(casters), 6, 3))], axis=1)  # (P, 7, 3)
     values = np.einsum("pvi,pki->pkv", corners, normals)
-    return np.where(feasible[:, None, :], values, -np.inf).max(axis=2)
+    largest = np.where(feasible[:, None, :], values, -np.inf).max(axis=2)
+    smallest = np.where(feasible[:, None, :], values, np.inf).min(axis=2)
+    return np.stack([largest, smallest], axis=-1)
 
 
 def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray):
-    """(reach (O, O) bool, extents (O, O, 7), wedges): caster i's volume may meet receiver j's box, and the
-    largest n · x at which it can for each candidate clamp normal n (see ``farthest_extents``)."""
+    """(reach (O, O) bool, extents (O, O, 7, 2), wedges): caster i's volume may meet receiver j's box, and
+    the largest and smallest n · x at which it can for each candidate clamp normal n (``farthest_extents``)."""
     count = len(geometry.boxes)
     rough = rough_reach(vertices, geometry, light)
     wedges = caster_wedges(vertices, geometry, light)
-    extents = np.full((count, count, 7), -np.inf)
-    extents[~wedges.usable] = np.inf
+    extents = np.empty((count, count, 7, 2))
+    extents[..., 0], extents[..., 1] = -np.inf, np.inf  # (largest, smallest): "does not meet"
+    extents[~wedges.usable, :, :, 0], extents[~wedges.usable, :, :, 1] = np.inf, -np.inf  # no wedge: anything
     pairs = np.argwhere(rough & wedges.usable[:, None] & geometry.receivers[None, :])
     scale = float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0))) + float(np.abs(vertices).max())
     for start in range(0, len(pairs), 2048):  # bounded memory: 120 vertices per pair
         block = pairs[start:start + 2048]
         extents[block[:, 0], block[:, 1]] = farthest_extents(wedges, geometry.boxes, block[:, 0], block[:, 1],
                                                              scale)
-    reach = rough & (extents[:, :, 0] > -np.inf)
+    reach = rough & (extents[:, :, 0, 0] > -np.inf)
     return reach, extents, wedges
 
 
@@ -324,20 +328,23 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
 
 
 def clamp_planes(vertices, geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, reach: np.ndarray,
-                 extents: np.ndarray, alive: np.ndarray) -> np.ndarray:
-    """(O, 4) world planes (n, c): caster o's volume is kept where n · x <= c, n = 0 where not clamped.
+                 extents: np.ndarray, alive: np.ndarray):
+    """(far (O, 4), near (O, 4)) world planes (n, c): caster o's volume is kept where n · x <= c_far and,
+    if its near plane is set, n · x >= c_near; n = 0 where a plane is not used.
 
-    For each candidate normal n (the caster's axis, the six axis directions) the plane is put beyond the
+    For each candidate normal n (the caster's axis, the six axis directions) the far plane is put beyond the
     farthest point of every receiver box the volume can meet (``extents``: exact linear programmes over the
     caster's wedge and each box) and beyond the caster itself, so inside every receiver box the clamped
-    volume equals the infinite one. A normal is usable if every extrusion ray of the caster meets the plane
-    at a slant of at most 80° from its normal; of the usable ones, the one with the shortest mean extrusion
-    is kept.
+    volume equals the infinite one. A normal is usable if every extrusion ray of the caster meets it at
+    most 80° off; of the usable ones, the one with the shortest mean extrusion is kept. When every receiver
+    box the caster reaches lies wholly beyond the caster along n (the caster does not receive its own
+    shadow), the volume also starts only at the nearest of them: the near plane.
     """
     count = len(geometry.boxes)
     objects = geometry.vertex_objects
     reached = reach & geometry.receivers[None, :]
-    farthest = np.where(reached[:, :, None], extents, -np.inf).max(axis=1)  # (O, 7)
+    farthest = np.where(reached[:, :, None], extents[..., 0], -np.inf).max(axis=1)  # (O, 7)
+    nearest = np.where(reached[:, :, None], extents[..., 1], np.inf).min(axis=1)
     normals = np.concatenate([wedges.depth_axis[:, None, :], np.broadcast_to(AXIS_NORMALS, (count, 6, 3))], axis=1)
     direction = vertices - light[:3] if light[3] else np.broadcast_to(-light[:3], vertices.shape)
     direction = direction / np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-300)
@@ -349,16 +356,25 @@ def clamp_planes(vertices, geometry: ObjectGeometry, light: np.ndarray, wedges: 
     np.minimum.at(steepest, objects, slant)
     far = np.maximum(farthest, own)
     far = far + 1e-9 * np.abs(far) + 1e-12 * (1 + np.abs(far))  # strictly beyond
+    with np.errstate(invalid="ignore"):  # inf - inf where no receiver is reached: discarded below
+        before = np.where(np.isfinite(nearest), nearest - (1e-9 * np.abs(nearest) + 1e-12 * (1 + np.abs(nearest))),
+                          -np.inf)
+    near = np.where(before > own, before, -np.inf)  # strictly before the receivers, and past the caster
+    start = np.where(np.isfinite(near), near, own)
     with np.errstate(divide="ignore", invalid="ignore"):
-        length = (far[objects] - position) / slant  # extrusion length of each vertex for each normal
+        length = (far[objects] - np.maximum(position, start[objects])) / slant  # extruded length per vertex
     mean_length = np.zeros((count, 7))
     np.add.at(mean_length, objects, np.where(np.isfinite(length), length, np.inf))
     usable = (steepest > np.cos(np.radians(MAX_CLAMP_ANGLE_DEG))) & np.isfinite(far) & np.isfinite(mean_length)
     usable[:, 0] &= wedges.usable
     mean_length = np.where(usable, mean_length, np.inf)
     best = np.argmin(mean_length, axis=1)
-    clamped = alive & usable[np.arange(count), best] & reached.any(axis=1)
-    planes = np.zeros((count, 4))
-    planes[clamped, :3] = normals[clamped, best[clamped]]
-    planes[clamped, 3] = far[clamped, best[clamped]]
-    return planes
+    rows = np.arange(count)
+    clamped = alive & usable[rows, best] & reached.any(axis=1)
+    far_planes, near_planes = np.zeros((count, 4)), np.zeros((count, 4))
+    far_planes[clamped, :3] = normals[clamped, best[clamped]]
+    far_planes[clamped, 3] = far[clamped, best[clamped]]
+    starts = clamped & np.isfinite(near[rows, best])
+    near_planes[starts, :3] = normals[starts, best[starts]]
+    near_planes[starts, 3] = near[starts, best[starts]]
+    return far_planes, near_planes

@@ -77,14 +77,14 @@ def _inside_all(points, planes):
 
 
 def segment_crossings(points, light, vertices, faces, t_min: float = 0.0, weights=None,
-                      return_ambiguous: bool = False, clamp_planes=None):
+                      return_ambiguous: bool = False, keep_planes=None):
     """(P,) number of triangles crossed by the segment point → light (ray, for a directional light).
 
     Only crossings farther than ``t_min`` (world units) from the point count, so a point on a surface can
     ignore the surface it lies on. Edge-on triangles (the light in their plane) are never crossed.
     ``weights`` (F,) or (F, K), dense or scipy sparse, counts weighted crossings instead (K counts at once:
-    one pass for several subsets of the triangles). ``clamp_planes`` (F, 4), world planes (n, c) with n = 0 for none, counts a
-    triangle only for points with n · p <= c: the winding of a clamped volume.
+    one pass for several subsets of the triangles). ``keep_planes`` (k, F, 4), half-spaces g · x <= h with g = 0 for none, counts a triangle only for
+    points inside all of them: the winding of a clamped volume.
 
     With ``return_ambiguous`` also a (P,) bool: the point lies within a relative 1e-9 of some triangle's
     plane or of the boundary of its light cone, where floating point cannot say whether it is crossed (the
@@ -103,11 +103,12 @@ def segment_crossings(points, light, vertices, faces, t_min: float = 0.0, weight
     ambiguous = np.zeros(len(points), bool)
     if len(faces) and len(points):
         planes = _crossing_planes(vertices, faces, light)
-        if clamp_planes is not None:
-            keep_side = np.where(np.any(clamp_planes[:, :3] != 0, axis=1)[:, None],
-                                 np.concatenate([-clamp_planes[:, :3], clamp_planes[:, 3:]], axis=1), (0, 0, 0, 1.0))
-            lengths = np.linalg.norm(keep_side[:, :3], axis=1, keepdims=True)
-            planes = np.concatenate([planes, (keep_side / np.where(lengths > 0, lengths, 1.0))[None]])
+        if keep_planes is not None:
+            for keep in keep_planes:  # as "positive inside" planes (-g, h), or always positive where g = 0
+                inside = np.where(np.any(keep[:, :3] != 0, axis=1)[:, None],
+                                  np.concatenate([-keep[:, :3], keep[:, 3:]], axis=1), (0, 0, 0, 1.0))
+                lengths = np.linalg.norm(inside[:, :3], axis=1, keepdims=True)
+                planes = np.concatenate([planes, (inside / np.where(lengths > 0, lengths, 1.0))[None]])
         scale = max(float(np.ptp(vertices, axis=0).max()), float(np.abs(points).max()), 1e-300)
         margin = 1e-9 * scale
         for rows, smallest, values in _inside_all(points, planes):
@@ -128,16 +129,22 @@ def _crossing_distance(points, light, beyond, unit_normals):
     return beyond / np.abs(direction @ unit_normals.T).clip(1e-300)
 
 
-def face_clamp_planes(volume):
-    """(F, 4) the clamp plane of each scene triangle's object in ``volume`` (None if nothing is clamped)."""
-    return None if volume.vertex_clamp is None else volume.vertex_clamp[volume.faces[:, 0]]
+def face_keep_planes(volume):
+    """(k, F, 4) half-spaces g · x <= h that each scene triangle's volume is cut to (None: not clamped):
+    its object's clamp plane n · x <= c and, if it has one, its near plane n · x >= c."""
+    keep = []
+    if volume.vertex_clamp is not None:
+        keep.append(volume.vertex_clamp[volume.faces[:, 0]])
+    if volume.vertex_near is not None:
+        keep.append(-volume.vertex_near[volume.faces[:, 0]])
+    return np.stack(keep) if keep else None
 
 
 def volume_crossings(points, volume, t_min: float = 0.0, return_ambiguous: bool = False):
     """What the invariant says the winding number is: crossings of the triangles that cast in ``volume``
-    (for a clamped object only while the point is on the light's side of its clamp plane)."""
+    (for a clamped object only while the point is between its near and clamp planes)."""
     return segment_crossings(points, volume.light, volume.vertices, volume.faces, t_min, weights=volume.casting,
-                             return_ambiguous=return_ambiguous, clamp_planes=face_clamp_planes(volume))
+                             return_ambiguous=return_ambiguous, keep_planes=face_keep_planes(volume))
 
 
 def plane_of(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:

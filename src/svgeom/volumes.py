@@ -14,7 +14,9 @@ have no area and are not emitted.
 Clamped volumes (``vertex_clamp``): a vertex whose object is clamped is not pushed to infinity but to the
 point where its extrusion ray meets the object's clamp plane ``n · x = c`` — a finite point (w = 1). The
 volume is then the infinite one cut by that half-space: still closed, with the same topology, and with
-finite dark caps (also for directional lights, whose clamped sides are then true quads).
+finite dark caps (also for directional lights, whose clamped sides are then true quads). A near plane
+(``vertex_near``) likewise moves the near copies (indices < N) to where the rays meet it: the volume then
+starts there, and its light caps are the casting triangles projected onto it.
 """
 
 from dataclasses import dataclass, field
@@ -58,6 +60,8 @@ class Volume:
     vertex_clamp: np.ndarray | None = None  # (N, 4) world plane (n, c) per vertex, n = 0 where unclamped
     clamp_planes: np.ndarray | None = None  # (O, 4) the same per object (what the file stores)
     reach: np.ndarray | None = None  # (O, O) bool: caster i's volume may meet receiver j's box
+    vertex_near: np.ndarray | None = None  # (N, 4) near plane (n, c) per vertex: the volume starts there
+    near_planes: np.ndarray | None = None  # (O, 4) the same per object
 
     def restricted(self, keep_vertices: np.ndarray) -> "Volume":
         """The volume of the objects whose vertices are kept (objects never share vertices, so each
@@ -66,7 +70,7 @@ class Volume:
         casting = self.casting & keep_vertices[self.faces[:, 0]]
         return Volume(self.light, self.vertices, self.faces, self.side_edges[sides], self.side_multiplicity[sides],
                       casting, self.flipped, self.has_caps, self.stats, self.vertex_clamp, self.clamp_planes,
-                      self.reach)
+                      self.reach, self.vertex_near, self.near_planes)
 
     @property
     def clamped_vertices(self) -> np.ndarray:
@@ -84,7 +88,8 @@ class Volume:
     def with_caps(self) -> "Volume":
         """The same volume with its caps emitted (for verifying a z-pass-only bake)."""
         return Volume(self.light, self.vertices, self.faces, self.side_edges, self.side_multiplicity,
-                      self.casting, self.flipped, True, self.stats, self.vertex_clamp, self.clamp_planes, self.reach)
+                      self.casting, self.flipped, True, self.stats, self.vertex_clamp, self.clamp_planes, self.reach,
+                      self.vertex_near, self.near_planes)
 
     @property
     def directional(self) -> bool:
@@ -131,7 +136,7 @@ class Volume:
 
     def extended_vertices(self) -> np.ndarray:
         """(2N, 4) homogeneous positions of the extended buffer, as the vertex shader computes them."""
-        return extended_vertices(self.vertices, self.light, self.vertex_clamp)
+        return extended_vertices(self.vertices, self.light, self.vertex_clamp, self.vertex_near)
 
     def per_triangle(self):
         """(indices, multiplicity, role) with one row per emitted triangle."""
@@ -146,20 +151,24 @@ class Volume:
         return self.extended_vertices()[indices.astype(np.int64)], multiplicity, role
 
 
-def extended_vertices(vertices: np.ndarray, light: np.ndarray, vertex_clamp: np.ndarray | None = None) -> np.ndarray:
-    """(2N, 4): the scene vertices at w = 1, then their far copies: pushed to infinity (w = 0), or, where
-    ``vertex_clamp`` gives a plane, to the finite point where the extrusion ray meets it (w = 1)."""
-    finite = np.concatenate([vertices, np.ones((len(vertices), 1))], axis=1)
+def extended_vertices(vertices: np.ndarray, light: np.ndarray, vertex_clamp: np.ndarray | None = None,
+                      vertex_near: np.ndarray | None = None) -> np.ndarray:
+    """(2N, 4): the near copies — the scene vertices at w = 1, or where ``vertex_near`` gives a plane the
+    point where their extrusion ray meets it —, then the far copies: pushed to infinity (w = 0), or where
+    ``vertex_clamp`` gives a plane, the finite point where the extrusion ray meets it (w = 1)."""
     direction = extrude(vertices, light)
+    near = np.concatenate([vertices, np.ones((len(vertices), 1))], axis=1)
     far = np.concatenate([direction, np.zeros((len(vertices), 1))], axis=1)
-    if vertex_clamp is not None:
-        clamped = np.any(vertex_clamp[:, :3] != 0, axis=1)
-        normal, offset = vertex_clamp[clamped, :3], vertex_clamp[clamped, 3]
-        origin = np.broadcast_to(light[:3], (int(clamped.sum()), 3)) if light[3] else vertices[clamped]
-        d = direction[clamped]
+    for copies, planes in ((near, vertex_near), (far, vertex_clamp)):
+        if planes is None:
+            continue
+        moved = np.any(planes[:, :3] != 0, axis=1)
+        normal, offset = planes[moved, :3], planes[moved, 3]
+        origin = np.broadcast_to(light[:3], (int(moved.sum()), 3)) if light[3] else vertices[moved]
+        d = direction[moved]
         t = (offset - np.einsum("ij,ij->i", normal, origin)) / np.einsum("ij,ij->i", normal, d)
-        far[clamped] = np.concatenate([origin + t[:, None] * d, np.ones((len(d), 1))], axis=1)
-    return np.concatenate([finite, far])
+        copies[moved] = np.concatenate([origin + t[:, None] * d, np.ones((len(d), 1))], axis=1)
+    return np.concatenate([near, far])
 
 
 def build_volume(
@@ -170,6 +179,7 @@ def build_volume(
     weights: np.ndarray,
     caps: bool,
     vertex_clamp: np.ndarray | None = None,
+    vertex_near: np.ndarray | None = None,
 ) -> Volume:
     """Sides from c_e (multiplicity |c_e|, flipped where c_e < 0) and caps from the casting triangles.
 
@@ -183,4 +193,4 @@ def build_volume(
     oriented = np.where((c > 0)[:, None], edges, edges[:, ::-1])
     order = np.argsort(np.abs(c), kind="stable")
     return Volume(light, vertices, faces, oriented[order], np.abs(c)[order], weights != 0, weights < 0, caps,
-                  vertex_clamp=vertex_clamp)
+                  vertex_clamp=vertex_clamp, vertex_near=vertex_near)

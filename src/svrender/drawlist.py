@@ -104,6 +104,22 @@ def build_drawlist(volume, faces: np.ndarray) -> DrawList:
         ranges.append(DrawRange(role, multiplicity, start, count))
         signed.append(np.full(count, multiplicity, np.int32))
         start += count
+    # A near-clamped caster's light caps float at its near plane, away from every scene surface: they are
+    # part of the surface that z-pass crosses between the eye and a visible point, so they are drawn with
+    # the sides (in every method), in their own orientation.
+    near = volume.vertex_near
+    if near is not None:
+        moved = np.any(near[:, :3] != 0, axis=1)
+        surface_caps = []
+        for multiplicity, rows in light_caps:
+            floating = moved[rows[:, 0].astype(np.int64)]
+            if floating.any():
+                blocks.append(rows[floating])
+                ranges.append(DrawRange(SIDE, multiplicity, start, int(floating.sum())))
+                signed.append(np.full(int(floating.sum()), multiplicity, np.int32))
+                start += int(floating.sum())
+            surface_caps.append((multiplicity, rows[~floating]))
+        light_caps = surface_caps
     unmatched = 0
     for multiplicity, rows in light_caps:
         match, same = match_scene_faces(rows, faces)

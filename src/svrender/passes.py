@@ -82,12 +82,15 @@ class GpuScene:
 class GpuVolume:
     """One light's draw list on the GPU: index buffer and per-triangle signed multiplicities."""
 
-    def __init__(self, ctx, programs: Programs, scene: GpuScene, drawlist: DrawList, vertex_clamp=None):
+    def __init__(self, ctx, programs: Programs, scene: GpuScene, drawlist: DrawList, vertex_clamp=None,
+                 vertex_near=None):
         self.drawlist = drawlist
         self.ibo = ctx.buffer(drawlist.indices.tobytes() or b"\0" * 12)
         self.mult_ssbo = ctx.buffer(np.ascontiguousarray(drawlist.signed, np.int32).tobytes() or b"\0" * 4)
         n = scene.vertex_count
-        clamp = np.zeros((2 * n, 4), np.float32)  # the far copies' clamp planes (zero: unclamped)
+        clamp = np.zeros((2 * n, 4), np.float32)  # near then far copies' planes (zero: not moved)
+        if vertex_near is not None:
+            clamp[:n] = vertex_near
         if vertex_clamp is not None:
             clamp[n:] = vertex_clamp
         self.clamp_vbo = ctx.buffer(clamp.tobytes())

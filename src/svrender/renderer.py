@@ -78,7 +78,7 @@ class Renderer:
                 volume = volume.restricted(keep_objects[self.bake.vertex_objects])
                 drawlist = build_drawlist(volume, self.bake.faces)
             self._volumes[key] = volume, passes.GpuVolume(self.ctx, self.programs, self.scene, drawlist,
-                                                          volume.vertex_clamp)
+                                                          volume.vertex_clamp, volume.vertex_near)
         return self._volumes[key]
 
     def casters_in_view(self, index: int, camera: Camera):

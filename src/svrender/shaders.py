@@ -17,22 +17,21 @@ uniform mat4 u_mvp;
 uniform vec4 u_light;
 uniform vec4 u_clip;       // world-space plane, used only while GL_CLIP_DISTANCE0 is enabled
 in vec4 in_vert;           // xyz, and w = 1 (finite) or 0 (extrude to infinity away from the light)
-in vec4 in_clamp;          // clamp plane (n, c) of a w = 0 vertex's caster; n = 0 (the default): unclamped
+in vec4 in_clamp;          // plane (n, c) the vertex moves to along its extrusion ray: a w = 0 vertex's clamp
+                           // plane, a w = 1 vertex's near plane; n = 0 (the default): not moved
 out vec3 v_world;
 out float gl_ClipDistance[1];
 invariant gl_Position;
 void main() {
     vec4 p;
-    if (in_vert.w > 0.5) {
+    vec3 d = in_vert.xyz * u_light.w - u_light.xyz;
+    if (dot(in_clamp.xyz, in_clamp.xyz) > 0.0) {   // clamped volume: the point where the ray meets n·x = c
+        vec3 origin = u_light.w > 0.5 ? u_light.xyz : in_vert.xyz;
+        p = vec4(origin + d * ((in_clamp.w - dot(in_clamp.xyz, origin)) / dot(in_clamp.xyz, d)), 1.0);
+    } else if (in_vert.w > 0.5) {
         p = vec4(in_vert.xyz, 1.0);
     } else {
-        vec3 d = in_vert.xyz * u_light.w - u_light.xyz;
-        if (dot(in_clamp.xyz, in_clamp.xyz) > 0.0) {   // clamped volume: stop where the ray meets n·x = c
-            vec3 origin = u_light.w > 0.5 ? u_light.xyz : in_vert.xyz;
-            p = vec4(origin + d * ((in_clamp.w - dot(in_clamp.xyz, origin)) / dot(in_clamp.xyz, d)), 1.0);
-        } else {
-            p = vec4(d, 0.0);
-        }
+        p = vec4(d, 0.0);
     }
     v_world = in_vert.xyz;
     gl_ClipDistance[0] = dot(u_clip, p);
