@@ -15,7 +15,8 @@ All tests are conservative in exact geometry, at one resolution — no depth map
   the union of all volumes never changes, whatever the order.
 * **Clamping** — each remaining caster's volume is cut by one plane ``n · x <= c`` (n: the caster's axis
   away from the light) beyond the farthest point, along n, of (wedge ∩ receiver box) over the boxes it
-  reaches — Lloyd et al.'s continuous clamping, bounded by the same linear programmes. Inside every
+  reaches — Lloyd et al.'s continuous clamping, bounded by the same linear programmes — and, for a caster
+  whose receiver boxes all lie beyond it, also by a near plane before the nearest of them. Inside every
   receiver box the clamped volume equals the infinite one.
 """
 
