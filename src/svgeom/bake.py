@@ -86,7 +86,7 @@ def bake(
                      "near_clamped_casters": 0,
                      "volume_triangles_plain": int(len(volume.with_caps().indices))}
         if cull or clamp:
-            reach, extents, wedges = reach_and_extents(scene.vertices, geometry, light)
+            reach, farthest, nearest, wedges = reach_and_extents(scene.vertices, geometry, light)
             casting_objects = np.bincount(scene.object_ids, weights=weights != 0, minlength=len(geometry.roles)) > 0
             alive = casting_objects.copy()
             if cull:
@@ -96,7 +96,7 @@ def bake(
                 alive = occlusion_cull(volume, geometry, alive, alive)
                 reduction["culled_by_occlusion"] = int(before - alive.sum())
                 weights = np.where(alive[scene.object_ids], weights, 0)
-            planes, near = (clamp_planes(scene.vertices, geometry, light, wedges, reach, extents, alive)
+            planes, near = (clamp_planes(scene.vertices, geometry, light, wedges, reach, farthest, nearest, alive)
                             if clamp else (None, None))
             reduction["clamped_casters"] = 0 if planes is None else int(np.any(planes[:, :3] != 0, axis=1).sum())
             reduction["near_clamped_casters"] = 0 if near is None else int(np.any(near[:, :3] != 0, axis=1).sum())

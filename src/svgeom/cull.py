@@ -171,22 +171,27 @@ def farthest_extents(wedges: Wedges, boxes: np.ndarray, casters: np.ndarray, rec
 
 
 def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray):
-    """(reach (O, O) bool, extents (O, O, 7, 2), wedges): caster i's volume may meet receiver j's box, and
-    the largest and smallest n · x at which it can for each candidate clamp normal n (``farthest_extents``)."""
+    """(reach (O, O) bool, farthest (O, 7), nearest (O, 7), wedges): caster i's volume may meet receiver
+    j's box; and per caster, over the receiver boxes it may meet, the largest and smallest n · x at which it
+    can for each candidate clamp normal n (``farthest_extents``). Memory stays O(objects) per normal: the
+    pairs are reduced block by block."""
     count = len(geometry.boxes)
     rough = rough_reach(vertices, geometry, light)
     wedges = caster_wedges(vertices, geometry, light)
-    extents = np.empty((count, count, 7, 2))
-    extents[..., 0], extents[..., 1] = -np.inf, np.inf  # (largest, smallest): "does not meet"
-    extents[~wedges.usable, :, :, 0], extents[~wedges.usable, :, :, 1] = np.inf, -np.inf  # no wedge: anything
+    farthest, nearest = np.full((count, 7), -np.inf), np.full((count, 7), np.inf)
+    farthest[~wedges.usable], nearest[~wedges.usable] = np.inf, -np.inf  # no wedge: it may reach anything
+    reach = rough & ~wedges.usable[:, None]
     pairs = np.argwhere(rough & wedges.usable[:, None] & geometry.receivers[None, :])
     scale = float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0))) + float(np.abs(vertices).max())
     for start in range(0, len(pairs), 2048):  # bounded memory: 120 vertices per pair
         block = pairs[start:start + 2048]
-        extents[block[:, 0], block[:, 1]] = farthest_extents(wedges, geometry.boxes, block[:, 0], block[:, 1],
-                                                             scale)
-    reach = rough & (extents[:, :, 0, 0] > -np.inf)
-    return reach, extents, wedges
+        extents = farthest_extents(wedges, geometry.boxes, block[:, 0], block[:, 1], scale)  # (P, 7, 2)
+        meets = extents[:, 0, 0] > -np.inf
+        block, extents = block[meets], extents[meets]
+        reach[block[:, 0], block[:, 1]] = True
+        np.maximum.at(farthest, block[:, 0], extents[:, :, 0])
+        np.minimum.at(nearest, block[:, 0], extents[:, :, 1])
+    return reach, farthest, nearest, wedges
 
 
 def rough_reach(vertices, geometry: ObjectGeometry, light: np.ndarray) -> np.ndarray:
@@ -329,12 +334,12 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
 
 
 def clamp_planes(vertices, geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, reach: np.ndarray,
-                 extents: np.ndarray, alive: np.ndarray):
+                 farthest: np.ndarray, nearest: np.ndarray, alive: np.ndarray):
     """(far (O, 4), near (O, 4)) world planes (n, c): caster o's volume is kept where n · x <= c_far and,
     if its near plane is set, n · x >= c_near; n = 0 where a plane is not used.
 
     For each candidate normal n (the caster's axis, the six axis directions) the far plane is put beyond the
-    farthest point of every receiver box the volume can meet (``extents``: exact linear programmes over the
+    farthest point of every receiver box the volume can meet (``farthest``: exact linear programmes over the
     caster's wedge and each box) and beyond the caster itself, so inside every receiver box the clamped
     volume equals the infinite one. A normal is usable if every extrusion ray of the caster meets it at
     most 80° off; of the usable ones, the one with the shortest mean extrusion is kept. When every receiver
@@ -344,8 +349,6 @@ def clamp_planes(vertices, geometry: ObjectGeometry, light: np.ndarray, wedges: 
     count = len(geometry.boxes)
     objects = geometry.vertex_objects
     reached = reach & geometry.receivers[None, :]
-    farthest = np.where(reached[:, :, None], extents[..., 0], -np.inf).max(axis=1)  # (O, 7)
-    nearest = np.where(reached[:, :, None], extents[..., 1], np.inf).min(axis=1)
     normals = np.concatenate([wedges.depth_axis[:, None, :], np.broadcast_to(AXIS_NORMALS, (count, 6, 3))], axis=1)
     direction = vertices - light[:3] if light[3] else np.broadcast_to(-light[:3], vertices.shape)
     direction = direction / np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-300)
