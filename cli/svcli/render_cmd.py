@@ -18,6 +18,7 @@ from svgeom.lights import parse_numbers
 
 from .output import check_outputs
 
+SHADOWMAP_DEFAULTS = {"size": 1024, "bias": 1.0, "slope_bias": 1.0, "pcf": 3}
 CAMERA_HELP = "Default: a camera framing the scene from light 0's side."
 
 
@@ -156,11 +157,11 @@ def camera_options(function):
 @click.option("--stats", type=click.Path(dir_okay=False), help="STATS.json: per-pass fill, times, methods.")
 @click.option("--technique", type=click.Choice(["volumes", "shadowmap", "planar"]), default="volumes",
               show_default=True, help="Shadow volumes (exact), shadow maps, or planar projected shadows.")
-@click.option("--shadowmap-size", type=int, default=1024, show_default=True, help="Shadow map N×N (per cube face).")
-@click.option("--bias", type=float, default=1.0, show_default=True, help="Shadow-map constant bias, in texels.")
-@click.option("--slope-bias", type=float, default=1.0, show_default=True,
-              help="Shadow-map slope-scaled bias, in texels per unit tan(angle), times (PCF radius + 1).")
-@click.option("--pcf", type=int, default=3, show_default=True, help="PCF kernel N (N×N taps): 1, 3 or 5.")
+@click.option("--shadowmap-size", type=int, default=None, help="Shadow map N×N (per cube face) [default: 1024].")
+@click.option("--bias", type=float, default=None, help="Shadow-map constant bias, in texels [default: 1].")
+@click.option("--slope-bias", type=float, default=None,
+              help="Shadow-map slope-scaled bias, in texels per unit tan(angle), times (PCF radius + 1) [default: 1].")
+@click.option("--pcf", type=int, default=None, help="PCF kernel N (N×N taps): 1, 3 or 5 [default: 3].")
 @click.option("--plane", metavar="A,B,C,D", help="Receiver plane Ax+By+Cz+D=0 of --technique planar.")
 @click.option("--mirror", metavar="A,B,C,D", help="A planar mirror: the scene triangles on this plane reflect.")
 @click.option("--mirror-opacity", type=float, default=None,
@@ -178,6 +179,12 @@ def render(bake_file, eye, target, up, fov, size, near, method, backend, lights,
         raise BadInput("--technique planar needs --plane A,B,C,D")
     if plane is not None and technique != "planar":
         raise BadInput("--plane is the receiver of --technique planar")
+    options = {("size", "--shadowmap-size"): shadowmap_size, ("bias", "--bias"): bias,
+               ("slope_bias", "--slope-bias"): slope_bias, ("pcf", "--pcf"): pcf}
+    given = {key: value for key, value in options.items() if value is not None}
+    if given and technique != "shadowmap":
+        raise BadInput(f"{next(iter(given))[1]} applies to --technique shadowmap")
+    shadowmap = {**SHADOWMAP_DEFAULTS, **{name: value for (name, _), value in given.items()}}
     if Path(output).suffix.lower() != ".png":
         raise BadInput(f"{output}: the image is written as PNG; name it .png")
     check_outputs([output, mask, counts, stats], [bake_file])
@@ -185,7 +192,7 @@ def render(bake_file, eye, target, up, fov, size, near, method, backend, lights,
     camera = make_camera(bake, eye, target, up, fov, size, near)
     result = render_files(bake, camera, method, backend, output, mask, counts, stats, list(lights) or None,
                           technique=technique,
-                          shadowmap={"size": shadowmap_size, "bias": bias, "slope_bias": slope_bias, "pcf": pcf},
+                          shadowmap=shadowmap,
                           plane=None if plane is None else parse_plane(plane, "plane"),
                           mirror=None if mirror is None else parse_plane(mirror, "mirror"),
                           mirror_opacity=mirror_opacity)
