@@ -9,11 +9,17 @@ Four scenes are built from shipped meshes (written to a temporary folder as PLY 
                  shelf, a cow —, a point light near the ceiling;
   (d) foliage  — open cards (single quads: c_e = ±1; back-to-back pairs: ±2) over a ground, directional.
 
-For each scene and each of 20 orbit views: ``fill.volume_fragments`` of the z-fail count pass (every volume
-triangle rasterised with the depth test off, weighted by multiplicity) for the plain bake and for the bake
-with culling and clamping (and receiver culling at render time), their ratio, and whether the shadow
-masks are identical on every receiver pixel. Run: ``.venv/bin/python bench/fill.py [--size 480x270]``.
-Prints a table and writes ``bench/results/fill.json``.
+For each scene and each of 20 orbit views: ``fill.volume_fragments`` of the count pass (every volume
+triangle it draws, rasterised with the depth test off, weighted by multiplicity; method ``--method``,
+default auto, chosen per bake and view) for the plain bake and for the bake with culling and clamping
+(and receiver culling at render time), their ratio, and how the two shadow masks compare on receiver
+pixels, outside and inside the 1-pixel shadow-boundary band (inside it, the two volumes' edges are the
+same planes rasterised from different vertices, so a pixel whose centre lies on the boundary can flip),
+each also against ray casting, so that a difference shows which render is wrong.
+
+    .venv/bin/python bench/fill.py [--size 480x270] [--views 20] [--method auto|zpass|zfail|zpass-offset]
+
+Prints a table and writes ``bench/results/fill.json`` (``--output`` elsewhere).
 """
 
 import argparse
@@ -117,7 +123,9 @@ def foliage(folder: Path):
     return files, roles, [(0.4, 0.5, 0.3, 0.0)], (0.0, 0.5, 0.0), 12.0
 
 
-METHOD = "zfail"
+#: The counting method measured: "auto" (what ``svkit render`` draws by default: z-pass where it is provably
+#: safe, else z-fail) or a fixed one; each bake gets its own choice per view.
+METHOD = "auto"
 #: The role of the casters of scenes (b) and (c): "caster" as the issue names them (they cast, and their
 #: own pixels are not receivers), or "both" (they also receive, so their volumes must keep the stretch
 #: between caster and receiver: no near plane).
@@ -199,10 +207,12 @@ def main():
     parser.add_argument("--scenes", default=",".join(SCENES))
     parser.add_argument("--caster-role", choices=["caster", "both"], default="caster",
                         help="role of the casters in scenes (b) and (c)")
+    parser.add_argument("--method", choices=["auto", "zpass", "zfail", "zpass-offset"], default="auto",
+                        help="counting method whose fill is measured")
     parser.add_argument("--output", default=str(ROOT / "bench" / "results" / "fill.json"))
     args = parser.parse_args()
-    global CASTER_ROLE
-    CASTER_ROLE = args.caster_role
+    global CASTER_ROLE, METHOD
+    CASTER_ROLE, METHOD = args.caster_role, args.method
     size = tuple(int(v) for v in args.size.split("x"))
     results = [measure(name, size, args.views) for name in args.scenes.split(",")]
     print(f"{'scene':8s} {'tris':>8s} {'objects':>7s} {'culled reach/occl':>17s} {'clamped':>7s} "
@@ -217,7 +227,7 @@ def main():
               f"{r['pixels_differing_outside_band']:>11d}/{r['band_pixels_differing']:<8d} "
               f"{r['plain_wrong']:>14d}/{r['reduced_wrong']:<14d}")
     out = Path(args.output)
-    out.write_text(json.dumps({"size": size, "views": args.views, "method": "zfail", "backend": "stencil",
+    out.write_text(json.dumps({"size": size, "views": args.views, "method": METHOD, "backend": "stencil",
                                "caster_role": CASTER_ROLE, "results": results}, indent=2))
     print(f"wrote {out}")
 

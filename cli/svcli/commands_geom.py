@@ -65,7 +65,8 @@ def reduction_rows(reduction) -> list[tuple]:
     return [
         ("culled casters (no receiver reached / in shadow)",
          f"{reduction['culled_by_reach']} / {reduction['culled_by_occlusion']}"),
-        ("clamped casters", reduction["clamped_casters"]),
+        ("clamped casters (with a near plane)",
+         f"{reduction['clamped_casters']} ({reduction.get('near_clamped_casters', 0)})"),
         ("volume triangles (plain -> culled and clamped)",
          f"{reduction['volume_triangles_plain']} -> {reduction['volume_triangles']}"),
     ]
