@@ -142,3 +142,19 @@ def test_caster_only_volume_starts_at_the_receivers(tmp_path, light):
         fill = [p["fill"]["volume_fragments"] for p in before.stats["passes"] if p["pass"] == "count"][0]
         fill_after = [p["fill"]["volume_fragments"] for p in after.stats["passes"] if p["pass"] == "count"][0]
         assert fill_after < fill / 2, method
+
+
+def test_z_pass_only_bake_gets_no_near_plane(tmp_path):
+    """A near plane's caps float in space and z-pass must cross them; a bake without caps keeps none."""
+    files = {"cube": box(tmp_path / "cube.ply", (0.6, 0.6, 0.6), (0.2, 1.6, 0.1)),
+             "floor": box(tmp_path / "floor.ply", (4, 0.1, 4), (0, -0.05, 0))}
+    paths, roles = [files["cube"], files["floor"]], ["caster", "receiver"]
+    reduced = svgeom.bake(paths, [ABOVE], roles=roles, caps=False)
+    assert reduced.volumes[0].stats["reduction"]["near_clamped_casters"] == 0
+    assert reduced.volumes[0].stats["reduction"]["clamped_casters"] == 1
+    assert all_agree(verify_bake(reduced, load_scene(paths, roles=roles), points=400, seed=3))
+    plain = svgeom.bake(paths, [ABOVE], roles=roles, cull=False, clamp=False, caps=False)
+    camera = Camera((3.0, 2.5, 3.5), (0.0, 0.0, 0.0), (0, 1, 0), 50, 96, 72)
+    truth = ground_truth(plain, camera)
+    keep = ((truth.classes == LIT) | (truth.classes == SHADOWED)) & ~truth.band
+    assert np.array_equal(render(plain, camera, "zpass").mask[keep], render(reduced, camera, "zpass").mask[keep])

@@ -98,6 +98,8 @@ def bake(
                 weights = np.where(alive[scene.object_ids], weights, 0)
             planes, near = (clamp_planes(scene.vertices, geometry, light, wedges, reach, farthest, nearest, alive)
                             if clamp else (None, None))
+            if not caps:
+                near = None  # a near plane's caps float in space: a z-pass-only bake has no caps to draw there
             reduction["clamped_casters"] = 0 if planes is None else int(np.any(planes[:, :3] != 0, axis=1).sum())
             reduction["near_clamped_casters"] = 0 if near is None else int(np.any(near[:, :3] != 0, axis=1).sum())
             volume = build_volume(scene.vertices, scene.faces, table, light, weights, caps=caps,
