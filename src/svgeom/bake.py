@@ -16,9 +16,9 @@ from .cull import BOX_PAD, clamp_planes, object_geometry, occlusion_cull, reach_
 from .counters import facing, facing_signs
 from .edges import build_edge_table
 from .errors import BadInput
-from .intake import DEFAULT_WELD_TOL, SceneMesh, load_scene
+from .intake import DEFAULT_WELD_TOL, SceneMesh, caster_faces, load_scene
 from .lights import parse_light
-from .volumes import DARK_CAP, LIGHT_CAP, build_volume
+from .volumes import DARK_CAP, LIGHT_CAP, build_volume, plane_is_set
 
 Progress = Callable[[str, int, int], None]
 
@@ -70,7 +70,7 @@ def bake(
     started = time.perf_counter()
     components = classify_components(scene.vertices, scene.faces, table)
     geometry = object_geometry(scene.vertices, scene.faces, scene.object_ids, scene.object_roles)
-    caster_faces = geometry.casters[scene.object_ids]
+    casters = caster_faces(scene.object_roles, scene.object_ids)
     timings["components_s"] = time.perf_counter() - started
     report("edge table", 1, 1)
 
@@ -80,7 +80,7 @@ def bake(
         started = time.perf_counter()
         facing_values = facing(scene.vertices, scene.faces, light)
         schemes = schemes_for_light(scene.vertices, scene.faces, components, light, general)
-        weights = np.where(caster_faces, casting_weights(facing_values, schemes, components), 0)
+        weights = np.where(casters, casting_weights(facing_values, schemes, components), 0)
         volume = build_volume(scene.vertices, scene.faces, table, light, weights, caps=caps)
         reduction = {"culled_by_reach": 0, "culled_by_occlusion": 0, "clamped_casters": 0,
                      "near_clamped_casters": 0,
@@ -100,8 +100,8 @@ def bake(
                             if clamp else (None, None))
             if not caps:
                 near = None  # a near plane's caps float in space: a z-pass-only bake has no caps to draw there
-            reduction["clamped_casters"] = 0 if planes is None else int(np.any(planes[:, :3] != 0, axis=1).sum())
-            reduction["near_clamped_casters"] = 0 if near is None else int(np.any(near[:, :3] != 0, axis=1).sum())
+            reduction["clamped_casters"] = 0 if planes is None else int(plane_is_set(planes).sum())
+            reduction["near_clamped_casters"] = 0 if near is None else int(plane_is_set(near).sum())
             volume = build_volume(scene.vertices, scene.faces, table, light, weights, caps=caps,
                                   vertex_clamp=None if planes is None else planes[geometry.vertex_objects],
                                   vertex_near=None if near is None else near[geometry.vertex_objects])

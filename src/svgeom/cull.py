@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse
 
-from .intake import CASTER, RECEIVER, vertex_objects
+from .intake import CASTER, RECEIVER, diagonal, vertex_objects
 from .reference import segment_crossings
 
 #: Receiver and caster boxes are padded by this fraction of the scene diagonal, so that flat receivers
@@ -60,7 +60,7 @@ def object_geometry(vertices, faces, object_ids, roles) -> ObjectGeometry:
     high = np.full((count, 3), -np.inf)
     np.minimum.at(low, objects, vertices)
     np.maximum.at(high, objects, vertices)
-    pad = BOX_PAD * float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0)))
+    pad = BOX_PAD * diagonal(vertices)
     return ObjectGeometry(objects, np.stack([low - pad, high + pad], axis=1), np.asarray(roles, np.uint8))
 
 
@@ -182,7 +182,7 @@ def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray):
     farthest[~wedges.usable], nearest[~wedges.usable] = np.inf, -np.inf  # no wedge: it may reach anything
     reach = rough & ~wedges.usable[:, None]
     pairs = np.argwhere(rough & wedges.usable[:, None] & geometry.receivers[None, :])
-    scale = float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0))) + float(np.abs(vertices).max())
+    scale = diagonal(vertices) + float(np.abs(vertices).max())
     for start in range(0, len(pairs), 2048):  # bounded memory: 120 vertices per pair
         block = pairs[start:start + 2048]
         extents = farthest_extents(wedges, geometry.boxes, block[:, 0], block[:, 1], scale)  # (P, 7, 2)

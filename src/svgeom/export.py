@@ -13,6 +13,7 @@ import numpy as np
 
 from .bakefile import write_atomic
 from .errors import BadInput
+from .intake import diagonal
 from .volumes import ROLE_NAMES
 
 FORMATS = (".ply", ".obj", ".glb")
@@ -77,7 +78,7 @@ def export_volumes(bake, path, distance: float | None = None, lights=None) -> in
     if suffix not in FORMATS:
         raise BadInput(f"{path}: unsupported export format {suffix or '(none)'} (use .ply, .obj or .glb)")
     if distance is None:
-        distance = 10.0 * float(np.linalg.norm(np.ptp(bake.vertices, axis=0)))
+        distance = 10.0 * diagonal(bake.vertices)
     if not (np.isfinite(distance) and distance > 0):
         raise BadInput(f"export distance {distance}: must be a finite number > 0")
     chosen = range(len(bake.volumes)) if lights is None else lights

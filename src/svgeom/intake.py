@@ -26,6 +26,11 @@ ROLE_FLAGS = {"both": BOTH, "caster": CASTER, "receiver": RECEIVER}
 DEFAULT_WELD_TOL = 1e-6
 
 
+def diagonal(vertices: np.ndarray) -> float:
+    """Length of the bounding-box diagonal: the scale every relative tolerance in svkit is measured by."""
+    return float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0))) if len(vertices) else 0.0
+
+
 def vertex_objects(faces: np.ndarray, object_ids: np.ndarray, vertex_count: int) -> np.ndarray:
     """(N,) object of each vertex: objects never share vertices (welding stays inside an object)."""
     objects = np.zeros(vertex_count, np.int64)
@@ -226,9 +231,9 @@ def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None) -> SceneM
             sources.append(Source(source.path, source.sha256, role))
     paths = [path for path, _ in raw]
     all_vertices = np.concatenate([obj.vertices for _, objs in raw for obj in objs])
-    diagonal = float(np.linalg.norm(all_vertices.max(axis=0) - all_vertices.min(axis=0)))
-    tolerance = weld_tol * diagonal
-    area_epsilon = 1e-14 * diagonal * diagonal
+    scale = diagonal(all_vertices)
+    tolerance = weld_tol * scale
+    area_epsilon = 1e-14 * scale * scale
     report = IntakeReport(weld_tolerance=tolerance)
     vertex_blocks, face_blocks, id_blocks, names, object_roles = [], [], [], [], []
     offset = 0

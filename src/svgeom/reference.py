@@ -18,6 +18,7 @@ import numpy as np
 from .components import triangle_solid_angles
 from .counters import facing, facing_signs
 from .errors import BadInput
+from .volumes import plane_is_set
 
 _PAIRS_PER_CHUNK = 4_000_000
 
@@ -105,7 +106,7 @@ def segment_crossings(points, light, vertices, faces, t_min: float = 0.0, weight
         planes = _crossing_planes(vertices, faces, light)
         if keep_planes is not None:
             for keep in keep_planes:  # as "positive inside" planes (-g, h), or always positive where g = 0
-                inside = np.where(np.any(keep[:, :3] != 0, axis=1)[:, None],
+                inside = np.where(plane_is_set(keep)[:, None],
                                   np.concatenate([-keep[:, :3], keep[:, 3:]], axis=1), (0, 0, 0, 1.0))
                 lengths = np.linalg.norm(inside[:, :3], axis=1, keepdims=True)
                 planes = np.concatenate([planes, (inside / np.where(lengths > 0, lengths, 1.0))[None]])

@@ -21,7 +21,7 @@ import numpy as np
 from .certificate import volume_open_edges
 from .cull import object_geometry
 from .errors import BadInput
-from .intake import SceneMesh, caster_faces
+from .intake import SceneMesh, caster_faces, diagonal
 from .lights import extrude
 from .reference import segment_crossings, volume_crossings, winding_numbers
 
@@ -30,16 +30,16 @@ def sample_points(vertices, faces, light, count: int, rng, boxes=None) -> np.nda
     """``count`` points: uniform in the box enlarged by 30 % of its diagonal, just behind triangles, and
     (if ``boxes`` (B, 2, 3) are given) uniform in those boxes."""
     low, high = vertices.min(axis=0), vertices.max(axis=0)
-    diagonal = float(np.linalg.norm(high - low)) or 1.0
+    scale = diagonal(vertices) or 1.0
     parts = 3 if boxes is not None and len(boxes) else 2
     sizes = [count // parts + (1 if i < count % parts else 0) for i in range(parts)]
-    uniform = rng.uniform(low - 0.3 * diagonal, high + 0.3 * diagonal, size=(sizes[0], 3))
+    uniform = rng.uniform(low - 0.3 * scale, high + 0.3 * scale, size=(sizes[0], 3))
     chosen = faces[rng.integers(0, len(faces), sizes[1])]
     weights = rng.dirichlet(np.ones(3), sizes[1])
     on_surface = np.einsum("pk,pki->pi", weights, vertices[chosen])
     away = extrude(on_surface, light)
     away /= np.linalg.norm(away, axis=1, keepdims=True)
-    offsets = diagonal * 10.0 ** rng.uniform(-4, -2, size=(sizes[1], 1))
+    offsets = scale * 10.0 ** rng.uniform(-4, -2, size=(sizes[1], 1))
     blocks = [uniform, on_surface + away * offsets]
     if parts == 3:
         box = boxes[rng.integers(0, len(boxes), sizes[2])]

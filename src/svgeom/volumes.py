@@ -77,7 +77,7 @@ class Volume:
         """(N,) bool: the vertex's far copy is finite (its object is clamped)."""
         if self.vertex_clamp is None:
             return np.zeros(len(self.vertices), bool)
-        return np.any(self.vertex_clamp[:, :3] != 0, axis=1)
+        return plane_is_set(self.vertex_clamp)
 
     @property
     def cap_faces(self) -> np.ndarray:
@@ -151,6 +151,11 @@ class Volume:
         return self.extended_vertices()[indices.astype(np.int64)], multiplicity, role
 
 
+def plane_is_set(planes: np.ndarray) -> np.ndarray:
+    """(K,) bool for (K, 4) planes (n, c): the convention throughout is n = 0 for "no plane"."""
+    return np.any(planes[:, :3] != 0, axis=1)
+
+
 def extended_vertices(vertices: np.ndarray, light: np.ndarray, vertex_clamp: np.ndarray | None = None,
                       vertex_near: np.ndarray | None = None) -> np.ndarray:
     """(2N, 4): the near copies — the scene vertices at w = 1, or where ``vertex_near`` gives a plane the
@@ -162,7 +167,7 @@ def extended_vertices(vertices: np.ndarray, light: np.ndarray, vertex_clamp: np.
     for copies, planes in ((near, vertex_near), (far, vertex_clamp)):
         if planes is None:
             continue
-        moved = np.any(planes[:, :3] != 0, axis=1)
+        moved = plane_is_set(planes)
         normal, offset = planes[moved, :3], planes[moved, 3]
         origin = np.broadcast_to(light[:3], (int(moved.sum()), 3)) if light[3] else vertices[moved]
         d = direction[moved]

@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from svgeom.volumes import plane_is_set
+
 SIDE, LIGHT_CAP, DARK_CAP = 0, 1, 2
 
 
@@ -109,7 +111,7 @@ def build_drawlist(volume, faces: np.ndarray) -> DrawList:
     # the sides (in every method), in their own orientation.
     near = volume.vertex_near
     if near is not None:
-        moved = np.any(near[:, :3] != 0, axis=1)
+        moved = plane_is_set(near)
         surface_caps = []
         for multiplicity, rows in light_caps:
             floating = moved[rows[:, 0].astype(np.int64)]
