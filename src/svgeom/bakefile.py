@@ -249,10 +249,9 @@ def load_bake(path) -> Bake:
             bake.volumes.append(Volume(
                 light, vertices, faces, edges, multiplicity, casting, flipped,
                 bool(entry["has_caps"]), entry["statistics"],
-                vertex_clamp=None if planes is None else planes.astype(np.float64)[vertex_objects],
-                clamp_planes=None if planes is None else planes.astype(np.float64), reach=reach,
-                vertex_near=None if near is None else near.astype(np.float64)[vertex_objects],
-                near_planes=None if near is None else near.astype(np.float64)))
+                clamp_planes=None if planes is None else planes.astype(np.float64),
+                near_planes=None if near is None else near.astype(np.float64),
+                reach=reach, vertex_objects=vertex_objects))
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         raise BadFile(f"{path}: corrupt or incomplete header ({type(exc).__name__}: {exc})") from None
     return bake

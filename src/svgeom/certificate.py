@@ -5,6 +5,12 @@ must equal those traversing it the other way. Points at infinity are vertices li
 directional light they are all the same point, so they are merged before counting. A closed surface is what
 makes the stencil count (and the winding number) independent of where counting starts, so a bake that
 fails this is an error, never a file.
+
+Two implementations: ``open_edge_count`` is the definition — any triangle list, edges keyed by packed
+vertex pairs and summed after a sort — and checks the expanded index buffer a renderer draws;
+``compact_open_edges`` is the linear-time check every bake runs, keyed by the prepared scene's topology
+(edge ids, vertex ids) and walking the compact volume (sides and cap bitsets) face by face. The tests hold
+the two to the same verdict on closed and on deliberately broken volumes.
 """
 
 import numpy as np
@@ -39,10 +45,33 @@ def volume_open_edges(volume) -> int:
     return open_edge_count(indices, multiplicity, len(volume.vertices), volume.directional, volume.clamped_vertices)
 
 
-def certify(volume) -> None:
-    """Raise CertificateError unless the volume (with its caps) is closed."""
-    bad = volume_open_edges(volume)
+def compact_open_edges(volume, table) -> int:
+    """Unbalanced topological edges of ``volume`` (``kernels.cap_balance``): near edges by scene edge id,
+    extrusion edges by scene vertex. Linear time; 0 for a closed volume."""
+    from .kernels import cap_balance  # noqa: PLC0415  (numba loads only when a bake needs it)
+
+    sides = volume.side_edges
+    ids = table.ids_of(sides)
+    forward = np.where(ids >= 0, table.edges[np.maximum(ids, 0), 0] == sides[:, 0], True)
+    signed = np.where(forward, volume.side_multiplicity, -volume.side_multiplicity).astype(np.int32)
+    orientation = volume.casting.astype(np.int8) * np.where(volume.flipped, -1, 1).astype(np.int8)
+    return int(cap_balance(table.halfedge_edge, table.halfedge_direction, orientation, ids, signed,
+                           sides[:, 0].astype(np.int64), sides[:, 1].astype(np.int64),
+                           volume.side_multiplicity.astype(np.int32), len(table.edges), len(volume.vertices)))
+
+
+def _raise_if_open(volume, bad: int) -> None:
     if bad:
         raise CertificateError(
             f"light {volume.light.tolist()}: shadow volume is not closed ({bad} edges with unbalanced multiplicity)"
         )
+
+
+def certify(volume, table) -> None:
+    """Raise CertificateError unless the volume (with its caps) is closed: the linear-time check."""
+    _raise_if_open(volume, compact_open_edges(volume, table))
+
+
+def certify_reference(volume, table=None) -> None:
+    """The same verdict from the definition, on the expanded triangles (``table`` is not needed)."""
+    _raise_if_open(volume, volume_open_edges(volume))

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .counters import facing
 from .edges import EdgeTable, edge_connected_components
 
 GENERAL, ONE_SIDED = 0, 1
@@ -24,13 +25,24 @@ class Components:
     labels: np.ndarray  # (F,) component per triangle
     closed: np.ndarray  # (C,) bool: closed, consistently wound, edge-manifold
     outward: np.ndarray  # (C,) int8: +1 if the stored winding is outward (positive signed volume), else -1
+    boxes: np.ndarray  # (C, 2, 3) bounding boxes padded by ``pad``: a light outside one is off that surface
+    face_order: np.ndarray  # (F,) triangles grouped by component ...
+    face_offsets: np.ndarray  # (C+1,) ... component c's are face_order[face_offsets[c]:face_offsets[c+1]]
 
     @property
     def count(self) -> int:
         return len(self.closed)
 
+    @property
+    def sizes(self) -> np.ndarray:
+        """(C,) triangles per component."""
+        return np.diff(self.face_offsets)
 
-def classify_components(vertices: np.ndarray, faces: np.ndarray, table: EdgeTable) -> Components:
+    def faces_of(self, component: int) -> np.ndarray:
+        return self.face_order[self.face_offsets[component]:self.face_offsets[component + 1]]
+
+
+def classify_components(vertices: np.ndarray, faces: np.ndarray, table: EdgeTable, pad: float) -> Components:
     labels = edge_connected_components(table)
     count = int(labels.max()) + 1
     direction_sum = np.bincount(table.halfedge_edge, weights=table.halfedge_direction, minlength=len(table.edges))
@@ -41,7 +53,14 @@ def classify_components(vertices: np.ndarray, faces: np.ndarray, table: EdgeTabl
     a, b, c = (vertices[faces[:, k]] for k in range(3))
     signed_volume = np.bincount(labels, weights=np.einsum("ij,ij->i", a, np.cross(b, c)), minlength=count) / 6.0
     closed = ~has_bad_edge & (signed_volume != 0)
-    return Components(labels, closed, np.where(signed_volume >= 0, 1, -1).astype(np.int8))
+    corners = vertices[faces.reshape(-1)]
+    low, high = np.full((count, 3), np.inf), np.full((count, 3), -np.inf)
+    np.minimum.at(low, np.repeat(labels, 3), corners)
+    np.maximum.at(high, np.repeat(labels, 3), corners)
+    order = np.argsort(labels, kind="stable")
+    offsets = np.concatenate([[0], np.cumsum(np.bincount(labels, minlength=count))])
+    return Components(labels, closed, np.where(signed_volume >= 0, 1, -1).astype(np.int8),
+                      np.stack([low - pad, high + pad], axis=1), order, offsets)
 
 
 def triangle_solid_angles(directions_a, directions_b, directions_c) -> np.ndarray:
@@ -62,21 +81,37 @@ def triangle_solid_angles(directions_a, directions_b, directions_c) -> np.ndarra
     return np.where(numerator == 0, 0.0, 2.0 * np.arctan2(numerator, denominator))
 
 
-def schemes_for_light(
-    vertices: np.ndarray, faces: np.ndarray, components: Components, light: np.ndarray, force_general: bool
-) -> np.ndarray:
-    """Scheme per component for one light (GENERAL or ONE_SIDED)."""
+#: A point light within this cosine of a triangle's plane (ten thousand times the edge-on threshold the
+#: facing test uses) is taken to be possibly on the surface: its component gets the general scheme.
+ON_SURFACE_COSINE = 1e-8
+
+
+def schemes_for_light(vertices: np.ndarray, faces: np.ndarray, components: Components, light: np.ndarray,
+                      force_general: bool) -> np.ndarray:
+    """Scheme per component for one light (GENERAL or ONE_SIDED).
+
+    One-sided is kept only where the light is *provably* outside the closed component: outside its padded
+    box (then no triangle of it can be near the light), or, inside the box, with a winding number of 0 and
+    no triangle of the component within ``ON_SURFACE_COSINE`` of edge-on — the same cosine the facing test
+    decides casting by, so the two can never disagree about a light on the surface. Only components whose
+    box contains the light are looked at triangle by triangle.
+    """
     schemes = np.where(components.closed & (not force_general), ONE_SIDED, GENERAL).astype(np.int8)
     if light[3] == 0.0 or not (schemes == ONE_SIDED).any():
         return schemes  # a directional light is never inside a finite component
-    in_closed = components.closed[components.labels]
-    closed_faces = faces[in_closed]
-    corners = [vertices[closed_faces[:, k]] - light[:3] for k in range(3)]
-    angles = triangle_solid_angles(*corners) * components.outward[components.labels[in_closed]]
-    winding = np.bincount(
-        components.labels[in_closed], weights=angles, minlength=components.count
-    ) / (4 * np.pi)
-    # Inside (winding 1) or on the surface (a fraction: 1/2 on a face, dihedral/2π on an edge, the solid
-    # angle at a vertex): the one-sided count would miss shadows, so only a clear 0 stays one-sided.
-    schemes[np.abs(winding) > 1e-6] = GENERAL
+    boxes = components.boxes
+    inside = np.all((boxes[:, 0] <= light[:3]) & (light[:3] <= boxes[:, 1]), axis=1) & (schemes == ONE_SIDED)
+    for component in np.flatnonzero(inside):
+        own = faces[components.faces_of(component)]
+        corners = [vertices[own[:, k]] - light[:3] for k in range(3)]
+        winding = triangle_solid_angles(*corners).sum() * components.outward[component] / (4 * np.pi)
+        # Inside (winding 1) or on the surface (a fraction: 1/2 on a face, dihedral/2π on an edge, the solid
+        # angle at a vertex): the one-sided count would miss shadows, so only a clear 0 stays one-sided.
+        if abs(winding) > 1e-6 or (np.abs(facing(vertices, own, light)) <= ON_SURFACE_COSINE).any():
+            schemes[component] = GENERAL
     return schemes
+
+
+def component_modes(components: Components, schemes: np.ndarray) -> np.ndarray:
+    """(C,) int8 for the per-light kernel: 0 for the general scheme, the outward sign for one-sided."""
+    return np.where(schemes == ONE_SIDED, components.outward, 0).astype(np.int8)

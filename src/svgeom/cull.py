@@ -20,13 +20,14 @@ All tests are conservative in exact geometry, at one resolution — no depth map
   receiver box the clamped volume equals the infinite one.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse
 
 from .intake import CASTER, RECEIVER, diagonal, vertex_objects
 from .reference import segment_crossings
+from .volumes import plane_is_set
 
 #: Receiver and caster boxes are padded by this fraction of the scene diagonal, so that flat receivers
 #: (a floor) have thickness and points on them are strictly inside.
@@ -382,3 +383,35 @@ def clamp_planes(vertices, geometry: ObjectGeometry, light: np.ndarray, wedges: 
     near_planes[starts, :3] = normals[starts, best[starts]]
     near_planes[starts, 3] = near[starts, best[starts]]
     return far_planes, near_planes
+
+
+def reduce_for_receivers(volume, geometry: ObjectGeometry, cull: bool, clamp: bool):
+    """Culling and clamping as one step on the plain volume: (the reduced volume, counts).
+
+    Reach and extents first, then the casters that stay (``cull``) and the planes their volumes end at
+    (``clamp``); the reduced volume is the plain one without the culled objects' sides and caps (objects
+    share no edges, so that is exactly the volume of the casters kept), with its planes.
+    """
+    light, vertices = volume.light, volume.vertices
+    objects = geometry.vertex_objects
+    reach, farthest, nearest, wedges = reach_and_extents(vertices, geometry, light)
+    casting_objects = np.zeros(len(geometry.roles), bool)
+    casting_objects[objects[volume.faces[volume.casting, 0]]] = True
+    alive = casting_objects.copy()
+    counts = {}
+    if cull:
+        alive &= (reach & geometry.receivers[None, :]).any(axis=1)
+        counts["culled_by_reach"] = int((casting_objects & ~alive).sum())
+        before = alive.sum()
+        alive = occlusion_cull(volume, geometry, alive, alive)
+        counts["culled_by_occlusion"] = int(before - alive.sum())
+    planes, near = (clamp_planes(vertices, geometry, light, wedges, reach, farthest, nearest, alive)
+                    if clamp else (None, None))
+    if not volume.has_caps:
+        near = None  # a near plane's caps float in space: a z-pass-only bake has no caps to draw there
+    counts["clamped_casters"] = 0 if planes is None else int(plane_is_set(planes).sum())
+    counts["near_clamped_casters"] = 0 if near is None else int(plane_is_set(near).sum())
+    culled = casting_objects & ~alive
+    if culled.any():
+        volume = volume.restricted(~culled[objects])
+    return replace(volume, clamp_planes=planes, near_planes=near, reach=reach), counts

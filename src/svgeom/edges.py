@@ -2,11 +2,12 @@
 
 Each triangle ``t = (i0, i1, i2)`` has three half-edges ``(i0,i1), (i1,i2), (i2,i0)``. Undirected edges are
 the unique ``(min, max)`` pairs; each half-edge records its edge and the direction it traverses it (+1 for
-``min -> max``). Any valence is allowed: 1 (open), 2, or 3+ (non-manifold fins). Per-light work is then a
-single ``bincount`` over the half-edges.
+``min -> max``). Any valence is allowed: 1 (open), 2, or 3+ (non-manifold fins). Per-light work is then one
+pass over the half-edges (a ``bincount`` in the reference, an edge-major gather in the kernel).
 """
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse
@@ -16,9 +17,29 @@ import scipy.sparse.csgraph
 @dataclass(frozen=True)
 class EdgeTable:
     edges: np.ndarray  # (E, 2) int64, edges[:, 0] < edges[:, 1]
-    halfedge_edge: np.ndarray  # (3F,) int64: edge of half-edge 3t+k
+    halfedge_edge: np.ndarray  # (3F,) int32 (int64 in the reference): edge of half-edge 3t+k
     halfedge_direction: np.ndarray  # (3F,) int8: +1 if triangle t traverses its edge min -> max
     valence: np.ndarray  # (E,) int64: incident triangles per edge
+    # The same half-edges grouped by edge, for edge-major passes (the per-light c_e gather):
+    edge_offsets: np.ndarray  # (E+1,) int64: edge e's half-edges are edge_faces[edge_offsets[e]:edge_offsets[e+1]]
+    edge_faces: np.ndarray  # (3F,) int32: the triangle of each half-edge, grouped by edge
+    edge_directions: np.ndarray  # (3F,) int8: its direction, grouped by edge
+
+    @cached_property
+    def _packed(self) -> tuple[int, np.ndarray]:
+        """(width, keys): ``low * width + high`` per edge, ascending because edges are sorted by (low, high)."""
+        width = int(self.edges.max(initial=0)) + 1
+        return width, self.edges[:, 0] * width + self.edges[:, 1]
+
+    def ids_of(self, pairs: np.ndarray) -> np.ndarray:
+        """Edge id of each (unordered) vertex pair by binary search; -1 for a pair that is no edge."""
+        width, keys = self._packed
+        low, high = np.minimum(pairs[:, 0], pairs[:, 1]), np.maximum(pairs[:, 0], pairs[:, 1])
+        if not len(keys):
+            return np.full(len(pairs), -1, np.int64)
+        wanted = low * width + high
+        found = np.minimum(np.searchsorted(keys, wanted), len(keys) - 1)
+        return np.where((high < width) & (keys[found] == wanted), found, -1)
 
     @property
     def triangle_count(self) -> int:
@@ -38,6 +59,16 @@ class EdgeTable:
 
 
 def build_edge_table(faces: np.ndarray) -> EdgeTable:
+    """The edge table by the compiled counting-sort kernel (``kernels.edge_table_arrays``): linear time."""
+    from .kernels import edge_table_arrays  # noqa: PLC0415  (numba loads only when a bake needs it)
+
+    faces = np.ascontiguousarray(faces, np.int64)
+    vertex_count = int(faces.max()) + 1 if faces.size else 0
+    return EdgeTable(*edge_table_arrays(faces, vertex_count))
+
+
+def build_edge_table_reference(faces: np.ndarray) -> EdgeTable:
+    """The definition: unique packed (min, max) pairs by a sort; the kernel must give the same table."""
     starts = faces.reshape(-1)
     ends = np.roll(faces, -1, axis=1).reshape(-1)
     low, high = np.minimum(starts, ends), np.maximum(starts, ends)
@@ -49,7 +80,10 @@ def build_edge_table(faces: np.ndarray) -> EdgeTable:
     edges = np.stack([low[first], high[first]], axis=1)
     direction = np.where(starts < ends, 1, -1).astype(np.int8)
     valence = np.bincount(inverse, minlength=len(unique_keys))
-    return EdgeTable(edges, inverse.astype(np.int64), direction, valence)
+    grouped = np.argsort(inverse, kind="stable")
+    offsets = np.concatenate([[0], np.cumsum(valence)]).astype(np.int64)
+    return EdgeTable(edges, inverse.astype(np.int64), direction, valence, offsets,
+                     (grouped // 3).astype(np.int32), direction[grouped])
 
 
 def edge_connected_components(table: EdgeTable) -> np.ndarray:

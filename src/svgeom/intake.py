@@ -63,7 +63,8 @@ class IntakeReport:
     zero_area_triangles: int = 0
     duplicate_triangles: int = 0
     objects: int = 0
-    weld_tolerance: float = 0.0
+    weld_tol: float = 0.0  # the weld tolerance used, relative to the scene diagonal (0: not welded here)
+    weld_tolerance: float = 0.0  # the same in scene units
 
 
 @dataclass
@@ -140,12 +141,41 @@ def load_objects(path) -> list[RawObject]:
     return objects
 
 
-def weld(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
-    """Merge vertices closer than ``tolerance`` (transitively) and drop unreferenced ones.
+#: The grid weld hashes cells of side ``tolerance``; past this many cells across the scene their integer
+#: coordinates would lose precision, and the reference weld (a k-d tree) is used instead.
+GRID_WELD_MAX_CELLS = 2.0 ** 50
 
-    Exact duplicates are merged first by sorting, so that the k-d tree only sees distinct positions and the
-    number of close pairs stays linear even for STL soups. Each cluster keeps its lowest-index position.
-    """
+
+def used_vertices(faces: np.ndarray, vertex_count: int) -> np.ndarray:
+    """Sorted indices of the vertices some face uses (a mask, not a sort)."""
+    mask = np.zeros(vertex_count, bool)
+    mask[faces.reshape(-1)] = True
+    return np.flatnonzero(mask)
+
+
+def weld(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
+    """Merge vertices closer than ``tolerance`` (transitively) and drop unreferenced ones, in linear time:
+    the grid-hash kernel (``kernels.grid_weld_labels``), clusters numbered in order of first use, each at
+    its lowest-index member's position — the same result as ``weld_reference``."""
+    used = used_vertices(faces, len(vertices))
+    positions = np.ascontiguousarray(vertices[used])
+    extent = float(np.ptp(positions, axis=0).max()) if len(positions) else 0.0
+    if tolerance > 0 and extent / tolerance > GRID_WELD_MAX_CELLS:
+        return weld_reference(vertices, faces, tolerance)
+    from .kernels import first_use_numbering, grid_weld_labels  # noqa: PLC0415  (numba loads only when needed)
+
+    bits = (positions + 0.0).view(np.int64)  # + 0.0: -0.0 and 0.0 are one position
+    labels = grid_weld_labels(positions, bits, float(tolerance))
+    new_of_used, first = first_use_numbering(labels, len(labels))
+    remap = np.full(len(vertices), -1, np.int64)
+    remap[used] = new_of_used
+    return positions[first], remap[faces]
+
+
+def weld_reference(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
+    """The definition the fast weld must agree with: exact duplicates merged by sorting, then every pair
+    within ``tolerance`` from a k-d tree, clusters as connected components, numbered in order of first use,
+    each keeping its lowest-index position."""
     used = np.unique(faces)
     positions = vertices[used]
     exact, exact_inverse = np.unique(positions, axis=0, return_inverse=True)
@@ -159,7 +189,6 @@ def weld(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> tuple[np.
             )
             _, labels = scipy.sparse.csgraph.connected_components(graph, directed=False)
     cluster_of_used = labels[exact_inverse]
-    # Renumber clusters in order of first use, so the result is deterministic and compact.
     _, first, compact = np.unique(cluster_of_used, return_index=True, return_inverse=True)
     order = np.argsort(first, kind="stable")
     rank = np.empty_like(order)
@@ -234,7 +263,7 @@ def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None) -> SceneM
     scale = diagonal(all_vertices)
     tolerance = weld_tol * scale
     area_epsilon = 1e-14 * scale * scale
-    report = IntakeReport(weld_tolerance=tolerance)
+    report = IntakeReport(weld_tol=weld_tol, weld_tolerance=tolerance)
     vertex_blocks, face_blocks, id_blocks, names, object_roles = [], [], [], [], []
     offset = 0
     for (path, objects), role in zip(raw, roles):

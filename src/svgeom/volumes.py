@@ -19,14 +19,12 @@ finite dark caps (also for directional lights, whose clamped sides are then true
 starts there, and its light caps are the casting triangles projected onto it.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import NamedTuple
 
 import numpy as np
 
-from .counters import edge_counters
-from .edges import EdgeTable
 from .lights import extrude
 
 SIDE, LIGHT_CAP, DARK_CAP = 0, 1, 2
@@ -57,27 +55,63 @@ class Volume:
     flipped: np.ndarray  # (F,) bool: a casting triangle used with reversed winding (it faces away)
     has_caps: bool = True
     stats: dict = field(default_factory=dict)
-    vertex_clamp: np.ndarray | None = None  # (N, 4) world plane (n, c) per vertex, n = 0 where unclamped
-    clamp_planes: np.ndarray | None = None  # (O, 4) the same per object (what the file stores)
+    clamp_planes: np.ndarray | None = None  # (O, 4) far plane (n, c) per object, n = 0 where unclamped
+    near_planes: np.ndarray | None = None  # (O, 4) near plane per object: the volume starts there
     reach: np.ndarray | None = None  # (O, O) bool: caster i's volume may meet receiver j's box
-    vertex_near: np.ndarray | None = None  # (N, 4) near plane (n, c) per vertex: the volume starts there
-    near_planes: np.ndarray | None = None  # (O, 4) the same per object
+    vertex_objects: np.ndarray | None = None  # (N,) object of each vertex; required with planes
 
     def restricted(self, keep_vertices: np.ndarray) -> "Volume":
         """The volume of the objects whose vertices are kept (objects never share vertices, so each
         object's part is closed on its own): for skipping the volumes of receivers out of view."""
         sides = keep_vertices[self.side_edges[:, 0]]
         casting = self.casting & keep_vertices[self.faces[:, 0]]
-        return Volume(self.light, self.vertices, self.faces, self.side_edges[sides], self.side_multiplicity[sides],
-                      casting, self.flipped, self.has_caps, self.stats, self.vertex_clamp, self.clamp_planes,
-                      self.reach, self.vertex_near, self.near_planes)
+        return replace(self, side_edges=self.side_edges[sides], side_multiplicity=self.side_multiplicity[sides],
+                       casting=casting, flipped=self.flipped & casting)
 
-    @property
+    @cached_property
+    def vertex_clamp(self) -> np.ndarray | None:
+        """(N, 4) the far plane of each vertex's object (what the vertex shader reads per vertex)."""
+        return None if self.clamp_planes is None else self.clamp_planes[self.vertex_objects]
+
+    @cached_property
+    def vertex_near(self) -> np.ndarray | None:
+        """(N, 4) the near plane of each vertex's object."""
+        return None if self.near_planes is None else self.near_planes[self.vertex_objects]
+
+    @cached_property
     def clamped_vertices(self) -> np.ndarray:
         """(N,) bool: the vertex's far copy is finite (its object is clamped)."""
-        if self.vertex_clamp is None:
+        if self.clamp_planes is None:
             return np.zeros(len(self.vertices), bool)
-        return plane_is_set(self.vertex_clamp)
+        return plane_is_set(self.clamp_planes)[self.vertex_objects]
+
+    @cached_property
+    def _row_counts(self) -> tuple[int, int, int]:
+        """(side, light cap, dark cap) rows of ``indices``, counted without building them: the same rules as
+        ``_layout`` (a directional light's unclamped quad is one triangle and its dark cap is not emitted)."""
+        sides = len(self.side_edges)
+        if self.directional:
+            sides += int(np.count_nonzero(self.clamped_vertices[self.side_edges[:, 0]]))
+        else:
+            sides *= 2
+        if not self.has_caps:
+            return sides, 0, 0
+        caps = int(np.count_nonzero(self.casting))
+        if self.directional:
+            dark = int(np.count_nonzero(self.casting & self.clamped_vertices[self.faces[:, 0]])) if caps else 0
+        else:
+            dark = caps
+        return sides, caps, dark
+
+    @property
+    def triangle_count(self) -> int:
+        """Rows of ``indices`` (each drawn with its group's multiplicity)."""
+        return sum(self._row_counts)
+
+    @property
+    def cap_triangle_counts(self) -> tuple[int, int]:
+        """(light cap, dark cap) triangles emitted."""
+        return self._row_counts[1], self._row_counts[2]
 
     @property
     def cap_faces(self) -> np.ndarray:
@@ -87,9 +121,7 @@ class Volume:
 
     def with_caps(self) -> "Volume":
         """The same volume with its caps emitted (for verifying a z-pass-only bake)."""
-        return Volume(self.light, self.vertices, self.faces, self.side_edges, self.side_multiplicity,
-                      self.casting, self.flipped, True, self.stats, self.vertex_clamp, self.clamp_planes, self.reach,
-                      self.vertex_near, self.near_planes)
+        return replace(self, has_caps=True)
 
     @property
     def directional(self) -> bool:
@@ -176,26 +208,19 @@ def extended_vertices(vertices: np.ndarray, light: np.ndarray, vertex_clamp: np.
     return np.concatenate([near, far])
 
 
-def build_volume(
-    vertices: np.ndarray,
-    faces: np.ndarray,
-    table: EdgeTable,
-    light: np.ndarray,
-    weights: np.ndarray,
-    caps: bool,
-    vertex_clamp: np.ndarray | None = None,
-    vertex_near: np.ndarray | None = None,
-) -> Volume:
-    """Sides from c_e (multiplicity |c_e|, flipped where c_e < 0) and caps from the casting triangles.
+def silhouette(edges: np.ndarray, counters: np.ndarray):
+    """Side edges from c_e: (oriented edges (S, 2), multiplicities |c_e| (S,), edge ids (S,)).
 
-    ``weights`` is each triangle's orientation toward the light (±1) where it casts and 0 where it does not
-    (the unlit half of a one-sided component, or a culled caster).
+    Only edges with c_e ≠ 0 are kept; each is oriented the way its light caps traverse it on balance (the
+    stored pair where c_e > 0, reversed where c_e < 0), and they are sorted by multiplicity, stably, so that
+    equal multiplicities stay in edge order and form one contiguous group per value.
     """
-    counters = edge_counters(table, weights)
     kept = np.flatnonzero(counters)
-    c = counters[kept]
-    edges = table.edges[kept]
-    oriented = np.where((c > 0)[:, None], edges, edges[:, ::-1])
-    order = np.argsort(np.abs(c), kind="stable")
-    return Volume(light, vertices, faces, oriented[order], np.abs(c)[order], weights != 0, weights < 0, caps,
-                  vertex_clamp=vertex_clamp, vertex_near=vertex_near)
+    c = counters[kept].astype(np.int64)
+    chosen = edges[kept]
+    oriented = np.where((c > 0)[:, None], chosen, chosen[:, ::-1])
+    multiplicity = np.abs(c)
+    if len(multiplicity) and multiplicity.max() > 1:
+        order = np.argsort(multiplicity, kind="stable")
+        oriented, multiplicity, kept = oriented[order], multiplicity[order], kept[order]
+    return oriented, multiplicity, kept

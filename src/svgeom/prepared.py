@@ -1,0 +1,64 @@
+"""The light-independent half of a bake, computed once per scene and shared by every light.
+
+``prepare`` welds and cleans the meshes (intake), builds the edge table, the triangles' planes, the
+components (closed, outward sign, padded boxes) and the objects' boxes and roles. ``bake_light`` then does
+only what depends on the light. Nothing in a ``PreparedScene`` changes after it is built, so one prepared
+scene can serve any number of lights, in any order, from any thread.
+"""
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .components import Components, classify_components
+from .cull import BOX_PAD, ObjectGeometry, object_geometry
+from .edges import EdgeTable, build_edge_table
+from .intake import SceneMesh, diagonal, load_scene
+from .options import BakeOptions
+
+
+@dataclass(frozen=True, eq=False)
+class PreparedScene:
+    scene: SceneMesh
+    options: BakeOptions
+    table: EdgeTable
+    normals: np.ndarray  # (F, 3) (b - a) × (c - a) of each triangle
+    normal_lengths: np.ndarray  # (F,) their lengths
+    components: Components
+    geometry: ObjectGeometry
+    timings: dict = field(default_factory=dict)  # seconds per stage: intake, edge table, components
+
+    @property
+    def vertices(self) -> np.ndarray:
+        return self.scene.vertices
+
+    @property
+    def faces(self) -> np.ndarray:
+        return self.scene.faces
+
+
+def triangle_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(F, 3) unnormalised normals, computed exactly as ``counters.facing`` computes them."""
+    a, b, c = (vertices[faces[:, k]] for k in range(3))
+    return np.cross(b - a, c - a)
+
+
+def prepare(meshes: Sequence | SceneMesh, options: BakeOptions = BakeOptions(), roles=None) -> PreparedScene:
+    """Load (paths or in-memory meshes, with optional per-mesh ``roles``) or take a ``SceneMesh``, and
+    compute everything a light does not change."""
+    started = time.perf_counter()
+    scene = meshes if isinstance(meshes, SceneMesh) else load_scene(meshes, weld_tol=options.weld_tol, roles=roles)
+    timings = {"intake_s": time.perf_counter() - started}
+    started = time.perf_counter()
+    table = build_edge_table(scene.faces)
+    timings["edge_table_s"] = time.perf_counter() - started
+    started = time.perf_counter()
+    normals = triangle_normals(scene.vertices, scene.faces)
+    normal_lengths = np.linalg.norm(normals, axis=1)
+    pad = BOX_PAD * diagonal(scene.vertices)
+    components = classify_components(scene.vertices, scene.faces, table, pad)
+    geometry = object_geometry(scene.vertices, scene.faces, scene.object_ids, scene.object_roles)
+    timings["components_s"] = time.perf_counter() - started
+    return PreparedScene(scene, options, table, normals, normal_lengths, components, geometry, timings)
