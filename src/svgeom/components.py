@@ -43,6 +43,21 @@ class Components:
 
 
 def classify_components(vertices: np.ndarray, faces: np.ndarray, table: EdgeTable, pad: float) -> Components:
+    """Components, their closedness and orientation, and padded boxes, by the compiled kernels."""
+    from .kernels import component_closure, counting_order, face_group_boxes, triangle_components  # noqa: PLC0415
+
+    labels = triangle_components(table.halfedge_edge, len(table.edges))
+    count = int(labels.max()) + 1
+    has_bad_edge, signed_volume = component_closure(vertices, faces, table.halfedge_edge, table.halfedge_direction,
+                                                    table.valence, labels, count)
+    order, offsets = counting_order(labels, count)
+    return _components(labels, has_bad_edge, signed_volume, face_group_boxes(vertices, faces, labels, count), pad,
+                       order, offsets)
+
+
+def classify_components_reference(vertices: np.ndarray, faces: np.ndarray, table: EdgeTable,
+                                  pad: float) -> Components:
+    """The definition in plain numpy and scipy, which ``classify_components`` must reproduce."""
     labels = edge_connected_components(table)
     count = int(labels.max()) + 1
     direction_sum = np.bincount(table.halfedge_edge, weights=table.halfedge_direction, minlength=len(table.edges))
@@ -52,15 +67,19 @@ def classify_components(vertices: np.ndarray, faces: np.ndarray, table: EdgeTabl
     has_bad_edge = np.bincount(edge_component, weights=bad_edge, minlength=count) > 0
     a, b, c = (vertices[faces[:, k]] for k in range(3))
     signed_volume = np.bincount(labels, weights=np.einsum("ij,ij->i", a, np.cross(b, c)), minlength=count) / 6.0
-    closed = ~has_bad_edge & (signed_volume != 0)
-    corners = vertices[faces.reshape(-1)]
+    corners, corner_labels = vertices[faces.reshape(-1)], np.repeat(labels, 3)
     low, high = np.full((count, 3), np.inf), np.full((count, 3), -np.inf)
-    np.minimum.at(low, np.repeat(labels, 3), corners)
-    np.maximum.at(high, np.repeat(labels, 3), corners)
+    np.minimum.at(low, corner_labels, corners)
+    np.maximum.at(high, corner_labels, corners)
     order = np.argsort(labels, kind="stable")
     offsets = np.concatenate([[0], np.cumsum(np.bincount(labels, minlength=count))])
+    return _components(labels, has_bad_edge, signed_volume, np.stack([low, high], axis=1), pad, order, offsets)
+
+
+def _components(labels, has_bad_edge, signed_volume, boxes, pad, order, offsets) -> Components:
+    closed = ~has_bad_edge & (signed_volume != 0)
     return Components(labels, closed, np.where(signed_volume >= 0, 1, -1).astype(np.int8),
-                      np.stack([low - pad, high + pad], axis=1), order, offsets)
+                      boxes + np.array([-pad, pad])[None, :, None], order, offsets)
 
 
 def triangle_solid_angles(directions_a, directions_b, directions_c) -> np.ndarray:

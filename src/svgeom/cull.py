@@ -44,6 +44,7 @@ class ObjectGeometry:
     vertex_objects: np.ndarray  # (N,) object of each vertex (objects never share vertices)
     boxes: np.ndarray  # (O, 2, 3) padded axis-aligned boxes
     roles: np.ndarray  # (O,) uint8 role flags
+    scale: float  # the scene's diagonal plus its largest coordinate: what LP tolerances are relative to
 
     @property
     def casters(self) -> np.ndarray:
@@ -55,14 +56,13 @@ class ObjectGeometry:
 
 
 def object_geometry(vertices, faces, object_ids, roles) -> ObjectGeometry:
+    from .kernels import group_boxes  # noqa: PLC0415  (numba loads only when needed)
+
     objects = vertex_objects(faces, object_ids, len(vertices))
-    count = len(roles)
-    low = np.full((count, 3), np.inf)
-    high = np.full((count, 3), -np.inf)
-    np.minimum.at(low, objects, vertices)
-    np.maximum.at(high, objects, vertices)
     pad = BOX_PAD * diagonal(vertices)
-    return ObjectGeometry(objects, np.stack([low - pad, high + pad], axis=1), np.asarray(roles, np.uint8))
+    boxes = group_boxes(vertices, objects, len(roles)) + np.array([-pad, pad])[None, :, None]
+    scale = diagonal(vertices) + float(np.abs(vertices).max(initial=0.0))
+    return ObjectGeometry(objects, boxes, np.asarray(roles, np.uint8), scale)
 
 
 def box_corners(boxes: np.ndarray) -> np.ndarray:
@@ -83,9 +83,10 @@ class Wedges:
     origin: np.ndarray  # (O, 3): depth is measured as depth_axis · (x - origin)
     planes: np.ndarray  # (O, 4, 4)
     usable: np.ndarray  # (O,) bool
+    half_angle: np.ndarray  # (O,) widest angle between a vertex's direction from a point light and the axis
 
 
-def caster_wedges(vertices, geometry: ObjectGeometry, light: np.ndarray) -> Wedges:
+def caster_wedges(vertices, geometry: ObjectGeometry, light: np.ndarray, reference: bool = False) -> Wedges:
     count = len(geometry.boxes)
     objects = geometry.vertex_objects
     if light[3] == 0.0:
@@ -99,24 +100,12 @@ def caster_wedges(vertices, geometry: ObjectGeometry, light: np.ndarray) -> Wedg
     e1 = np.cross(axis, helper)
     e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
     e2 = np.cross(axis, e1)
-    q = vertices - origin[objects]
-    depth = np.einsum("ij,ij->i", q, axis[objects])
-    if light[3] == 0.0:
-        scale = np.ones(len(vertices))
-        usable = np.ones(count, bool)
-    else:
-        cosine = depth / np.maximum(np.linalg.norm(q, axis=1), 1e-300)
-        widest = np.full(count, 1.0)
-        np.minimum.at(widest, objects, cosine)
-        usable = widest > np.cos(np.radians(MAX_CLAMP_ANGLE_DEG))
-        scale = np.where(depth > 0, depth, 1.0)
-    footprint = []
-    for e in (e1, e2):
-        coordinate = np.einsum("ij,ij->i", q, e[objects]) / scale
-        low, high = np.full(count, np.inf), np.full(count, -np.inf)
-        np.minimum.at(low, objects, coordinate)
-        np.maximum.at(high, objects, coordinate)
-        footprint.append((low, high))
+    from .kernels import wedge_footprints  # noqa: PLC0415  (numba loads only when needed)
+
+    footprints = wedge_footprints_reference if reference else wedge_footprints
+    widest, bounds = footprints(vertices, objects, origin, axis, e1, e2, bool(light[3] != 0.0))
+    usable = widest > np.cos(np.radians(MAX_CLAMP_ANGLE_DEG)) if light[3] else np.ones(count, bool)
+    footprint = [(bounds[:, 0], bounds[:, 1]), (bounds[:, 2], bounds[:, 3])]
     planes = []
     for e, (low, high) in zip((e1, e2), footprint):
         if light[3] == 0.0:  # low <= e · x <= high
@@ -124,7 +113,27 @@ def caster_wedges(vertices, geometry: ObjectGeometry, light: np.ndarray) -> Wedg
         else:  # low <= e · (x - L) / axis · (x - L) <= high, i.e. (e - high axis) · (x - L) <= 0, ...
             for g in (e - high[:, None] * axis, low[:, None] * axis - e):
                 planes.append(np.concatenate([g, np.einsum("ij,ij->i", g, origin)[:, None]], axis=1))
-    return Wedges(axis, origin, np.stack(planes, axis=1), usable)
+    return Wedges(axis, origin, np.stack(planes, axis=1), usable, np.arccos(np.clip(widest, -1.0, 1.0)))
+
+
+def wedge_footprints_reference(vertices, objects, origin, axis, e1, e2, point_light):
+    """The definition of ``kernels.wedge_footprints``."""
+    count = len(origin)
+    q = vertices - origin[objects]
+    depth = np.einsum("ij,ij->i", q, axis[objects])
+    widest = np.full(count, 1.0)
+    scale = np.ones(len(vertices))
+    if point_light:
+        np.minimum.at(widest, objects, depth / np.maximum(np.linalg.norm(q, axis=1), 1e-300))
+        scale = np.where(depth > 0, depth, 1.0)
+    bounds = np.empty((count, 4))
+    for k, e in enumerate((e1, e2)):
+        coordinate = np.einsum("ij,ij->i", q, e[objects]) / scale
+        low, high = np.full(count, np.inf), np.full(count, -np.inf)
+        np.minimum.at(low, objects, coordinate)
+        np.maximum.at(high, objects, coordinate)
+        bounds[:, 2 * k], bounds[:, 2 * k + 1] = low, high
+    return widest, bounds
 
 
 def _box_planes(boxes: np.ndarray) -> np.ndarray:
@@ -172,18 +181,18 @@ def farthest_extents(wedges: Wedges, boxes: np.ndarray, casters: np.ndarray, rec
 
 
 def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray):
-    """(reach (O, O) bool, farthest (O, 7), nearest (O, 7), wedges): caster i's volume may meet receiver
-    j's box; and per caster, over the receiver boxes it may meet, the largest and smallest n · x at which it
-    can for each candidate clamp normal n (``farthest_extents``). Memory stays O(objects) per normal: the
+    """(reach (O, O) bool, farthest (O, 7), nearest (O, 7), wedges, rough (O, O) bool): caster i's volume
+    may meet receiver j's box (exactly bounded; ``rough``: any box j, by bounding spheres); and per caster,
+    over the receiver boxes it may meet, the largest and smallest n · x at which it can for each candidate clamp normal n (``farthest_extents``). Memory stays O(objects) per normal: the
     pairs are reduced block by block."""
     count = len(geometry.boxes)
-    rough = rough_reach(vertices, geometry, light)
     wedges = caster_wedges(vertices, geometry, light)
+    rough = rough_reach(geometry, light, wedges, vertices)
     farthest, nearest = np.full((count, 7), -np.inf), np.full((count, 7), np.inf)
     farthest[~wedges.usable], nearest[~wedges.usable] = np.inf, -np.inf  # no wedge: it may reach anything
     reach = rough & ~wedges.usable[:, None]
     pairs = np.argwhere(rough & wedges.usable[:, None] & geometry.receivers[None, :])
-    scale = diagonal(vertices) + float(np.abs(vertices).max())
+    scale = geometry.scale
     for start in range(0, len(pairs), 2048):  # bounded memory: 120 vertices per pair
         block = pairs[start:start + 2048]
         extents = farthest_extents(wedges, geometry.boxes, block[:, 0], block[:, 1], scale)  # (P, 7, 2)
@@ -192,39 +201,30 @@ def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray):
         reach[block[:, 0], block[:, 1]] = True
         np.maximum.at(farthest, block[:, 0], extents[:, :, 0])
         np.minimum.at(nearest, block[:, 0], extents[:, :, 1])
-    return reach, farthest, nearest, wedges
+    return reach, farthest, nearest, wedges, rough
 
 
-def rough_reach(vertices, geometry: ObjectGeometry, light: np.ndarray) -> np.ndarray:
-    """(O, O) bool: caster i's volume may meet receiver j's box, by bounding spheres (conservative)."""
+def rough_reach(geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, vertices=None,
+                reference: bool = False) -> np.ndarray:
+    """(O, O) bool: caster i's volume may meet box j, by bounding spheres (conservative). A point light uses
+    the wedges' half-angles; a directional light needs each caster's parallel footprint (``vertices``)."""
     boxes = geometry.boxes
     centres = boxes.mean(axis=1)
     radii = np.linalg.norm(boxes[:, 1] - boxes[:, 0], axis=1) / 2
-    objects = geometry.vertex_objects
-    count = len(boxes)
     if light[3] == 0.0:
+        from .kernels import parallel_footprints  # noqa: PLC0415  (numba loads only when needed)
+
         u = -light[:3] / np.linalg.norm(light[:3])  # away from the light
-        offset = vertices - centres[objects]
-        perpendicular = np.linalg.norm(offset - np.outer(offset @ u, u), axis=1)
-        footprint = np.zeros(count)
-        np.maximum.at(footprint, objects, perpendicular)
-        nearest = np.full(count, np.inf)
-        np.minimum.at(nearest, objects, vertices @ u)
+        footprints = parallel_footprints_reference if reference else parallel_footprints
+        footprint, nearest = footprints(vertices, geometry.vertex_objects, centres, u)
         gap = centres[None, :, :] - centres[:, None, :]  # caster i -> receiver j
         axis_distance = np.linalg.norm(gap - (gap @ u)[..., None] * u, axis=2)
         beside = axis_distance > footprint[:, None] + radii[None, :]
         in_front = (centres @ u + radii)[None, :] < nearest[:, None]
         return ~(beside | in_front)
     position = light[:3]
-    axis = centres - position
-    axis_length = np.linalg.norm(axis, axis=1)
-    axis = axis / np.where(axis_length > 0, axis_length, 1.0)[:, None]
-    to_vertex = vertices - position
-    vertex_distance = np.linalg.norm(to_vertex, axis=1)
-    cosine = np.einsum("ij,ij->i", to_vertex, axis[objects]) / np.where(vertex_distance > 0, vertex_distance, 1.0)
-    widest = np.full(count, 1.0)
-    np.minimum.at(widest, objects, cosine)
-    half_angle = np.arccos(np.clip(widest, -1.0, 1.0))
+    axis = wedges.depth_axis
+    half_angle = wedges.half_angle
     inside_own_box = np.all((boxes[:, 0] <= position) & (position <= boxes[:, 1]), axis=1)
     box_distance = np.linalg.norm(np.maximum(np.maximum(boxes[:, 0] - position, position - boxes[:, 1]), 0), axis=1)
     to_receiver = centres - position
@@ -237,6 +237,18 @@ def rough_reach(vertices, geometry: ObjectGeometry, light: np.ndarray) -> np.nda
     in_front = (receiver_distance + radii)[None, :] < box_distance[:, None]
     unsure = inside_own_box | (half_angle >= np.pi / 2)
     return unsure[:, None] | light_in_sphere[None, :] | ~(outside_cone | in_front)
+
+
+def parallel_footprints_reference(vertices, objects, centres, away):
+    """The definition of ``kernels.parallel_footprints``."""
+    count = len(centres)
+    offset = vertices - centres[objects]
+    perpendicular = np.linalg.norm(offset - np.outer(offset @ away, away), axis=1)
+    footprint = np.zeros(count)
+    np.maximum.at(footprint, objects, perpendicular)
+    nearest = np.full(count, np.inf)
+    np.minimum.at(nearest, objects, vertices @ away)
+    return footprint, nearest
 
 
 def triangles_meet_box(triangles: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
@@ -265,13 +277,16 @@ def any_triangle_meets_box(triangles: np.ndarray, low: np.ndarray, high: np.ndar
                for start in range(0, len(triangles), chunk))
 
 
-def truncated_surface(volume, object_of_vertex, reach_distance: float):
-    """The finite part of a volume's surface that can come within ``reach_distance`` of the light (point
-    light) or before the plane ``x · u = reach_distance`` (directional): (T, 3, 3) triangles, their object,
-    and a flag for sides that cannot be bounded (an edge through the light)."""
+def truncated_surface(volume, object_of_vertex, reach_distance: float, objects: np.ndarray):
+    """The finite part of the volume's surface of ``objects`` (O,) bool that can come within
+    ``reach_distance`` of the light (point light) or before the plane ``x · u = reach_distance``
+    (directional): (T, 3, 3) triangles, their object, and a flag for sides that cannot be bounded (an edge
+    through the light)."""
     light = volume.light
-    a = volume.vertices[volume.side_edges[:, 0]]
-    b = volume.vertices[volume.side_edges[:, 1]]
+    side_edges = volume.side_edges[objects[object_of_vertex[volume.side_edges[:, 0]]]]
+    cap_faces = volume.faces[volume.casting & objects[object_of_vertex[volume.faces[:, 0]]]]
+    a = volume.vertices[side_edges[:, 0]]
+    b = volume.vertices[side_edges[:, 1]]
     if light[3] == 0.0:
         u = -light[:3] / np.linalg.norm(light[:3])
         far_a = a + np.maximum(reach_distance - a @ u, 0)[:, None] * u
@@ -287,39 +302,52 @@ def truncated_surface(volume, object_of_vertex, reach_distance: float):
         scale = np.maximum(reach_distance / np.where(unbounded, 1.0, height), 1.0)[:, None]
         far_a, far_b = position + scale * (a - position), position + scale * (b - position)
     sides = np.concatenate([np.stack([a, far_a, b], axis=1), np.stack([b, far_a, far_b], axis=1)])
-    side_objects = np.tile(object_of_vertex[volume.side_edges[:, 0]], 2)
-    caps = volume.vertices[volume.faces[volume.casting]]
-    cap_objects = object_of_vertex[volume.faces[volume.casting][:, 0]]
+    side_objects = np.tile(object_of_vertex[side_edges[:, 0]], 2)
+    caps = volume.vertices[cap_faces]
+    cap_objects = object_of_vertex[cap_faces[:, 0]]
     return (np.concatenate([sides, caps]), np.concatenate([side_objects, cap_objects]),
             np.concatenate([np.tile(unbounded, 2), np.zeros(len(caps), bool)]))
 
 
-def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, alive: np.ndarray) -> np.ndarray:
+def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, alive: np.ndarray,
+                   rough: np.ndarray):
     """Cull the candidate casters whose box lies wholly inside the other remaining casters' volume.
 
-    ``alive`` (O,) marks casters whose volumes are present; returns the updated ``alive``.
+    ``alive`` (O,) marks casters whose volumes are present; ``rough`` (O, O) says which casters' volumes
+    may meet which boxes (``rough_reach``). Returns (the updated ``alive``, how many candidates needed the
+    exact test). Candidates one of whose box corners sees no other live caster's box on its way to the
+    light are lit there and skipped before any exact test (``kernels.occlusion_testable``). The exact
+    tests look only at the casters whose volumes may meet a tested box: the others can neither cover it
+    nor cross its centre, so leaving them out changes no verdict.
     """
+    from .kernels import occlusion_testable  # noqa: PLC0415  (numba loads only when needed)
+
     alive = alive.copy()
     if not candidates.any() or alive.sum() < 2:
-        return alive  # nothing to cull, or no other caster to be in the shadow of
+        return alive, 0  # nothing to cull, or no other caster to be in the shadow of
     light = volume.light
     boxes = geometry.boxes
+    testable = occlusion_testable(boxes, light, alive, candidates)
+    candidates = candidates & testable
+    if not candidates.any():
+        return alive, 0
     corners = box_corners(boxes[alive | candidates]).reshape(-1, 3)
     if light[3] == 0.0:
         reach_distance = float((corners @ (-light[:3] / np.linalg.norm(light[:3]))).max())
     else:
         reach_distance = float(np.linalg.norm(corners - light[:3], axis=1).max())
-    triangles, objects, unbounded = truncated_surface(volume, geometry.vertex_objects, reach_distance)
+    shadowing = alive & rough[:, candidates].any(axis=1)
+    triangles, objects, unbounded = truncated_surface(volume, geometry.vertex_objects, reach_distance, shadowing)
     low, high = triangles.min(axis=1), triangles.max(axis=1)
-    face_objects = geometry.vertex_objects[volume.faces[:, 0]]
     order = np.flatnonzero(candidates)
     order = order[np.argsort(-np.linalg.norm(boxes[order].mean(axis=1) - light[:3] * light[3], axis=1))]
-    # Crossings of every candidate's box centre with every object's casting triangles, in one pass.
+    # Crossings of every candidate's box centre with the shadowing objects' casting triangles, in one pass.
+    face_objects = geometry.vertex_objects[volume.faces[:, 0]]
+    used = np.flatnonzero(volume.casting & shadowing[face_objects])
     by_object = scipy.sparse.csr_matrix(
-        (volume.casting.astype(np.float64), (np.arange(len(face_objects)), face_objects)),
-        shape=(len(face_objects), len(boxes)))
+        (np.ones(len(used)), (np.arange(len(used)), face_objects[used])), shape=(len(used), len(boxes)))
     centres = boxes[order].mean(axis=1)
-    crossed = segment_crossings(centres, light, volume.vertices, volume.faces, weights=by_object)  # (C, O)
+    crossed = segment_crossings(centres, light, volume.vertices, volume.faces[used], weights=by_object)  # (C, O)
     for o, crossings in zip(order, crossed):
         others = alive.copy()
         others[o] = False
@@ -331,11 +359,40 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
             continue
         if not any_triangle_meets_box(triangles[nearby], box_low, box_high):
             alive[o] = False
-    return alive
+    return alive, len(order)
+
+
+def _rays_and_positions(vertices, objects, light, normals):
+    """(V, K) cosines between each vertex's extrusion ray and each of its object's candidate normals, and
+    (V, K) the vertex's position along each."""
+    direction = vertices - light[:3] if light[3] else np.broadcast_to(-light[:3], vertices.shape)
+    direction = direction / np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-300)
+    return (np.einsum("vi,vki->vk", direction, normals[objects]),
+            np.einsum("vi,vki->vk", vertices, normals[objects]))
+
+
+def clamp_extents_reference(vertices, objects, light, normals):
+    """The definition of ``kernels.clamp_extents``."""
+    slant, position = _rays_and_positions(vertices, objects, light, normals)
+    own = np.full(normals.shape[:2], -np.inf)
+    np.maximum.at(own, objects, position)
+    steepest = np.full(normals.shape[:2], np.inf)
+    np.minimum.at(steepest, objects, slant)
+    return own, steepest
+
+
+def clamp_lengths_reference(vertices, objects, light, normals, far, start):
+    """The definition of ``kernels.clamp_lengths``."""
+    slant, position = _rays_and_positions(vertices, objects, light, normals)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        length = (far[objects] - np.maximum(position, start[objects])) / slant  # extruded length per vertex
+    total = np.zeros(normals.shape[:2])
+    np.add.at(total, objects, np.where(np.isfinite(length), length, np.inf))
+    return total
 
 
 def clamp_planes(vertices, geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, reach: np.ndarray,
-                 farthest: np.ndarray, nearest: np.ndarray, alive: np.ndarray):
+                 farthest: np.ndarray, nearest: np.ndarray, alive: np.ndarray, reference: bool = False):
     """(far (O, 4), near (O, 4)) world planes (n, c): caster o's volume is kept where n · x <= c_far and,
     if its near plane is set, n · x >= c_near; n = 0 where a plane is not used.
 
@@ -345,20 +402,18 @@ def clamp_planes(vertices, geometry: ObjectGeometry, light: np.ndarray, wedges: 
     volume equals the infinite one. A normal is usable if every extrusion ray of the caster meets it at
     most 80° off; of the usable ones, the one with the shortest mean extrusion is kept. When every receiver
     box the caster reaches lies wholly beyond the caster along n (the caster does not receive its own
-    shadow), the volume also starts only at the nearest of them: the near plane.
+    shadow), the volume also starts only at the nearest of them: the near plane. The per-vertex passes are
+    compiled kernels (``reference=True``: their numpy definitions).
     """
     count = len(geometry.boxes)
     objects = geometry.vertex_objects
     reached = reach & geometry.receivers[None, :]
     normals = np.concatenate([wedges.depth_axis[:, None, :], np.broadcast_to(AXIS_NORMALS, (count, 6, 3))], axis=1)
-    direction = vertices - light[:3] if light[3] else np.broadcast_to(-light[:3], vertices.shape)
-    direction = direction / np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-300)
-    slant = np.einsum("vi,vki->vk", direction, normals[objects])  # cosine between each ray and each normal
-    position = np.einsum("vi,vki->vk", vertices, normals[objects])
-    own = np.full((count, 7), -np.inf)
-    np.maximum.at(own, objects, position)
-    steepest = np.full((count, 7), np.inf)
-    np.minimum.at(steepest, objects, slant)
+    from .kernels import clamp_extents, clamp_lengths  # noqa: PLC0415  (numba loads only when needed)
+
+    extents, lengths = (clamp_extents_reference, clamp_lengths_reference) if reference else (clamp_extents,
+                                                                                             clamp_lengths)
+    own, steepest = extents(vertices, objects, light, normals)
     far = np.maximum(farthest, own)
     far = far + 1e-9 * np.abs(far) + 1e-12 * (1 + np.abs(far))  # strictly beyond
     with np.errstate(invalid="ignore"):  # inf - inf where no receiver is reached: discarded below
@@ -366,10 +421,7 @@ def clamp_planes(vertices, geometry: ObjectGeometry, light: np.ndarray, wedges: 
                           -np.inf)
     near = np.where(before > own, before, -np.inf)  # strictly before the receivers, and past the caster
     start = np.where(np.isfinite(near), near, own)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        length = (far[objects] - np.maximum(position, start[objects])) / slant  # extruded length per vertex
-    mean_length = np.zeros((count, 7))
-    np.add.at(mean_length, objects, np.where(np.isfinite(length), length, np.inf))
+    mean_length = lengths(vertices, objects, light, normals, far, start)
     usable = (steepest > np.cos(np.radians(MAX_CLAMP_ANGLE_DEG))) & np.isfinite(far) & np.isfinite(mean_length)
     usable[:, 0] &= wedges.usable
     mean_length = np.where(usable, mean_length, np.inf)
@@ -394,7 +446,7 @@ def reduce_for_receivers(volume, geometry: ObjectGeometry, cull: bool, clamp: bo
     """
     light, vertices = volume.light, volume.vertices
     objects = geometry.vertex_objects
-    reach, farthest, nearest, wedges = reach_and_extents(vertices, geometry, light)
+    reach, farthest, nearest, wedges, rough = reach_and_extents(vertices, geometry, light)
     casting_objects = np.zeros(len(geometry.roles), bool)
     casting_objects[objects[volume.faces[volume.casting, 0]]] = True
     alive = casting_objects.copy()
@@ -403,7 +455,7 @@ def reduce_for_receivers(volume, geometry: ObjectGeometry, cull: bool, clamp: bo
         alive &= (reach & geometry.receivers[None, :]).any(axis=1)
         counts["culled_by_reach"] = int((casting_objects & ~alive).sum())
         before = alive.sum()
-        alive = occlusion_cull(volume, geometry, alive, alive)
+        alive, counts["occlusion_tests"] = occlusion_cull(volume, geometry, alive, alive, rough)
         counts["culled_by_occlusion"] = int(before - alive.sum())
     planes, near = (clamp_planes(vertices, geometry, light, wedges, reach, farthest, nearest, alive)
                     if clamp else (None, None))

@@ -141,8 +141,8 @@ def load_objects(path) -> list[RawObject]:
     return objects
 
 
-#: The grid weld hashes cells of side ``tolerance``; past this many cells across the scene their integer
-#: coordinates would lose precision, and the reference weld (a k-d tree) is used instead.
+#: Past this many grid cells across the scene the cells' integer coordinates would lose precision, and the
+#: reference weld (a k-d tree) is used instead.
 GRID_WELD_MAX_CELLS = 2.0 ** 50
 
 
@@ -160,12 +160,14 @@ def weld(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> tuple[np.
     used = used_vertices(faces, len(vertices))
     positions = np.ascontiguousarray(vertices[used])
     extent = float(np.ptp(positions, axis=0).max()) if len(positions) else 0.0
-    if tolerance > 0 and extent / tolerance > GRID_WELD_MAX_CELLS:
+    # Cells of about one vertex spacing on a surface (extent / sqrt(count)), never below the tolerance.
+    cell_size = max(tolerance, extent / np.sqrt(max(len(positions), 1)))
+    if tolerance > 0 and extent / cell_size > GRID_WELD_MAX_CELLS:
         return weld_reference(vertices, faces, tolerance)
     from .kernels import first_use_numbering, grid_weld_labels  # noqa: PLC0415  (numba loads only when needed)
 
     bits = (positions + 0.0).view(np.int64)  # + 0.0: -0.0 and 0.0 are one position
-    labels = grid_weld_labels(positions, bits, float(tolerance))
+    labels = grid_weld_labels(positions, bits, float(tolerance), float(cell_size))
     new_of_used, first = first_use_numbering(labels, len(labels))
     remap = np.full(len(vertices), -1, np.int64)
     remap[used] = new_of_used
@@ -203,15 +205,24 @@ def weld_reference(vertices: np.ndarray, faces: np.ndarray, tolerance: float) ->
 
 def clean_triangles(vertices: np.ndarray, faces: np.ndarray, area_epsilon: float):
     """Split triangles into kept, collapsed (a repeated index) and zero-area (collinear) ones."""
+    from .kernels import triangle_normals  # noqa: PLC0415  (numba loads only when needed)
+
     collapsed = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 2] == faces[:, 0])
-    a, b, c = (vertices[faces[:, k]] for k in range(3))
-    doubled_area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    _, doubled_area = triangle_normals(vertices, faces)
     zero_area = ~collapsed & (doubled_area <= area_epsilon)
     return ~(collapsed | zero_area), int(collapsed.sum()), int(zero_area.sum())
 
 
 def count_duplicate_triangles(faces: np.ndarray) -> int:
-    """Triangles on the same three vertices as an earlier one (either winding); kept, since they are real."""
+    """Triangles on the same three vertices as an earlier one (either winding); kept, since they are real.
+    By hashing (``kernels.duplicate_triangle_count``)."""
+    from .kernels import duplicate_triangle_count  # noqa: PLC0415
+
+    return int(duplicate_triangle_count(np.ascontiguousarray(faces, np.int64))) if len(faces) else 0
+
+
+def count_duplicate_triangles_reference(faces: np.ndarray) -> int:
+    """The definition: distinct sorted rows by ``np.unique``."""
     if not len(faces):
         return 0
     return int(len(faces) - len(np.unique(np.sort(faces, axis=1), axis=0)))

@@ -6,6 +6,10 @@
 | ``edge_counters`` | ``counters.edge_counters`` (one ``bincount`` over half-edges) |
 | ``cap_balance`` | ``certificate.open_edge_count`` on the expanded triangles |
 | ``edge_table_arrays`` | ``edges.build_edge_table_reference`` (``np.unique`` over packed pairs) |
+| ``triangle_normals`` | ``prepared.triangle_normals_reference`` (``np.cross``, ``np.linalg.norm``) |
+| ``duplicate_triangle_count`` | ``intake.count_duplicate_triangles_reference`` |
+| ``triangle_components`` | ``edges.edge_connected_components`` (scipy connected components) |
+| ``group_boxes`` | ``np.minimum.at`` / ``np.maximum.at`` |
 | ``grid_weld_labels``, ``first_use_numbering`` | ``intake.weld_reference`` (k-d tree pairs, connected components, ``np.unique``) |
 
 numba compiles them on first use and caches the machine code beside this file (``cache=True``), so only the
@@ -248,14 +252,16 @@ def _exact_representatives(bits):
 
 
 @_jit
-def grid_weld_labels(points, bits, tolerance):
+def grid_weld_labels(points, bits, tolerance, cell_size):
     """(P,) cluster label per point: points closer than ``tolerance`` (distance <= tolerance, as the
     reference's k-d tree ``query_pairs``) are merged transitively; ``tolerance`` 0 merges exact duplicates.
 
     ``bits`` is ``(points + 0.0).view(int64)`` (so -0.0 and 0.0 are one position). Exact duplicates are
     merged first by hashing those bits; the distinct positions are then hashed to cubic cells of side
-    ``tolerance``, and each is compared with the points of its own cell and of the 13 cells on one side of
-    it (the other 13 find it in their turn), merged by union-find. Labels are consistent cluster ids.
+    ``cell_size`` >= ``tolerance``. A point is compared with the others of its cell and with those of the
+    13 neighbour cells on one side of it (the other 13 find it in their turn) — but only with the neighbours
+    it lies within ``tolerance`` of, so that with cells much larger than the tolerance almost every point
+    makes one look-up. Merged by union-find; labels are consistent cluster ids.
     """
     count = points.shape[0]
     representative = _exact_representatives(bits)
@@ -270,7 +276,7 @@ def grid_weld_labels(points, bits, tolerance):
             if representative[i] == i:
                 distinct += 1
                 for k in range(3):
-                    cells[i, k] = np.int64(np.floor((points[i, k] - origin[k]) / tolerance))
+                    cells[i, k] = np.int64(np.floor((points[i, k] - origin[k]) / cell_size))
         size = _table_size(distinct)
         mask = np.uint64(size - 1)
         heads = np.full(size, -1, np.int32)  # open addressing: slot -> first point of a cell
@@ -290,12 +296,26 @@ def grid_weld_labels(points, bits, tolerance):
                     break
                 slot = (slot + np.uint64(1)) & mask
         limit = tolerance * tolerance
+        margin = tolerance * 1.001 + 1e-9 * cell_size  # conservative: rounding of the cell index
+        near = np.empty((3, 2), np.bool_)
         for i in range(count):
             if representative[i] != i:
                 continue
+            for k in range(3):
+                within = points[i, k] - origin[k] - cells[i, k] * cell_size
+                near[k, 0] = within <= margin
+                near[k, 1] = cell_size - within <= margin
             for offset in range(14):  # own cell (offset 0), then the 13 with (dx, dy, dz) > 0 lexicographically
-                dx, dy, dz = _HALF_NEIGHBOURS[offset, 0], _HALF_NEIGHBOURS[offset, 1], _HALF_NEIGHBOURS[offset, 2]
-                cx, cy, cz = cells[i, 0] + dx, cells[i, 1] + dy, cells[i, 2] + dz
+                reachable = True
+                for k in range(3):
+                    d = _HALF_NEIGHBOURS[offset, k]
+                    if (d < 0 and not near[k, 0]) or (d > 0 and not near[k, 1]):
+                        reachable = False
+                if not reachable:
+                    continue
+                cx = cells[i, 0] + _HALF_NEIGHBOURS[offset, 0]
+                cy = cells[i, 1] + _HALF_NEIGHBOURS[offset, 1]
+                cz = cells[i, 2] + _HALF_NEIGHBOURS[offset, 2]
                 slot = _mix(cx, cy, cz) & mask
                 while True:
                     j = heads[slot]
@@ -344,3 +364,318 @@ def _within(points, i, j, limit):
     dy = points[i, 1] - points[j, 1]
     dz = points[i, 2] - points[j, 2]
     return dx * dx + dy * dy + dz * dz <= limit
+
+
+@_parallel
+def triangle_normals(vertices, faces):
+    """((F, 3) (b - a) × (c - a), (F,) their lengths): the same arithmetic, in the same order, as
+    ``np.cross`` and ``np.linalg.norm`` (reference: ``prepared.triangle_normals_reference``)."""
+    count = faces.shape[0]
+    normals = np.empty((count, 3))
+    lengths = np.empty(count)
+    for t in numba.prange(count):
+        a, b, c = faces[t, 0], faces[t, 1], faces[t, 2]
+        ux = vertices[b, 0] - vertices[a, 0]
+        uy = vertices[b, 1] - vertices[a, 1]
+        uz = vertices[b, 2] - vertices[a, 2]
+        vx = vertices[c, 0] - vertices[a, 0]
+        vy = vertices[c, 1] - vertices[a, 1]
+        vz = vertices[c, 2] - vertices[a, 2]
+        nx = uy * vz - uz * vy
+        ny = uz * vx - ux * vz
+        nz = ux * vy - uy * vx
+        normals[t, 0], normals[t, 1], normals[t, 2] = nx, ny, nz
+        lengths[t] = np.sqrt(nx * nx + ny * ny + nz * nz)
+    return normals, lengths
+
+
+@_jit
+def duplicate_triangle_count(faces):
+    """Triangles on the same three vertices as an earlier one, either winding (reference:
+    ``intake.count_duplicate_triangles_reference``, ``np.unique`` of sorted rows)."""
+    count = faces.shape[0]
+    size = _table_size(count)
+    mask = np.uint64(size - 1)
+    slots = np.full(size, -1, np.int32)
+    duplicates = 0
+    for t in range(count):
+        a, b, c = faces[t, 0], faces[t, 1], faces[t, 2]
+        low, high = min(a, b, c), max(a, b, c)
+        middle = a + b + c - low - high
+        slot = _mix(low, middle, high) & mask
+        while True:
+            s = slots[slot]
+            if s < 0:
+                slots[slot] = t
+                break
+            sa, sb, sc = faces[s, 0], faces[s, 1], faces[s, 2]
+            slow, shigh = min(sa, sb, sc), max(sa, sb, sc)
+            if slow == low and shigh == high and sa + sb + sc - slow - shigh == middle:
+                duplicates += 1
+                break
+            slot = (slot + np.uint64(1)) & mask
+    return duplicates
+
+
+@_jit
+def triangle_components(halfedge_edge, edge_count):
+    """(F,) label per triangle: triangles sharing an edge are one component, labelled in order of their
+    first triangle — the numbering of the reference (``edges.edge_connected_components``, scipy's
+    connected components over the triangle–edge graph)."""
+    triangles = halfedge_edge.shape[0] // 3
+    parent = np.arange(triangles).astype(np.int32)
+    first = np.full(edge_count, -1, np.int32)  # the first triangle seen on each edge
+    for h in range(halfedge_edge.shape[0]):
+        t = h // 3
+        e = halfedge_edge[h]
+        if first[e] < 0:
+            first[e] = t
+        else:
+            ri, rj = _find(parent, t), _find(parent, first[e])
+            if ri != rj:
+                parent[max(ri, rj)] = min(ri, rj)
+    labels = np.empty(triangles, np.int64)
+    number = np.full(triangles, -1, np.int64)
+    components = 0
+    for t in range(triangles):
+        root = _find(parent, t)
+        if number[root] < 0:
+            number[root] = components
+            components += 1
+        labels[t] = number[root]
+    return labels
+
+
+@_jit
+def group_boxes(points, groups, group_count):
+    """(G, 2, 3) axis-aligned bounds of the points of each group (inf/-inf for an empty group)."""
+    boxes = np.empty((group_count, 2, 3))
+    boxes[:, 0, :] = np.inf
+    boxes[:, 1, :] = -np.inf
+    for i in range(points.shape[0]):
+        g = groups[i]
+        for k in range(3):
+            value = points[i, k]
+            if value < boxes[g, 0, k]:
+                boxes[g, 0, k] = value
+            if value > boxes[g, 1, k]:
+                boxes[g, 1, k] = value
+    return boxes
+
+
+@_jit
+def component_closure(vertices, faces, halfedge_edge, halfedge_direction, valence, labels, count):
+    """Per component: (has an open, non-manifold or inconsistently wound edge (C,) bool, signed volume
+    (C,)): the reference is the numpy in ``components.classify_components_reference``."""
+    direction_sum = np.zeros(valence.shape[0], np.int64)
+    for h in range(halfedge_edge.shape[0]):
+        direction_sum[halfedge_edge[h]] += halfedge_direction[h]
+    bad = np.zeros(count, np.bool_)
+    for h in range(halfedge_edge.shape[0]):
+        e = halfedge_edge[h]
+        if valence[e] != 2 or direction_sum[e] != 0:
+            bad[labels[h // 3]] = True
+    volume = np.zeros(count)
+    for t in range(faces.shape[0]):
+        a, b, c = vertices[faces[t, 0]], vertices[faces[t, 1]], vertices[faces[t, 2]]
+        cross0 = b[1] * c[2] - b[2] * c[1]
+        cross1 = b[2] * c[0] - b[0] * c[2]
+        cross2 = b[0] * c[1] - b[1] * c[0]
+        volume[labels[t]] += a[0] * cross0 + a[1] * cross1 + a[2] * cross2
+    return bad, volume / 6.0
+
+
+@_jit
+def face_group_boxes(vertices, faces, labels, group_count):
+    """(G, 2, 3) bounds of the corners of each group's triangles."""
+    boxes = np.empty((group_count, 2, 3))
+    boxes[:, 0, :] = np.inf
+    boxes[:, 1, :] = -np.inf
+    for t in range(faces.shape[0]):
+        g = labels[t]
+        for corner in range(3):
+            for k in range(3):
+                value = vertices[faces[t, corner], k]
+                if value < boxes[g, 0, k]:
+                    boxes[g, 0, k] = value
+                if value > boxes[g, 1, k]:
+                    boxes[g, 1, k] = value
+    return boxes
+
+
+@_jit
+def counting_order(labels, group_count):
+    """(order, offsets): indices grouped by label, stably (a counting sort; ``np.argsort(kind="stable")``)."""
+    offsets = np.zeros(group_count + 1, np.int64)
+    for i in range(labels.shape[0]):
+        offsets[labels[i] + 1] += 1
+    for g in range(group_count):
+        offsets[g + 1] += offsets[g]
+    fill = offsets[:-1].copy()
+    order = np.empty(labels.shape[0], np.int64)
+    for i in range(labels.shape[0]):
+        order[fill[labels[i]]] = i
+        fill[labels[i]] += 1
+    return order, offsets
+
+
+@_jit
+def _segment_meets_box(point, light, low, high):
+    """Whether the segment from ``point`` to a point light (the ray toward a directional light) meets the
+    closed box [low, high]: the slab test."""
+    t0, t1 = 0.0, 1.0 if light[3] != 0.0 else np.inf
+    for k in range(3):
+        d = light[k] - point[k] if light[3] != 0.0 else light[k]
+        if d == 0.0:
+            if point[k] < low[k] or point[k] > high[k]:
+                return False
+            continue
+        a, b = (low[k] - point[k]) / d, (high[k] - point[k]) / d
+        if a > b:
+            a, b = b, a
+        t0, t1 = max(t0, a), min(t1, b)
+        if t0 > t1:
+            return False
+    return True
+
+
+@_jit
+def occlusion_testable(boxes, light, alive, candidates):
+    """(O,) bool: the candidate's box may lie wholly in the others' shadow.
+
+    A point is in the shadow of caster j only if its segment to the light meets j's box, so a box can be
+    wholly in the others' shadow only if each of its 8 corners sees some other live caster's box on its
+    way to the light. Candidates failing this are lit somewhere and need no exact test; this is a
+    conservative filter in front of the exact one, never a substitute for it.
+    """
+    count = boxes.shape[0]
+    testable = np.zeros(count, np.bool_)
+    corner = np.empty(3)
+    for o in range(count):
+        if not candidates[o]:
+            continue
+        every_corner = True
+        for index in range(8):
+            corner[0] = boxes[o, (index >> 2) & 1, 0]
+            corner[1] = boxes[o, (index >> 1) & 1, 1]
+            corner[2] = boxes[o, index & 1, 2]
+            covered = False
+            for j in range(count):
+                if j != o and alive[j] and _segment_meets_box(corner, light, boxes[j, 0], boxes[j, 1]):
+                    covered = True
+                    break
+            if not covered:
+                every_corner = False
+                break
+        testable[o] = every_corner
+    return testable
+
+
+@_jit
+def _unit_ray(vertices, v, light):
+    """The unit extrusion direction of vertex v (away from a point light, or -d for a directional one)."""
+    if light[3] != 0.0:
+        x, y, z = vertices[v, 0] - light[0], vertices[v, 1] - light[1], vertices[v, 2] - light[2]
+    else:
+        x, y, z = -light[0], -light[1], -light[2]
+    length = max(np.sqrt(x * x + y * y + z * z), 1e-300)
+    return x / length, y / length, z / length
+
+
+_CHUNKS = 8  # vertex chunks of the parallel per-object reductions (each with its own partial result)
+
+
+@_parallel
+def clamp_extents(vertices, objects, light, normals):
+    """Per object and candidate normal n (``normals`` (O, K, 3)): (the largest n · v over its vertices, the
+    smallest cosine between an extrusion ray and n) — reference: ``cull.clamp_extents_reference``."""
+    count, candidates = normals.shape[0], normals.shape[1]
+    own = np.full((_CHUNKS, count, candidates), -np.inf)
+    steepest = np.full((_CHUNKS, count, candidates), np.inf)
+    step = (vertices.shape[0] + _CHUNKS - 1) // _CHUNKS
+    for chunk in numba.prange(_CHUNKS):
+        for v in range(chunk * step, min((chunk + 1) * step, vertices.shape[0])):
+            o = objects[v]
+            rx, ry, rz = _unit_ray(vertices, v, light)
+            x, y, z = vertices[v, 0], vertices[v, 1], vertices[v, 2]
+            for k in range(candidates):
+                n0, n1, n2 = normals[o, k, 0], normals[o, k, 1], normals[o, k, 2]
+                own[chunk, o, k] = max(own[chunk, o, k], x * n0 + y * n1 + z * n2)
+                steepest[chunk, o, k] = min(steepest[chunk, o, k], rx * n0 + ry * n1 + rz * n2)
+    largest, smallest = own[0].copy(), steepest[0].copy()
+    for chunk in range(1, _CHUNKS):
+        largest = np.maximum(largest, own[chunk])
+        smallest = np.minimum(smallest, steepest[chunk])
+    return largest, smallest
+
+
+@_parallel
+def clamp_lengths(vertices, objects, light, normals, far, start):
+    """Per object and candidate normal: the summed length of its vertices' extrusions from where the volume
+    starts (``start``, or the vertex if beyond it) to the far plane ``far`` (inf where one is unbounded) —
+    reference: ``cull.clamp_lengths_reference``. Partial sums per vertex chunk, added in chunk order: equal
+    to the reference's ``np.add.at`` to rounding."""
+    count, candidates = normals.shape[0], normals.shape[1]
+    partial = np.zeros((_CHUNKS, count, candidates))
+    step = (vertices.shape[0] + _CHUNKS - 1) // _CHUNKS
+    for chunk in numba.prange(_CHUNKS):
+        for v in range(chunk * step, min((chunk + 1) * step, vertices.shape[0])):
+            o = objects[v]
+            rx, ry, rz = _unit_ray(vertices, v, light)
+            x, y, z = vertices[v, 0], vertices[v, 1], vertices[v, 2]
+            for k in range(candidates):
+                n0, n1, n2 = normals[o, k, 0], normals[o, k, 1], normals[o, k, 2]
+                slant = rx * n0 + ry * n1 + rz * n2
+                length = (far[o, k] - max(x * n0 + y * n1 + z * n2, start[o, k])) / slant if slant != 0.0 else np.inf
+                partial[chunk, o, k] += length if np.isfinite(length) else np.inf
+    total = partial[0].copy()
+    for chunk in range(1, _CHUNKS):
+        total += partial[chunk]
+    return total
+
+
+@_jit
+def wedge_footprints(vertices, objects, origin, axis, e1, e2, point_light):
+    """Per object: (the smallest cosine between a vertex's direction from the light and the object's axis
+    (1 for a directional light), and the low/high of its vertices' footprint coordinates along e1 and e2 —
+    divided by the depth along the axis for a point light) — reference: ``cull.wedge_footprints_reference``."""
+    count = origin.shape[0]
+    widest = np.ones(count)
+    bounds = np.empty((count, 4))
+    bounds[:, 0] = np.inf
+    bounds[:, 1] = -np.inf
+    bounds[:, 2] = np.inf
+    bounds[:, 3] = -np.inf
+    for v in range(vertices.shape[0]):
+        o = objects[v]
+        qx, qy, qz = vertices[v, 0] - origin[o, 0], vertices[v, 1] - origin[o, 1], vertices[v, 2] - origin[o, 2]
+        depth = qx * axis[o, 0] + qy * axis[o, 1] + qz * axis[o, 2]
+        scale = 1.0
+        if point_light:
+            widest[o] = min(widest[o], depth / max(np.sqrt(qx * qx + qy * qy + qz * qz), 1e-300))
+            scale = depth if depth > 0 else 1.0
+        first = (qx * e1[o, 0] + qy * e1[o, 1] + qz * e1[o, 2]) / scale
+        second = (qx * e2[o, 0] + qy * e2[o, 1] + qz * e2[o, 2]) / scale
+        bounds[o, 0] = min(bounds[o, 0], first)
+        bounds[o, 1] = max(bounds[o, 1], first)
+        bounds[o, 2] = min(bounds[o, 2], second)
+        bounds[o, 3] = max(bounds[o, 3], second)
+    return widest, bounds
+
+
+@_jit
+def parallel_footprints(vertices, objects, centres, away):
+    """Per object, for a directional light (``away``: its unit direction away from the light): (the largest
+    distance of a vertex from the line through the object's centre along ``away``, the smallest depth
+    along ``away``) — reference: ``cull.parallel_footprints_reference``."""
+    count = centres.shape[0]
+    footprint = np.zeros(count)
+    nearest = np.full(count, np.inf)
+    for v in range(vertices.shape[0]):
+        o = objects[v]
+        ox, oy, oz = vertices[v, 0] - centres[o, 0], vertices[v, 1] - centres[o, 1], vertices[v, 2] - centres[o, 2]
+        along = ox * away[0] + oy * away[1] + oz * away[2]
+        px, py, pz = ox - along * away[0], oy - along * away[1], oz - along * away[2]
+        footprint[o] = max(footprint[o], np.sqrt(px * px + py * py + pz * pz))
+        nearest[o] = min(nearest[o], vertices[v, 0] * away[0] + vertices[v, 1] * away[1] + vertices[v, 2] * away[2])
+    return footprint, nearest

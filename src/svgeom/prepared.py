@@ -16,6 +16,7 @@ from .components import Components, classify_components
 from .cull import BOX_PAD, ObjectGeometry, object_geometry
 from .edges import EdgeTable, build_edge_table
 from .intake import SceneMesh, diagonal, load_scene
+from .kernels import triangle_normals
 from .options import BakeOptions
 
 
@@ -39,10 +40,12 @@ class PreparedScene:
         return self.scene.faces
 
 
-def triangle_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(F, 3) unnormalised normals, computed exactly as ``counters.facing`` computes them."""
+def triangle_normals_reference(vertices: np.ndarray, faces: np.ndarray):
+    """((F, 3) unnormalised normals, (F,) lengths) as ``counters.facing`` computes them: the definition
+    ``kernels.triangle_normals`` reproduces bit for bit."""
     a, b, c = (vertices[faces[:, k]] for k in range(3))
-    return np.cross(b - a, c - a)
+    normals = np.cross(b - a, c - a)
+    return normals, np.linalg.norm(normals, axis=1)
 
 
 def prepare(meshes: Sequence | SceneMesh, options: BakeOptions = BakeOptions(), roles=None) -> PreparedScene:
@@ -55,8 +58,7 @@ def prepare(meshes: Sequence | SceneMesh, options: BakeOptions = BakeOptions(), 
     table = build_edge_table(scene.faces)
     timings["edge_table_s"] = time.perf_counter() - started
     started = time.perf_counter()
-    normals = triangle_normals(scene.vertices, scene.faces)
-    normal_lengths = np.linalg.norm(normals, axis=1)
+    normals, normal_lengths = triangle_normals(scene.vertices, scene.faces)
     pad = BOX_PAD * diagonal(scene.vertices)
     components = classify_components(scene.vertices, scene.faces, table, pad)
     geometry = object_geometry(scene.vertices, scene.faces, scene.object_ids, scene.object_roles)
