@@ -155,15 +155,22 @@ AXIS_NORMALS = np.concatenate([np.eye(3), -np.eye(3)])
 
 
 def farthest_extents(wedges: Wedges, boxes: np.ndarray, casters: np.ndarray, receivers: np.ndarray,
-                     scale: float) -> np.ndarray:
+                     scale: float, reference: bool = False) -> np.ndarray:
     """(P, 7, 2): for each (caster, receiver) pair the largest and the smallest value of n · x over (the
     caster's wedge ∩ the receiver's box) for n = the caster's axis and the six axis normals; (-inf, inf)
     where they do not meet.
 
     A linear programme over 10 half-spaces, solved exactly by enumerating the vertices (every 3 of the
-    planes) of the bounded polytope; the vertices serve every objective at once."""
+    planes) of the bounded polytope; the vertices serve every objective at once. The compiled kernel
+    (``kernels.polytope_extents``, Cramer's rule) by default; ``reference=True``: numpy's ``det``/``solve``."""
+    from .kernels import polytope_extents  # noqa: PLC0415  (numba loads only when needed)
+
     planes = np.concatenate([_box_planes(boxes[receivers]), wedges.planes[casters]], axis=1)  # (P, 10, 4)
     planes[:, :, 3] += 1e-9 * scale * np.linalg.norm(planes[:, :, :3], axis=2)  # inflate: stay conservative
+    normals = np.concatenate([wedges.depth_axis[casters][:, None, :],
+                              np.broadcast_to(AXIS_NORMALS, (len(casters), 6, 3))], axis=1)  # (P, 7, 3)
+    if not reference:
+        return polytope_extents(planes, np.ascontiguousarray(normals), _TRIPLES, 2e-9 * scale)
     chosen = planes[:, _TRIPLES]  # (P, 120, 3, 4)
     matrix, rhs = chosen[..., :3], chosen[..., 3]
     determinant = np.linalg.det(matrix)
@@ -172,8 +179,6 @@ def farthest_extents(wedges: Wedges, boxes: np.ndarray, casters: np.ndarray, rec
     corners = np.linalg.solve(safe, np.where(regular[..., None], rhs, 0.0)[..., None])[..., 0]  # (P, 120, 3)
     slack = np.einsum("pvi,pci->pvc", corners, planes[:, :, :3]) - planes[:, None, :, 3]
     feasible = regular & np.all(slack <= 2e-9 * scale, axis=2)
-    normals = np.concatenate([wedges.depth_axis[casters][:, None, :],
-                              np.broadcast_to(AXIS_NORMALS, (len(casters), 6, 3))], axis=1)  # (P, 7, 3)
     values = np.einsum("pvi,pki->pkv", corners, normals)
     largest = np.where(feasible[:, None, :], values, -np.inf).max(axis=2)
     smallest = np.where(feasible[:, None, :], values, np.inf).min(axis=2)
@@ -207,16 +212,20 @@ def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray):
 def rough_reach(geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, vertices=None,
                 reference: bool = False) -> np.ndarray:
     """(O, O) bool: caster i's volume may meet box j, by bounding spheres (conservative). A point light uses
-    the wedges' half-angles; a directional light needs each caster's parallel footprint (``vertices``)."""
+    the wedges' half-angles; a directional light needs each caster's parallel footprint (``vertices``).
+    The pair tests are compiled (``kernels.cone_pairs``, ``kernels.prism_pairs``); ``reference=True`` runs
+    their numpy definitions below."""
+    from .kernels import cone_pairs, parallel_footprints, prism_pairs  # noqa: PLC0415
+
     boxes = geometry.boxes
     centres = boxes.mean(axis=1)
     radii = np.linalg.norm(boxes[:, 1] - boxes[:, 0], axis=1) / 2
     if light[3] == 0.0:
-        from .kernels import parallel_footprints  # noqa: PLC0415  (numba loads only when needed)
-
         u = -light[:3] / np.linalg.norm(light[:3])  # away from the light
         footprints = parallel_footprints_reference if reference else parallel_footprints
         footprint, nearest = footprints(vertices, geometry.vertex_objects, centres, u)
+        if not reference:
+            return prism_pairs(centres, u, footprint, nearest, radii)
         gap = centres[None, :, :] - centres[:, None, :]  # caster i -> receiver j
         axis_distance = np.linalg.norm(gap - (gap @ u)[..., None] * u, axis=2)
         beside = axis_distance > footprint[:, None] + radii[None, :]
@@ -232,10 +241,13 @@ def rough_reach(geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, ver
     light_in_sphere = receiver_distance <= radii
     angular_radius = np.arcsin(np.clip(radii / np.where(light_in_sphere, 1.0, receiver_distance), 0, 1))
     direction = to_receiver / np.where(receiver_distance > 0, receiver_distance, 1.0)[:, None]
+    unsure = inside_own_box | (half_angle >= np.pi / 2)
+    if not reference:
+        return cone_pairs(axis, half_angle, unsure, box_distance, direction, angular_radius, light_in_sphere,
+                          receiver_distance, radii)
     between = np.arccos(np.clip(axis @ direction.T, -1.0, 1.0))  # (caster, receiver)
     outside_cone = between > half_angle[:, None] + angular_radius[None, :]
     in_front = (receiver_distance + radii)[None, :] < box_distance[:, None]
-    unsure = inside_own_box | (half_angle >= np.pi / 2)
     return unsure[:, None] | light_in_sphere[None, :] | ~(outside_cone | in_front)
 
 
@@ -316,8 +328,8 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     ``alive`` (O,) marks casters whose volumes are present; ``rough`` (O, O) says which casters' volumes
     may meet which boxes (``rough_reach``). Returns (the updated ``alive``, how many candidates needed the
     exact test). Candidates one of whose box corners sees no other live caster's box on its way to the
-    light are lit there and skipped before any exact test (``kernels.occlusion_testable``). The exact
-    tests look only at the casters whose volumes may meet a tested box: the others can neither cover it
+    light are lit there and skipped before any exact test (``kernels.occlusion_testable``). Each exact
+    test looks only at the casters whose volumes may meet the tested box: the others can neither cover it
     nor cross its centre, so leaving them out changes no verdict.
     """
     from .kernels import occlusion_testable  # noqa: PLC0415  (numba loads only when needed)
@@ -327,8 +339,7 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
         return alive, 0  # nothing to cull, or no other caster to be in the shadow of
     light = volume.light
     boxes = geometry.boxes
-    testable = occlusion_testable(boxes, light, alive, candidates)
-    candidates = candidates & testable
+    candidates = candidates & occlusion_testable(boxes, light, alive, candidates, rough)
     if not candidates.any():
         return alive, 0
     corners = box_corners(boxes[alive | candidates]).reshape(-1, 3)
@@ -338,26 +349,32 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
         reach_distance = float(np.linalg.norm(corners - light[:3], axis=1).max())
     shadowing = alive & rough[:, candidates].any(axis=1)
     triangles, objects, unbounded = truncated_surface(volume, geometry.vertex_objects, reach_distance, shadowing)
-    low, high = triangles.min(axis=1), triangles.max(axis=1)
+    by_object = np.argsort(objects, kind="stable")
+    triangle_offsets = np.concatenate([[0], np.cumsum(np.bincount(objects, minlength=len(boxes)))])
+    face_objects = geometry.vertex_objects[volume.faces[:, 0]]
+    casting = np.flatnonzero(volume.casting & shadowing[face_objects])
+    casting = casting[np.argsort(face_objects[casting], kind="stable")]
+    face_offsets = np.concatenate([[0], np.cumsum(np.bincount(face_objects[casting], minlength=len(boxes)))])
     order = np.flatnonzero(candidates)
     order = order[np.argsort(-np.linalg.norm(boxes[order].mean(axis=1) - light[:3] * light[3], axis=1))]
-    # Crossings of every candidate's box centre with the shadowing objects' casting triangles, in one pass.
-    face_objects = geometry.vertex_objects[volume.faces[:, 0]]
-    used = np.flatnonzero(volume.casting & shadowing[face_objects])
-    by_object = scipy.sparse.csr_matrix(
-        (np.ones(len(used)), (np.arange(len(used)), face_objects[used])), shape=(len(used), len(boxes)))
-    centres = boxes[order].mean(axis=1)
-    crossed = segment_crossings(centres, light, volume.vertices, volume.faces[used], weights=by_object)  # (C, O)
-    for o, crossings in zip(order, crossed):
-        others = alive.copy()
+    for o in order:
+        others = alive & rough[:, o]
         others[o] = False
-        if crossings[others].sum() <= 0:
-            continue  # the box's centre is lit by the others: O is not wholly in their shadow
-        box_low, box_high = boxes[o]
-        nearby = others[objects] & np.all(low <= box_high, axis=1) & np.all(high >= box_low, axis=1)
-        if (nearby & unbounded).any():
+        near_objects = np.flatnonzero(others)
+        faces = np.concatenate([casting[face_offsets[j]:face_offsets[j + 1]] for j in near_objects] or [[]])
+        centre = boxes[o].mean(axis=0)[None, :]
+        if not len(faces):
             continue
-        if not any_triangle_meets_box(triangles[nearby], box_low, box_high):
+        corners = volume.vertices[volume.faces[faces.astype(np.int64)].reshape(-1)]  # the few triangles alone
+        if segment_crossings(centre, light, corners, np.arange(len(corners)).reshape(-1, 3))[0] <= 0:
+            continue  # the box's centre is lit by the others: O is not wholly in their shadow
+        rows = np.concatenate([by_object[triangle_offsets[j]:triangle_offsets[j + 1]] for j in near_objects])
+        box_low, box_high = boxes[o]
+        lows, highs = triangles[rows].min(axis=1), triangles[rows].max(axis=1)
+        rows = rows[np.all(lows <= box_high, axis=1) & np.all(highs >= box_low, axis=1)]
+        if unbounded[rows].any():
+            continue
+        if not any_triangle_meets_box(triangles[rows], box_low, box_high):
             alive[o] = False
     return alive, len(order)
 

@@ -540,13 +540,14 @@ def _segment_meets_box(point, light, low, high):
 
 
 @_jit
-def occlusion_testable(boxes, light, alive, candidates):
+def occlusion_testable(boxes, light, alive, candidates, rough):
     """(O,) bool: the candidate's box may lie wholly in the others' shadow.
 
     A point is in the shadow of caster j only if its segment to the light meets j's box, so a box can be
     wholly in the others' shadow only if each of its 8 corners sees some other live caster's box on its
     way to the light. Candidates failing this are lit somewhere and need no exact test; this is a
-    conservative filter in front of the exact one, never a substitute for it.
+    conservative filter in front of the exact one, never a substitute for it. Only casters j whose volume
+    may meet the box at all (``rough[j, o]``) are looked at.
     """
     count = boxes.shape[0]
     testable = np.zeros(count, np.bool_)
@@ -561,7 +562,7 @@ def occlusion_testable(boxes, light, alive, candidates):
             corner[2] = boxes[o, index & 1, 2]
             covered = False
             for j in range(count):
-                if j != o and alive[j] and _segment_meets_box(corner, light, boxes[j, 0], boxes[j, 1]):
+                if j != o and alive[j] and rough[j, o] and _segment_meets_box(corner, light, boxes[j, 0], boxes[j, 1]):
                     covered = True
                     break
             if not covered:
@@ -679,3 +680,81 @@ def parallel_footprints(vertices, objects, centres, away):
         footprint[o] = max(footprint[o], np.sqrt(px * px + py * py + pz * pz))
         nearest[o] = min(nearest[o], vertices[v, 0] * away[0] + vertices[v, 1] * away[1] + vertices[v, 2] * away[2])
     return footprint, nearest
+
+
+@_parallel
+def polytope_extents(planes, normals, triples, feasibility_slack):
+    """(P, K, 2): per pair, the largest and smallest n · x over the polytope of its half-spaces
+    ``planes`` (P, H, 4) (g · x <= h) for each of its ``normals`` (P, K, 3); (-inf, inf) where it is empty.
+    The polytope's vertices are enumerated — every 3 of the planes (``triples``), solved by Cramer's rule,
+    kept where regular and within ``feasibility_slack`` of every half-space — and serve every objective at
+    once. Reference: ``cull.farthest_extents_reference`` (numpy's ``det`` and ``solve``)."""
+    pairs, halfspaces, objectives = planes.shape[0], planes.shape[1], normals.shape[1]
+    result = np.empty((pairs, objectives, 2))
+    for p in numba.prange(pairs):
+        for k in range(objectives):
+            result[p, k, 0], result[p, k, 1] = -np.inf, np.inf
+        for r in range(triples.shape[0]):
+            i, j, m = triples[r, 0], triples[r, 1], triples[r, 2]
+            a0, a1, a2, b0 = planes[p, i, 0], planes[p, i, 1], planes[p, i, 2], planes[p, i, 3]
+            c0, c1, c2, b1 = planes[p, j, 0], planes[p, j, 1], planes[p, j, 2], planes[p, j, 3]
+            e0, e1, e2, b2 = planes[p, m, 0], planes[p, m, 1], planes[p, m, 2], planes[p, m, 3]
+            largest = max(abs(a0), abs(a1), abs(a2), abs(c0), abs(c1), abs(c2), abs(e0), abs(e1), abs(e2))
+            m0, m1, m2 = c1 * e2 - c2 * e1, c2 * e0 - c0 * e2, c0 * e1 - c1 * e0
+            determinant = a0 * m0 + a1 * m1 + a2 * m2
+            if not abs(determinant) > 1e-12 * largest ** 3:
+                continue
+            # Cramer's rule: x = (b0 (c × e) + b1 (e × a) + b2 (a × c)) / det
+            x = (b0 * m0 + b1 * (e1 * a2 - e2 * a1) + b2 * (a1 * c2 - a2 * c1)) / determinant
+            y = (b0 * m1 + b1 * (e2 * a0 - e0 * a2) + b2 * (a2 * c0 - a0 * c2)) / determinant
+            z = (b0 * m2 + b1 * (e0 * a1 - e1 * a0) + b2 * (a0 * c1 - a1 * c0)) / determinant
+            feasible = True
+            for h in range(halfspaces):
+                if planes[p, h, 0] * x + planes[p, h, 1] * y + planes[p, h, 2] * z - planes[p, h, 3] > feasibility_slack:
+                    feasible = False
+                    break
+            if not feasible:
+                continue
+            for k in range(objectives):
+                value = normals[p, k, 0] * x + normals[p, k, 1] * y + normals[p, k, 2] * z
+                result[p, k, 0] = max(result[p, k, 0], value)
+                result[p, k, 1] = min(result[p, k, 1], value)
+    return result
+
+
+@_parallel
+def cone_pairs(axis, half_angle, unsure, box_distance, direction, angular_radius, light_in_sphere,
+               receiver_distance, radii):
+    """(O, O) bool for a point light: caster i's cone (``axis``, ``half_angle``, beyond ``box_distance``)
+    may meet box j's bounding sphere (seen at ``direction``, ``angular_radius``) — the pair test of
+    ``cull.rough_reach``, whose numpy form is the reference."""
+    count = axis.shape[0]
+    result = np.empty((count, count), np.bool_)
+    for i in numba.prange(count):
+        for j in range(count):
+            if unsure[i] or light_in_sphere[j]:
+                result[i, j] = True
+                continue
+            cosine = axis[i, 0] * direction[j, 0] + axis[i, 1] * direction[j, 1] + axis[i, 2] * direction[j, 2]
+            outside_cone = np.arccos(min(max(cosine, -1.0), 1.0)) > half_angle[i] + angular_radius[j]
+            in_front = receiver_distance[j] + radii[j] < box_distance[i]
+            result[i, j] = not (outside_cone or in_front)
+    return result
+
+
+@_parallel
+def prism_pairs(centres, away, footprint, nearest, radii):
+    """(O, O) bool for a directional light (``away`` from it): caster i's prism (``footprint`` around its
+    centre's line, beyond ``nearest``) may meet box j's bounding sphere — ``cull.rough_reach``'s test."""
+    count = centres.shape[0]
+    result = np.empty((count, count), np.bool_)
+    for i in numba.prange(count):
+        for j in range(count):
+            gx, gy, gz = centres[j, 0] - centres[i, 0], centres[j, 1] - centres[i, 1], centres[j, 2] - centres[i, 2]
+            along = gx * away[0] + gy * away[1] + gz * away[2]
+            px, py, pz = gx - along * away[0], gy - along * away[1], gz - along * away[2]
+            beside = np.sqrt(px * px + py * py + pz * pz) > footprint[i] + radii[j]
+            depth = centres[j, 0] * away[0] + centres[j, 1] * away[1] + centres[j, 2] * away[2]
+            in_front = depth + radii[j] < nearest[i]
+            result[i, j] = not (beside or in_front)
+    return result

@@ -1,0 +1,289 @@
+"""Per-light benchmark: the prepared scene once, then ``bake_light`` per light, plain and default (cull +
+clamp), against OGRE 14.6's per-frame stencil shadow cost on the same icospheres when OGRE is installed.
+
+Scenes: icospheres 6/7/8 over an 8×8×0.1 floor with the ten moving point lights of
+``../shared/peers/ogre_perlight.py``; spot.obj subdivided to 1.5 M triangles; zdm2.obj; generated levels of
+200 and 2,000 objects (boxes, cards and shipped meshes on a ground) under point and directional lights.
+Also: edge-table and weld throughput, the whole ``svkit bake`` of icosphere(8) + floor (wall time and peak
+RSS of the process), and the kernels' cold start (compiling with an empty numba cache).
+
+Run: ``.venv/bin/python bench/perlight.py`` (``--quick`` skips the largest scenes, ``--no-ogre`` the peer).
+OGRE runs when ``SVKIT_OGRE_PYTHON`` (default ``../.venv-ogre/bin/python`` beside the checkout) has
+``ogre-python`` and ``Xvfb`` is installed (``../shared/peers/README.md``). Prints a table and writes
+``bench/results/perlight.json``. Medians of each light's time; this machine is shared and noisy.
+"""
+
+import argparse
+import json
+import os
+import platform
+import re
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from svgeom.bake import bake_light
+from svgeom.edges import build_edge_table
+from svgeom.intake import load_objects, load_scene
+from svgeom.options import BakeOptions
+from svgeom.prepared import prepare
+
+ROOT = Path(__file__).resolve().parent.parent
+MESHES = ROOT / "data/meshes"
+PEERS = Path(os.environ.get("SVKIT_PEERS", ROOT.parent / "shared/peers"))
+OGRE_PYTHON = Path(os.environ.get("SVKIT_OGRE_PYTHON", ROOT.parent / ".venv-ogre/bin/python"))
+PLAIN, DEFAULT = BakeOptions(cull=False, clamp=False), BakeOptions()
+
+
+def moving_lights(count: int = 10) -> list[tuple]:
+    """The point lights of ``ogre_perlight.py``: (2 + 0.5 (k mod 2) - 0.3 k, 1 + 0.3 k, 5 - 0.1 k)."""
+    return [(2 + 0.5 * (k % 2) - 0.3 * k, 1 + 0.3 * k, 5 - 0.1 * k, 1.0) for k in range(count)]
+
+
+def sphere_scene(subdivisions: int) -> list:
+    """OGRE's scene: an icosphere at z = 1.5 over an 8×8×0.1 floor box."""
+    sphere = trimesh.creation.icosphere(subdivisions)
+    sphere.apply_translation([0, 0, 1.5])
+    floor = trimesh.creation.box([8, 8, 0.1])
+    floor.apply_translation([0, 0, -0.05])
+    return [sphere, floor]
+
+
+def subdivided_spot(at_least: int) -> list:
+    mesh = trimesh.load(str(MESHES / "spot.obj"), force="mesh")
+    mesh.merge_vertices()
+    vertices, faces = mesh.vertices, mesh.faces
+    while len(faces) < at_least:
+        vertices, faces = trimesh.remesh.subdivide(vertices, faces)
+    return [trimesh.Trimesh(vertices, faces, process=False)]
+
+
+def level(objects: int, seed: int = 0) -> list:
+    """A generated level: a ground box and ``objects`` props on it — 60% boxes, 32% cards (one open quad,
+    standing), 8% shipped meshes (spot, Spider, multibody), randomly placed, scaled and turned — on a
+    ground whose side grows with the square root of the count (constant density)."""
+    rng = np.random.default_rng(seed)
+    side = 4.0 * np.sqrt(objects)
+    ground = trimesh.creation.box([side, side, 0.2])
+    ground.apply_translation([0, 0, -0.1])
+    shipped = [trimesh.load(str(MESHES / name), force="mesh") for name in ("spot.obj", "Spider_binary.stl",
+                                                                          "multibody.stl")]
+    for mesh in shipped:
+        mesh.apply_translation(-mesh.bounds.mean(axis=0))
+        mesh.apply_scale(1.5 / np.ptp(mesh.bounds, axis=0).max())
+    props = []
+    for _ in range(objects - 1):
+        kind = rng.random()
+        if kind < 0.6:
+            mesh = trimesh.creation.box(rng.uniform(0.3, 1.5, 3))
+        elif kind < 0.92:
+            width, height = rng.uniform(0.5, 2.0, 2)
+            mesh = trimesh.Trimesh([[-width / 2, 0, 0], [width / 2, 0, 0], [width / 2, 0, height], [-width / 2, 0, height]],
+                                   [[0, 1, 2], [0, 2, 3]], process=False)
+        else:
+            mesh = shipped[rng.integers(len(shipped))].copy()
+        mesh.apply_transform(trimesh.transformations.rotation_matrix(rng.uniform(0, 2 * np.pi), [0, 0, 1]))
+        mesh.apply_translation([*rng.uniform(-side / 2 + 1, side / 2 - 1, 2), -mesh.bounds[0, 2]])
+        props.append(mesh)
+    return [ground] + props
+
+
+def level_lights(objects: int) -> list[tuple]:
+    side = 4.0 * np.sqrt(objects)
+    return [(0.1 * side, 0.2 * side, 6.0, 1.0), (-0.3 * side, 0.1 * side, 8.0, 1.0), (0.3, 0.5, 1.0, 0.0),
+            (-0.2, 0.4, 1.0, 0.0)]
+
+
+def per_light(prepared, lights, repeats: int) -> dict:
+    """Median and all per-light times (after one warm-up light), and the last volume's reduction counts."""
+    bake_light(prepared, lights[0])
+    times = []
+    for _ in range(repeats):
+        for light in lights:
+            started = time.perf_counter()
+            volume = bake_light(prepared, light)
+            times.append(time.perf_counter() - started)
+    return {"median_s": float(np.median(times)), "min_s": float(np.min(times)), "times_s": times,
+            "reduction": volume.stats["reduction"], "silhouette_edges": volume.stats["silhouette_edges"]}
+
+
+def measure(name, meshes, lights, repeats):
+    row = {"scene": name}
+    for label, options in (("plain", PLAIN), ("default", DEFAULT)):
+        started = time.perf_counter()
+        prepared = prepare(meshes, options)
+        row["prepare_s"] = time.perf_counter() - started
+        row["prepare_timings"] = prepared.timings
+        row["triangles"] = int(len(prepared.faces))
+        row["objects"] = int(len(prepared.scene.object_names))
+        row[label] = per_light(prepared, lights, repeats)
+    row["default_over_plain"] = row["default"]["median_s"] / row["plain"]["median_s"]
+    row["plain_mtri_per_s"] = row["triangles"] / row["plain"]["median_s"] / 1e6
+    print(f"{name:24s} {row['triangles']:9d} {row['objects']:6d} {1e3 * row['plain']['median_s']:9.1f} "
+          f"{1e3 * row['default']['median_s']:9.1f} {row['default_over_plain']:6.2f}× {row['plain_mtri_per_s']:7.1f}",
+          flush=True)
+    return row
+
+
+def throughput(repeats: int) -> dict:
+    """Edge table and weld (intake less parsing) on icosphere(8), indexed and as a triangle soup; parsing
+    of its PLY file apart."""
+    sphere = trimesh.creation.icosphere(8)
+    faces = np.asarray(sphere.faces, np.int64)
+    soup = trimesh.Trimesh(sphere.vertices[sphere.faces].reshape(-1, 3), np.arange(3 * len(faces)).reshape(-1, 3),
+                           process=False)
+    result = {"triangles": int(len(faces))}
+
+    def timed(function):
+        function()
+        samples = []
+        for _ in range(repeats):
+            started = time.perf_counter()
+            function()
+            samples.append(time.perf_counter() - started)
+        return float(np.median(samples))
+
+    result["edge_table_s"] = timed(lambda: build_edge_table(faces))
+    result["weld_indexed_s"] = timed(lambda: load_scene([sphere]))
+    result["weld_soup_s"] = timed(lambda: load_scene([soup]))
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "sphere.ply"
+        sphere.export(path)
+        result["parse_ply_s"] = timed(lambda: load_objects(path))
+    for key in ("edge_table", "weld_indexed", "weld_soup"):
+        result[f"{key}_mtri_per_s"] = len(faces) / result[f"{key}_s"] / 1e6
+    print(f"edge table {1e3 * result['edge_table_s']:.0f} ms ({result['edge_table_mtri_per_s']:.1f} M tri/s); "
+          f"weld indexed {1e3 * result['weld_indexed_s']:.0f} ms ({result['weld_indexed_mtri_per_s']:.1f} M tri/s), "
+          f"soup {1e3 * result['weld_soup_s']:.0f} ms ({result['weld_soup_mtri_per_s']:.1f} M tri/s); "
+          f"PLY parse {1e3 * result['parse_ply_s']:.0f} ms", flush=True)
+    return result
+
+
+def cli_bake(repeats: int) -> dict:
+    """The whole ``svkit bake`` of icosphere(8) + floor, one light, plain and default: wall time and the
+    child's peak RSS (``ru_maxrss``), in bytes per triangle. Each run is its own process."""
+    svkit = shutil.which("svkit", path=str(Path(sys.executable).parent)) or "svkit"
+    result = {}
+    with tempfile.TemporaryDirectory() as folder:
+        paths = []
+        for index, mesh in enumerate(sphere_scene(8)):
+            paths.append(str(Path(folder) / f"part{index}.ply"))
+            mesh.export(paths[-1])
+        triangles = sum(len(mesh.faces) for mesh in sphere_scene(8))
+        for label, flags in (("plain", ["--no-cull", "--no-clamp"]), ("default", [])):
+            walls, peaks = [], []
+            for _ in range(repeats):
+                command = [svkit, "bake", *paths, "--light", "2,1,5,1", "-o", str(Path(folder) / "out.svb"), *flags]
+                code = ("import resource, subprocess, sys, time; t = time.perf_counter(); "
+                        "subprocess.run(sys.argv[1:], check=True, stdout=subprocess.DEVNULL); "
+                        "print(time.perf_counter() - t, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)")
+                out = subprocess.run([sys.executable, "-c", code, *command], check=True, capture_output=True,
+                                     text=True).stdout.split()
+                walls.append(float(out[0]))
+                peaks.append(int(out[1]) * 1024)
+            result[label] = {"wall_s": float(np.median(walls)), "peak_rss_bytes": int(np.median(peaks)),
+                             "bytes_per_triangle": float(np.median(peaks)) / triangles}
+            print(f"svkit bake icosphere(8)+floor, {label}: {result[label]['wall_s']:.2f} s wall, "
+                  f"{result[label]['peak_rss_bytes'] / 2**20:.0f} MiB peak RSS "
+                  f"({result[label]['bytes_per_triangle']:.0f} B/triangle)", flush=True)
+        result["triangles"] = triangles
+    return result
+
+
+def cold_start() -> dict:
+    """Seconds to compile the kernels (an empty numba cache) versus loading them from the cache: the first
+    bake of a small mesh in a fresh process, twice with one new cache folder."""
+    code = ("import time; t = time.perf_counter(); import svgeom; "
+            "svgeom.bake([sys.argv[1]], [(0.3, 0.5, 2.0, 1.0)]); print(time.perf_counter() - t)")
+    with tempfile.TemporaryDirectory() as cache:
+        environment = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        runs = [float(subprocess.run([sys.executable, "-c", "import sys; " + code, str(MESHES / "spot.obj")],
+                                     check=True, capture_output=True, text=True, env=environment).stdout)
+                for _ in range(2)]
+    result = {"compile_s": runs[0], "cached_s": runs[1]}
+    print(f"cold start: first bake {runs[0]:.1f} s with an empty kernel cache, {runs[1]:.1f} s cached", flush=True)
+    return result
+
+
+def ogre(subdivisions) -> dict:
+    """OGRE's per-frame shadow cost per icosphere, from ``ogre_perlight.py`` under a private Xvfb."""
+    script = PEERS / "ogre_perlight.py"
+    if not (OGRE_PYTHON.exists() and script.exists() and shutil.which("Xvfb")):
+        print(f"OGRE not run: needs {OGRE_PYTHON} with ogre-python, {script} and Xvfb", flush=True)
+        return {}
+    display = ":97"
+    server = subprocess.Popen(["Xvfb", display, "-screen", "0", "1024x768x24"], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(2)
+        environment = {**os.environ, "DISPLAY": display, "OGRE_W": "64", "OGRE_H": "64", "OGRE_FRAMES": "30"}
+        output = subprocess.run([str(OGRE_PYTHON), str(script), *map(str, subdivisions)], capture_output=True,
+                                text=True, env=environment, timeout=900).stdout
+    finally:
+        server.terminate()
+        server.wait()
+    costs = {}
+    for line in output.splitlines():
+        found = re.search(r"(\d+) caster tris: .* shadow cost ([\d.]+) ms", line)
+        if found:
+            costs[int(found.group(1))] = float(found.group(2)) / 1e3
+    print("OGRE shadow cost per frame: " + ", ".join(f"{t} tris {1e3 * s:.1f} ms" for t, s in costs.items()),
+          flush=True)
+    return costs
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="skip icosphere(8), the 1.5 M spot and 2,000 objects")
+    parser.add_argument("--no-ogre", action="store_true")
+    parser.add_argument("--repeats", type=int, default=3, help="passes over each scene's lights")
+    args = parser.parse_args()
+    spheres = [6, 7] if args.quick else [6, 7, 8]
+    results = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
+               "python": platform.python_version(), "command": " ".join(["bench/perlight.py", *sys.argv[1:]])}
+    results["cold_start"] = cold_start()
+    print(f"{'scene':24s} {'triangles':>9s} {'objs':>6s} {'plain ms':>9s} {'default':>9s} {'ratio':>7s} "
+          f"{'M tri/s':>7s}")
+    rows = [measure(f"icosphere({k}) + floor", sphere_scene(k), moving_lights(), args.repeats) for k in spheres]
+    if not args.quick:
+        rows.append(measure("spot subdivided", subdivided_spot(1_400_000), moving_lights(), args.repeats))
+    rows.append(measure("zdm2.obj", [str(MESHES / "zdm2.obj")], [(0.6, 1.2, 0.9, 1.0), (0.3, 1.0, 0.2, 0.0)],
+                        args.repeats))
+    for count in [200] if args.quick else [200, 2000]:
+        rows.append(measure(f"level {count} objects", level(count), level_lights(count), args.repeats))
+    results["rows"] = rows
+    results["throughput"] = throughput(args.repeats)
+    if not args.quick:
+        results["cli_bake"] = cli_bake(2)
+    if not args.no_ogre:
+        costs = ogre(spheres)
+        results["ogre_shadow_cost_s"] = {str(k): v for k, v in costs.items()}
+        for row in rows:
+            sphere = re.match(r"icosphere\((\d)\)", row["scene"])
+            if sphere:
+                tris = 20 * 4 ** int(sphere.group(1))
+                if tris in costs:
+                    row["ogre_s"] = costs[tris]
+                    row["plain_over_ogre"] = row["plain"]["median_s"] / costs[tris]
+                    print(f"{row['scene']}: svkit plain per light {1e3 * row['plain']['median_s']:.1f} ms, "
+                          f"OGRE {1e3 * costs[tris]:.1f} ms per frame: svkit takes {row['plain_over_ogre']:.2f}× "
+                          f"OGRE's time ({1 / row['plain_over_ogre']:.2f}× its throughput)", flush=True)
+    levels = [r for r in rows if r["scene"].startswith("level")]
+    if len(levels) == 2:
+        results["level_growth_default"] = levels[1]["default"]["median_s"] / levels[0]["default"]["median_s"]
+        print(f"level 200 -> 2,000 objects: default per light grows {results['level_growth_default']:.1f}×")
+    out = ROOT / "bench/results/perlight.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(results, indent=2))
+    print(f"wrote {out.relative_to(ROOT)}")
+
+
+if __name__ == "__main__":
+    main()
