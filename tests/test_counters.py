@@ -215,3 +215,30 @@ def test_no_caps_bake_emits_no_cap_groups_in_memory():
     volume = result.volumes[0]
     assert {g.role for g in volume.groups} == {svgeom.SIDE}
     assert volume.stats["light_cap_triangles"] == 0 and volume.stats["dark_cap_triangles"] == 0
+
+
+def surface_lights(vertices, faces, count, seed):
+    """Point lights at the float centroids, first vertices and edge midpoints of random faces."""
+    rng = np.random.default_rng(seed)
+    chosen = faces[rng.choice(len(faces), count, replace=False)]
+    corners = vertices[chosen]
+    points = np.concatenate([corners.mean(axis=1), corners[:, 0], (corners[:, 0] + corners[:, 1]) / 2])
+    return [(*p, 1.0) for p in points]
+
+
+@pytest.mark.parametrize("mesh", ["spot.obj", "box"])
+def test_lights_on_the_surface_of_closed_meshes_are_exact(mesh):
+    """A light at a face's float centroid may be a hair inside or outside; the facing test may call the face
+    edge-on while the solid angles call the light outside. One-sided is used only where the light is
+    provably off the surface, so every such light's bake must satisfy the invariant."""
+    import trimesh
+
+    from conftest import MESHES
+    from svgeom.intake import load_scene
+    from svgeom.verify import all_agree, verify_bake
+
+    source = [MESHES / "spot.obj"] if mesh == "spot.obj" else [trimesh.creation.box([1.0, 0.7, 0.4])]
+    scene = load_scene(source)
+    for light in surface_lights(scene.vertices, scene.faces, 4 if mesh == "spot.obj" else 6, seed=7):
+        result = plain_bake(scene, [light])
+        assert all_agree(verify_bake(result, scene, points=150, seed=3)), light

@@ -71,7 +71,7 @@ def bake_light(prepared: PreparedScene, light, *, reference: bool = False) -> Vo
     reduction = {"culled_by_reach": 0, "culled_by_occlusion": 0, "clamped_casters": 0, "near_clamped_casters": 0,
                  "volume_triangles_plain": volume.triangle_count}
     if options.cull or options.clamp:
-        volume, counts = reduce_for_receivers(volume, geometry, options.cull, options.clamp)
+        volume, counts = reduce_for_receivers(volume, geometry, options.cull, options.clamp, reference)
         reduction.update(counts)
     reduction["volume_triangles"] = volume.triangle_count
     built = time.perf_counter()

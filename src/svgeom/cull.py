@@ -185,14 +185,14 @@ def farthest_extents(wedges: Wedges, boxes: np.ndarray, casters: np.ndarray, rec
     return np.stack([largest, smallest], axis=-1)
 
 
-def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray):
+def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, reference: bool = False):
     """(reach (O, O) bool, farthest (O, 7), nearest (O, 7), wedges, rough (O, O) bool): caster i's volume
     may meet receiver j's box (exactly bounded; ``rough``: any box j, by bounding spheres); and per caster,
     over the receiver boxes it may meet, the largest and smallest n · x at which it can for each candidate clamp normal n (``farthest_extents``). Memory stays O(objects) per normal: the
     pairs are reduced block by block."""
     count = len(geometry.boxes)
-    wedges = caster_wedges(vertices, geometry, light)
-    rough = rough_reach(geometry, light, wedges, vertices)
+    wedges = caster_wedges(vertices, geometry, light, reference)
+    rough = rough_reach(geometry, light, wedges, vertices, reference)
     farthest, nearest = np.full((count, 7), -np.inf), np.full((count, 7), np.inf)
     farthest[~wedges.usable], nearest[~wedges.usable] = np.inf, -np.inf  # no wedge: it may reach anything
     reach = rough & ~wedges.usable[:, None]
@@ -200,7 +200,7 @@ def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray):
     scale = geometry.scale
     for start in range(0, len(pairs), 2048):  # bounded memory: 120 vertices per pair
         block = pairs[start:start + 2048]
-        extents = farthest_extents(wedges, geometry.boxes, block[:, 0], block[:, 1], scale)  # (P, 7, 2)
+        extents = farthest_extents(wedges, geometry.boxes, block[:, 0], block[:, 1], scale, reference)  # (P, 7, 2)
         meets = extents[:, 0, 0] > -np.inf
         block, extents = block[meets], extents[meets]
         reach[block[:, 0], block[:, 1]] = True
@@ -322,7 +322,7 @@ def truncated_surface(volume, object_of_vertex, reach_distance: float, objects: 
 
 
 def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, alive: np.ndarray,
-                   rough: np.ndarray):
+                   rough: np.ndarray, reference: bool = False):
     """Cull the candidate casters whose box lies wholly inside the other remaining casters' volume.
 
     ``alive`` (O,) marks casters whose volumes are present; ``rough`` (O, O) says which casters' volumes
@@ -330,7 +330,8 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     exact test). Candidates one of whose box corners sees no other live caster's box on its way to the
     light are lit there and skipped before any exact test (``kernels.occlusion_testable``). Each exact
     test looks only at the casters whose volumes may meet the tested box: the others can neither cover it
-    nor cross its centre, so leaving them out changes no verdict.
+    nor cross its centre, so leaving them out changes no verdict. ``reference=True`` skips the filter:
+    every candidate gets the exact test, which must reach the same verdicts.
     """
     from .kernels import occlusion_testable  # noqa: PLC0415  (numba loads only when needed)
 
@@ -339,7 +340,8 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
         return alive, 0  # nothing to cull, or no other caster to be in the shadow of
     light = volume.light
     boxes = geometry.boxes
-    candidates = candidates & occlusion_testable(boxes, light, alive, candidates, rough)
+    if not reference:
+        candidates = candidates & occlusion_testable(boxes, light, alive, candidates, rough)
     if not candidates.any():
         return alive, 0
     corners = box_corners(boxes[alive | candidates]).reshape(-1, 3)
@@ -349,29 +351,26 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
         reach_distance = float(np.linalg.norm(corners - light[:3], axis=1).max())
     shadowing = alive & rough[:, candidates].any(axis=1)
     triangles, objects, unbounded = truncated_surface(volume, geometry.vertex_objects, reach_distance, shadowing)
+    low, high = triangles.min(axis=1), triangles.max(axis=1)
     by_object = np.argsort(objects, kind="stable")
-    triangle_offsets = np.concatenate([[0], np.cumsum(np.bincount(objects, minlength=len(boxes)))])
-    face_objects = geometry.vertex_objects[volume.faces[:, 0]]
-    casting = np.flatnonzero(volume.casting & shadowing[face_objects])
-    casting = casting[np.argsort(face_objects[casting], kind="stable")]
-    face_offsets = np.concatenate([[0], np.cumsum(np.bincount(face_objects[casting], minlength=len(boxes)))])
+    offsets = np.concatenate([[0], np.cumsum(np.bincount(objects, minlength=len(boxes)))])
     order = np.flatnonzero(candidates)
     order = order[np.argsort(-np.linalg.norm(boxes[order].mean(axis=1) - light[:3] * light[3], axis=1))]
-    for o in order:
+    # Crossings of every candidate's box centre with each shadowing object's casting triangles, in one pass.
+    face_objects = geometry.vertex_objects[volume.faces[:, 0]]
+    used = np.flatnonzero(volume.casting & shadowing[face_objects])
+    per_object = scipy.sparse.csr_matrix(
+        (np.ones(len(used)), (np.arange(len(used)), face_objects[used])), shape=(len(used), len(boxes)))
+    crossed = segment_crossings(boxes[order].mean(axis=1), light, volume.vertices, volume.faces[used],
+                                weights=per_object)  # (C, O)
+    for o, crossings in zip(order, crossed):
         others = alive & rough[:, o]
         others[o] = False
-        near_objects = np.flatnonzero(others)
-        faces = np.concatenate([casting[face_offsets[j]:face_offsets[j + 1]] for j in near_objects] or [[]])
-        centre = boxes[o].mean(axis=0)[None, :]
-        if not len(faces):
-            continue
-        corners = volume.vertices[volume.faces[faces.astype(np.int64)].reshape(-1)]  # the few triangles alone
-        if segment_crossings(centre, light, corners, np.arange(len(corners)).reshape(-1, 3))[0] <= 0:
+        if crossings[others].sum() <= 0:
             continue  # the box's centre is lit by the others: O is not wholly in their shadow
-        rows = np.concatenate([by_object[triangle_offsets[j]:triangle_offsets[j + 1]] for j in near_objects])
+        rows = np.concatenate([by_object[offsets[j]:offsets[j + 1]] for j in np.flatnonzero(others)])
         box_low, box_high = boxes[o]
-        lows, highs = triangles[rows].min(axis=1), triangles[rows].max(axis=1)
-        rows = rows[np.all(lows <= box_high, axis=1) & np.all(highs >= box_low, axis=1)]
+        rows = rows[np.all(low[rows] <= box_high, axis=1) & np.all(high[rows] >= box_low, axis=1)]
         if unbounded[rows].any():
             continue
         if not any_triangle_meets_box(triangles[rows], box_low, box_high):
@@ -454,16 +453,17 @@ def clamp_planes(vertices, geometry: ObjectGeometry, light: np.ndarray, wedges: 
     return far_planes, near_planes
 
 
-def reduce_for_receivers(volume, geometry: ObjectGeometry, cull: bool, clamp: bool):
+def reduce_for_receivers(volume, geometry: ObjectGeometry, cull: bool, clamp: bool, reference: bool = False):
     """Culling and clamping as one step on the plain volume: (the reduced volume, counts).
 
     Reach and extents first, then the casters that stay (``cull``) and the planes their volumes end at
     (``clamp``); the reduced volume is the plain one without the culled objects' sides and caps (objects
-    share no edges, so that is exactly the volume of the casters kept), with its planes.
+    share no edges, so that is exactly the volume of the casters kept), with its planes. ``reference=True``
+    runs every compiled step's numpy definition instead.
     """
     light, vertices = volume.light, volume.vertices
     objects = geometry.vertex_objects
-    reach, farthest, nearest, wedges, rough = reach_and_extents(vertices, geometry, light)
+    reach, farthest, nearest, wedges, rough = reach_and_extents(vertices, geometry, light, reference)
     casting_objects = np.zeros(len(geometry.roles), bool)
     casting_objects[objects[volume.faces[volume.casting, 0]]] = True
     alive = casting_objects.copy()
@@ -472,9 +472,9 @@ def reduce_for_receivers(volume, geometry: ObjectGeometry, cull: bool, clamp: bo
         alive &= (reach & geometry.receivers[None, :]).any(axis=1)
         counts["culled_by_reach"] = int((casting_objects & ~alive).sum())
         before = alive.sum()
-        alive, counts["occlusion_tests"] = occlusion_cull(volume, geometry, alive, alive, rough)
+        alive, counts["occlusion_tests"] = occlusion_cull(volume, geometry, alive, alive, rough, reference)
         counts["culled_by_occlusion"] = int(before - alive.sum())
-    planes, near = (clamp_planes(vertices, geometry, light, wedges, reach, farthest, nearest, alive)
+    planes, near = (clamp_planes(vertices, geometry, light, wedges, reach, farthest, nearest, alive, reference)
                     if clamp else (None, None))
     if not volume.has_caps:
         near = None  # a near plane's caps float in space: a z-pass-only bake has no caps to draw there

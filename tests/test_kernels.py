@@ -1,0 +1,176 @@
+"""Every compiled kernel against the plain-numpy reference it replaces, on every shipped mesh and on
+hypothesis soups: identical volumes (sides, multiplicities, bitsets, reach), clamp planes equal to rounding,
+the same edge table, weld, components and certificate verdicts."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import trimesh
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from svgeom.bake import bake_light
+from svgeom.certificate import compact_open_edges, volume_open_edges
+from svgeom.components import classify_components, classify_components_reference
+from svgeom.edges import build_edge_table, build_edge_table_reference
+from svgeom.intake import (count_duplicate_triangles, count_duplicate_triangles_reference, load_objects, load_scene,
+                           weld, weld_reference)
+from svgeom.kernels import triangle_normals
+from svgeom.options import BakeOptions
+from svgeom.prepared import prepare, triangle_normals_reference
+from svgeom.volumes import Volume
+
+from conftest import SHIPPED_MESHES, soup
+
+TABLE_FIELDS = ("edges", "halfedge_edge", "halfedge_direction", "valence", "edge_offsets", "edge_faces",
+                "edge_directions")
+
+
+def lights_for(vertices):
+    """Outside, inside the box, just off a face, directional: the cases the schemes and clamps differ in."""
+    low, high = vertices.min(axis=0), vertices.max(axis=0)
+    centre, size = (low + high) / 2, np.linalg.norm(high - low)
+    return [(*(centre + size * np.array([0.6, 0.9, 0.7])), 1.0), (*(centre + 0.13 * (high - low)), 1.0),
+            (0.3, 1.0, 0.2, 0.0), (*(vertices[0] + 1e-3 * size * np.array([0.3, 0.2, 0.1])), 1.0)]
+
+
+def assert_same_volume(fast: Volume, reference: Volume):
+    assert np.array_equal(fast.side_edges, reference.side_edges)
+    assert np.array_equal(fast.side_multiplicity, reference.side_multiplicity)
+    assert np.array_equal(fast.casting, reference.casting)
+    assert np.array_equal(fast.flipped, reference.flipped)
+    for name in ("clamp_planes", "near_planes"):
+        a, b = getattr(fast, name), getattr(reference, name)
+        assert (a is None) == (b is None)
+        if a is not None:
+            assert np.allclose(a, b, rtol=1e-9, atol=1e-12), name
+    assert (fast.reach is None) == (reference.reach is None)
+    if fast.reach is not None:
+        assert np.array_equal(fast.reach, reference.reach)
+
+
+@pytest.fixture(scope="module", params=[p.name for p in SHIPPED_MESHES])
+def shipped(request):
+    path = next(p for p in SHIPPED_MESHES if p.name == request.param)
+    return load_scene([path])
+
+
+@pytest.mark.parametrize("options", [BakeOptions(), BakeOptions(general=True, cull=False, clamp=False)],
+                         ids=["default", "general"])
+def test_bake_light_matches_the_reference_on_every_shipped_mesh(shipped, options):
+    prepared = prepare(shipped, options)
+    for light in lights_for(shipped.vertices):
+        assert_same_volume(bake_light(prepared, light), bake_light(prepared, light, reference=True))
+
+
+def test_intake_kernels_match_their_references(shipped):
+    table = build_edge_table(shipped.faces)
+    reference = build_edge_table_reference(shipped.faces)
+    for name in TABLE_FIELDS:
+        assert np.array_equal(getattr(table, name), getattr(reference, name)), name
+    normals, lengths = triangle_normals(shipped.vertices, shipped.faces)
+    reference_normals, reference_lengths = triangle_normals_reference(shipped.vertices, shipped.faces)
+    assert np.array_equal(normals, reference_normals) and np.array_equal(lengths, reference_lengths)
+    assert count_duplicate_triangles(shipped.faces) == count_duplicate_triangles_reference(shipped.faces)
+    fast = classify_components(shipped.vertices, shipped.faces, table, 0.01)
+    slow = classify_components_reference(shipped.vertices, shipped.faces, table, 0.01)
+    for name in ("labels", "closed", "outward", "boxes", "face_order", "face_offsets"):
+        assert np.array_equal(getattr(fast, name), getattr(slow, name)), name
+
+
+@pytest.mark.parametrize("path", SHIPPED_MESHES, ids=lambda p: p.name)
+def test_grid_weld_matches_the_kd_tree_weld(path):
+    for obj in load_objects(path):
+        size = float(np.linalg.norm(np.ptp(obj.vertices, axis=0)))
+        for tolerance in (0.0, 1e-6 * size, 1e-3 * size):
+            fast, slow = weld(obj.vertices, obj.faces, tolerance), weld_reference(obj.vertices, obj.faces, tolerance)
+            assert np.array_equal(fast[0], slow[0]) and np.array_equal(fast[1], slow[1])
+
+
+clouds = st.integers(0, 2**31).map(np.random.default_rng)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(rng=clouds, tolerance=st.sampled_from([0.0, 0.01, 0.05, 0.3]))
+def test_grid_weld_matches_on_clustered_clouds(rng, tolerance):
+    """Clusters of points around a few centres, at spacings on both sides of the tolerance, with exact
+    duplicates and signed zeros: the transitive clusters must be the k-d tree's."""
+    centres = rng.uniform(-1, 1, (6, 3))
+    points = centres[rng.integers(0, 6, 90)] + rng.normal(0, 0.05, (90, 3)) * rng.choice([0, 0.3, 1, 3], (90, 1))
+    points[rng.random(90) < 0.1] = 0.0
+    points[rng.random(90) < 0.1] *= -1
+    faces = rng.integers(0, 90, (60, 3))
+    fast, slow = weld(points, faces, tolerance), weld_reference(points, faces, tolerance)
+    assert np.array_equal(fast[0], slow[0]) and np.array_equal(fast[1], slow[1])
+
+
+soups = st.tuples(st.integers(4, 14), st.integers(1, 24), st.integers(0, 2**31)).map(
+    lambda t: (t[0], np.random.default_rng(t[2]).integers(0, t[0], (t[1], 3)), np.random.default_rng(t[2] + 1)))
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(case=soups)
+def test_kernels_match_the_reference_on_soups(case):
+    """Random soups on few vertices: fins of any valence, both windings, duplicates, open edges."""
+    count, faces, rng = case
+    faces = faces[(faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])]
+    if not len(faces):
+        return
+    vertices = rng.uniform(-1, 1, (count, 3))
+    table, reference = build_edge_table(faces), build_edge_table_reference(faces)
+    for name in TABLE_FIELDS:
+        assert np.array_equal(getattr(table, name), getattr(reference, name)), name
+    try:
+        scene = load_scene([soup(vertices, faces)])
+    except Exception:  # every triangle degenerate: nothing to bake
+        return
+    for options in (BakeOptions(), BakeOptions(cull=False, clamp=False)):
+        prepared = prepare(scene, options)
+        for light in [(*rng.uniform(-2, 2, 3), 1.0), (*rng.normal(size=3), 0.0)]:
+            assert_same_volume(bake_light(prepared, light), bake_light(prepared, light, reference=True))
+
+
+def test_culling_filters_agree_with_exact_tests_on_a_level():
+    """A small level with hidden casters: the corner filter in front of the occlusion test and the
+    compiled reach and clamp steps give the reference's volume."""
+    rng = np.random.default_rng(3)
+    meshes = [trimesh.creation.box([20, 20, 0.2])]
+    for _ in range(25):
+        box = trimesh.creation.box(rng.uniform(0.3, 1.5, 3))
+        box.apply_translation([*rng.uniform(-8, 8, 2), 0.1 - box.bounds[0, 2]])
+        meshes.append(box)
+    wall = trimesh.creation.box([0.2, 6, 4])
+    wall.apply_translation([2, 0, 2.1])
+    hidden = trimesh.creation.box([0.5, 0.5, 0.5])
+    hidden.apply_translation([2.5, 0, 1])
+    prepared = prepare(meshes + [wall, hidden])
+    culled = 0
+    for light in [(-3.0, 0.2, 2.0, 1.0), (-1.0, 0.0, 0.0, 0.0), (4.0, 5.0, 9.0, 1.0)]:
+        fast = bake_light(prepared, light)
+        assert_same_volume(fast, bake_light(prepared, light, reference=True))
+        culled += fast.stats["reduction"]["culled_by_occlusion"]
+    assert culled >= 1  # the box behind the wall is culled: the comparison is not vacuous
+
+
+def broken_copies(volume: Volume):
+    """Volumes with one fault each: a side dropped, a side reversed, a multiplicity changed, a cap dropped."""
+    sides, multiplicity = volume.side_edges, volume.side_multiplicity
+    yield replace(volume, side_edges=sides[1:], side_multiplicity=multiplicity[1:])
+    yield replace(volume, side_edges=np.concatenate([sides[:1, ::-1], sides[1:]]))
+    yield replace(volume, side_multiplicity=np.concatenate([multiplicity[:1] + 1, multiplicity[1:]]))
+    casting = volume.casting.copy()
+    casting[np.flatnonzero(casting)[0]] = False
+    yield replace(volume, casting=casting)
+
+
+@pytest.mark.parametrize("light", [(0.3, 0.5, 2.0, 1.0), (0.2, 1.0, 0.1, 0.0)], ids=["point", "directional"])
+def test_compact_certificate_agrees_with_the_definition(light):
+    from conftest import MESHES
+
+    prepared = prepare([MESHES / "bunny.ply", MESHES / "floor.ply"])
+    volume = bake_light(prepared, light)
+    assert compact_open_edges(volume, prepared.table) == 0 and volume_open_edges(volume) == 0
+    for broken in broken_copies(volume):
+        assert compact_open_edges(broken, prepared.table) > 0
+        assert volume_open_edges(broken) > 0
