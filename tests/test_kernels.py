@@ -64,6 +64,16 @@ def test_bake_light_matches_the_reference_on_every_shipped_mesh(shipped, options
         assert_same_volume(bake_light(prepared, light), bake_light(prepared, light, reference=True))
 
 
+def test_groups_and_counts_describe_the_index_buffer(shipped):
+    """``groups`` and ``triangle_count`` are known without building ``indices``; they must describe it."""
+    prepared = prepare(shipped)
+    for light in lights_for(shipped.vertices):
+        volume = bake_light(prepared, light)
+        assert volume.triangle_count == len(volume.indices) == sum(g.count for g in volume.groups)
+        starts = [g.start for g in volume.groups]
+        assert starts == sorted(starts) and all(g.count > 0 or g.role == 1 for g in volume.groups)
+
+
 def test_intake_kernels_match_their_references(shipped):
     table = build_edge_table(shipped.faces)
     reference = build_edge_table_reference(shipped.faces)

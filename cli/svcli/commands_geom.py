@@ -112,8 +112,8 @@ def bake(meshes, casters, receivers, lights, output, no_caps, general, cull, cla
     """Bake exact shadow volumes of MESHES for every --light into a .svb file."""
     paths, roles = _meshes_and_roles(meshes, casters, receivers)
     check_output(output, paths)
-    result = svgeom.bake(paths, _lights(lights), weld_tol=weld_tol, caps=not no_caps, general=general,
-                         roles=roles, cull=cull, clamp=clamp, progress=Progress())
+    options = svgeom.BakeOptions(weld_tol=weld_tol, caps=not no_caps, general=general, cull=cull, clamp=clamp)
+    result = svgeom.bake(paths, _lights(lights), options, roles=roles, progress=Progress())
     started = time.perf_counter()
     result.save(output)
     result.statistics["timings"]["write_s"] = time.perf_counter() - started

@@ -84,9 +84,11 @@ def _packed(mask: np.ndarray) -> np.ndarray:
     return np.packbits(mask.astype(bool), bitorder="little")
 
 
-def _encode(bake: Bake) -> bytes:
+def _encode(bake: Bake) -> list:
+    """The file as a list of byte chunks (the preamble and header, then each array's buffer and padding),
+    so that writing it never holds a second copy of the arrays."""
     arrays: dict[str, np.ndarray] = {
-        "vertices": bake.vertices.astype("<f8"),
+        "vertices": np.asarray(bake.vertices, "<f8"),
         "faces": bake.faces.astype("<u4"),
         "object_ids": bake.object_ids.astype("<u4"),
         "object_roles": bake.object_roles.astype("u1"),
@@ -112,11 +114,11 @@ def _encode(bake: Bake) -> bytes:
         })
     blobs, table, offset = [], {}, 0
     for name, array in arrays.items():
-        data = np.ascontiguousarray(array).tobytes()
+        data = memoryview(np.ascontiguousarray(array)).cast("B")
         table[name] = {"dtype": array.dtype.str, "shape": list(array.shape), "offset": offset,
                        "nbytes": len(data), "crc32": zlib.crc32(data)}
         padding = (-len(data)) % 8
-        blobs.append(data + b"\x00" * padding)
+        blobs += [data, b"\x00" * padding]
         offset += len(data) + padding
     header = {
         "format": "svkit-bake", "version": FORMAT_VERSION,
@@ -129,17 +131,17 @@ def _encode(bake: Bake) -> bytes:
     preamble = (MAGIC + np.uint32(FORMAT_VERSION).astype("<u4").tobytes()
                 + np.uint64(len(header_bytes)).astype("<u8").tobytes()
                 + np.uint32(zlib.crc32(header_bytes)).astype("<u4").tobytes())
-    return preamble + header_bytes + b"".join(blobs)
+    return [preamble + header_bytes, *blobs]
 
 
-def write_atomic(path, data: bytes) -> None:
+def write_atomic(path, data) -> None:
     """Write to a temporary file beside ``path``, then rename: a reader never sees a partial file."""
     write_all_atomic({path: data})
 
 
 def write_all_atomic(files: dict) -> None:
     """Write several outputs so that either all of them are replaced or none is: every directory is checked
-    and every temporary file written before the first rename."""
+    and every temporary file written before the first rename. Each value is bytes or a list of byte chunks."""
     staged = []
     try:
         for path, data in files.items():
@@ -150,7 +152,8 @@ def write_all_atomic(files: dict) -> None:
             handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
             staged.append((temporary, path))
             with os.fdopen(handle, "wb") as out:
-                out.write(data)
+                for chunk in [data] if isinstance(data, (bytes, bytearray, memoryview)) else data:
+                    out.write(chunk)
             umask = os.umask(0)
             os.umask(umask)
             os.chmod(temporary, 0o666 & ~umask)

@@ -205,10 +205,10 @@ def weld_reference(vertices: np.ndarray, faces: np.ndarray, tolerance: float) ->
 
 def clean_triangles(vertices: np.ndarray, faces: np.ndarray, area_epsilon: float):
     """Split triangles into kept, collapsed (a repeated index) and zero-area (collinear) ones."""
-    from .kernels import triangle_normals  # noqa: PLC0415  (numba loads only when needed)
+    from .kernels import doubled_areas  # noqa: PLC0415  (numba loads only when needed)
 
     collapsed = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 2] == faces[:, 0])
-    _, doubled_area = triangle_normals(vertices, faces)
+    doubled_area = doubled_areas(vertices, faces)
     zero_area = ~collapsed & (doubled_area <= area_epsilon)
     return ~(collapsed | zero_area), int(collapsed.sum()), int(zero_area.sum())
 
@@ -270,35 +270,42 @@ def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None) -> SceneM
             raw.append((Path(source.path), objects))
             sources.append(Source(source.path, source.sha256, role))
     paths = [path for path, _ in raw]
-    all_vertices = np.concatenate([obj.vertices for _, objs in raw for obj in objs])
-    scale = diagonal(all_vertices)
+    low = np.min([obj.vertices.min(axis=0) for _, objs in raw for obj in objs], axis=0)
+    high = np.max([obj.vertices.max(axis=0) for _, objs in raw for obj in objs], axis=0)
+    scale = float(np.linalg.norm(high - low))  # the diagonal of all inputs together
     tolerance = weld_tol * scale
     area_epsilon = 1e-14 * scale * scale
     report = IntakeReport(weld_tol=weld_tol, weld_tolerance=tolerance)
     vertex_blocks, face_blocks, id_blocks, names, object_roles = [], [], [], [], []
     offset = 0
     for (path, objects), role in zip(raw, roles):
-        for obj in objects:
+        while objects:  # each raw object is released once welded: peak memory is one copy, not two
+            obj = objects.pop(0)
             report.triangles_in += len(obj.faces)
             report.vertices_in += len(obj.vertices)
             vertices, faces = weld(obj.vertices, obj.faces, tolerance)
+            name = obj.name
+            del obj
             keep, collapsed, zero_area = clean_triangles(vertices, faces, area_epsilon)
             report.collapsed_triangles += collapsed
             report.zero_area_triangles += zero_area
-            faces = faces[keep]
+            if collapsed or zero_area:
+                faces = faces[keep]
             if not len(faces):
                 continue
             report.duplicate_triangles += count_duplicate_triangles(faces)
+            faces += offset  # weld returned a fresh array
             vertex_blocks.append(vertices)
-            face_blocks.append(faces + offset)
+            face_blocks.append(faces)
             id_blocks.append(np.full(len(faces), len(names), np.int32))
-            names.append(obj.name)
+            names.append(name)
             object_roles.append(ROLE_FLAGS[role])
             offset += len(vertices)
     if not face_blocks:
         raise BadInput(f"{paths[0]}: every triangle is degenerate (collapsed or zero-area)")
     report.objects = len(names)
-    vertices = np.concatenate(vertex_blocks)
+    vertices = vertex_blocks[0] if len(vertex_blocks) == 1 else np.concatenate(vertex_blocks)
+    faces = face_blocks[0] if len(face_blocks) == 1 else np.concatenate(face_blocks)
     report.welded_vertices = len(vertices)
-    return SceneMesh(vertices, np.concatenate(face_blocks), np.concatenate(id_blocks), names, sources, report,
+    return SceneMesh(vertices, faces, np.concatenate(id_blocks), names, sources, report,
                      np.array(object_roles, np.uint8))

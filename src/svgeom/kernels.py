@@ -758,3 +758,23 @@ def prism_pairs(centres, away, footprint, nearest, radii):
             in_front = depth + radii[j] < nearest[i]
             result[i, j] = not (beside or in_front)
     return result
+
+
+@_parallel
+def doubled_areas(vertices, faces):
+    """(F,) |(b - a) × (c - a)|, as ``triangle_normals`` computes it, without keeping the normals."""
+    count = faces.shape[0]
+    lengths = np.empty(count)
+    for t in numba.prange(count):
+        a, b, c = faces[t, 0], faces[t, 1], faces[t, 2]
+        ux = vertices[b, 0] - vertices[a, 0]
+        uy = vertices[b, 1] - vertices[a, 1]
+        uz = vertices[b, 2] - vertices[a, 2]
+        vx = vertices[c, 0] - vertices[a, 0]
+        vy = vertices[c, 1] - vertices[a, 1]
+        vz = vertices[c, 2] - vertices[a, 2]
+        nx = uy * vz - uz * vy
+        ny = uz * vx - ux * vz
+        nz = ux * vy - uy * vx
+        lengths[t] = np.sqrt(nx * nx + ny * ny + nz * nz)
+    return lengths

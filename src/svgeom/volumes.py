@@ -128,7 +128,30 @@ class Volume:
         return bool(self.light[3] == 0.0)
 
     @cached_property
-    def _layout(self):
+    def groups(self) -> list[Group]:
+        """Contiguous ranges of ``indices``: sides by multiplicity, then dark caps, then light caps (known
+        without building the indices, which is what the file records)."""
+        if self.directional:
+            rows = 1 + self.clamped_vertices[self.side_edges[:, 0]]  # an unclamped quad is one triangle
+            values = np.unique(self.side_multiplicity)
+            counts = [int(rows[self.side_multiplicity == value].sum()) for value in values]
+        else:
+            values, counts = np.unique(self.side_multiplicity, return_counts=True)
+            counts = 2 * counts
+        groups, start = [], 0
+        for value, count in zip(values.tolist(), list(counts)):
+            groups.append(Group(SIDE, value, start, int(count)))
+            start += int(count)
+        _, caps, dark = self._row_counts
+        if dark:
+            groups.append(Group(DARK_CAP, 1, start, dark))
+            start += dark
+        if self.has_caps:
+            groups.append(Group(LIGHT_CAP, 1, start, caps))
+        return groups
+
+    @cached_property
+    def _layout(self) -> np.ndarray:
         n = len(self.vertices)
         a, b = self.side_edges[:, 0], self.side_edges[:, 1]
         clamped = self.clamped_vertices
@@ -139,32 +162,20 @@ class Volume:
         keep = np.ones((len(a), 2), bool)
         if self.directional:
             keep[:, 1] = clamped[a]
-        sides = quads[keep.reshape(-1)]
-        side_mult = np.repeat(self.side_multiplicity, 2)[keep.reshape(-1)]
-        blocks, groups, start = [sides], [], 0
-        values, counts = np.unique(side_mult, return_counts=True)
-        for value, count in zip(values.tolist(), counts.tolist()):  # one group per distinct multiplicity
-            groups.append(Group(SIDE, value, start, count))
-            start += count
+        blocks = [quads[keep.reshape(-1)]]
         if self.has_caps:
             caps = self.cap_faces
             dark = caps if not self.directional else caps[clamped[caps[:, 0]]]
             if len(dark):
                 blocks.append(dark[:, [0, 2, 1]] + n)
-                groups.append(Group(DARK_CAP, 1, start, len(dark)))
-                start += len(dark)
             blocks.append(caps)
-            groups.append(Group(LIGHT_CAP, 1, start, len(caps)))
-        return np.concatenate(blocks).astype(np.uint32), groups
+        return np.concatenate(blocks).astype(np.uint32)
 
     @property
     def indices(self) -> np.ndarray:
-        """(K, 3) uint32 into the extended 2N buffer: sides by multiplicity, then dark caps, then light caps."""
-        return self._layout[0]
-
-    @property
-    def groups(self) -> list[Group]:
-        return self._layout[1]
+        """(K, 3) uint32 into the extended 2N buffer: sides by multiplicity, then dark caps, then light caps
+        (the ranges of ``groups``)."""
+        return self._layout
 
     def extended_vertices(self) -> np.ndarray:
         """(2N, 4) homogeneous positions of the extended buffer, as the vertex shader computes them."""
@@ -172,7 +183,7 @@ class Volume:
 
     def per_triangle(self):
         """(indices, multiplicity, role) with one row per emitted triangle."""
-        indices, groups = self._layout
+        indices, groups = self._layout, self.groups
         multiplicity = np.concatenate([np.full(g.count, g.multiplicity, np.int64) for g in groups] or [[]])
         role = np.concatenate([np.full(g.count, g.role, np.uint8) for g in groups] or [[]])
         return indices, multiplicity.astype(np.int64), role.astype(np.uint8)
