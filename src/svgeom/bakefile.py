@@ -114,7 +114,7 @@ def _encode(bake: Bake) -> list:
         })
     blobs, table, offset = [], {}, 0
     for name, array in arrays.items():
-        data = memoryview(np.ascontiguousarray(array)).cast("B")
+        data = np.ascontiguousarray(array).reshape(-1).view(np.uint8)  # the buffer, not a copy
         table[name] = {"dtype": array.dtype.str, "shape": list(array.shape), "offset": offset,
                        "nbytes": len(data), "crc32": zlib.crc32(data)}
         padding = (-len(data)) % 8
@@ -152,7 +152,7 @@ def write_all_atomic(files: dict) -> None:
             handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
             staged.append((temporary, path))
             with os.fdopen(handle, "wb") as out:
-                for chunk in [data] if isinstance(data, (bytes, bytearray, memoryview)) else data:
+                for chunk in [data] if isinstance(data, (bytes, bytearray, memoryview)) else data:  # bytes or chunks
                     out.write(chunk)
             umask = os.umask(0)
             os.umask(umask)

@@ -366,6 +366,19 @@ def _within(points, i, j, limit):
     return dx * dx + dy * dy + dz * dz <= limit
 
 
+@_jit
+def _normal(vertices, faces, t):
+    """(b - a) × (c - a) of triangle t, in ``np.cross``'s order of operations."""
+    a, b, c = faces[t, 0], faces[t, 1], faces[t, 2]
+    ux = vertices[b, 0] - vertices[a, 0]
+    uy = vertices[b, 1] - vertices[a, 1]
+    uz = vertices[b, 2] - vertices[a, 2]
+    vx = vertices[c, 0] - vertices[a, 0]
+    vy = vertices[c, 1] - vertices[a, 1]
+    vz = vertices[c, 2] - vertices[a, 2]
+    return uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+
+
 @_parallel
 def triangle_normals(vertices, faces):
     """((F, 3) (b - a) × (c - a), (F,) their lengths): the same arithmetic, in the same order, as
@@ -374,16 +387,7 @@ def triangle_normals(vertices, faces):
     normals = np.empty((count, 3))
     lengths = np.empty(count)
     for t in numba.prange(count):
-        a, b, c = faces[t, 0], faces[t, 1], faces[t, 2]
-        ux = vertices[b, 0] - vertices[a, 0]
-        uy = vertices[b, 1] - vertices[a, 1]
-        uz = vertices[b, 2] - vertices[a, 2]
-        vx = vertices[c, 0] - vertices[a, 0]
-        vy = vertices[c, 1] - vertices[a, 1]
-        vz = vertices[c, 2] - vertices[a, 2]
-        nx = uy * vz - uz * vy
-        ny = uz * vx - ux * vz
-        nz = ux * vy - uy * vx
+        nx, ny, nz = _normal(vertices, faces, t)
         normals[t, 0], normals[t, 1], normals[t, 2] = nx, ny, nz
         lengths[t] = np.sqrt(nx * nx + ny * ny + nz * nz)
     return normals, lengths
@@ -766,15 +770,6 @@ def doubled_areas(vertices, faces):
     count = faces.shape[0]
     lengths = np.empty(count)
     for t in numba.prange(count):
-        a, b, c = faces[t, 0], faces[t, 1], faces[t, 2]
-        ux = vertices[b, 0] - vertices[a, 0]
-        uy = vertices[b, 1] - vertices[a, 1]
-        uz = vertices[b, 2] - vertices[a, 2]
-        vx = vertices[c, 0] - vertices[a, 0]
-        vy = vertices[c, 1] - vertices[a, 1]
-        vz = vertices[c, 2] - vertices[a, 2]
-        nx = uy * vz - uz * vy
-        ny = uz * vx - ux * vz
-        nz = ux * vy - uy * vx
+        nx, ny, nz = _normal(vertices, faces, t)
         lengths[t] = np.sqrt(nx * nx + ny * ny + nz * nz)
     return lengths
