@@ -1,5 +1,7 @@
 """The .svb format: round trip, versions, corruption, truncation, atomic writes."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -125,3 +127,66 @@ def test_no_caps_bake_has_no_cap_groups_but_verifies(tmp_path):
     assert not loaded.volumes[0].has_caps
     assert {g.role for g in loaded.volumes[0].groups} == {svgeom.SIDE}
     assert all_agree(verify_bake(loaded, scene, points=300))
+
+
+def forged(baked, tmp_path, change_header=None, change_array=None):
+    """The bake's file with its header or one array replaced, with valid CRC-32s: only validation can
+    refuse it."""
+    import json
+    import zlib
+
+    from svgeom.bakefile import _PREAMBLE, MAGIC, FORMAT_VERSION, _encode
+
+    chunks = _encode(baked)
+    header = json.loads(chunks[0][_PREAMBLE:])
+    arrays = [bytes(chunk) for chunk in chunks[1:]]
+    if change_array:
+        name, array = change_array
+        names = list(header["arrays"])
+        index = 2 * names.index(name)
+        data = np.ascontiguousarray(array).tobytes()
+        offset = header["arrays"][name]["offset"]
+        arrays = arrays[:index] + [data, b"\0" * ((-len(data)) % 8)] + arrays[index + 2:]
+        header["arrays"][name] = {"dtype": array.dtype.str, "shape": list(array.shape), "offset": offset,
+                                  "nbytes": len(data), "crc32": zlib.crc32(data)}
+        shift = len(data) + (-len(data)) % 8 - (header["arrays"][names[index // 2 + 1]]["offset"] - offset
+                                               if index // 2 + 1 < len(names) else 0)
+        for later in names[index // 2 + 1:]:
+            header["arrays"][later]["offset"] += shift
+    text = change_header(header) if change_header else json.dumps(header)
+    body = text.encode() if isinstance(text, str) else text
+    preamble = (MAGIC + np.uint32(FORMAT_VERSION).astype("<u4").tobytes()
+                + np.uint64(len(body)).astype("<u8").tobytes() + np.uint32(zlib.crc32(body)).astype("<u4").tobytes())
+    path = tmp_path / "forged.svb"
+    path.write_bytes(preamble + body + b"".join(arrays))
+    return path
+
+
+def _drop(key):
+    def change(header):
+        del header[key]
+        return json.dumps(header)
+    return change
+
+
+def _no_lights(header):
+    header["lights"] = []
+    return json.dumps(header)
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda header: "[" * 100_000 + "]" * 100_000, "nested too deeply"),
+    (_drop("inputs"), "'inputs'"), (_drop("parameters"), "'parameters'"), (_drop("statistics"), "'statistics'"),
+    (_no_lights, "no lights"),
+], ids=["deep", "no inputs", "no parameters", "no statistics", "no lights"])
+def test_forged_headers_with_valid_crcs_are_refused(baked, tmp_path, change, message):
+    with pytest.raises(svgeom.BadFile, match=message):
+        svgeom.load_bake(forged(baked, tmp_path, change_header=change))
+
+
+@pytest.mark.parametrize("name, array", [
+    ("vertices", np.zeros(12)), ("faces", np.array([[0, 1, -2]], "<i4")), ("vertices", np.full((4, 3), np.nan)),
+], ids=["1-D vertices", "signed faces", "NaN vertices"])
+def test_forged_arrays_with_valid_crcs_are_refused(baked, tmp_path, name, array):
+    with pytest.raises(svgeom.BadFile, match=f"array {name}"):
+        svgeom.load_bake(forged(baked, tmp_path, change_array=(name, array)))

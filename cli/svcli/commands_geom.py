@@ -12,7 +12,7 @@ from svgeom.intake import DEFAULT_WELD_TOL, load_scene
 from svgeom.lights import parse_light
 from svgeom.verify import all_agree, verify_bake
 
-from .output import Progress, check_output, emit_json, table
+from .output import Progress, bake_inputs, check_output, emit_json, table
 
 
 def _lights(values) -> list:
@@ -184,7 +184,7 @@ def verify(meshes, bake_file, points, seed, as_json):
 @click.option("--light", "light_indices", type=int, multiple=True, help="Export only these light indices.")
 def export(bake_file, output, distance, light_indices):
     """Write baked volumes as an ordinary mesh, with multiplicity and role per face where the format allows."""
-    check_output(output, [bake_file])
+    check_output(output, bake_inputs(bake_file))
     result = svgeom.load_bake(bake_file)
     count = export_volumes(result, output, distance, list(light_indices) or None)
     click.echo(f"wrote {output} ({count} triangles)")

@@ -7,7 +7,7 @@ import click
 from svgeom.bakefile import write_all_atomic
 from svgeom.errors import BadInput
 
-from .output import check_outputs
+from .output import bake_inputs, check_outputs
 from .render_cmd import camera_options, load_checked, make_camera
 
 
@@ -42,7 +42,7 @@ def compare(bake_file, eye, target, up, fov, size, near, method, backend, lights
 
     if repeats < 1:
         raise BadInput(f"--repeats {repeats}: expected at least 1")
-    check_outputs([output, json_path], [bake_file])
+    check_outputs([output, json_path], bake_inputs(bake_file))
     bake = load_checked(bake_file)
     camera = make_camera(bake, eye, target, up, fov, size, near)
     report = run_compare(bake, camera, _int_list(sizes, "sizes"), _int_list(kernels, "pcf"), bias, slope_bias,

@@ -4,13 +4,22 @@ Every SvkitError (bad input, bad file, missing GL library) and every OS error on
 line on stderr and exit code 2, with no traceback.
 """
 
+import signal
+import sys
+
 import click
 
 from svgeom.errors import SvkitError
 
 
+def _exit_on_terminate(signum, frame):
+    """SIGTERM ends the command like Ctrl-C: through every ``finally``, so no temporary file is left."""
+    sys.exit(128 + signum)
+
+
 class SvkitGroup(click.Group):
     def invoke(self, ctx):
+        signal.signal(signal.SIGTERM, _exit_on_terminate)
         try:
             return super().invoke(ctx)
         except SvkitError as error:

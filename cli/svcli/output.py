@@ -49,17 +49,31 @@ class Progress:
 
 def check_output(output, inputs=()) -> None:
     """Refuse, before any work, an output whose directory is missing or that would overwrite an input."""
-    path = Path(output)
-    directory = path.parent if str(path.parent) else Path(".")
-    if not directory.is_dir():
-        raise BadInput(f"{path}: directory {directory} does not exist")
-    for source in inputs:
-        if Path(source).exists() and path.exists() and path.resolve() == Path(source).resolve():
-            raise BadInput(f"{path}: is also an input; refusing to overwrite it")
+    check_outputs([output], inputs)
 
 
 def check_outputs(outputs, inputs=()) -> None:
-    """``check_output`` for every named output (None: not requested)."""
+    """Refuse, before any work, named outputs (None: not requested) whose directory is missing, that name
+    the same file twice, or that would overwrite an input."""
+    seen = {}
+    sources = {Path(source).resolve(): source for source in inputs if Path(source).exists()}
     for output in outputs:
-        if output:
-            check_output(output, inputs)
+        if not output:
+            continue
+        path = Path(output)
+        directory = path.parent if str(path.parent) else Path(".")
+        if not directory.is_dir():
+            raise BadInput(f"{path}: directory {directory} does not exist")
+        resolved = path.resolve()
+        if resolved in seen:
+            raise BadInput(f"{path}: named as two outputs ({seen[resolved]} and {output}); give each its own file")
+        seen[resolved] = output
+        if resolved in sources:
+            raise BadInput(f"{path}: is also an input ({sources[resolved]}); refusing to overwrite it")
+
+
+def bake_inputs(bake_file) -> list:
+    """A bake file and the meshes it records: what no output of a command reading it may overwrite."""
+    from svgeom.bakefile import recorded_sources  # noqa: PLC0415
+
+    return [bake_file, *recorded_sources(bake_file)] if Path(bake_file).is_file() else [bake_file]

@@ -16,7 +16,7 @@ from svgeom.bakefile import write_all_atomic
 from svgeom.errors import BadInput
 from svgeom.lights import parse_numbers
 
-from .output import check_outputs
+from .output import bake_inputs, check_outputs
 
 SHADOWMAP_DEFAULTS = {"size": 1024, "bias": 1.0, "slope_bias": 1.0, "pcf": 3}
 CAMERA_HELP = "Default: a camera framing the scene from light 0's side."
@@ -187,7 +187,7 @@ def render(bake_file, eye, target, up, fov, size, near, method, backend, lights,
     shadowmap = {**SHADOWMAP_DEFAULTS, **{name: value for (name, _), value in given.items()}}
     if Path(output).suffix.lower() != ".png":
         raise BadInput(f"{output}: the image is written as PNG; name it .png")
-    check_outputs([output, mask, counts, stats], [bake_file])
+    check_outputs([output, mask, counts, stats], bake_inputs(bake_file))
     bake = load_checked(bake_file)
     camera = make_camera(bake, eye, target, up, fov, size, near)
     result = render_files(bake, camera, method, backend, output, mask, counts, stats, list(lights) or None,

@@ -149,7 +149,8 @@ def write_all_atomic(files: dict) -> None:
             directory = path.parent if str(path.parent) else Path(".")
             if not directory.is_dir():
                 raise BadInput(f"{path}: directory {directory} does not exist")
-            handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+            remove_stale_temporaries(path)
+            handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=directory)
             staged.append((temporary, path))
             with os.fdopen(handle, "wb") as out:
                 for chunk in [data] if isinstance(data, (bytes, bytearray, memoryview)) else data:  # bytes or chunks
@@ -163,6 +164,26 @@ def write_all_atomic(files: dict) -> None:
         for temporary, _ in staged:
             if os.path.exists(temporary):
                 os.unlink(temporary)
+
+
+def remove_stale_temporaries(path: Path) -> None:
+    """Delete temporary files of ``path`` left by writers that died (killed mid-write): their names carry
+    the writer's process id, and a file is removed only when that process no longer exists."""
+    directory = path.parent if str(path.parent) else Path(".")
+    for candidate in directory.glob(f".{glob_escape(path.name)}.*.tmp"):
+        parts = candidate.name[len(path.name) + 2:].split(".")
+        if len(parts) < 3 or not parts[0].isdigit():
+            continue
+        try:
+            os.kill(int(parts[0]), 0)
+        except ProcessLookupError:
+            candidate.unlink(missing_ok=True)
+        except (PermissionError, OverflowError):
+            continue
+
+
+def glob_escape(name: str) -> str:
+    return "".join(f"[{c}]" if c in "*?[" else c for c in name)
 
 
 def write_bake(bake: Bake, path) -> None:
@@ -186,7 +207,70 @@ def _read_header(path: Path, data: bytes) -> tuple[dict, int]:
         header = json.loads(header_bytes)
     except ValueError:
         raise BadFile(f"{path}: corrupt header (not JSON)") from None
+    except RecursionError:
+        raise BadFile(f"{path}: corrupt header (JSON nested too deeply)") from None
+    problem = header_problem(header)
+    if problem:
+        raise BadFile(f"{path}: corrupt header ({problem})")
     return header, _PREAMBLE + length
+
+
+def _is_number_list(value, count) -> bool:
+    return (isinstance(value, list) and len(value) == count
+            and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value))
+
+
+def header_problem(header) -> str | None:
+    """What is wrong with a parsed header's structure (types and shapes, before any value is used), or
+    None. The arrays' own dtypes, shapes and ranges are checked when they are read."""
+    if not isinstance(header, dict):
+        return "not a JSON object"
+    expected = {"inputs": list, "objects": list, "parameters": dict, "statistics": dict, "lights": list,
+                "arrays": dict}
+    for key, kind in expected.items():
+        if not isinstance(header.get(key), kind):
+            return f"'{key}' missing or not a {kind.__name__}"
+    for entry in header["inputs"]:
+        if not (isinstance(entry, dict) and all(isinstance(entry.get(k), str) for k in ("path", "sha256", "role"))):
+            return "an input is not {path, sha256, role}"
+    if not all(isinstance(name, str) for name in header["objects"]):
+        return "an object name is not a string"
+    if not header["lights"]:
+        return "no lights"
+    for index, light in enumerate(header["lights"]):
+        if not isinstance(light, dict) or not _is_number_list(light.get("light"), 4):
+            return f"light {index} has no 4-vector"
+        if not isinstance(light.get("has_caps"), bool) or not isinstance(light.get("statistics"), dict):
+            return f"light {index}: has_caps or statistics missing"
+        runs = light.get("side_runs")
+        if not isinstance(runs, list) or not all(
+                _is_number_list(run, 2) and all(isinstance(x, int) for x in run) and run[0] >= 1 and run[1] >= 0
+                for run in runs):
+            return f"light {index}: side_runs are not [multiplicity >= 1, count >= 0] pairs"
+    for name, entry in header["arrays"].items():
+        if not (isinstance(entry, dict) and isinstance(entry.get("dtype"), str)
+                and isinstance(entry.get("shape"), list)
+                and all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in entry["shape"])
+                and all(isinstance(entry.get(k), int) and entry[k] >= 0 for k in ("offset", "nbytes", "crc32"))):
+            return f"array {name}: entry is not {{dtype, shape, offset, nbytes, crc32}}"
+    return None
+
+
+#: What each array must be: (dtype kinds allowed, number of dimensions, size of the last dimension or None).
+ARRAY_SHAPES = {"vertices": ("f", 2, 3), "faces": ("u", 2, 3), "object_ids": ("u", 1, None),
+                "object_roles": ("u", 1, None), "side_edges": ("u", 2, 2), "casting": ("u", 1, None),
+                "flipped": ("u", 1, None), "clamp_planes": ("f", 2, 4), "near_planes": ("f", 2, 4),
+                "reach": ("u", 1, None)}
+
+
+def _check_array(path, name: str, array: np.ndarray) -> None:
+    kinds, dimensions, last = ARRAY_SHAPES.get(name.split(".")[-1], (None, None, None))
+    if kinds is None:
+        return
+    if array.dtype.kind not in kinds or array.ndim != dimensions or (last is not None and array.shape[-1] != last):
+        raise BadFile(f"{path}: corrupt (array {name} is {array.dtype.str} {list(array.shape)})")
+    if array.dtype.kind == "f" and not np.all(np.isfinite(array)):
+        raise BadFile(f"{path}: corrupt (array {name} has NaN or Inf)")
 
 
 def _read_arrays(path: Path, data: bytes, header: dict, start: int) -> dict[str, np.ndarray]:
@@ -199,8 +283,29 @@ def _read_arrays(path: Path, data: bytes, header: dict, start: int) -> dict[str,
         raw = data[begin:end]
         if zlib.crc32(raw) != entry["crc32"]:
             raise BadFile(f"{path}: corrupt data in array {name} (CRC-32 mismatch)")
-        arrays[name] = np.frombuffer(raw, np.dtype(entry["dtype"])).reshape(entry["shape"])
+        try:
+            array = np.frombuffer(raw, np.dtype(entry["dtype"])).reshape(entry["shape"])
+        except (TypeError, ValueError):
+            raise BadFile(f"{path}: corrupt (array {name}: dtype or shape does not fit its bytes)") from None
+        _check_array(path, name, array)
+        arrays[name] = array
     return arrays
+
+
+def recorded_sources(path) -> list[str]:
+    """The source paths a bake file records, from its header alone (for refusing outputs over them)."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as handle:
+            preamble = handle.read(_PREAMBLE)
+            length = int(np.frombuffer(preamble, "<u8", 1, 12)[0]) if len(preamble) == _PREAMBLE else 0
+            data = preamble + handle.read(min(length, 1 << 30))
+    except OSError as exc:
+        raise BadFile(f"{path}: cannot read ({exc.strerror})") from None
+    header, _ = _read_header(path, data)
+    inputs = header.get("inputs") if isinstance(header, dict) else None
+    return [entry["path"] for entry in inputs or [] if isinstance(entry, dict) and isinstance(entry.get("path"), str)
+            and not entry["path"].startswith(MEMORY_PREFIX)]
 
 
 def load_bake(path) -> Bake:

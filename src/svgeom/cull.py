@@ -26,7 +26,7 @@ import numpy as np
 import scipy.sparse
 
 from .intake import CASTER, RECEIVER, diagonal, vertex_objects
-from .reference import segment_crossings
+from .reference import crossing_planes, segment_crossings
 from .volumes import plane_is_set
 
 #: Receiver and caster boxes are padded by this fraction of the scene diagonal, so that flat receivers
@@ -330,10 +330,11 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     exact test). Candidates one of whose box corners sees no other live caster's box on its way to the
     light are lit there and skipped before any exact test (``kernels.occlusion_testable``). Each exact
     test looks only at the casters whose volumes may meet the tested box: the others can neither cover it
-    nor cross its centre, so leaving them out changes no verdict. ``reference=True`` skips the filter:
-    every candidate gets the exact test, which must reach the same verdicts.
+    nor cross its centre, so leaving them out changes no verdict. The centre crossings are compiled
+    (``kernels.crossings_by_object``). ``reference=True`` skips the filter — every candidate gets the exact
+    test, which must reach the same verdicts — and counts crossings with ``reference.segment_crossings``.
     """
-    from .kernels import occlusion_testable  # noqa: PLC0415  (numba loads only when needed)
+    from .kernels import crossings_by_object, occlusion_testable  # noqa: PLC0415  (numba loads only when needed)
 
     alive = alive.copy()
     if not candidates.any() or alive.sum() < 2:
@@ -359,10 +360,14 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     # Crossings of every candidate's box centre with each shadowing object's casting triangles, in one pass.
     face_objects = geometry.vertex_objects[volume.faces[:, 0]]
     used = np.flatnonzero(volume.casting & shadowing[face_objects])
-    per_object = scipy.sparse.csr_matrix(
-        (np.ones(len(used)), (np.arange(len(used)), face_objects[used])), shape=(len(used), len(boxes)))
-    crossed = segment_crossings(boxes[order].mean(axis=1), light, volume.vertices, volume.faces[used],
-                                weights=per_object)  # (C, O)
+    centres = boxes[order].mean(axis=1)
+    if reference:
+        per_object = scipy.sparse.csr_matrix(
+            (np.ones(len(used)), (np.arange(len(used)), face_objects[used])), shape=(len(used), len(boxes)))
+        crossed = segment_crossings(centres, light, volume.vertices, volume.faces[used], weights=per_object)
+    else:
+        planes = np.ascontiguousarray(crossing_planes(volume.vertices, volume.faces[used], light))
+        crossed = crossings_by_object(centres, planes, face_objects[used], len(boxes))  # (C, O)
     for o, crossings in zip(order, crossed):
         others = alive & rough[:, o]
         others[o] = False

@@ -773,3 +773,23 @@ def doubled_areas(vertices, faces):
         nx, ny, nz = _normal(vertices, faces, t)
         lengths[t] = np.sqrt(nx * nx + ny * ny + nz * nz)
     return lengths
+
+
+@_parallel
+def crossings_by_object(points, planes, face_objects, object_count):
+    """(P, O) int: for each point, how many triangles of each object its segment to the light crosses,
+    given each triangle's four crossing planes (``reference.crossing_planes``, (4, F, 4)): crossed where the
+    point is strictly positive on all four — the test of ``reference.segment_crossings`` with ``weights``
+    one column per object, which is the reference."""
+    result = np.zeros((points.shape[0], object_count), np.int64)
+    for p in numba.prange(points.shape[0]):
+        x, y, z = points[p, 0], points[p, 1], points[p, 2]
+        for f in range(planes.shape[1]):
+            crossed = True
+            for k in range(4):
+                if not planes[k, f, 0] * x + planes[k, f, 1] * y + planes[k, f, 2] * z + planes[k, f, 3] > 0:
+                    crossed = False
+                    break
+            if crossed:
+                result[p, face_objects[f]] += 1
+    return result
