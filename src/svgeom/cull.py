@@ -26,7 +26,7 @@ import numpy as np
 import scipy.sparse
 
 from .intake import CASTER, RECEIVER, diagonal, vertex_objects
-from .reference import crossing_planes, segment_crossings
+from .reference import segment_crossings
 from .volumes import plane_is_set
 
 #: Receiver and caster boxes are padded by this fraction of the scene diagonal, so that flat receivers
@@ -330,11 +330,11 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     exact test). Candidates one of whose box corners sees no other live caster's box on its way to the
     light are lit there and skipped before any exact test (``kernels.occlusion_testable``). Each exact
     test looks only at the casters whose volumes may meet the tested box: the others can neither cover it
-    nor cross its centre, so leaving them out changes no verdict. The centre crossings are compiled
-    (``kernels.crossings_by_object``). ``reference=True`` skips the filter — every candidate gets the exact
+    nor cross its centre, so leaving them out changes no verdict. The centre crossings and the verdicts are
+    compiled (``kernels.crossings_by_object``, ``kernels.occlusion_verdicts``). ``reference=True`` skips the filter — every candidate gets the exact
     test, which must reach the same verdicts — and counts crossings with ``reference.segment_crossings``.
     """
-    from .kernels import crossings_by_object, occlusion_testable  # noqa: PLC0415  (numba loads only when needed)
+    from .kernels import crossings_by_object, occlusion_testable, occlusion_verdicts  # noqa: PLC0415
 
     alive = alive.copy()
     if not candidates.any() or alive.sum() < 2:
@@ -366,8 +366,14 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
             (np.ones(len(used)), (np.arange(len(used)), face_objects[used])), shape=(len(used), len(boxes)))
         crossed = segment_crossings(centres, light, volume.vertices, volume.faces[used], weights=per_object)
     else:
-        planes = np.ascontiguousarray(crossing_planes(volume.vertices, volume.faces[used], light))
-        crossed = crossings_by_object(centres, planes, face_objects[used], len(boxes))  # (C, O)
+        used = used[np.argsort(face_objects[used], kind="stable")]
+        face_offsets = np.concatenate([[0], np.cumsum(np.bincount(face_objects[used], minlength=len(boxes)))])
+        signs = np.where(volume.flipped, -1, 1).astype(np.int8) * volume.casting
+        crossed = crossings_by_object(centres, order, light, volume.vertices, volume.faces, signs, used,
+                                      face_offsets, alive, rough)  # (C, O)
+    if not reference:
+        return occlusion_verdicts(order, crossed, alive, rough, boxes, triangles, low, high, unbounded, by_object,
+                                  offsets), len(order)
     for o, crossings in zip(order, crossed):
         others = alive & rough[:, o]
         others[o] = False

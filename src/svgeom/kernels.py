@@ -734,13 +734,18 @@ def cone_pairs(axis, half_angle, unsure, box_distance, direction, angular_radius
     ``cull.rough_reach``, whose numpy form is the reference."""
     count = axis.shape[0]
     result = np.empty((count, count), np.bool_)
+    cos_half, sin_half = np.cos(half_angle), np.sin(half_angle)
+    cos_radius, sin_radius = np.cos(angular_radius), np.sin(angular_radius)
     for i in numba.prange(count):
         for j in range(count):
             if unsure[i] or light_in_sphere[j]:
                 result[i, j] = True
                 continue
+            # angle > half + radius, compared as cosines (both angles in [0, pi]); a hair inclusive, so the
+            # test never rejects a pair the reference's arccos form keeps
             cosine = axis[i, 0] * direction[j, 0] + axis[i, 1] * direction[j, 1] + axis[i, 2] * direction[j, 2]
-            outside_cone = np.arccos(min(max(cosine, -1.0), 1.0)) > half_angle[i] + angular_radius[j]
+            outside_cone = (half_angle[i] + angular_radius[j] < np.pi and cosine < (
+                cos_half[i] * cos_radius[j] - sin_half[i] * sin_radius[j]) - 1e-12)
             in_front = receiver_distance[j] + radii[j] < box_distance[i]
             result[i, j] = not (outside_cone or in_front)
     return result
@@ -775,21 +780,132 @@ def doubled_areas(vertices, faces):
     return lengths
 
 
+@_jit
+def _edge_plane_value(p, q, opposite, light, x):
+    """Value at x of the plane through the edge p-q and the light, oriented positive toward ``opposite``
+    (``reference._plane_through`` and its orientation; 0 where degenerate)."""
+    if light[3] == 0.0:
+        ux, uy, uz = q[0] - p[0], q[1] - p[1], q[2] - p[2]
+        vx, vy, vz = light[0], light[1], light[2]
+        mx, my, mz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+        offset = -(mx * p[0] + my * p[1] + mz * p[2])
+    else:
+        ux, uy, uz = p[0] - light[0], p[1] - light[1], p[2] - light[2]
+        vx, vy, vz = q[0] - light[0], q[1] - light[1], q[2] - light[2]
+        mx, my, mz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+        offset = -(mx * light[0] + my * light[1] + mz * light[2])
+    side = mx * opposite[0] + my * opposite[1] + mz * opposite[2] + offset
+    value = mx * x[0] + my * x[1] + mz * x[2] + offset
+    return value if side > 0 else (-value if side < 0 else 0.0)
+
+
 @_parallel
-def crossings_by_object(points, planes, face_objects, object_count):
-    """(P, O) int: for each point, how many triangles of each object its segment to the light crosses,
-    given each triangle's four crossing planes (``reference.crossing_planes``, (4, F, 4)): crossed where the
-    point is strictly positive on all four — the test of ``reference.segment_crossings`` with ``weights``
-    one column per object, which is the reference."""
-    result = np.zeros((points.shape[0], object_count), np.int64)
-    for p in numba.prange(points.shape[0]):
-        x, y, z = points[p, 0], points[p, 1], points[p, 2]
-        for f in range(planes.shape[1]):
-            crossed = True
-            for k in range(4):
-                if not planes[k, f, 0] * x + planes[k, f, 1] * y + planes[k, f, 2] * z + planes[k, f, 3] > 0:
-                    crossed = False
-                    break
-            if crossed:
-                result[p, face_objects[f]] += 1
+def crossings_by_object(points, point_objects, light, vertices, faces, signs, face_order, face_offsets, alive,
+                        rough):
+    """(P, O) int: for point p (the centre of object ``point_objects[p]``'s box), how many casting
+    triangles of each live object j that may reach that box (``rough[j, o]``) its segment to the light
+    crosses. ``signs`` (F,) is each triangle's orientation toward the light (0: edge-on, never crossed);
+    ``face_order``/``face_offsets`` list each object's casting triangles. Crossed where the point is strictly
+    beyond the triangle's plane and inside its light cone — ``reference.crossing_planes``'s four tests,
+    which with ``reference.segment_crossings`` are the reference."""
+    objects = alive.shape[0]
+    result = np.zeros((points.shape[0], objects), np.int64)
+    for c in numba.prange(points.shape[0]):
+        x, o = points[c], point_objects[c]
+        for j in range(objects):
+            if not (alive[j] and rough[j, o] and j != o):
+                continue
+            for r in range(face_offsets[j], face_offsets[j + 1]):
+                f = face_order[r]
+                s = signs[f]
+                if s == 0:
+                    continue
+                a, b, d = vertices[faces[f, 0]], vertices[faces[f, 1]], vertices[faces[f, 2]]
+                nx, ny, nz = _normal(vertices, faces, f)
+                beyond = -s * (nx * (x[0] - a[0]) + ny * (x[1] - a[1]) + nz * (x[2] - a[2]))
+                if not beyond > 0:
+                    continue
+                if (_edge_plane_value(a, b, d, light, x) > 0 and _edge_plane_value(b, d, a, light, x) > 0
+                        and _edge_plane_value(d, a, b, light, x) > 0):
+                    result[c, j] += 1
     return result
+
+
+@_jit
+def _triangle_meets_box(triangle, centre, half):
+    """Whether a triangle (3, 3) overlaps the closed box (centre, half sizes): Akenine-Möller's 13-axis
+    separating-axis test, as ``cull.triangles_meet_box`` (the reference) computes it."""
+    v = np.empty((3, 3))
+    for i in range(3):
+        for k in range(3):
+            v[i, k] = triangle[i, k] - centre[k]
+    for k in range(3):
+        if min(v[0, k], v[1, k], v[2, k]) > half[k] or max(v[0, k], v[1, k], v[2, k]) < -half[k]:
+            return False
+    edges = np.empty((3, 3))
+    for k in range(3):
+        edges[0, k] = v[1, k] - v[0, k]
+        edges[1, k] = v[2, k] - v[1, k]
+        edges[2, k] = v[0, k] - v[2, k]
+    nx = edges[0, 1] * edges[1, 2] - edges[0, 2] * edges[1, 1]
+    ny = edges[0, 2] * edges[1, 0] - edges[0, 0] * edges[1, 2]
+    nz = edges[0, 0] * edges[1, 1] - edges[0, 1] * edges[1, 0]
+    radius = abs(nx) * half[0] + abs(ny) * half[1] + abs(nz) * half[2]
+    if abs(nx * v[0, 0] + ny * v[0, 1] + nz * v[0, 2]) > radius:
+        return False
+    for e in range(3):
+        ex, ey, ez = edges[e, 0], edges[e, 1], edges[e, 2]
+        for axis in range(3):
+            # a = e × basis[axis]
+            if axis == 0:
+                ax, ay, az = 0.0, ez, -ey
+            elif axis == 1:
+                ax, ay, az = -ez, 0.0, ex
+            else:
+                ax, ay, az = ey, -ex, 0.0
+            p0 = v[0, 0] * ax + v[0, 1] * ay + v[0, 2] * az
+            p1 = v[1, 0] * ax + v[1, 1] * ay + v[1, 2] * az
+            p2 = v[2, 0] * ax + v[2, 1] * ay + v[2, 2] * az
+            radius = abs(ax) * half[0] + abs(ay) * half[1] + abs(az) * half[2]
+            if min(p0, p1, p2) > radius or max(p0, p1, p2) < -radius:
+                return False
+    return True
+
+
+@_jit
+def occlusion_verdicts(order, crossed, alive, rough, boxes, triangles, low, high, unbounded, by_object, offsets):
+    """The exact stage of ``cull.occlusion_cull`` for candidates ``order`` (farthest first), with their
+    centres' crossings per object ``crossed`` (C, O): a candidate is culled where its centre is crossed by
+    the live casters that may reach its box and no triangle of their truncated volume surface meets the
+    box. Returns the updated ``alive``. Reference: the numpy loop of ``occlusion_cull(reference=True)``."""
+    alive = alive.copy()
+    for c in range(order.shape[0]):
+        o = order[c]
+        crossings = 0
+        for j in range(alive.shape[0]):
+            if alive[j] and rough[j, o] and j != o:
+                crossings += crossed[c, j]
+        if crossings <= 0:
+            continue  # the box's centre is lit by the others
+        centre = (boxes[o, 0] + boxes[o, 1]) / 2
+        half = (boxes[o, 1] - boxes[o, 0]) / 2
+        covered = True
+        for j in range(alive.shape[0]):
+            if not (alive[j] and rough[j, o] and j != o):
+                continue
+            for r in range(offsets[j], offsets[j + 1]):
+                t = by_object[r]
+                outside = False
+                for k in range(3):
+                    if low[t, k] > boxes[o, 1, k] or high[t, k] < boxes[o, 0, k]:
+                        outside = True
+                if outside:
+                    continue
+                if unbounded[t] or _triangle_meets_box(triangles[t], centre, half):
+                    covered = False
+                    break
+            if not covered:
+                break
+        if covered:
+            alive[o] = False
+    return alive
