@@ -43,10 +43,11 @@ def light_weights(prepared: PreparedScene, light: np.ndarray, modes: np.ndarray,
     if reference:
         weights = casting_weights(facing(scene.vertices, scene.faces, light), modes, labels)
         return np.where(object_casts[scene.object_ids], weights, 0).astype(np.int8)
-    from .kernels import cast_weights  # noqa: PLC0415  (numba loads only when a bake needs it)
+    from .kernels import NO_CAST, cast_weights  # noqa: PLC0415  (numba loads only when a bake needs it)
 
-    return cast_weights(scene.vertices, scene.faces, prepared.normals, prepared.normal_lengths, light,
-                        scene.object_ids, object_casts, labels, modes)
+    modes = np.where(object_casts[prepared.component_objects], modes, NO_CAST).astype(np.int8)
+    return cast_weights(scene.vertices, prepared.first_corners, prepared.normals, prepared.normal_lengths, light,
+                        prepared.components.labels, modes)
 
 
 def light_counters(prepared: PreparedScene, weights: np.ndarray, reference: bool) -> np.ndarray:

@@ -54,8 +54,7 @@ def compact_open_edges(volume, table) -> int:
     ids = table.ids_of(sides)
     forward = np.where(ids >= 0, table.edges[np.maximum(ids, 0), 0] == sides[:, 0], True)
     signed = np.where(forward, volume.side_multiplicity, -volume.side_multiplicity).astype(np.int32)
-    orientation = volume.casting.astype(np.int8) * np.where(volume.flipped, -1, 1).astype(np.int8)
-    return int(cap_balance(table.halfedge_edge, table.halfedge_direction, orientation, ids, signed,
+    return int(cap_balance(table.halfedge_edge, table.halfedge_direction, volume.casting, volume.flipped, ids, signed,
                            sides[:, 0].astype(np.int64), sides[:, 1].astype(np.int64),
                            volume.side_multiplicity.astype(np.int32), len(table.edges), len(volume.vertices)))
 

@@ -22,7 +22,7 @@ SCHEME_NAMES = {GENERAL: "general", ONE_SIDED: "one-sided"}
 
 @dataclass(frozen=True)
 class Components:
-    labels: np.ndarray  # (F,) component per triangle
+    labels: np.ndarray  # (F,) int32 component per triangle
     closed: np.ndarray  # (C,) bool: closed, consistently wound, edge-manifold
     outward: np.ndarray  # (C,) int8: +1 if the stored winding is outward (positive signed volume), else -1
     boxes: np.ndarray  # (C, 2, 3) bounding boxes padded by ``pad``: a light outside one is off that surface

@@ -19,9 +19,9 @@ class EdgeTable:
     edges: np.ndarray  # (E, 2) int64, edges[:, 0] < edges[:, 1]
     halfedge_edge: np.ndarray  # (3F,) int32 (int64 in the reference): edge of half-edge 3t+k
     halfedge_direction: np.ndarray  # (3F,) int8: +1 if triangle t traverses its edge min -> max
-    valence: np.ndarray  # (E,) int64: incident triangles per edge
+    valence: np.ndarray  # (E,) int32 (int64 in the reference): incident triangles per edge
     # The same half-edges grouped by edge, for edge-major passes (the per-light c_e gather):
-    edge_offsets: np.ndarray  # (E+1,) int64: edge e's half-edges are edge_faces[edge_offsets[e]:edge_offsets[e+1]]
+    edge_offsets: np.ndarray  # (E+1,) int32: edge e's half-edges are edge_faces[edge_offsets[e]:edge_offsets[e+1]]
     edge_faces: np.ndarray  # (3F,) int32: the triangle of each half-edge, grouped by edge
     edge_directions: np.ndarray  # (3F,) int8: its direction, grouped by edge
 

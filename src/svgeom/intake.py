@@ -166,7 +166,8 @@ def weld(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> tuple[np.
         return weld_reference(vertices, faces, tolerance)
     from .kernels import first_use_numbering, grid_weld_labels  # noqa: PLC0415  (numba loads only when needed)
 
-    bits = (positions + 0.0).view(np.int64)  # + 0.0: -0.0 and 0.0 are one position
+    positions += 0.0  # in place (a copy already): -0.0 becomes 0.0, so equal positions have equal bits
+    bits = positions.view(np.int64)
     labels = grid_weld_labels(positions, bits, float(tolerance), float(cell_size))
     new_of_used, first = first_use_numbering(labels, len(labels))
     remap = np.full(len(vertices), -1, np.int64)

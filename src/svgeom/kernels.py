@@ -29,22 +29,27 @@ _jit = numba.njit(cache=True, nogil=True)
 _parallel = numba.njit(cache=True, nogil=True, parallel=True)
 
 
+#: ``component_modes`` value of a component whose object casts no shadow (a receiver only, or culled).
+NO_CAST = 2
+
+
 @_parallel
-def cast_weights(vertices, faces, normals, normal_lengths, light, face_objects, object_casts, face_components,
-                 component_modes):
+def cast_weights(vertices, first_corners, normals, normal_lengths, light, face_components, component_modes):
     """(F,) int8: each triangle's orientation toward the light (±1) where it casts, 0 where it does not.
 
     ``component_modes`` (C,) int8 is 0 for a component baked with the general scheme (every triangle casts,
-    reversed where it faces away) and its outward sign (±1) for a one-sided one (only the triangles whose
-    outward side faces the light cast). ``object_casts`` (O,) says which objects cast at all.
+    reversed where it faces away), its outward sign (±1) for a one-sided one (only the triangles whose
+    outward side faces the light cast), and ``NO_CAST`` for a component of an object that casts nothing.
+    Only each triangle's first corner (``first_corners``) is read: the facing test needs one point of it.
     """
-    count = faces.shape[0]
+    count = first_corners.shape[0]
     weights = np.zeros(count, np.int8)
     lx, ly, lz, lw = light[0], light[1], light[2], light[3]
     for t in numba.prange(count):
-        if not object_casts[face_objects[t]]:
+        mode = component_modes[face_components[t]]
+        if mode == NO_CAST:
             continue
-        a = faces[t, 0]
+        a = first_corners[t]
         tx = lx - vertices[a, 0] * lw
         ty = ly - vertices[a, 1] * lw
         tz = lz - vertices[a, 2] * lw
@@ -55,7 +60,6 @@ def cast_weights(vertices, faces, normals, normal_lengths, light, face_objects, 
         if abs(value) <= EDGE_ON_COSINE:
             continue  # edge-on: casts nothing
         sign = 1 if value > 0 else -1
-        mode = component_modes[face_components[t]]
         if mode != 0 and sign != mode:
             continue  # the unlit half of a one-sided component
         weights[t] = sign
@@ -77,12 +81,12 @@ def edge_counters(edge_offsets, edge_faces, edge_directions, weights):
 
 
 @_jit
-def cap_balance(halfedge_edge, halfedge_direction, cap_orientation, side_ids, side_signed, side_a, side_b,
+def cap_balance(halfedge_edge, halfedge_direction, casting, flipped, side_ids, side_signed, side_a, side_b,
                 side_multiplicity, edge_count, vertex_count):
     """Number of unbalanced edges of a volume in compact form (0 for a closed one).
 
-    Walks the *emitted* geometry triangle by triangle — the caps (``cap_orientation`` ±1 where a triangle is
-    emitted, wound toward the light) and the side quads — and sums each topological edge's signed
+    Walks the *emitted* geometry triangle by triangle — the caps (the ``casting`` triangles, reversed where
+    ``flipped``, as the file's bitsets say) and the side quads — and sums each topological edge's signed
     multiplicity: near edges are scene edges (by id), extrusion edges are keyed by their scene vertex. It is
     a face-major scatter, a different traversal of different arrays from the edge-major gather that made
     c_e, so a fault in one is not repeated in the other. Far edges need no second sum: each dark cap is its
@@ -91,9 +95,9 @@ def cap_balance(halfedge_edge, halfedge_direction, cap_orientation, side_ids, si
     ``side_ids`` is -1 for a side whose endpoints are no scene edge: always unbalanced.
     """
     near = np.zeros(edge_count, np.int32)
-    for t in range(cap_orientation.shape[0]):
-        o = cap_orientation[t]
-        if o != 0:
+    for t in range(casting.shape[0]):
+        if casting[t]:
+            o = -1 if flipped[t] else 1
             for k in range(3):
                 h = 3 * t + k
                 near[halfedge_edge[h]] += o * halfedge_direction[h]
@@ -183,10 +187,10 @@ def edge_table_arrays(faces, vertex_count):
         for j in range(distinct):
             local[partners[j]] = -1
         edges += distinct
-    edge_offsets = np.zeros(edges + 1, np.int64)
+    edge_offsets = np.zeros(edges + 1, np.int32)
     for h in range(halfedges):
         edge_offsets[halfedge_edge[h] + 1] += 1
-    valence = np.empty(edges, np.int64)
+    valence = np.empty(edges, np.int32)
     for e in range(edges):
         valence[e] = edge_offsets[e + 1]
         edge_offsets[e + 1] += edge_offsets[e]
@@ -438,7 +442,7 @@ def triangle_components(halfedge_edge, edge_count):
             ri, rj = _find(parent, t), _find(parent, first[e])
             if ri != rj:
                 parent[max(ri, rj)] = min(ri, rj)
-    labels = np.empty(triangles, np.int64)
+    labels = np.empty(triangles, np.int32)
     number = np.full(triangles, -1, np.int64)
     components = 0
     for t in range(triangles):
@@ -516,7 +520,7 @@ def counting_order(labels, group_count):
     for g in range(group_count):
         offsets[g + 1] += offsets[g]
     fill = offsets[:-1].copy()
-    order = np.empty(labels.shape[0], np.int64)
+    order = np.empty(labels.shape[0], np.int32)
     for i in range(labels.shape[0]):
         order[fill[labels[i]]] = i
         fill[labels[i]] += 1

@@ -29,6 +29,8 @@ class PreparedScene:
     normal_lengths: np.ndarray  # (F,) their lengths
     components: Components
     geometry: ObjectGeometry
+    first_corners: np.ndarray  # (F,) int32 first vertex of each triangle: the point the facing test uses
+    component_objects: np.ndarray  # (C,) the object of each component (components never span objects)
     timings: dict = field(default_factory=dict)  # seconds per stage: intake, edge table, components
 
     @property
@@ -62,5 +64,8 @@ def prepare(meshes: Sequence | SceneMesh, options: BakeOptions = BakeOptions(), 
     pad = BOX_PAD * diagonal(scene.vertices)
     components = classify_components(scene.vertices, scene.faces, table, pad)
     geometry = object_geometry(scene.vertices, scene.faces, scene.object_ids, scene.object_roles)
+    component_objects = np.zeros(components.count, np.int64)
+    component_objects[components.labels] = scene.object_ids
     timings["components_s"] = time.perf_counter() - started
-    return PreparedScene(scene, options, table, normals, normal_lengths, components, geometry, timings)
+    return PreparedScene(scene, options, table, normals, normal_lengths, components, geometry,
+                         scene.faces[:, 0].astype(np.int32), component_objects, timings)
