@@ -101,10 +101,13 @@ def test_multiplicities_count_m_times_and_wrap_only_in_the_stencil(backend):
     bake = SimpleNamespace(vertices=vertices, faces=faces, object_ids=np.zeros(2, np.int32), volumes=[volume],
                            object_names=["floor"], object_roles=np.array([3], np.uint8))
     camera = Camera((0, 0, 5), (0, 0, 0), (0, 1, 0), 60, 40, 40)
-    result = render(bake, camera, "zpass", backend)
+    result = render(bake, camera, "zpass", backend, wrap_fallback=False)
     left, right = result.counts[20, 12], result.counts[20, 28]
     if backend == "stencil":
         assert (left, right) == (44, 254)
+        exact = render(bake, camera, "zpass", backend)  # by default a light at risk of wrapping is counted exactly
+        assert (exact.counts[20, 12], exact.counts[20, 28]) == (300, -2)
+        assert exact.stats["lights"][0]["backend"] == "counter"
         assert result.stats["passes"][2]["draw_calls"] == 2  # one instanced draw per multiplicity range
     else:
         assert (left, right) == (300, -2)

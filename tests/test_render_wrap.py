@@ -1,4 +1,5 @@
-"""Counts of 256: the 8-bit stencil wraps to 0 there; the stencil backend must report it, the counter is exact.
+"""Counts of 256: the 8-bit stencil wraps to 0 there. The renderer falls back to the exact counter for a
+light whose fill bound reaches 256 (and says so); with the fallback off, the wrap is real and reported.
 
 The scene is 256 parallel squares stacked above a floor under a light overhead: a floor point under the
 whole stack is crossed by 256 triangles on its way to the light, so its count is exactly 256.
@@ -33,6 +34,8 @@ def stack(tmp_path_factory):
     truth = ground_truth(bake, camera, 0)
     with Renderer(bake) as renderer:
         results = {(m, b): renderer.render(camera, m, b) for m in ("zpass", "zfail") for b in ("stencil", "counter")}
+        results.update({(m, "raw stencil"): renderer.render(camera, m, "stencil", wrap_fallback=False)
+                        for m in ("zpass", "zfail")})
     return bake, truth, results
 
 
@@ -45,9 +48,21 @@ def test_counter_reaches_256_exactly(stack, method):
 
 
 @pytest.mark.parametrize("method", ["zpass", "zfail"])
-def test_stencil_wraps_and_says_so(stack, method):
+def test_stencil_at_risk_falls_back_to_the_counter(stack, method):
     _, truth, results = stack
     stencil, counter = results[method, "stencil"], results[method, "counter"]
+    assert np.array_equal(stencil.mask, counter.mask) and np.array_equal(stencil.counts, counter.counts)
+    assert compare(stencil.mask, truth)["mismatches"] == 0
+    entry = stencil.stats["lights"][0]
+    assert entry["backend"] == "counter" and entry["stencil_wrap"]["fallback"] == "counter"
+    assert entry["stencil_wrap"]["pixels_at_risk"] >= int((counter.counts == LAYERS).sum())
+    assert any("counted with the counter backend instead" in w for w in stencil.stats["warnings"])
+
+
+@pytest.mark.parametrize("method", ["zpass", "zfail"])
+def test_raw_stencil_wraps_and_says_so(stack, method):
+    _, truth, results = stack
+    stencil, counter = results[method, "raw stencil"], results[method, "counter"]
     full = counter.counts == LAYERS
     assert full.sum() > 100
     assert (stencil.counts[full] == 0).all()  # 256 mod 256
@@ -69,4 +84,5 @@ def test_no_wrap_warning_for_shallow_scenes(tmp_path):
     with Renderer(bake) as renderer:
         result = renderer.render(Camera((3, 3, 3), (0, 0.5, 0), (0, 1, 0), 45, 64, 48), "zfail", "stencil")
     assert result.stats["lights"][0]["stencil_wrap"]["pixels_at_risk"] == 0
+    assert result.stats["lights"][0]["backend"] == "stencil"
     assert not result.stats["warnings"]

@@ -10,7 +10,7 @@ from svgeom.errors import BadInput
 from svgeom.export import export_volumes
 from svgeom.intake import DEFAULT_WELD_TOL, load_scene
 from svgeom.lights import parse_light
-from svgeom.verify import all_agree, verify_bake
+from svgeom.verify import all_agree, enough_compared, verify_bake
 
 from .output import Progress, bake_inputs, check_output, emit_json, table
 
@@ -164,14 +164,20 @@ def verify(meshes, bake_file, points, seed, as_json):
     if as_json:
         emit_json(reports)
     else:
-        rows = [("light", "open edges", "points", "shadowed", "count mismatches", "shadow mismatches", "negative",
-                 "time")]
+        rows = [("light", "open edges", "points", "resampled", "compared", "shadowed", "count mismatches",
+                 "shadow mismatches", "negative", "time")]
         rows += [tuple("-" if value is None else value for value in (
-            r["light"], r["open_edges"], r["points"], r["shadowed"], r["count_mismatches"], r["shadow_mismatches"],
-            r["negative"])) + (f"{r['seconds']:.2f} s",) for r in reports]
+            r["light"], r["open_edges"], r["points"], r["resampled"], r["compared"], r["shadowed"],
+            r["count_mismatches"], r["shadow_mismatches"], r["negative"])) + (f"{r['seconds']:.2f} s",)
+            for r in reports]
         click.echo(table(rows))
     ok = all_agree(reports)
-    click.echo("invariant holds at every point" if ok else "INVARIANT VIOLATED", err=not ok)
+    if ok:
+        click.echo("invariant holds at every point")
+    elif not all(enough_compared(r) for r in reports) and all(r["count_mismatches"] == 0 for r in reports):
+        click.echo("TOO FEW POINTS COMPARED: the check is inconclusive", err=True)
+    else:
+        click.echo("INVARIANT VIOLATED", err=True)
     if not ok:
         raise SystemExit(1)
 

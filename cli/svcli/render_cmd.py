@@ -221,8 +221,13 @@ def verify_render_cmd(bake_file, eye, target, up, fov, size, near, method, backe
         for e in report["lights"]:
             click.echo(f"{e['light']:<6}{e['method']:>14}{e['compared']:>10}{e['shadowed']:>10}{e['band']:>8}"
                        f"{e['faces_away']:>8}{e['mismatches']:>12}")
-        click.echo("OK: no mismatching pixel outside the boundary band" if report["ok"]
-                   else f"FAIL: {report['mismatches']} mismatching pixels outside the boundary band")
+        if report["ok"]:
+            click.echo(f"OK: no mismatching pixel outside the boundary band ({report['compared']} compared)")
+        elif report["mismatches"]:
+            click.echo(f"FAIL: {report['mismatches']} mismatching pixels outside the boundary band")
+        else:
+            click.echo("FAIL: no pixel to compare for some light (is the eye inside a mesh, or is the near plane "
+                       "beyond the scene?)")
     if not report["ok"]:
         click.get_current_context().exit(1)
 

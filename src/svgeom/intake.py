@@ -17,6 +17,12 @@ from scipy.spatial import cKDTree
 from .errors import BadInput
 from .lights import MAX_COORDINATE
 
+#: Smallest scene (bounding-box diagonal) svkit bakes: fourth powers of its size must stay normal floats.
+MIN_SCENE_SIZE = 1e-50
+#: A scene whose size is below this fraction of its largest coordinate is too far from the origin for its
+#: own detail: fewer than four significant digits would be left to tell its vertices apart.
+MIN_RELATIVE_SIZE = 1e-12
+
 CASTER, RECEIVER = 1, 2
 BOTH = CASTER | RECEIVER
 ROLE_FLAGS = {"both": BOTH, "caster": CASTER, "receiver": RECEIVER}
@@ -274,6 +280,10 @@ def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None) -> SceneM
     low = np.min([obj.vertices.min(axis=0) for _, objs in raw for obj in objs], axis=0)
     high = np.max([obj.vertices.max(axis=0) for _, objs in raw for obj in objs], axis=0)
     scale = float(np.linalg.norm(high - low))  # the diagonal of all inputs together
+    largest = float(np.abs(np.concatenate([low, high])).max())
+    if scale < MIN_SCENE_SIZE or scale < MIN_RELATIVE_SIZE * largest:
+        raise BadInput(f"{paths[0]}: the scene is {scale:g} across at coordinates up to {largest:g}; svkit needs "
+                       f"a size of at least {MIN_SCENE_SIZE:g} and {MIN_RELATIVE_SIZE:g} of the largest coordinate")
     tolerance = weld_tol * scale
     area_epsilon = 1e-14 * scale * scale
     report = IntakeReport(weld_tol=weld_tol, weld_tolerance=tolerance)

@@ -9,8 +9,12 @@ import numpy as np
 
 from .errors import BadInput
 
-#: Coordinates beyond this (lights and mesh vertices) are refused: squares of them must stay finite.
-MAX_COORDINATE = 1e100
+#: The numeric range svkit is exact in (docs/FORMAT.md, "Numeric range"). Coordinates of mesh vertices and
+#: point lights beyond MAX_COORDINATE are refused: the facing test and the light-cone planes take products
+#: of up to four coordinates, which must stay finite (1e50⁴ = 1e200 < 1.8e308).
+MAX_COORDINATE = 1e50
+#: A directional light's largest component must be at least this: its squares must not underflow.
+MIN_DIRECTION = 1e-50
 
 
 def parse_numbers(value, count: int, name: str, meaning: str) -> np.ndarray:
@@ -37,6 +41,9 @@ def parse_light(value) -> np.ndarray:
         raise BadInput(f"light {shown}: W must be 1 (point light) or 0 (directional light)")
     if light[3] == 0.0 and not np.any(light[:3]):
         raise BadInput("directional light (0,0,0,0): the direction must not be zero")
+    if light[3] == 0.0 and np.abs(light[:3]).max() < MIN_DIRECTION:
+        raise BadInput(f"directional light {shown}: the direction's largest component must be at least "
+                       f"{MIN_DIRECTION:g} (its squares would underflow)")
     return light
 
 

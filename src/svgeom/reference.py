@@ -105,9 +105,9 @@ def segment_crossings(points, light, vertices, faces, t_min: float = 0.0, weight
     if len(faces) and len(points):
         planes = crossing_planes(vertices, faces, light)
         if keep_planes is not None:
-            for keep in keep_planes:  # as "positive inside" planes (-g, h), or always positive where g = 0
+            for keep in keep_planes:  # as "positive inside" planes (-g, h), or +inf (never a boundary) where g = 0
                 inside = np.where(plane_is_set(keep)[:, None],
-                                  np.concatenate([-keep[:, :3], keep[:, 3:]], axis=1), (0, 0, 0, 1.0))
+                                  np.concatenate([-keep[:, :3], keep[:, 3:]], axis=1), (0, 0, 0, np.inf))
                 lengths = np.linalg.norm(inside[:, :3], axis=1, keepdims=True)
                 planes = np.concatenate([planes, (inside / np.where(lengths > 0, lengths, 1.0))[None]])
         scale = max(float(np.ptp(vertices, axis=0).max()), float(np.abs(points).max()), 1e-300)

@@ -104,7 +104,8 @@ def verify_bake(bake, scene: SceneMesh, points: int = 500, seed: int = 0) -> lis
         started = time.perf_counter()
         open_edges = volume_open_edges(volume)
         report = {"light": index, "open_edges": open_edges, "points": points, "resampled": 0, "shadowed": None,
-                  "in_receiver_boxes": None, "count_mismatches": None, "shadow_mismatches": None, "negative": None}
+                  "in_receiver_boxes": None, "compared": 0, "count_mismatches": None, "shadow_mismatches": None,
+                  "negative": None}
         if not open_edges:  # an open surface has no integral winding number: nothing more to check
             samples, crossed, expected, resampled = unambiguous_samples(scene, volume, points, rng, receiver_boxes)
             winding = winding_numbers(samples, volume)
@@ -116,6 +117,7 @@ def verify_bake(bake, scene: SceneMesh, points: int = 500, seed: int = 0) -> lis
                 "resampled": resampled,
                 "shadowed": int((winding > 0).sum()),
                 "in_receiver_boxes": int(in_boxes.sum()),
+                "compared": int(checked.sum()),
                 "count_mismatches": int((winding != expected).sum()),
                 "shadow_mismatches": int((checked & ((winding > 0) != (crossed > 0))).sum()),
                 "negative": int((winding < 0).sum()),
@@ -125,8 +127,17 @@ def verify_bake(bake, scene: SceneMesh, points: int = 500, seed: int = 0) -> lis
     return reports
 
 
+#: A light's check counts only if at least this fraction of its points had their shadow state compared
+#: (a culled and clamped bake is compared inside receiver boxes only): a check that compares nothing fails.
+MIN_COMPARED_FRACTION = 0.1
+
+
+def enough_compared(report: dict) -> bool:
+    return report["compared"] >= max(1, int(MIN_COMPARED_FRACTION * report["points"]))
+
+
 def all_agree(reports: list[dict]) -> bool:
-    return all(
+    return bool(reports) and all(
         r["open_edges"] == 0 and r["count_mismatches"] == 0 and r["shadow_mismatches"] == 0 and r["negative"] == 0
-        for r in reports
+        and enough_compared(r) for r in reports
     )

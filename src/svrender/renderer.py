@@ -128,10 +128,13 @@ class Renderer:
 
     def render(self, camera: Camera | None = None, method: str = "auto", backend: str = "stencil",
                lights=None, measure: bool = True, wrap_check: bool = True, clip=None,
-               receiver_cull: bool = True) -> RenderResult:
+               receiver_cull: bool = True, wrap_fallback: bool = True) -> RenderResult:
         """Render one frame. ``lights``: indices into ``bake.volumes`` (default all). ``measure``: run the fill
-        pass (fill figures and the stencil wrap bound). ``wrap_check``: where the stencil might wrap (bound
-        ≥ 256 at some visible pixel), also count light 0 with the counter and report wrapped pixels.
+        pass (fill figures and the stencil wrap bound). ``wrap_fallback`` (default): a light whose volume layers
+        could reach 256 at some visible pixel (the fill bound) is counted with the counter backend instead
+        of the 8-bit stencil, and the stats say so: a mask known to be at risk is never produced. With
+        ``wrap_fallback=False`` the stencil count is kept and, with ``wrap_check``, light 0 is also counted by
+        the counter and the pixels that wrapped reported (for studying the wrap itself).
         ``clip``: a world plane (4,); scene surfaces where it is negative are not drawn (volumes are drawn
         whole) — the mirror's clip plane for a reflected frame (svrender.reflection). ``receiver_cull``: skip
         the volumes of casters that can reach no receiver box in view (bakes with culling or clamping record
@@ -162,23 +165,34 @@ class Renderer:
                      "eye_count": choice["eye_count"], "choose_ms": choose_ms, "drawlist": dl.stats,
                      "receiver_culling": {"casters_skipped": 0 if keep is None else int((~keep & self.casting[index]).sum())}}
             fill_info, per_pixel = (passes.fill(frame, volume, chosen, backend) if measure else (None, None))
-            if backend == "stencil":
+            light_backend = backend
+            if backend == "stencil" and per_pixel is not None and wrap_fallback:
+                risk = self._wrap_risk(frame, per_pixel, offset)
+                entry["stencil_wrap"] = risk
+                if risk["pixels_at_risk"]:
+                    light_backend = "counter"  # the 8-bit stencil could wrap: count this light exactly instead
+                    risk["fallback"] = "counter"
+                    stats["warnings"].append(
+                        f"light {index}: the 8-bit stencil may wrap at {risk['pixels_at_risk']} pixels (up to "
+                        f"{risk['max_bound']} volume layers there); counted with the counter backend instead")
+            entry["backend"] = light_backend
+            if light_backend == "stencil":
                 count_pass = passes.stencil_count(frame, volume, chosen, offset)
             else:
                 count_pass = passes.counter_count(frame, volume, chosen, offset)
             count_pass["light"] = index
-            count_pass["fill"] = _fill_figures(fill_info, count_pass, backend, chosen)
+            count_pass["fill"] = _fill_figures(fill_info, count_pass, light_backend, chosen)
             if order == 0:
-                counts = (passes.read_stencil_counts(frame).astype(np.int32) if backend == "stencil"
+                counts = (passes.read_stencil_counts(frame).astype(np.int32) if light_backend == "stencil"
                           else passes.read_counter_counts(frame))
             if fill_info is not None:
                 fill_info["light"] = index
                 stats["passes"].append(fill_info)
             stats["passes"].append(count_pass)
-            if backend == "stencil" and per_pixel is not None:
+            if backend == "stencil" and per_pixel is not None and not wrap_fallback:
                 entry["stencil_wrap"] = self._wrap_report(frame, index, volume, chosen, offset, per_pixel, counts,
                                                           order == 0 and wrap_check, stats)
-            lit = passes.lit(frame, self.scene, dl.light, backend, _light_color(order, len(lights)))
+            lit = passes.lit(frame, self.scene, dl.light, light_backend, _light_color(order, len(lights)))
             lit["light"] = index
             stats["passes"].append(lit)
             stats["lights"].append(entry)
@@ -194,13 +208,21 @@ class Renderer:
         stats["pixels"] = {"covered": int(coverage.sum()), "shadowed_light0": int((mask == 1).sum())}
         return RenderResult(image, mask, counts, coverage, stats)
 
-    def _wrap_report(self, frame, index, volume, method, offset, per_pixel, counts, check, stats) -> dict:
-        """The 8-bit stencil counts modulo 256: a visible pixel can wrap only where the fill bound is ≥ 256.
-        With ``check``, light 0 is also counted by the counter and the pixels that wrapped to 0 reported."""
+    @staticmethod
+    def _wrap_risk(frame, per_pixel, offset) -> dict:
+        """The 8-bit stencil counts modulo 256: a visible pixel can wrap only where the fill bound (volume
+        layers drawn there, weighted by multiplicity, plus the eye offset) is ≥ 256."""
         covered = passes.read_coverage(frame)
         bound = np.where(covered, per_pixel[::-1] + abs(offset), 0)
-        at_risk = int((bound >= STENCIL_RANGE).sum())
-        report = {"max_bound": int(bound.max(initial=0)), "pixels_at_risk": at_risk, "checked": False}
+        return {"max_bound": int(bound.max(initial=0)), "pixels_at_risk": int((bound >= STENCIL_RANGE).sum()),
+                "checked": False}
+
+    def _wrap_report(self, frame, index, volume, method, offset, per_pixel, counts, check, stats) -> dict:
+        """``_wrap_risk``, and with ``check`` light 0 also counted by the counter and the pixels that wrapped
+        to 0 reported."""
+        covered = passes.read_coverage(frame)
+        report = self._wrap_risk(frame, per_pixel, offset)
+        at_risk = report["pixels_at_risk"]
         if at_risk:
             stats["warnings"].append(
                 f"light {index}: the 8-bit stencil may wrap at {at_risk} pixels "

@@ -160,7 +160,7 @@ def compare(mask: np.ndarray, truth: GroundTruth) -> dict:
 def verify_render(bake, camera: Camera | None = None, method: str = "auto", backend: str = "stencil",
                   lights=None) -> dict:
     """Render each light alone and compare its mask with ray-cast ground truth; ``ok`` is False on any
-    mismatch outside the boundary band."""
+    mismatch outside the boundary band, and for a light with no pixel to compare (nothing was checked)."""
     from .camera import default_camera  # noqa: PLC0415
     from .renderer import Renderer  # noqa: PLC0415
 
@@ -175,5 +175,7 @@ def verify_render(bake, camera: Camera | None = None, method: str = "auto", back
                          why=result.stats["lights"][0]["why"], warnings=result.stats["warnings"])
             report["lights"].append(entry)
     report["mismatches"] = sum(e["mismatches"] for e in report["lights"])
-    report["ok"] = report["mismatches"] == 0
+    report["compared"] = sum(e["compared"] for e in report["lights"])
+    # a check that compares nothing must fail: every light needs compared pixels
+    report["ok"] = report["mismatches"] == 0 and all(e["compared"] > 0 for e in report["lights"])
     return report

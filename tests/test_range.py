@@ -1,0 +1,66 @@
+"""The numeric range svkit is exact in: inputs outside it are refused with one line, inputs inside it at
+its extremes bake and verify exactly."""
+
+import numpy as np
+import pytest
+
+import svgeom
+from svgeom.intake import load_scene
+from svgeom.verify import all_agree, verify_bake
+
+from conftest import TETRA_FACES, TETRA_VERTICES, soup
+
+
+@pytest.mark.parametrize("scale, offset, message", [
+    (1e60, 0.0, r"larger than 1e\+50"),
+    (1e-60, 0.0, "across"),
+    (1e-3, 1e10, "across"),
+], ids=["huge coordinates", "tiny scene", "small scene far from the origin"])
+def test_scenes_outside_the_range_are_refused(scale, offset, message):
+    with pytest.raises(svgeom.BadInput, match=message):
+        load_scene([soup(TETRA_VERTICES * scale + offset, TETRA_FACES)])
+
+
+@pytest.mark.parametrize("light", [(0, 0, 1e-200, 0), (1e60, 0, 0, 1)], ids=["tiny direction", "far position"])
+def test_lights_outside_the_range_are_refused(light):
+    with pytest.raises(svgeom.BadInput):
+        svgeom.bake([soup(TETRA_VERTICES, TETRA_FACES)], [light])
+
+
+@pytest.mark.parametrize("scale", [1e-6, 1.0, 1e12])
+@pytest.mark.parametrize("distance", [1e2, 1e4, 1e6])
+def test_tiny_and_huge_scenes_with_far_lights_verify(scale, distance):
+    """A tetrahedron over a floor plate at 1e-6 … 1e12 units, lit from 1e2 … 1e6 times its size: the
+    bake (culled and clamped) satisfies the invariant at every sampled point."""
+    floor = np.array([[-3, -0.5, -3], [3, -0.5, -3], [3, -0.5, 3], [-3, -0.5, 3]], float)
+    meshes = [soup(TETRA_VERTICES * scale, TETRA_FACES), soup(floor * scale, [[0, 2, 1], [0, 3, 2]])]
+    light = (0.3 * distance * scale, distance * scale, 0.2 * distance * scale, 1.0)
+    scene = load_scene(meshes)
+    result = svgeom.bake(scene, [light, (0.3, 1.0, 0.2, 0.0)])
+    assert all(v.stats["silhouette_edges"] > 0 for v in result.volumes)
+    reports = verify_bake(result, scene, points=200, seed=5)
+    assert all_agree(reports)
+    assert all(r["shadowed"] >= 20 and r["resampled"] <= r["points"] // 2 for r in reports), reports  # not vacuous
+
+
+def test_a_check_that_compares_nothing_fails():
+    base = {"light": 0, "open_edges": 0, "points": 100, "resampled": 0, "shadowed": 0, "count_mismatches": 0,
+            "shadow_mismatches": 0, "negative": 0}
+    assert all_agree([{**base, "compared": 100}])
+    assert not all_agree([{**base, "compared": 0}])
+    assert not all_agree([])
+
+
+def test_verify_render_fails_when_no_pixel_is_compared(tmp_path):
+    """The eye inside a closed box sees only back faces: nothing to compare, so the check must fail."""
+    import trimesh
+
+    from svcli.main import cli
+    from click.testing import CliRunner
+
+    trimesh.creation.box((2, 2, 2)).export(tmp_path / "box.ply")
+    bake = tmp_path / "box.svb"
+    runner = CliRunner()
+    assert runner.invoke(cli, ["bake", str(tmp_path / "box.ply"), "--light", "3,4,5,1", "-o", str(bake)]).exit_code == 0
+    result = runner.invoke(cli, ["verify-render", str(bake), "--size", "32x24", "--eye", "0,0,0", "--target", "1,0,0"])
+    assert result.exit_code == 1 and "no pixel to compare" in result.output
