@@ -64,3 +64,17 @@ def test_verify_render_fails_when_no_pixel_is_compared(tmp_path):
     assert runner.invoke(cli, ["bake", str(tmp_path / "box.ply"), "--light", "3,4,5,1", "-o", str(bake)]).exit_code == 0
     result = runner.invoke(cli, ["verify-render", str(bake), "--size", "32x24", "--eye", "0,0,0", "--target", "1,0,0"])
     assert result.exit_code == 1 and "no pixel to compare" in result.output
+
+
+def test_far_point_light_with_clamping_renders_exactly():
+    """A light 3·10⁵ scene sizes away: the clamped far vertices come from float64 positions, not from a
+    float32 ray-plane intersection on the GPU (which cancelled and put 83 pixels of this view wrong)."""
+    from conftest import MESHES
+    from svrender import Camera
+    from svrender.verify import verify_render
+
+    bake = svgeom.bake([MESHES / "spot.obj", MESHES / "floor.ply"], [(3e5, 6e5, 2e5, 1.0)])
+    assert bake.volumes[0].stats["reduction"]["clamped_casters"] >= 1
+    camera = Camera((1.2, 1.5, -3.2), (-0.4, -0.4, -0.2), (0, 1, 0), 45, 160, 120)
+    report = verify_render(bake, camera, "auto", "stencil")
+    assert report["ok"] and report["compared"] > 5000, report

@@ -82,19 +82,16 @@ class GpuScene:
 class GpuVolume:
     """One light's draw list on the GPU: index buffer and per-triangle signed multiplicities."""
 
-    def __init__(self, ctx, programs: Programs, scene: GpuScene, drawlist: DrawList, vertex_clamp=None,
-                 vertex_near=None):
+    def __init__(self, ctx, programs: Programs, scene: GpuScene, drawlist: DrawList, moved=None):
+        """``moved`` (2N, 4): the positions of the extended buffer's copies that near or clamp planes move
+        (w = 2), 0 elsewhere (``renderer.moved_positions``); None: nothing moves."""
         self.drawlist = drawlist
         self.ibo = ctx.buffer(drawlist.indices.tobytes() or b"\0" * 12)
         self.mult_ssbo = ctx.buffer(np.ascontiguousarray(drawlist.signed, np.int32).tobytes() or b"\0" * 4)
-        n = scene.vertex_count
-        clamp = np.zeros((2 * n, 4), np.float32)  # near then far copies' planes (zero: not moved)
-        if vertex_near is not None:
-            clamp[:n] = vertex_near
-        if vertex_clamp is not None:
-            clamp[n:] = vertex_clamp
-        self.clamp_vbo = ctx.buffer(clamp.tobytes())
-        attributes = [(scene.vbo, "4f", "in_vert"), (self.clamp_vbo, "4f", "in_clamp")]
+        if moved is None:
+            moved = np.zeros((2 * scene.vertex_count, 4), np.float32)
+        self.clamp_vbo = ctx.buffer(np.ascontiguousarray(moved, np.float32).tobytes())
+        attributes = [(scene.vbo, "4f", "in_vert"), (self.clamp_vbo, "4f", "in_moved")]
         self.stencil = ctx.vertex_array(programs.stencil, attributes, self.ibo)
         self.counter = ctx.vertex_array(programs.counter, attributes, self.ibo)
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from svgeom.cull import object_geometry
 from svgeom.errors import BadInput
+from svgeom.volumes import plane_is_set
 
 from . import passes
 from .camera import Camera, boxes_in_view, default_camera
@@ -78,7 +79,7 @@ class Renderer:
                 volume = volume.restricted(keep_objects[self.bake.vertex_objects])
                 drawlist = build_drawlist(volume, self.bake.faces)
             self._volumes[key] = volume, passes.GpuVolume(self.ctx, self.programs, self.scene, drawlist,
-                                                          volume.vertex_clamp, volume.vertex_near)
+                                                          moved_positions(volume))
         return self._volumes[key]
 
     def casters_in_view(self, index: int, camera: Camera):
@@ -237,6 +238,26 @@ class Renderer:
                 stats["warnings"].append(f"stencil wrapped to 0 at {int(wrapped.sum())} shadowed pixels "
                                          "(counts that are non-zero multiples of 256)")
         return report
+
+
+def moved_positions(volume) -> np.ndarray | None:
+    """(2N, 4) float32 for the vertex shader's ``in_moved``: the extended buffer's copies that a near or clamp
+    plane moves, computed here in float64 (xyz, and w = 2 as the flag), and 0 for the copies the shader
+    extrudes itself.
+    In float32 on the GPU the ray-plane intersection cancels catastrophically for a far light (its
+    coordinates 10⁵ times the scene's), so the planes never reach the shader; None: nothing is moved."""
+    if volume.vertex_clamp is None and volume.vertex_near is None:
+        return None
+    n = len(volume.vertices)
+    moved = np.zeros(2 * n, bool)
+    if volume.vertex_near is not None:
+        moved[:n] = plane_is_set(volume.vertex_near)
+    if volume.vertex_clamp is not None:
+        moved[n:] = plane_is_set(volume.vertex_clamp)
+    positions = np.zeros((2 * n, 4), np.float32)
+    positions[moved, :3] = volume.extended_vertices()[moved, :3]
+    positions[moved, 3] = 2.0
+    return positions
 
 
 def _fill_figures(fill_info, count_pass, backend, method):

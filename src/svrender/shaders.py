@@ -5,7 +5,8 @@ bit-identical depths for the same triangle; ``invariant gl_Position`` guarantees
 expression computes it from the same inputs. The shader also does the Doom 3 BFG extrusion: a vertex with
 w = 0 in the bake's extended buffer goes to the point at infinity ``(v.xyz * L.w - L.xyz, 0)`` — for the
 scene's own vertices (w = 1) it is the identity, so the scene and the volumes share one vertex buffer. A
-clamped caster's far vertices (``in_clamp``, a per-light attribute) stop at its clamp plane instead.
+clamped caster's far vertices (and near-clamped ones' near vertices) are moved to their planes instead:
+``in_moved``, a per-light attribute of positions computed in float64 on the CPU.
 
 Per-triangle data (multiplicities, face normals, object ids) live in shader storage buffers indexed by
 ``gl_PrimitiveID``, which counts triangles from the start of each draw (``u_first`` adds the offset).
@@ -17,17 +18,17 @@ uniform mat4 u_mvp;
 uniform vec4 u_light;
 uniform vec4 u_clip;       // world-space plane, used only while GL_CLIP_DISTANCE0 is enabled
 in vec4 in_vert;           // xyz, and w = 1 (finite) or 0 (extrude to infinity away from the light)
-in vec4 in_clamp;          // plane (n, c) the vertex moves to along its extrusion ray: a w = 0 vertex's clamp
-                           // plane, a w = 1 vertex's near plane; n = 0 (the default): not moved
+in vec4 in_moved;          // w = 2: xyz is where a near or clamp plane moves this copy (computed in float64 on
+                           // the CPU, where the ray-plane intersection does not cancel); otherwise not moved
+                           // (an unbound attribute reads (0, 0, 0, 1), so the flag cannot be w = 1)
 out vec3 v_world;
 out float gl_ClipDistance[1];
 invariant gl_Position;
 void main() {
     vec4 p;
     vec3 d = in_vert.xyz * u_light.w - u_light.xyz;
-    if (dot(in_clamp.xyz, in_clamp.xyz) > 0.0) {   // clamped volume: the point where the ray meets n·x = c
-        vec3 origin = u_light.w > 0.5 ? u_light.xyz : in_vert.xyz;
-        p = vec4(origin + d * ((in_clamp.w - dot(in_clamp.xyz, origin)) / dot(in_clamp.xyz, d)), 1.0);
+    if (in_moved.w > 1.5) {    // clamped volume: the point where the extrusion ray meets the plane
+        p = vec4(in_moved.xyz, 1.0);
     } else if (in_vert.w > 0.5) {
         p = vec4(in_vert.xyz, 1.0);
     } else {
