@@ -91,3 +91,50 @@ def test_a_write_killed_midway_leaves_the_target_intact(tmp_path, name):
         assert leftovers  # SIGKILL cannot be caught: the next write removes it
         write_atomic(target, b"new")
         assert target.read_bytes() == b"new" and not list(tmp_path.glob(".out.svb.*.tmp"))
+
+
+def test_unwritable_directory_names_the_output(tmp_path, monkeypatch):
+    """A read-only directory (simulated: the tests run as root, who may write anywhere) is reported under
+    the output's name, not the temporary file's."""
+    import errno
+
+    import svgeom.bakefile as bakefile
+
+    def refuse(prefix, suffix, dir):
+        raise PermissionError(errno.EACCES, "Permission denied", f"{dir}/{prefix}abc{suffix}")
+
+    monkeypatch.setattr(bakefile.tempfile, "mkstemp", refuse)
+    with pytest.raises(svgeom_error(), match=r"out.svb: cannot write \(Permission denied\)"):
+        write_atomic(tmp_path / "out.svb", b"x")
+
+
+def test_full_disk_names_the_output(tmp_path, monkeypatch):
+    import errno
+
+    import svgeom.bakefile as bakefile
+
+    real = os.fdopen
+
+    class Full:
+        def __init__(self, handle, mode):
+            self.file = real(handle, mode)
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.file.close()
+
+        def write(self, chunk):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(bakefile.os, "fdopen", Full)
+    with pytest.raises(svgeom_error(), match=r"out.svb: cannot write \(No space left on device\)"):
+        write_atomic(tmp_path / "out.svb", b"x")
+    assert not list(tmp_path.iterdir())  # no temporary left either
+
+
+def svgeom_error():
+    from svgeom.errors import BadInput
+
+    return BadInput

@@ -8,7 +8,7 @@ import click
 import svgeom
 from svgeom.errors import BadInput
 from svgeom.export import export_volumes
-from svgeom.intake import DEFAULT_WELD_TOL, load_scene
+from svgeom.intake import DEFAULT_WELD_TOL, MAX_TRIANGLES, load_scene
 from svgeom.lights import parse_light
 from svgeom.verify import all_agree, enough_compared, verify_bake
 
@@ -107,12 +107,15 @@ def _meshes_and_roles(meshes, casters, receivers):
               help="Cut each volume beyond the farthest receiver box it reaches.")
 @click.option("--weld-tol", type=float, default=DEFAULT_WELD_TOL, show_default=True,
               help="Weld tolerance, relative to the scene's bounding-box diagonal.")
+@click.option("--max-triangles", type=int, default=MAX_TRIANGLES, show_default=True,
+              help="Refuse inputs holding (or whose glTF nodes expand to) more triangles.")
 @click.option("--json", "as_json", is_flag=True, help="Print the statistics as JSON.")
-def bake(meshes, casters, receivers, lights, output, no_caps, general, cull, clamp, weld_tol, as_json):
+def bake(meshes, casters, receivers, lights, output, no_caps, general, cull, clamp, weld_tol, max_triangles, as_json):
     """Bake exact shadow volumes of MESHES for every --light into a .svb file."""
     paths, roles = _meshes_and_roles(meshes, casters, receivers)
     check_output(output, paths)
-    options = svgeom.BakeOptions(weld_tol=weld_tol, caps=not no_caps, general=general, cull=cull, clamp=clamp)
+    options = svgeom.BakeOptions(weld_tol=weld_tol, caps=not no_caps, general=general, cull=cull, clamp=clamp,
+                                 max_triangles=max_triangles)
     result = svgeom.bake(paths, _lights(lights), options, roles=roles, progress=Progress())
     started = time.perf_counter()
     result.save(output)
@@ -159,7 +162,8 @@ def verify(meshes, bake_file, points, seed, as_json):
     roles = [source.role for source in result.sources]
     if len(roles) != len(meshes):
         raise BadInput(f"{bake_file}: baked from {len(roles)} meshes, {len(meshes)} given")
-    scene = load_scene(list(meshes), weld_tol=result.parameters["weld_tol"], roles=roles)
+    scene = load_scene(list(meshes), weld_tol=result.parameters["weld_tol"], roles=roles,
+                       max_triangles=int(result.parameters.get("max_triangles", MAX_TRIANGLES)))
     reports = verify_bake(result, scene, points=points, seed=seed)
     if as_json:
         emit_json(reports)

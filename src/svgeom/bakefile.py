@@ -149,12 +149,16 @@ def write_all_atomic(files: dict) -> None:
             directory = path.parent if str(path.parent) else Path(".")
             if not directory.is_dir():
                 raise BadInput(f"{path}: directory {directory} does not exist")
-            remove_stale_temporaries(path)
-            handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=directory)
-            staged.append((temporary, path))
-            with os.fdopen(handle, "wb") as out:
-                for chunk in [data] if isinstance(data, (bytes, bytearray, memoryview)) else data:  # bytes or chunks
-                    out.write(chunk)
+            try:
+                remove_stale_temporaries(path)
+                handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp",
+                                                     dir=directory)
+                staged.append((temporary, path))
+                with os.fdopen(handle, "wb") as out:
+                    for chunk in [data] if isinstance(data, (bytes, bytearray, memoryview)) else data:
+                        out.write(chunk)
+            except OSError as error:  # a full disk or a read-only directory: name the output, not the temp file
+                raise BadInput(f"{path}: cannot write ({error.strerror or error})") from None
             umask = os.umask(0)
             os.umask(umask)
             os.chmod(temporary, 0o666 & ~umask)

@@ -6,6 +6,7 @@ object's shadow volume is closed on its own and can be dropped or clamped withou
 """
 
 import hashlib
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -115,18 +116,65 @@ def check_coordinates(name, vertices: np.ndarray, part: str) -> None:
         raise BadInput(f"{name}: coordinates larger than {MAX_COORDINATE:g} ({part})")
 
 
-def load_objects(path) -> list[RawObject]:
-    """Read any format trimesh reads; a scene is flattened with its node transforms, one object per node."""
+#: Default limit on the triangles a scene may expand to (instanced glTF nodes are counted once each).
+MAX_TRIANGLES = 50_000_000
+
+
+def check_binary_stl(path: Path) -> None:
+    """A binary STL whose declared triangle count does not match its size: say so, not "no triangles"."""
+    with open(path, "rb") as handle:
+        head = handle.read(84)
+    if len(head) < 84 or head[:5].lower() == b"solid":
+        return  # ASCII (or too short to be binary): trimesh decides
+    declared = int(np.frombuffer(head, "<u4", 1, 80)[0])
+    size = path.stat().st_size
+    if size != 84 + 50 * declared:
+        raise BadInput(f"{path}: binary STL declares {declared} triangles but its {size - 84} bytes of data hold "
+                       f"{(size - 84) / 50:g}")
+
+
+def check_gltf_buffers(path: Path) -> None:
+    """Every buffer or image a .gltf names must be a regular file (a FIFO or a device would hang the read)."""
+    import json
+
+    try:
+        document = json.loads(path.read_text(encoding="utf-8", errors="replace"))
+    except (ValueError, RecursionError):
+        return  # not JSON: trimesh reports it
+    for kind in ("buffers", "images"):
+        for entry in document.get(kind, []) if isinstance(document, dict) else []:
+            uri = entry.get("uri") if isinstance(entry, dict) else None
+            if isinstance(uri, str) and not uri.startswith("data:"):
+                target = path.parent / uri
+                if target.exists() and not target.is_file():
+                    raise BadInput(f"{path}: {kind[:-1]} {uri} is not a regular file")
+
+
+def load_objects(path, max_triangles: int = MAX_TRIANGLES) -> list[RawObject]:
+    """Read any format trimesh reads; a scene is flattened with its node transforms, one object per node.
+    A scene that would expand past ``max_triangles`` (instancing) is refused before it is expanded."""
     import trimesh
 
     path = Path(path)
     if not path.is_file():
         raise BadInput(f"{path}: no such file")
+    if path.suffix.lower() == ".stl":
+        check_binary_stl(path)
+    if path.suffix.lower() == ".gltf":
+        check_gltf_buffers(path)
     try:
-        loaded = trimesh.load(str(path), process=False)
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore")  # trimesh's warnings are noise here: problems are reported below
+            loaded = trimesh.load(str(path), process=False)
     except Exception as exc:  # trimesh raises many kinds; all mean "cannot read"
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise BadInput(f"{path}: cannot read mesh ({message})") from None
+    if isinstance(loaded, trimesh.Scene):
+        expanded = sum(len(getattr(loaded.geometry[loaded.graph[node][1]], "faces", []))
+                       for node in loaded.graph.nodes_geometry)
+        if expanded > max_triangles:
+            raise BadInput(f"{path}: its nodes expand to {expanded} triangles, more than the limit of "
+                           f"{max_triangles} (--max-triangles)")
     objects = []
     if isinstance(loaded, trimesh.Scene):
         for node in loaded.graph.nodes_geometry:
@@ -252,12 +300,13 @@ def objects_in_memory(index: int, mesh) -> tuple[Source, list[RawObject]]:
     return Source(name, digest), [RawObject(name, vertices, faces)]
 
 
-def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None) -> SceneMesh:
+def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None, max_triangles: int = MAX_TRIANGLES) -> SceneMesh:
     """Load, flatten, weld (per object) and clean every input; the single entry point of the intake stage.
 
     ``meshes`` are paths of files trimesh reads, or in-memory meshes (objects with ``vertices``/``faces``).
     ``roles`` gives each mesh's role, ``"both"`` (default), ``"caster"`` or ``"receiver"``; every object of
-    a mesh takes its role.
+    a mesh takes its role. More than ``max_triangles`` triangles in all (instanced nodes counted once each)
+    are refused before the scene is expanded.
     """
     if weld_tol < 0 or not np.isfinite(weld_tol):
         raise BadInput(f"weld tolerance {weld_tol}: must be a finite number >= 0")
@@ -270,13 +319,17 @@ def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None) -> SceneM
     for index, (item, role) in enumerate(zip(meshes, roles)):
         if isinstance(item, (str, Path)):
             path = Path(item)
-            raw.append((path, load_objects(path)))
+            raw.append((path, load_objects(path, max_triangles)))
             sources.append(Source(str(path.resolve()), sha256_of(path), role))  # valid from any directory
         else:
             source, objects = objects_in_memory(index, item)
             raw.append((Path(source.path), objects))
             sources.append(Source(source.path, source.sha256, role))
     paths = [path for path, _ in raw]
+    total = sum(len(obj.faces) for _, objects in raw for obj in objects)
+    if total > max_triangles:
+        raise BadInput(f"{paths[0]}: the inputs hold {total} triangles, more than the limit of {max_triangles} "
+                       "(--max-triangles)")
     low = np.min([obj.vertices.min(axis=0) for _, objs in raw for obj in objs], axis=0)
     high = np.max([obj.vertices.max(axis=0) for _, objs in raw for obj in objs], axis=0)
     scale = float(np.linalg.norm(high - low))  # the diagonal of all inputs together

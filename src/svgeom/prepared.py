@@ -54,7 +54,8 @@ def prepare(meshes: Sequence | SceneMesh, options: BakeOptions = BakeOptions(), 
     """Load (paths or in-memory meshes, with optional per-mesh ``roles``) or take a ``SceneMesh``, and
     compute everything a light does not change."""
     started = time.perf_counter()
-    scene = meshes if isinstance(meshes, SceneMesh) else load_scene(meshes, weld_tol=options.weld_tol, roles=roles)
+    scene = meshes if isinstance(meshes, SceneMesh) else load_scene(meshes, weld_tol=options.weld_tol, roles=roles,
+                                                                     max_triangles=options.max_triangles)
     timings = {"intake_s": time.perf_counter() - started}
     started = time.perf_counter()
     table = build_edge_table(scene.faces)
