@@ -212,8 +212,10 @@ def cold_start() -> dict:
     return result
 
 
-def ogre(subdivisions) -> dict:
-    """OGRE's per-frame shadow cost per icosphere, from ``ogre_perlight.py`` under a private Xvfb."""
+def ogre(subdivisions, runs: int = 3) -> dict:
+    """OGRE's per-frame shadow cost per icosphere: ``ogre_perlight.py`` (stencil frame minus plain frame)
+    under a private Xvfb, ``runs`` times; the median per size, since one difference of two frame times
+    is noisy on a shared machine."""
     script = PEERS / "ogre_perlight.py"
     if not (OGRE_PYTHON.exists() and script.exists() and shutil.which("Xvfb")):
         print(f"OGRE not run: needs {OGRE_PYTHON} with ogre-python, {script} and Xvfb", flush=True)
@@ -221,21 +223,24 @@ def ogre(subdivisions) -> dict:
     display = ":97"
     server = subprocess.Popen(["Xvfb", display, "-screen", "0", "1024x768x24"], stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)
+    samples: dict[int, list[float]] = {}
     try:
         time.sleep(2)
         environment = {**os.environ, "DISPLAY": display, "OGRE_W": "64", "OGRE_H": "64", "OGRE_FRAMES": "30"}
-        output = subprocess.run([str(OGRE_PYTHON), str(script), *map(str, subdivisions)], capture_output=True,
-                                text=True, env=environment, timeout=900).stdout
+        for _ in range(runs):
+            output = subprocess.run([str(OGRE_PYTHON), str(script), *map(str, subdivisions)], capture_output=True,
+                                    text=True, env=environment, timeout=900).stdout
+            for line in output.splitlines():
+                found = re.search(r"(\d+) caster tris: .* shadow cost (-?[\d.]+) ms", line)
+                if found:
+                    samples.setdefault(int(found.group(1)), []).append(float(found.group(2)) / 1e3)
     finally:
         server.terminate()
         server.wait()
-    costs = {}
-    for line in output.splitlines():
-        found = re.search(r"(\d+) caster tris: .* shadow cost ([\d.]+) ms", line)
-        if found:
-            costs[int(found.group(1))] = float(found.group(2)) / 1e3
-    print("OGRE shadow cost per frame: " + ", ".join(f"{t} tris {1e3 * s:.1f} ms" for t, s in costs.items()),
-          flush=True)
+    costs = {tris: float(np.median(values)) for tris, values in samples.items()}
+    print("OGRE shadow cost per frame (median of " + str(runs) + " runs): "
+          + ", ".join(f"{t} tris {1e3 * s:.1f} ms ({', '.join(f'{1e3 * v:.1f}' for v in samples[t])})"
+                      for t, s in costs.items()), flush=True)
     return costs
 
 
