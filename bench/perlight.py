@@ -31,7 +31,7 @@ import trimesh
 
 from svgeom.bake import bake_light
 from svgeom.edges import build_edge_table
-from svgeom.intake import load_objects, load_scene
+from svgeom.intake import load_objects, load_scene, weld
 from svgeom.options import BakeOptions
 from svgeom.prepared import prepare
 
@@ -133,8 +133,8 @@ def measure(name, meshes, lights, repeats):
 
 
 def throughput(repeats: int) -> dict:
-    """Edge table and weld (intake less parsing) on icosphere(8), indexed and as a triangle soup; parsing
-    of its PLY file apart."""
+    """Edge table, the weld alone, and the whole intake less parsing (hash, weld, clean, duplicate count) on
+    icosphere(8), indexed and as a triangle soup; parsing of its PLY file apart."""
     sphere = trimesh.creation.icosphere(8)
     faces = np.asarray(sphere.faces, np.int64)
     soup = trimesh.Trimesh(sphere.vertices[sphere.faces].reshape(-1, 3), np.arange(3 * len(faces)).reshape(-1, 3),
@@ -151,18 +151,22 @@ def throughput(repeats: int) -> dict:
         return float(np.median(samples))
 
     result["edge_table_s"] = timed(lambda: build_edge_table(faces))
-    result["weld_indexed_s"] = timed(lambda: load_scene([sphere]))
-    result["weld_soup_s"] = timed(lambda: load_scene([soup]))
+    tolerance = 1e-6 * float(np.linalg.norm(np.ptp(sphere.vertices, axis=0)))
+    result["weld_s"] = timed(lambda: weld(np.asarray(sphere.vertices), faces, tolerance))
+    result["intake_indexed_s"] = timed(lambda: load_scene([sphere]))
+    result["intake_soup_s"] = timed(lambda: load_scene([soup]))
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "sphere.ply"
         sphere.export(path)
         result["parse_ply_s"] = timed(lambda: load_objects(path))
-    for key in ("edge_table", "weld_indexed", "weld_soup"):
+    for key in ("edge_table", "weld", "intake_indexed", "intake_soup"):
         result[f"{key}_mtri_per_s"] = len(faces) / result[f"{key}_s"] / 1e6
     print(f"edge table {1e3 * result['edge_table_s']:.0f} ms ({result['edge_table_mtri_per_s']:.1f} M tri/s); "
-          f"weld indexed {1e3 * result['weld_indexed_s']:.0f} ms ({result['weld_indexed_mtri_per_s']:.1f} M tri/s), "
-          f"soup {1e3 * result['weld_soup_s']:.0f} ms ({result['weld_soup_mtri_per_s']:.1f} M tri/s); "
-          f"PLY parse {1e3 * result['parse_ply_s']:.0f} ms", flush=True)
+          f"weld {1e3 * result['weld_s']:.0f} ms ({result['weld_mtri_per_s']:.1f} M tri/s); whole intake "
+          f"(hash, weld, clean, duplicates) indexed {1e3 * result['intake_indexed_s']:.0f} ms "
+          f"({result['intake_indexed_mtri_per_s']:.1f} M tri/s), soup {1e3 * result['intake_soup_s']:.0f} ms "
+          f"({result['intake_soup_mtri_per_s']:.1f} M tri/s); PLY parse {1e3 * result['parse_ply_s']:.0f} ms",
+          flush=True)
     return result
 
 

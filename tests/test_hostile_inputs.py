@@ -48,3 +48,15 @@ def test_no_warning_noise_before_the_error(tmp_path):
     path.write_text("".join(f"v {x:.6e} {y:.6e} {z:.6e}\n" for x, y, z in vertices)
                     + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in box.faces))
     assert_one_line_error(run("bake", path, "--light", "1,2,3,1", "-o", tmp_path / "b.svb"), "larger than")
+
+
+def test_polygons_split_into_fans_are_reported(tmp_path):
+    """A non-convex pentagon and a quad in an OBJ: both are fan-triangulated by the reader; the bake table
+    says how many polygons were."""
+    path = tmp_path / "polygons.obj"
+    path.write_text("v 0 0 0\nv 2 0 0\nv 2 2 0\nv 1 0.5 0\nv 0 2 0\nv 3 0 1\nv 4 0 1\nv 4 1 1\nv 3 1 1\n"
+                    "f 1 2 3 4 5\nf 6 7 8 9\nf 1 2 6\n")
+    result = run("bake", path, "--light", "1,2,3,1", "-o", tmp_path / "p.svb")
+    assert result.exit_code == 0, result.output
+    line = next(l for l in result.output.splitlines() if l.startswith("polygons of 4+ corners"))
+    assert line.split()[-1] == "2"

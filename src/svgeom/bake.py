@@ -119,6 +119,7 @@ def bake_of(prepared: PreparedScene, volumes: list[Volume]) -> Bake:
             "dropped_collapsed": scene.report.collapsed_triangles,
             "dropped_zero_area": scene.report.zero_area_triangles,
             "duplicate_triangles": scene.report.duplicate_triangles,
+            "polygons_triangulated": scene.report.polygons_triangulated,
             "objects": scene.report.objects,
         },
         "edges": {"total": int(len(table.edges)), "by_valence": table.valence_histogram()},

@@ -6,6 +6,7 @@ object's shadow volume is closed on its own and can be dropped or clamped withou
 """
 
 import hashlib
+import re
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -69,6 +70,7 @@ class IntakeReport:
     collapsed_triangles: int = 0
     zero_area_triangles: int = 0
     duplicate_triangles: int = 0
+    polygons_triangulated: int = 0  # OBJ faces of more than three corners, split into a fan by the reader
     objects: int = 0
     weld_tol: float = 0.0  # the weld tolerance used, relative to the scene diagonal (0: not welded here)
     weld_tolerance: float = 0.0  # the same in scene units
@@ -148,6 +150,14 @@ def check_gltf_buffers(path: Path) -> None:
                 target = path.parent / uri
                 if target.exists() and not target.is_file():
                     raise BadInput(f"{path}: {kind[:-1]} {uri} is not a regular file")
+
+
+def count_polygons(path: Path) -> int:
+    """OBJ faces with more than three corners: trimesh splits them into a fan of triangles (right for convex
+    polygons only), which the bake table reports so that a user can check non-convex ones."""
+    if path.suffix.lower() != ".obj":
+        return 0
+    return len(re.findall(rb"^[ \t]*f(?:[ \t]+[^ \t\r\n]+){4,}", path.read_bytes(), re.MULTILINE))
 
 
 def load_objects(path, max_triangles: int = MAX_TRIANGLES) -> list[RawObject]:
@@ -315,11 +325,12 @@ def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None, max_trian
     roles = ["both"] * len(meshes) if roles is None else list(roles)
     if len(roles) != len(meshes) or any(role not in ROLE_FLAGS for role in roles):
         raise BadInput(f"roles {roles}: one of 'both', 'caster', 'receiver' per mesh")
-    raw, sources = [], []
+    raw, sources, polygons = [], [], 0
     for index, (item, role) in enumerate(zip(meshes, roles)):
         if isinstance(item, (str, Path)):
             path = Path(item)
             raw.append((path, load_objects(path, max_triangles)))
+            polygons += count_polygons(path)
             sources.append(Source(str(path.resolve()), sha256_of(path), role))  # valid from any directory
         else:
             source, objects = objects_in_memory(index, item)
@@ -339,7 +350,7 @@ def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None, max_trian
                        f"a size of at least {MIN_SCENE_SIZE:g} and {MIN_RELATIVE_SIZE:g} of the largest coordinate")
     tolerance = weld_tol * scale
     area_epsilon = 1e-14 * scale * scale
-    report = IntakeReport(weld_tol=weld_tol, weld_tolerance=tolerance)
+    report = IntakeReport(weld_tol=weld_tol, weld_tolerance=tolerance, polygons_triangulated=polygons)
     vertex_blocks, face_blocks, id_blocks, names, object_roles = [], [], [], [], []
     offset = 0
     for (path, objects), role in zip(raw, roles):
