@@ -78,3 +78,20 @@ def test_far_point_light_with_clamping_renders_exactly():
     camera = Camera((1.2, 1.5, -3.2), (-0.4, -0.4, -0.2), (0, 1, 0), 45, 160, 120)
     report = verify_render(bake, camera, "auto", "stencil")
     assert report["ok"] and report["compared"] > 5000, report
+
+
+def test_far_lights_raise_no_false_alarms():
+    """Lights 10⁴–10⁵·⁵ scene sizes away: the ground truth's light-cone planes are taken at each edge, so
+    points near a cone boundary are not put on the wrong side by the long vectors to the light (before,
+    several of these bakes — right by exact arithmetic — failed verify)."""
+    from conftest import MESHES
+
+    scene = load_scene([MESHES / "spot.obj", MESHES / "floor.ply"])
+    rng = np.random.default_rng(0)
+    for k in range(4):
+        distance = 10 ** rng.uniform(4, 5.5)
+        direction = rng.normal(size=3)
+        direction[1] = abs(direction[1]) + 0.3
+        light = (*(direction / np.linalg.norm(direction) * distance), 1.0)
+        result = svgeom.bake(scene, [light], cull=False, clamp=False)
+        assert all_agree(verify_bake(result, scene, points=300, seed=k)), light

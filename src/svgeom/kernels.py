@@ -787,19 +787,15 @@ def doubled_areas(vertices, faces):
 @_jit
 def _edge_plane_value(p, q, opposite, light, x):
     """Value at x of the plane through the edge p-q and the light, oriented positive toward ``opposite``
-    (``reference._plane_through`` and its orientation; 0 where degenerate)."""
+    (``reference._plane_through`` and its orientation, taken at the edge; 0 where degenerate)."""
+    ux, uy, uz = q[0] - p[0], q[1] - p[1], q[2] - p[2]
     if light[3] == 0.0:
-        ux, uy, uz = q[0] - p[0], q[1] - p[1], q[2] - p[2]
         vx, vy, vz = light[0], light[1], light[2]
-        mx, my, mz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
-        offset = -(mx * p[0] + my * p[1] + mz * p[2])
     else:
-        ux, uy, uz = p[0] - light[0], p[1] - light[1], p[2] - light[2]
-        vx, vy, vz = q[0] - light[0], q[1] - light[1], q[2] - light[2]
-        mx, my, mz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
-        offset = -(mx * light[0] + my * light[1] + mz * light[2])
-    side = mx * opposite[0] + my * opposite[1] + mz * opposite[2] + offset
-    value = mx * x[0] + my * x[1] + mz * x[2] + offset
+        vx, vy, vz = light[0] - p[0], light[1] - p[1], light[2] - p[2]
+    mx, my, mz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+    side = mx * (opposite[0] - p[0]) + my * (opposite[1] - p[1]) + mz * (opposite[2] - p[2])
+    value = mx * (x[0] - p[0]) + my * (x[1] - p[1]) + mz * (x[2] - p[2])
     return value if side > 0 else (-value if side < 0 else 0.0)
 
 

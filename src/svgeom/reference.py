@@ -28,12 +28,14 @@ def _homogeneous(points: np.ndarray) -> np.ndarray:
 
 
 def _plane_through(a: np.ndarray, b: np.ndarray, light: np.ndarray) -> np.ndarray:
-    """Planes (F, 4) through the segments a-b and the (homogeneous) light."""
-    if light[3] == 0.0:
-        normal = np.cross(b - a, np.broadcast_to(light[:3], a.shape))
-        return np.concatenate([normal, -np.einsum("ij,ij->i", normal, a)[:, None]], axis=1)
-    normal = np.cross(a - light[:3], b - light[:3])
-    return np.concatenate([normal, -(normal @ light[:3])[:, None]], axis=1)
+    """Planes (F, 4) through the segments a-b and the (homogeneous) light.
+
+    Both the normal and the offset are taken at the edge, from the short vector b - a (for a point light
+    (b - a) × (L - a), equal to (a - L) × (b - L) in exact arithmetic): with a light far from the scene
+    the long vectors to it would cancel and put points near the cone's boundary on the wrong side."""
+    toward = np.broadcast_to(light[:3], a.shape) if light[3] == 0.0 else light[:3] - a
+    normal = np.cross(b - a, toward)
+    return np.concatenate([normal, -np.einsum("ij,ij->i", normal, a)[:, None]], axis=1)
 
 
 def crossing_planes(vertices, faces, light):
