@@ -3,6 +3,8 @@ its extremes bake and verify exactly."""
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, example, given, settings
+from hypothesis import strategies as st
 
 import svgeom
 from svgeom.intake import load_scene
@@ -27,14 +29,21 @@ def test_lights_outside_the_range_are_refused(light):
         svgeom.bake([soup(TETRA_VERTICES, TETRA_FACES)], [light])
 
 
-@pytest.mark.parametrize("scale", [1e-6, 1.0, 1e12])
-@pytest.mark.parametrize("distance", [1e2, 1e4, 1e6])
-def test_tiny_and_huge_scenes_with_far_lights_verify(scale, distance):
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(scale_exponent=st.floats(-6, 12), distance_exponent=st.floats(2, 6), seed=st.integers(0, 2**16))
+@example(scale_exponent=-6.0, distance_exponent=6.0, seed=0)
+@example(scale_exponent=12.0, distance_exponent=6.0, seed=0)
+@example(scale_exponent=12.0, distance_exponent=2.0, seed=0)
+def test_tiny_and_huge_scenes_with_far_lights_verify(scale_exponent, distance_exponent, seed):
     """A tetrahedron over a floor plate at 1e-6 … 1e12 units, lit from 1e2 … 1e6 times its size: the
-    bake (culled and clamped) satisfies the invariant at every sampled point."""
+    bake (culled and clamped) satisfies the invariant at every sampled point, and the check compared
+    enough points to mean something."""
+    scale, distance = 10.0 ** scale_exponent, 10.0 ** distance_exponent
+    rng = np.random.default_rng(seed)
     floor = np.array([[-3, -0.5, -3], [3, -0.5, -3], [3, -0.5, 3], [-3, -0.5, 3]], float)
     meshes = [soup(TETRA_VERTICES * scale, TETRA_FACES), soup(floor * scale, [[0, 2, 1], [0, 3, 2]])]
-    light = (0.3 * distance * scale, distance * scale, 0.2 * distance * scale, 1.0)
+    direction = np.array([rng.uniform(-0.5, 0.5), 1.0, rng.uniform(-0.5, 0.5)])
+    light = (*(direction * distance * scale), 1.0)
     scene = load_scene(meshes)
     result = svgeom.bake(scene, [light, (0.3, 1.0, 0.2, 0.0)])
     assert all(v.stats["silhouette_edges"] > 0 for v in result.volumes)
