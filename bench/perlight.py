@@ -7,7 +7,9 @@ Scenes: icospheres 6/7/8 over an 8×8×0.1 floor with the ten moving point light
 Also: edge-table and weld throughput, the whole ``svkit bake`` of icosphere(8) + floor (wall time and peak
 RSS of the process), and the kernels' cold start (compiling with an empty numba cache).
 
-Run: ``.venv/bin/python bench/perlight.py`` (``--quick`` skips the largest scenes, ``--no-ogre`` the peer).
+The per-light figures run the compiled kernels on every scene (``svgeom.compiled.policy = "always"``; a
+one-shot bake of a scene under 50,000 triangles uses the numpy references instead). Run:
+``.venv/bin/python bench/perlight.py`` (``--quick`` skips the largest scenes, ``--no-ogre`` the peer).
 OGRE runs when ``SVKIT_OGRE_PYTHON`` (default ``../.venv-ogre/bin/python`` beside the checkout) has
 ``ogre-python`` and ``Xvfb`` is installed (``../shared/peers/README.md``). Prints a table and writes
 ``bench/results/perlight.json``. Medians of each light's time; this machine is shared and noisy.
@@ -29,6 +31,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from svgeom import compiled
 from svgeom.bake import bake_light
 from svgeom.edges import build_edge_table
 from svgeom.intake import load_objects, load_scene, weld
@@ -254,6 +257,7 @@ def main():
     parser.add_argument("--no-ogre", action="store_true")
     parser.add_argument("--repeats", type=int, default=3, help="passes over each scene's lights")
     args = parser.parse_args()
+    compiled.policy = "always"  # per-light speed for many lights: the kernels even on the 200-object level
     spheres = [6, 7] if args.quick else [6, 7, 8]
     results = {"machine": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
                "python": platform.python_version(), "command": " ".join(["bench/perlight.py", *sys.argv[1:]])}

@@ -10,6 +10,7 @@ import trimesh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from svgeom import compiled
 from svgeom.bake import bake_light
 from svgeom.certificate import compact_open_edges, volume_open_edges
 from svgeom.components import classify_components, classify_components_reference
@@ -22,6 +23,14 @@ from svgeom.prepared import prepare, triangle_normals_reference
 from svgeom.volumes import Volume
 
 from conftest import SHIPPED_MESHES, soup
+
+@pytest.fixture(autouse=True, scope="module")
+def kernels_always():
+    """Production runs the kernels only for large inputs; here every step runs them, on small ones too."""
+    compiled.policy = "always"
+    yield
+    compiled.policy = "auto"
+
 
 TABLE_FIELDS = ("edges", "halfedge_edge", "halfedge_direction", "valence", "edge_offsets", "edge_faces",
                 "edge_directions")
@@ -184,3 +193,17 @@ def test_compact_certificate_agrees_with_the_definition(light):
     for broken in broken_copies(volume):
         assert compact_open_edges(broken, prepared.table) > 0
         assert volume_open_edges(broken) > 0
+
+
+def test_small_scenes_do_not_load_numba():
+    """A small bake in a fresh process never imports numba (its start-up would cost more than it saves)."""
+    import subprocess
+    import sys
+
+    from conftest import MESHES
+
+    code = ("import sys, svgeom; svgeom.bake([sys.argv[1]], [(1, 2, 3, 1), (0.2, 1, 0.1, 0)]); "
+            "print('numba' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code, str(MESHES / "spot.obj")], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "False"

@@ -14,6 +14,7 @@ import numpy as np
 
 from .bakefile import Bake
 from .certificate import certify, certify_reference
+from . import compiled
 from .components import GENERAL, ONE_SIDED, component_modes, schemes_for_light
 from .counters import edge_counters, facing, facing_signs
 from .cull import BOX_PAD, reduce_for_receivers
@@ -60,9 +61,11 @@ def light_counters(prepared: PreparedScene, weights: np.ndarray, reference: bool
 
 
 def bake_light(prepared: PreparedScene, light, *, reference: bool = False) -> Volume:
-    """One light's certified volume (``light``: a 4-vector or ``"x,y,z,w"``)."""
+    """One light's certified volume (``light``: a 4-vector or ``"x,y,z,w"``). The kernels run for scenes
+    large enough to pay for them (``compiled.wanted``); ``reference=True`` forces the numpy definitions."""
     light = parse_light(light)
     options, scene, geometry, components = prepared.options, prepared.scene, prepared.geometry, prepared.components
+    reference = reference or not compiled.wanted(len(scene.faces))
     started = time.perf_counter()
     schemes = schemes_for_light(scene.vertices, scene.faces, components, light, options.general)
     weights = light_weights(prepared, light, component_modes(components, schemes), geometry.casters, reference)

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import compiled
 from .counters import facing
 from .edges import EdgeTable, edge_connected_components
 
@@ -43,7 +44,10 @@ class Components:
 
 
 def classify_components(vertices: np.ndarray, faces: np.ndarray, table: EdgeTable, pad: float) -> Components:
-    """Components, their closedness and orientation, and padded boxes, by the compiled kernels."""
+    """Components, their closedness and orientation, and padded boxes, by the compiled kernels (by the
+    reference for small meshes: ``compiled.wanted``)."""
+    if not compiled.wanted(len(faces)):
+        return classify_components_reference(vertices, faces, table, pad)
     from .kernels import component_closure, counting_order, face_group_boxes, triangle_components  # noqa: PLC0415
 
     labels = triangle_components(table.halfedge_edge, len(table.edges))

@@ -25,6 +25,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.sparse
 
+from . import compiled
 from .intake import CASTER, RECEIVER, diagonal, vertex_objects
 from .reference import segment_crossings
 from .volumes import plane_is_set
@@ -56,11 +57,18 @@ class ObjectGeometry:
 
 
 def object_geometry(vertices, faces, object_ids, roles) -> ObjectGeometry:
-    from .kernels import group_boxes  # noqa: PLC0415  (numba loads only when needed)
-
     objects = vertex_objects(faces, object_ids, len(vertices))
     pad = BOX_PAD * diagonal(vertices)
-    boxes = group_boxes(vertices, objects, len(roles)) + np.array([-pad, pad])[None, :, None]
+    if compiled.wanted(len(vertices)):
+        from .kernels import group_boxes  # noqa: PLC0415  (numba loads only for large scenes)
+
+        boxes = group_boxes(vertices, objects, len(roles))
+    else:
+        low, high = np.full((len(roles), 3), np.inf), np.full((len(roles), 3), -np.inf)
+        np.minimum.at(low, objects, vertices)
+        np.maximum.at(high, objects, vertices)
+        boxes = np.stack([low, high], axis=1)
+    boxes = boxes + np.array([-pad, pad])[None, :, None]
     scale = diagonal(vertices) + float(np.abs(vertices).max(initial=0.0))
     return ObjectGeometry(objects, boxes, np.asarray(roles, np.uint8), scale)
 
@@ -100,9 +108,10 @@ def caster_wedges(vertices, geometry: ObjectGeometry, light: np.ndarray, referen
     e1 = np.cross(axis, helper)
     e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
     e2 = np.cross(axis, e1)
-    from .kernels import wedge_footprints  # noqa: PLC0415  (numba loads only when needed)
-
-    footprints = wedge_footprints_reference if reference else wedge_footprints
+    if reference:
+        footprints = wedge_footprints_reference
+    else:
+        from .kernels import wedge_footprints as footprints  # noqa: PLC0415  (numba loads only when needed)
     widest, bounds = footprints(vertices, objects, origin, axis, e1, e2, bool(light[3] != 0.0))
     usable = widest > np.cos(np.radians(MAX_CLAMP_ANGLE_DEG)) if light[3] else np.ones(count, bool)
     footprint = [(bounds[:, 0], bounds[:, 1]), (bounds[:, 2], bounds[:, 3])]
@@ -163,13 +172,13 @@ def farthest_extents(wedges: Wedges, boxes: np.ndarray, casters: np.ndarray, rec
     A linear programme over 10 half-spaces, solved exactly by enumerating the vertices (every 3 of the
     planes) of the bounded polytope; the vertices serve every objective at once. The compiled kernel
     (``kernels.polytope_extents``, Cramer's rule) by default; ``reference=True``: numpy's ``det``/``solve``."""
-    from .kernels import polytope_extents  # noqa: PLC0415  (numba loads only when needed)
-
     planes = np.concatenate([_box_planes(boxes[receivers]), wedges.planes[casters]], axis=1)  # (P, 10, 4)
     planes[:, :, 3] += 1e-9 * scale * np.linalg.norm(planes[:, :, :3], axis=2)  # inflate: stay conservative
     normals = np.concatenate([wedges.depth_axis[casters][:, None, :],
                               np.broadcast_to(AXIS_NORMALS, (len(casters), 6, 3))], axis=1)  # (P, 7, 3)
     if not reference:
+        from .kernels import polytope_extents  # noqa: PLC0415  (numba loads only when needed)
+
         return polytope_extents(planes, np.ascontiguousarray(normals), _TRIPLES, 2e-9 * scale)
     chosen = planes[:, _TRIPLES]  # (P, 120, 3, 4)
     matrix, rhs = chosen[..., :3], chosen[..., 3]
@@ -215,8 +224,8 @@ def rough_reach(geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, ver
     the wedges' half-angles; a directional light needs each caster's parallel footprint (``vertices``).
     The pair tests are compiled (``kernels.cone_pairs``, ``kernels.prism_pairs``); ``reference=True`` runs
     their numpy definitions below."""
-    from .kernels import cone_pairs, parallel_footprints, prism_pairs  # noqa: PLC0415
-
+    if not reference:
+        from .kernels import cone_pairs, parallel_footprints, prism_pairs  # noqa: PLC0415
     boxes = geometry.boxes
     centres = boxes.mean(axis=1)
     radii = np.linalg.norm(boxes[:, 1] - boxes[:, 0], axis=1) / 2
@@ -334,8 +343,8 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     compiled (``kernels.crossings_by_object``, ``kernels.occlusion_verdicts``). ``reference=True`` skips the filter — every candidate gets the exact
     test, which must reach the same verdicts — and counts crossings with ``reference.segment_crossings``.
     """
-    from .kernels import crossings_by_object, occlusion_testable, occlusion_verdicts  # noqa: PLC0415
-
+    if not reference:
+        from .kernels import crossings_by_object, occlusion_testable, occlusion_verdicts  # noqa: PLC0415
     alive = alive.copy()
     if not candidates.any() or alive.sum() < 2:
         return alive, 0  # nothing to cull, or no other caster to be in the shadow of
@@ -436,10 +445,10 @@ def clamp_planes(vertices, geometry: ObjectGeometry, light: np.ndarray, wedges: 
     objects = geometry.vertex_objects
     reached = reach & geometry.receivers[None, :]
     normals = np.concatenate([wedges.depth_axis[:, None, :], np.broadcast_to(AXIS_NORMALS, (count, 6, 3))], axis=1)
-    from .kernels import clamp_extents, clamp_lengths  # noqa: PLC0415  (numba loads only when needed)
-
-    extents, lengths = (clamp_extents_reference, clamp_lengths_reference) if reference else (clamp_extents,
-                                                                                             clamp_lengths)
+    if reference:
+        extents, lengths = clamp_extents_reference, clamp_lengths_reference
+    else:
+        from .kernels import clamp_extents as extents, clamp_lengths as lengths  # noqa: PLC0415
     own, steepest = extents(vertices, objects, light, normals)
     far = np.maximum(farthest, own)
     far = far + 1e-9 * np.abs(far) + 1e-12 * (1 + np.abs(far))  # strictly beyond

@@ -13,6 +13,8 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.csgraph
 
+from . import compiled
+
 
 @dataclass(frozen=True)
 class EdgeTable:
@@ -59,7 +61,10 @@ class EdgeTable:
 
 
 def build_edge_table(faces: np.ndarray) -> EdgeTable:
-    """The edge table by the compiled counting-sort kernel (``kernels.edge_table_arrays``): linear time."""
+    """The edge table by the compiled counting-sort kernel (``kernels.edge_table_arrays``): linear time;
+    small meshes by the reference (``compiled.wanted``)."""
+    if not compiled.wanted(len(faces)):
+        return build_edge_table_reference(faces)
     from .kernels import edge_table_arrays  # noqa: PLC0415  (numba loads only when a bake needs it)
 
     faces = np.ascontiguousarray(faces, np.int64)

@@ -16,6 +16,7 @@ import scipy.sparse
 import scipy.sparse.csgraph
 from scipy.spatial import cKDTree
 
+from . import compiled
 from .errors import BadInput
 from .lights import MAX_COORDINATE
 
@@ -221,6 +222,8 @@ def weld(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> tuple[np.
     """Merge vertices closer than ``tolerance`` (transitively) and drop unreferenced ones, in linear time:
     the grid-hash kernel (``kernels.grid_weld_labels``), clusters numbered in order of first use, each at
     its lowest-index member's position — the same result as ``weld_reference``."""
+    if not compiled.wanted(len(faces)):
+        return weld_reference(vertices, faces, tolerance)
     used = used_vertices(faces, len(vertices))
     positions = np.ascontiguousarray(vertices[used])
     extent = float(np.ptp(positions, axis=0).max()) if len(positions) else 0.0
@@ -270,17 +273,23 @@ def weld_reference(vertices: np.ndarray, faces: np.ndarray, tolerance: float) ->
 
 def clean_triangles(vertices: np.ndarray, faces: np.ndarray, area_epsilon: float):
     """Split triangles into kept, collapsed (a repeated index) and zero-area (collinear) ones."""
-    from .kernels import doubled_areas  # noqa: PLC0415  (numba loads only when needed)
-
     collapsed = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 2] == faces[:, 0])
-    doubled_area = doubled_areas(vertices, faces)
+    if compiled.wanted(len(faces)):
+        from .kernels import doubled_areas  # noqa: PLC0415  (numba loads only when needed)
+
+        doubled_area = doubled_areas(vertices, faces)
+    else:
+        a, b, c = (vertices[faces[:, k]] for k in range(3))
+        doubled_area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
     zero_area = ~collapsed & (doubled_area <= area_epsilon)
     return ~(collapsed | zero_area), int(collapsed.sum()), int(zero_area.sum())
 
 
 def count_duplicate_triangles(faces: np.ndarray) -> int:
     """Triangles on the same three vertices as an earlier one (either winding); kept, since they are real.
-    By hashing (``kernels.duplicate_triangle_count``)."""
+    By hashing (``kernels.duplicate_triangle_count``) for large meshes."""
+    if not compiled.wanted(len(faces)):
+        return count_duplicate_triangles_reference(faces)
     from .kernels import duplicate_triangle_count  # noqa: PLC0415
 
     return int(duplicate_triangle_count(np.ascontiguousarray(faces, np.int64))) if len(faces) else 0

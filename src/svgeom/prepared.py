@@ -16,7 +16,7 @@ from .components import Components, classify_components
 from .cull import BOX_PAD, ObjectGeometry, object_geometry
 from .edges import EdgeTable, build_edge_table
 from .intake import SceneMesh, diagonal, load_scene
-from .kernels import triangle_normals
+from . import compiled
 from .options import BakeOptions
 
 
@@ -61,7 +61,12 @@ def prepare(meshes: Sequence | SceneMesh, options: BakeOptions = BakeOptions(), 
     table = build_edge_table(scene.faces)
     timings["edge_table_s"] = time.perf_counter() - started
     started = time.perf_counter()
-    normals, normal_lengths = triangle_normals(scene.vertices, scene.faces)
+    if compiled.wanted(len(scene.faces)):
+        from .kernels import triangle_normals  # noqa: PLC0415  (numba loads only for large scenes)
+
+        normals, normal_lengths = triangle_normals(scene.vertices, scene.faces)
+    else:
+        normals, normal_lengths = triangle_normals_reference(scene.vertices, scene.faces)
     pad = BOX_PAD * diagonal(scene.vertices)
     components = classify_components(scene.vertices, scene.faces, table, pad)
     geometry = object_geometry(scene.vertices, scene.faces, scene.object_ids, scene.object_roles)
