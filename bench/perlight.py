@@ -207,7 +207,7 @@ def cli_bake(repeats: int) -> dict:
 def cold_start() -> dict:
     """Seconds to compile the kernels (an empty numba cache) versus loading them from the cache: the first
     bake of a small mesh in a fresh process, twice with one new cache folder."""
-    code = ("import time; t = time.perf_counter(); import svgeom; "
+    code = ("import time; t = time.perf_counter(); import svgeom; svgeom.compiled.policy = 'always'; "
             "svgeom.bake([sys.argv[1]], [(0.3, 0.5, 2.0, 1.0)]); print(time.perf_counter() - t)")
     with tempfile.TemporaryDirectory() as cache:
         environment = {**os.environ, "NUMBA_CACHE_DIR": cache}
