@@ -5,7 +5,6 @@ import json
 import os
 
 import numpy as np
-import pytest
 import trimesh
 
 from conftest import MESHES

@@ -4,7 +4,6 @@ behind once the next write has run."""
 
 import os
 import shutil
-import signal
 import subprocess
 import sys
 
