@@ -57,5 +57,5 @@ def test_polygons_split_into_fans_are_reported(tmp_path):
                     "f 1 2 3 4 5\nf 6 7 8 9\nf 1 2 6\n")
     result = run("bake", path, "--light", "1,2,3,1", "-o", tmp_path / "p.svb")
     assert result.exit_code == 0, result.output
-    line = next(l for l in result.output.splitlines() if l.startswith("polygons of 4+ corners"))
-    assert line.split()[-1] == "2"
+    line = next(row for row in result.output.splitlines() if row.startswith("polygons of 4+ corners"))
+    assert line.split()[-2:] == ["2", "(1)"]  # the pentagon (a reflex corner at vertex 4) is the non-convex one

@@ -30,7 +30,8 @@ def bake_table(bake) -> str:
          f"{intake['dropped_collapsed'] + intake['dropped_zero_area']}"
          f" ({intake['dropped_collapsed']} / {intake['dropped_zero_area']})"),
         ("duplicate triangles (kept)", intake["duplicate_triangles"]),
-        ("polygons of 4+ corners (fan-triangulated)", intake.get("polygons_triangulated", 0)),
+        ("polygons of 4+ corners, fan-triangulated (non-convex)",
+         f"{intake.get('polygons_triangulated', 0)} ({intake.get('non_convex_polygons', 0)})"),
         ("objects", intake["objects"]),
         ("edges (valence 1 / 2 / >=3)", f"{stats['edges']['total']} ({valence['1']} / {valence['2']} / {valence['>=3']})"),
         ("components (closed)", f"{stats['components']['total']} ({stats['components']['closed']})"),

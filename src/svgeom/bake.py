@@ -123,6 +123,7 @@ def bake_of(prepared: PreparedScene, volumes: list[Volume]) -> Bake:
             "dropped_zero_area": scene.report.zero_area_triangles,
             "duplicate_triangles": scene.report.duplicate_triangles,
             "polygons_triangulated": scene.report.polygons_triangulated,
+            "non_convex_polygons": scene.report.non_convex_polygons,
             "objects": scene.report.objects,
         },
         "edges": {"total": int(len(table.edges)), "by_valence": table.valence_histogram()},

@@ -72,6 +72,7 @@ class IntakeReport:
     zero_area_triangles: int = 0
     duplicate_triangles: int = 0
     polygons_triangulated: int = 0  # OBJ faces of more than three corners, split into a fan by the reader
+    non_convex_polygons: int = 0  # ... of which not convex (a fan of those covers the wrong area)
     objects: int = 0
     weld_tol: float = 0.0  # the weld tolerance used, relative to the scene diagonal (0: not welded here)
     weld_tolerance: float = 0.0  # the same in scene units
@@ -153,12 +154,43 @@ def check_gltf_buffers(path: Path) -> None:
                     raise BadInput(f"{path}: {kind[:-1]} {uri} is not a regular file")
 
 
-def count_polygons(path: Path) -> int:
-    """OBJ faces with more than three corners: trimesh splits them into a fan of triangles (right for convex
-    polygons only), which the bake table reports so that a user can check non-convex ones."""
+_POLYGON = re.compile(rb"^[ \t]*f((?:[ \t]+[^ \t\r\n]+){4,})", re.MULTILINE)
+_VERTEX = re.compile(rb"^[ \t]*v[ \t]+(\S+)[ \t]+(\S+)[ \t]+(\S+)", re.MULTILINE)
+
+
+def count_polygons(path: Path) -> tuple[int, int]:
+    """(OBJ faces with more than three corners, how many of them are not convex): the reader splits each
+    into a fan of triangles from its first corner, which is right for convex polygons only — the bake table
+    reports both counts so that a user can check the non-convex ones."""
     if path.suffix.lower() != ".obj":
-        return 0
-    return len(re.findall(rb"^[ \t]*f(?:[ \t]+[^ \t\r\n]+){4,}", path.read_bytes(), re.MULTILINE))
+        return 0, 0
+    data = path.read_bytes()
+    polygons = _POLYGON.findall(data)
+    if not polygons:
+        return 0, 0
+    try:
+        positions = np.array([[float(x) for x in match] for match in _VERTEX.findall(data)])
+    except ValueError:
+        return len(polygons), 0  # unreadable coordinates: trimesh reports the file
+    non_convex = 0
+    for corners in polygons:
+        try:
+            indices = [int(token.split(b"/")[0]) for token in corners.split()]
+        except ValueError:
+            continue
+        indices = [i - 1 if i > 0 else len(positions) + i for i in indices]
+        if min(indices) < 0 or max(indices) >= len(positions):
+            continue
+        non_convex += not polygon_is_convex(positions[indices])
+    return len(polygons), non_convex
+
+
+def polygon_is_convex(points: np.ndarray) -> bool:
+    """Whether a (planar) polygon turns the same way at every corner, about its Newell normal."""
+    following = np.roll(points, -1, axis=0)
+    normal = np.cross(points, following).sum(axis=0)
+    turns = np.cross(following - points, np.roll(points, -2, axis=0) - following) @ normal
+    return bool(np.all(turns > 0) or np.all(turns < 0))
 
 
 def load_objects(path, max_triangles: int = MAX_TRIANGLES) -> list[RawObject]:
@@ -334,12 +366,13 @@ def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None, max_trian
     roles = ["both"] * len(meshes) if roles is None else list(roles)
     if len(roles) != len(meshes) or any(role not in ROLE_FLAGS for role in roles):
         raise BadInput(f"roles {roles}: one of 'both', 'caster', 'receiver' per mesh")
-    raw, sources, polygons = [], [], 0
+    raw, sources, polygons, non_convex = [], [], 0, 0
     for index, (item, role) in enumerate(zip(meshes, roles)):
         if isinstance(item, (str, Path)):
             path = Path(item)
             raw.append((path, load_objects(path, max_triangles)))
-            polygons += count_polygons(path)
+            counted, bent = count_polygons(path)
+            polygons, non_convex = polygons + counted, non_convex + bent
             sources.append(Source(str(path.resolve()), sha256_of(path), role))  # valid from any directory
         else:
             source, objects = objects_in_memory(index, item)
@@ -359,7 +392,8 @@ def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None, max_trian
                        f"a size of at least {MIN_SCENE_SIZE:g} and {MIN_RELATIVE_SIZE:g} of the largest coordinate")
     tolerance = weld_tol * scale
     area_epsilon = 1e-14 * scale * scale
-    report = IntakeReport(weld_tol=weld_tol, weld_tolerance=tolerance, polygons_triangulated=polygons)
+    report = IntakeReport(weld_tol=weld_tol, weld_tolerance=tolerance, polygons_triangulated=polygons,
+                          non_convex_polygons=non_convex)
     vertex_blocks, face_blocks, id_blocks, names, object_roles = [], [], [], [], []
     offset = 0
     for (path, objects), role in zip(raw, roles):
