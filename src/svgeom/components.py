@@ -16,6 +16,7 @@ import numpy as np
 from . import compiled
 from .counters import facing
 from .edges import EdgeTable, edge_connected_components
+from .intake import group_boxes, group_boxes_reference
 
 GENERAL, ONE_SIDED = 0, 1
 SCHEME_NAMES = {GENERAL: "general", ONE_SIDED: "one-sided"}
@@ -48,14 +49,14 @@ def classify_components(vertices: np.ndarray, faces: np.ndarray, table: EdgeTabl
     reference for small meshes: ``compiled.wanted``)."""
     if not compiled.wanted(len(faces)):
         return classify_components_reference(vertices, faces, table, pad)
-    from .kernels import component_closure, counting_order, face_group_boxes, triangle_components  # noqa: PLC0415
+    from .kernels import component_closure, counting_order, triangle_components  # noqa: PLC0415
 
     labels = triangle_components(table.halfedge_edge, len(table.edges))
     count = int(labels.max()) + 1
     has_bad_edge, signed_volume = component_closure(vertices, faces, table.halfedge_edge, table.halfedge_direction,
                                                     table.valence, labels, count)
     order, offsets = counting_order(labels, count)
-    return _components(labels, has_bad_edge, signed_volume, face_group_boxes(vertices, faces, labels, count), pad,
+    return _components(labels, has_bad_edge, signed_volume, group_boxes(vertices, faces, labels, count), pad,
                        order, offsets)
 
 
@@ -71,13 +72,10 @@ def classify_components_reference(vertices: np.ndarray, faces: np.ndarray, table
     has_bad_edge = np.bincount(edge_component, weights=bad_edge, minlength=count) > 0
     a, b, c = (vertices[faces[:, k]] for k in range(3))
     signed_volume = np.bincount(labels, weights=np.einsum("ij,ij->i", a, np.cross(b, c)), minlength=count) / 6.0
-    corners, corner_labels = vertices[faces.reshape(-1)], np.repeat(labels, 3)
-    low, high = np.full((count, 3), np.inf), np.full((count, 3), -np.inf)
-    np.minimum.at(low, corner_labels, corners)
-    np.maximum.at(high, corner_labels, corners)
     order = np.argsort(labels, kind="stable")
     offsets = np.concatenate([[0], np.cumsum(np.bincount(labels, minlength=count))])
-    return _components(labels, has_bad_edge, signed_volume, np.stack([low, high], axis=1), pad, order, offsets)
+    return _components(labels, has_bad_edge, signed_volume, group_boxes_reference(vertices, faces, labels, count),
+                       pad, order, offsets)
 
 
 def _components(labels, has_bad_edge, signed_volume, boxes, pad, order, offsets) -> Components:

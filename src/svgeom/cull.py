@@ -25,8 +25,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.sparse
 
-from . import compiled
-from .intake import CASTER, RECEIVER, diagonal, vertex_objects
+from .intake import CASTER, RECEIVER, diagonal, group_boxes, vertex_objects
 from .reference import segment_crossings
 from .volumes import plane_is_set
 
@@ -58,18 +57,11 @@ class ObjectGeometry:
 
 def object_geometry(vertices, faces, object_ids, roles) -> ObjectGeometry:
     objects = vertex_objects(faces, object_ids, len(vertices))
-    pad = BOX_PAD * diagonal(vertices)
-    if compiled.wanted(len(vertices)):
-        from .kernels import group_boxes  # noqa: PLC0415  (numba loads only for large scenes)
-
-        boxes = group_boxes(vertices, objects, len(roles))
-    else:
-        low, high = np.full((len(roles), 3), np.inf), np.full((len(roles), 3), -np.inf)
-        np.minimum.at(low, objects, vertices)
-        np.maximum.at(high, objects, vertices)
-        boxes = np.stack([low, high], axis=1)
-    boxes = boxes + np.array([-pad, pad])[None, :, None]
-    scale = diagonal(vertices) + float(np.abs(vertices).max(initial=0.0))
+    size = diagonal(vertices)
+    pad = BOX_PAD * size
+    own = np.arange(len(vertices)).reshape(-1, 1)  # each vertex is its own row
+    boxes = group_boxes(vertices, own, objects, len(roles)) + np.array([-pad, pad])[None, :, None]
+    scale = size + float(np.abs(vertices).max(initial=0.0))
     return ObjectGeometry(objects, boxes, np.asarray(roles, np.uint8), scale)
 
 

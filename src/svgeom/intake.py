@@ -47,6 +47,25 @@ def vertex_objects(faces: np.ndarray, object_ids: np.ndarray, vertex_count: int)
     return objects
 
 
+def group_boxes(vertices: np.ndarray, corners: np.ndarray, groups: np.ndarray, count: int) -> np.ndarray:
+    """(count, 2, 3) unpadded bounds of each group's vertices: ``corners`` (R, k) vertex indices per row,
+    ``groups`` (R,) the group of each row. The compiled kernel for large inputs (``compiled.wanted``)."""
+    if compiled.wanted(corners.size):
+        from .kernels import group_boxes as kernel  # noqa: PLC0415  (numba loads only for large scenes)
+
+        return kernel(vertices, corners, groups, count)
+    return group_boxes_reference(vertices, corners, groups, count)
+
+
+def group_boxes_reference(vertices, corners, groups, count) -> np.ndarray:
+    """The definition of ``kernels.group_boxes``."""
+    points, point_groups = vertices[corners.reshape(-1)], np.repeat(groups, corners.shape[1])
+    low, high = np.full((count, 3), np.inf), np.full((count, 3), -np.inf)
+    np.minimum.at(low, point_groups, points)
+    np.maximum.at(high, point_groups, points)
+    return np.stack([low, high], axis=1)
+
+
 def caster_faces(object_roles: np.ndarray, object_ids: np.ndarray) -> np.ndarray:
     """(F,) bool: the triangle belongs to a caster (only casters' triangles make shadows)."""
     return (object_roles[object_ids] & CASTER) != 0

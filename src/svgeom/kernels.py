@@ -9,7 +9,7 @@
 | ``triangle_normals`` | ``prepared.triangle_normals_reference`` (``np.cross``, ``np.linalg.norm``) |
 | ``duplicate_triangle_count`` | ``intake.count_duplicate_triangles_reference`` |
 | ``triangle_components`` | ``edges.edge_connected_components`` (scipy connected components) |
-| ``group_boxes`` | ``np.minimum.at`` / ``np.maximum.at`` |
+| ``group_boxes`` | ``intake.group_boxes_reference`` (``np.minimum.at`` / ``np.maximum.at``) |
 | ``grid_weld_labels``, ``first_use_numbering`` | ``intake.weld_reference`` (k-d tree pairs, connected components, ``np.unique``) |
 
 numba compiles them on first use and caches the machine code beside this file (``cache=True``), so only the
@@ -455,19 +455,22 @@ def triangle_components(halfedge_edge, edge_count):
 
 
 @_jit
-def group_boxes(points, groups, group_count):
-    """(G, 2, 3) axis-aligned bounds of the points of each group (inf/-inf for an empty group)."""
+def group_boxes(vertices, corners, groups, group_count):
+    """(G, 2, 3) axis-aligned bounds of each group's vertices: row r of ``corners`` lists vertices (one per
+    vertex for objects, the three corners of a triangle for components) that belong to group ``groups[r]``
+    (inf/-inf for an empty group). Reference: ``intake.group_boxes_reference``."""
     boxes = np.empty((group_count, 2, 3))
     boxes[:, 0, :] = np.inf
     boxes[:, 1, :] = -np.inf
-    for i in range(points.shape[0]):
-        g = groups[i]
-        for k in range(3):
-            value = points[i, k]
-            if value < boxes[g, 0, k]:
-                boxes[g, 0, k] = value
-            if value > boxes[g, 1, k]:
-                boxes[g, 1, k] = value
+    for r in range(corners.shape[0]):
+        g = groups[r]
+        for corner in range(corners.shape[1]):
+            for k in range(3):
+                value = vertices[corners[r, corner], k]
+                if value < boxes[g, 0, k]:
+                    boxes[g, 0, k] = value
+                if value > boxes[g, 1, k]:
+                    boxes[g, 1, k] = value
     return boxes
 
 
@@ -491,24 +494,6 @@ def component_closure(vertices, faces, halfedge_edge, halfedge_direction, valenc
         cross2 = b[0] * c[1] - b[1] * c[0]
         volume[labels[t]] += a[0] * cross0 + a[1] * cross1 + a[2] * cross2
     return bad, volume / 6.0
-
-
-@_jit
-def face_group_boxes(vertices, faces, labels, group_count):
-    """(G, 2, 3) bounds of the corners of each group's triangles."""
-    boxes = np.empty((group_count, 2, 3))
-    boxes[:, 0, :] = np.inf
-    boxes[:, 1, :] = -np.inf
-    for t in range(faces.shape[0]):
-        g = labels[t]
-        for corner in range(3):
-            for k in range(3):
-                value = vertices[faces[t, corner], k]
-                if value < boxes[g, 0, k]:
-                    boxes[g, 0, k] = value
-                if value > boxes[g, 1, k]:
-                    boxes[g, 1, k] = value
-    return boxes
 
 
 @_jit
