@@ -48,7 +48,7 @@ def light_weights(prepared: PreparedScene, light: np.ndarray, modes: np.ndarray,
 
     modes = np.where(object_casts[prepared.component_objects], modes, NO_CAST).astype(np.int8)
     return cast_weights(scene.vertices, prepared.first_corners, prepared.normals, prepared.normal_lengths, light,
-                        prepared.components.labels, modes)
+                        labels, modes)
 
 
 def light_counters(prepared: PreparedScene, weights: np.ndarray, reference: bool) -> np.ndarray:
@@ -73,11 +73,11 @@ def bake_light(prepared: PreparedScene, light, *, reference: bool = False) -> Vo
     volume = Volume(light, scene.vertices, scene.faces, side_edges, multiplicity, weights != 0, weights < 0,
                     options.caps, vertex_objects=geometry.vertex_objects)
     reduction = {"culled_by_reach": 0, "culled_by_occlusion": 0, "clamped_casters": 0, "near_clamped_casters": 0,
-                 "volume_triangles_plain": volume.triangle_count}
+                 "volume_triangles_plain": volume.with_caps().triangle_count}
     if options.cull or options.clamp:
         volume, counts = reduce_for_receivers(volume, geometry, options.cull, options.clamp, reference)
         reduction.update(counts)
-    reduction["volume_triangles"] = volume.triangle_count
+    reduction["volume_triangles"] = volume.with_caps().triangle_count  # caps counted, as the certificate sees them
     built = time.perf_counter()
     (certify_reference if reference else certify)(volume, prepared.table)  # on the capped volume, always
     certified = time.perf_counter()

@@ -183,8 +183,7 @@ def winding_numbers(points, volume, seed: int = 12345) -> np.ndarray:
     beyond the triangle's plane: four plane tests per pair, one matrix product, valid for triangles with
     corners at infinity because every test is an oriented 4×4 determinant.
     """
-    if not volume.has_caps:
-        volume = volume.with_caps()
+    volume = volume.with_caps()
     triangles, multiplicity, _ = volume.expand()
     points = np.asarray(points, np.float64).reshape(-1, 3)
     q, base = _reference_point(volume, triangles, multiplicity, np.random.default_rng(seed))

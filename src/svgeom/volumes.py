@@ -85,33 +85,15 @@ class Volume:
             return np.zeros(len(self.vertices), bool)
         return plane_is_set(self.clamp_planes)[self.vertex_objects]
 
-    @cached_property
-    def _row_counts(self) -> tuple[int, int, int]:
-        """(side, light cap, dark cap) rows of ``indices``, counted without building them: the same rules as
-        ``_layout`` (a directional light's unclamped quad is one triangle and its dark cap is not emitted)."""
-        sides = len(self.side_edges)
-        if self.directional:
-            sides += int(np.count_nonzero(self.clamped_vertices[self.side_edges[:, 0]]))
-        else:
-            sides *= 2
-        if not self.has_caps:
-            return sides, 0, 0
-        caps = int(np.count_nonzero(self.casting))
-        if self.directional:
-            dark = int(np.count_nonzero(self.casting & self.clamped_vertices[self.faces[:, 0]])) if caps else 0
-        else:
-            dark = caps
-        return sides, caps, dark
-
     @property
     def triangle_count(self) -> int:
         """Rows of ``indices`` (each drawn with its group's multiplicity)."""
-        return sum(self._row_counts)
+        return sum(g.count for g in self.groups)
 
     @property
     def cap_triangle_counts(self) -> tuple[int, int]:
         """(light cap, dark cap) triangles emitted."""
-        return self._row_counts[1], self._row_counts[2]
+        return tuple(sum(g.count for g in self.groups if g.role == role) for role in (LIGHT_CAP, DARK_CAP))
 
     @property
     def cap_faces(self) -> np.ndarray:
@@ -120,8 +102,8 @@ class Volume:
         return np.where(self.flipped[self.casting][:, None], faces[:, [0, 2, 1]], faces)
 
     def with_caps(self) -> "Volume":
-        """The same volume with its caps emitted (for verifying a z-pass-only bake)."""
-        return replace(self, has_caps=True)
+        """The same volume with its caps emitted (for verifying a z-pass-only bake); itself if it has them."""
+        return self if self.has_caps else replace(self, has_caps=True)
 
     @property
     def directional(self) -> bool:
@@ -129,8 +111,8 @@ class Volume:
 
     @cached_property
     def groups(self) -> list[Group]:
-        """Contiguous ranges of ``indices``: sides by multiplicity, then dark caps, then light caps (known
-        without building the indices, which is what the file records)."""
+        """Contiguous ranges of ``indices``: sides by multiplicity, then dark caps, then light caps — the
+        rules of ``_layout``, counted without building the indices (what the file records)."""
         if self.directional:
             rows = 1 + self.clamped_vertices[self.side_edges[:, 0]]  # an unclamped quad is one triangle
             values = np.unique(self.side_multiplicity)
@@ -142,7 +124,11 @@ class Volume:
         for value, count in zip(values.tolist(), list(counts)):
             groups.append(Group(SIDE, value, start, int(count)))
             start += int(count)
-        _, caps, dark = self._row_counts
+        caps = int(np.count_nonzero(self.casting)) if self.has_caps else 0
+        if not self.directional:
+            dark = caps
+        else:  # a directional light's unclamped dark cap is not emitted
+            dark = int(np.count_nonzero(self.casting & self.clamped_vertices[self.faces[:, 0]])) if caps else 0
         if dark:
             groups.append(Group(DARK_CAP, 1, start, dark))
             start += dark
