@@ -791,8 +791,8 @@ def crossings_by_object(points, point_objects, light, vertices, faces, signs, fa
     triangles of each live object j that may reach that box (``rough[j, o]``) its segment to the light
     crosses. ``signs`` (F,) is each triangle's orientation toward the light (0: edge-on, never crossed);
     ``face_order``/``face_offsets`` list each object's casting triangles. Crossed where the point is strictly
-    beyond the triangle's plane and inside its light cone — ``reference.crossing_planes``'s four tests,
-    which with ``reference.segment_crossings`` are the reference."""
+    beyond the triangle's plane and inside its light cone: the four plane tests of
+    ``reference.segment_crossings``, the reference."""
     objects = alive.shape[0]
     result = np.zeros((points.shape[0], objects), np.int64)
     for c in numba.prange(points.shape[0]):

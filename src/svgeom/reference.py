@@ -38,7 +38,7 @@ def _plane_through(a: np.ndarray, b: np.ndarray, light: np.ndarray) -> np.ndarra
     return np.concatenate([normal, -np.einsum("ij,ij->i", normal, a)[:, None]], axis=1)
 
 
-def crossing_planes(vertices, faces, light):
+def _crossing_planes(vertices, faces, light):
     """Four planes per triangle, (4, F, 4).
 
     Plane 0 is the triangle's plane oriented so that it is positive *beyond* the triangle as seen from the
@@ -105,7 +105,7 @@ def segment_crossings(points, light, vertices, faces, t_min: float = 0.0, weight
     result = np.zeros((len(points),) + weights.shape[1:], np.int64)
     ambiguous = np.zeros(len(points), bool)
     if len(faces) and len(points):
-        planes = crossing_planes(vertices, faces, light)
+        planes = _crossing_planes(vertices, faces, light)
         if keep_planes is not None:
             for keep in keep_planes:  # as "positive inside" planes (-g, h), or +inf (never a boundary) where g = 0
                 inside = np.where(plane_is_set(keep)[:, None],

@@ -168,7 +168,7 @@ class Renderer:
             fill_info, per_pixel = (passes.fill(frame, volume, chosen, backend) if measure else (None, None))
             light_backend = backend
             if backend == "stencil" and per_pixel is not None and wrap_fallback:
-                risk = self._wrap_risk(frame, per_pixel, offset)
+                risk = self._wrap_risk(passes.read_coverage(frame), per_pixel, offset)
                 entry["stencil_wrap"] = risk
                 if risk["pixels_at_risk"]:
                     light_backend = "counter"  # the 8-bit stencil could wrap: count this light exactly instead
@@ -210,10 +210,9 @@ class Renderer:
         return RenderResult(image, mask, counts, coverage, stats)
 
     @staticmethod
-    def _wrap_risk(frame, per_pixel, offset) -> dict:
-        """The 8-bit stencil counts modulo 256: a visible pixel can wrap only where the fill bound (volume
-        layers drawn there, weighted by multiplicity, plus the eye offset) is ≥ 256."""
-        covered = passes.read_coverage(frame)
+    def _wrap_risk(covered, per_pixel, offset) -> dict:
+        """The 8-bit stencil counts modulo 256: a visible pixel (``covered``) can wrap only where the fill
+        bound (volume layers drawn there, weighted by multiplicity, plus the eye offset) is ≥ 256."""
         bound = np.where(covered, per_pixel[::-1] + abs(offset), 0)
         return {"max_bound": int(bound.max(initial=0)), "pixels_at_risk": int((bound >= STENCIL_RANGE).sum()),
                 "checked": False}
@@ -222,7 +221,7 @@ class Renderer:
         """``_wrap_risk``, and with ``check`` light 0 also counted by the counter and the pixels that wrapped
         to 0 reported."""
         covered = passes.read_coverage(frame)
-        report = self._wrap_risk(frame, per_pixel, offset)
+        report = self._wrap_risk(covered, per_pixel, offset)
         at_risk = report["pixels_at_risk"]
         if at_risk:
             stats["warnings"].append(
