@@ -8,6 +8,7 @@ the multiplicity runs in the header) and two bitsets over the scene triangles (c
 caps are never stored as geometry. Writes go to a temporary file renamed into place.
 """
 
+import glob
 import json
 import os
 import tempfile
@@ -174,7 +175,7 @@ def remove_stale_temporaries(path: Path) -> None:
     """Delete temporary files of ``path`` left by writers that died (killed mid-write): their names carry
     the writer's process id, and a file is removed only when that process no longer exists."""
     directory = path.parent if str(path.parent) else Path(".")
-    for candidate in directory.glob(f".{glob_escape(path.name)}.*.tmp"):
+    for candidate in directory.glob(f".{glob.escape(path.name)}.*.tmp"):
         parts = candidate.name[len(path.name) + 2:].split(".")
         if len(parts) < 3 or not parts[0].isdigit():
             continue
@@ -184,10 +185,6 @@ def remove_stale_temporaries(path: Path) -> None:
             candidate.unlink(missing_ok=True)
         except (PermissionError, OverflowError):
             continue
-
-
-def glob_escape(name: str) -> str:
-    return "".join(f"[{c}]" if c in "*?[" else c for c in name)
 
 
 def write_bake(bake: Bake, path) -> None:
