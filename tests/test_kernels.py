@@ -172,6 +172,47 @@ def test_culling_filters_agree_with_exact_tests_on_a_level():
     assert culled >= 1  # the box behind the wall is culled: the comparison is not vacuous
 
 
+@pytest.mark.parametrize("light", [(0.6, 1.2, 0.9, 1.0), (0.3, 1.0, 0.2, 0.0)], ids=["point", "directional"])
+def test_occlusion_pieces_match_their_references(light):
+    """The truncated volume surface, the run boxes and the centre crossings that occlusion culling is built
+    from, on a many-object mesh: the kernels give the numpy definitions' values."""
+    from conftest import MESHES
+    from svgeom.cull import run_boxes_reference, triangle_runs, truncated_surface
+    from svgeom.kernels import crossings_by_object, run_boxes
+    from svgeom.reference import segment_crossings
+
+    prepared = prepare([MESHES / "zdm2.obj"], BakeOptions(cull=False, clamp=False))
+    volume, geometry = bake_light(prepared, light), prepared.geometry
+    count = len(geometry.boxes)
+    objects = np.arange(count) % 3 != 0
+    fast = truncated_surface(volume, geometry.vertex_objects, 40.0, objects)
+    slow = truncated_surface(volume, geometry.vertex_objects, 40.0, objects, reference=True)
+    assert len(slow[0]) > 1000
+    for a, b in zip(fast, slow):
+        assert np.allclose(a, b, rtol=1e-12, atol=1e-12) if a.dtype.kind == "f" else np.array_equal(a, b)
+    face_objects = geometry.vertex_objects[volume.faces[:, 0]]
+    used = np.flatnonzero(volume.casting)
+    used = used[np.argsort(face_objects[used], kind="stable")]
+    starts, object_runs = triangle_runs(face_objects[used], count)
+    boxes = run_boxes(volume.vertices, volume.faces, used, starts, 1e-6)
+    assert np.array_equal(boxes, run_boxes_reference(volume.vertices, volume.faces, used, starts, 1e-6))
+    centres = geometry.boxes.mean(axis=1)
+    everyone = np.ones(count, bool)
+    signs = np.where(volume.flipped, -1, 1).astype(np.int8) * volume.casting
+    crossed = crossings_by_object(centres, np.arange(count), np.asarray(light, float), volume.vertices,
+                                  volume.faces, signs, used, starts, object_runs, boxes, everyone,
+                                  np.ones((count, count), bool), geometry.boxes)
+    per_object = np.zeros((len(used), count))
+    per_object[np.arange(len(used)), face_objects[used]] = 1
+    expected, grazing = segment_crossings(centres, light, volume.vertices, volume.faces[used], weights=per_object,
+                                          return_ambiguous=True)
+    expected[np.arange(count), np.arange(count)] = 0  # an object's own triangles are not counted
+    # A centre on a triangle's plane or cone boundary (common in a building: walls in line with box
+    # centres) is a tie the two computations may break differently.
+    assert expected[~grazing].sum() > 0 and (~grazing).sum() >= count // 2
+    assert np.array_equal(crossed[~grazing], expected[~grazing])
+
+
 def broken_copies(volume: Volume):
     """Volumes with one fault each: a side dropped, a side reversed, a multiplicity changed, a cap dropped."""
     sides, multiplicity = volume.side_edges, volume.side_multiplicity

@@ -290,14 +290,20 @@ def any_triangle_meets_box(triangles: np.ndarray, low: np.ndarray, high: np.ndar
                for start in range(0, len(triangles), chunk))
 
 
-def truncated_surface(volume, object_of_vertex, reach_distance: float, objects: np.ndarray):
+def truncated_surface(volume, object_of_vertex, reach_distance: float, objects: np.ndarray,
+                      reference: bool = False):
     """The finite part of the volume's surface of ``objects`` (O,) bool that can come within
     ``reach_distance`` of the light (point light) or before the plane ``x · u = reach_distance``
-    (directional): (T, 3, 3) triangles, their object, and a flag for sides that cannot be bounded (an edge
-    through the light)."""
+    (directional): (T, 3, 3) triangles, their object, a flag for sides that cannot be bounded (an edge
+    through the light), and the triangles' lowest and highest coordinates (T, 3) each. This numpy code is
+    the reference of ``kernels.truncated_surface``, which runs unless ``reference``."""
     light = volume.light
     side_edges = volume.side_edges[objects[object_of_vertex[volume.side_edges[:, 0]]]]
     cap_faces = volume.faces[volume.casting & objects[object_of_vertex[volume.faces[:, 0]]]]
+    if not reference:
+        from .kernels import truncated_surface as compiled_surface  # noqa: PLC0415
+
+        return compiled_surface(volume.vertices, side_edges, cap_faces, object_of_vertex, light, reach_distance)
     a = volume.vertices[side_edges[:, 0]]
     b = volume.vertices[side_edges[:, 1]]
     if light[3] == 0.0:
@@ -318,8 +324,46 @@ def truncated_surface(volume, object_of_vertex, reach_distance: float, objects: 
     side_objects = np.tile(object_of_vertex[side_edges[:, 0]], 2)
     caps = volume.vertices[cap_faces]
     cap_objects = object_of_vertex[cap_faces[:, 0]]
-    return (np.concatenate([sides, caps]), np.concatenate([side_objects, cap_objects]),
-            np.concatenate([np.tile(unbounded, 2), np.zeros(len(caps), bool)]))
+    triangles = np.concatenate([sides, caps])
+    return (triangles, np.concatenate([side_objects, cap_objects]),
+            np.concatenate([np.tile(unbounded, 2), np.zeros(len(caps), bool)]), *triangle_bounds(triangles))
+
+
+def triangle_bounds(triangles: np.ndarray):
+    """(T, 3) lowest and highest coordinates of (T, 3, 3) triangles (three elementwise passes: numpy's
+    reduction over the middle axis of such an array is several times slower)."""
+    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+    return np.minimum(np.minimum(a, b), c), np.maximum(np.maximum(a, b), c)
+
+
+#: Triangles per run in ``triangle_runs``: small enough that a run's box is tight, large enough that the
+#: box tests cost little next to the triangles they skip.
+RUN_LENGTH = 32
+
+
+def triangle_runs(order_objects, count: int):
+    """Cut a list of triangles sorted by object (``order_objects`` their objects, of ``count``) into runs of
+    at most ``RUN_LENGTH`` consecutive triangles of one object: (run starts (K+1,) into the list, first run
+    of each object (count+1,)). Consecutive triangles of a mesh file are mostly neighbours, so a run's box
+    (``run_boxes_reference``) is small and a segment that misses it can skip all its triangles."""
+    sizes = np.bincount(order_objects, minlength=count)
+    per_object = -(-sizes // RUN_LENGTH)  # runs per object (ceiling)
+    object_chunks = np.concatenate([[0], np.cumsum(per_object)])
+    object_starts = np.concatenate([[0], np.cumsum(sizes)])[:-1]
+    run_object = np.repeat(np.arange(count), per_object)
+    starts = object_starts[run_object] + (np.arange(len(run_object)) - object_chunks[run_object]) * RUN_LENGTH
+    return np.append(starts, len(order_objects)).astype(np.int64), object_chunks.astype(np.int64)
+
+
+def run_boxes_reference(vertices, faces, order, starts, pad: float):
+    """The definition of ``kernels.run_boxes``: the box of each run's triangles ``faces[order[starts[k]:
+    starts[k + 1]]]``, padded by ``pad``."""
+    low, high = triangle_bounds(vertices[faces[order]])
+    boxes = np.empty((len(starts) - 1, 2, 3))
+    if len(boxes):
+        boxes[:, 0] = np.minimum.reduceat(low, starts[:-1]) - pad
+        boxes[:, 1] = np.maximum.reduceat(high, starts[:-1]) + pad
+    return boxes
 
 
 def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, alive: np.ndarray,
@@ -336,7 +380,7 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     test, which must reach the same verdicts — and counts crossings with ``reference.segment_crossings``.
     """
     if not reference:
-        from .kernels import crossings_by_object, occlusion_testable, occlusion_verdicts  # noqa: PLC0415
+        from .kernels import crossings_by_object, occlusion_testable, occlusion_verdicts, run_boxes  # noqa: PLC0415
     alive = alive.copy()
     if not candidates.any() or alive.sum() < 2:
         return alive, 0  # nothing to cull, or no other caster to be in the shadow of
@@ -346,19 +390,11 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
         candidates = candidates & occlusion_testable(boxes, light, alive, candidates, rough)
     if not candidates.any():
         return alive, 0
-    corners = box_corners(boxes[alive | candidates]).reshape(-1, 3)
-    if light[3] == 0.0:
-        reach_distance = float((corners @ (-light[:3] / np.linalg.norm(light[:3]))).max())
-    else:
-        reach_distance = float(np.linalg.norm(corners - light[:3], axis=1).max())
-    shadowing = alive & rough[:, candidates].any(axis=1)
-    triangles, objects, unbounded = truncated_surface(volume, geometry.vertex_objects, reach_distance, shadowing)
-    low, high = triangles.min(axis=1), triangles.max(axis=1)
-    by_object = np.argsort(objects, kind="stable")
-    offsets = np.concatenate([[0], np.cumsum(np.bincount(objects, minlength=len(boxes)))])
     order = np.flatnonzero(candidates)
     order = order[np.argsort(-np.linalg.norm(boxes[order].mean(axis=1) - light[:3] * light[3], axis=1))]
+    tested = len(order)
     # Crossings of every candidate's box centre with each shadowing object's casting triangles, in one pass.
+    shadowing = alive & rough[:, candidates].any(axis=1)
     face_objects = geometry.vertex_objects[volume.faces[:, 0]]
     used = np.flatnonzero(volume.casting & shadowing[face_objects])
     centres = boxes[order].mean(axis=1)
@@ -368,13 +404,32 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
         crossed = segment_crossings(centres, light, volume.vertices, volume.faces[used], weights=per_object)
     else:
         used = used[np.argsort(face_objects[used], kind="stable")]
-        face_offsets = np.concatenate([[0], np.cumsum(np.bincount(face_objects[used], minlength=len(boxes)))])
+        starts, object_runs = triangle_runs(face_objects[used], len(boxes))
+        padded = run_boxes(volume.vertices, volume.faces, used, starts, 1e-6 * geometry.scale)
         signs = np.where(volume.flipped, -1, 1).astype(np.int8) * volume.casting
-        crossed = crossings_by_object(centres, order, light, volume.vertices, volume.faces, signs, used,
-                                      face_offsets, alive, rough)  # (C, O)
+        crossed = crossings_by_object(centres, order, light, volume.vertices, volume.faces, signs, used, starts,
+                                      object_runs, padded, alive, rough, boxes)  # (C, O)
+    # A centre the live casters do not shadow now stays lit as casters are culled: drop those candidates
+    # before building the truncated surface, which only the remaining ones need.
+    others = alive[None, :] & rough[:, order].T
+    others[np.arange(tested), order] = False
+    shaded = (crossed * others).sum(axis=1) > 0
+    order, crossed = order[shaded], crossed[shaded]
+    if not len(order):
+        return alive, tested
+    corners = box_corners(boxes[alive | candidates]).reshape(-1, 3)
+    if light[3] == 0.0:
+        reach_distance = float((corners @ (-light[:3] / np.linalg.norm(light[:3]))).max())
+    else:
+        reach_distance = float(np.linalg.norm(corners - light[:3], axis=1).max())
+    shadowing = alive & rough[:, order].any(axis=1)
+    triangles, objects, unbounded, low, high = truncated_surface(volume, geometry.vertex_objects, reach_distance,
+                                                                 shadowing, reference)
+    by_object = np.argsort(objects, kind="stable")
+    offsets = np.concatenate([[0], np.cumsum(np.bincount(objects, minlength=len(boxes)))])
     if not reference:
         return occlusion_verdicts(order, crossed, alive, rough, boxes, triangles, low, high, unbounded, by_object,
-                                  offsets), len(order)
+                                  offsets), tested
     for o, crossings in zip(order, crossed):
         others = alive & rough[:, o]
         others[o] = False
@@ -387,7 +442,7 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
             continue
         if not any_triangle_meets_box(triangles[rows], box_low, box_high):
             alive[o] = False
-    return alive, len(order)
+    return alive, tested
 
 
 def _rays_and_positions(vertices, objects, light, normals):

@@ -785,14 +785,17 @@ def _edge_plane_value(p, q, opposite, light, x):
 
 
 @_parallel
-def crossings_by_object(points, point_objects, light, vertices, faces, signs, face_order, face_offsets, alive,
-                        rough):
+def crossings_by_object(points, point_objects, light, vertices, faces, signs, face_order, chunk_starts,
+                        object_chunks, chunk_boxes, alive, rough, boxes):
     """(P, O) int: for point p (the centre of object ``point_objects[p]``'s box), how many casting
     triangles of each live object j that may reach that box (``rough[j, o]``) its segment to the light
-    crosses. ``signs`` (F,) is each triangle's orientation toward the light (0: edge-on, never crossed);
-    ``face_order``/``face_offsets`` list each object's casting triangles. Crossed where the point is strictly
-    beyond the triangle's plane and inside its light cone: the four plane tests of
-    ``reference.segment_crossings``, the reference."""
+    crosses. ``signs`` (F,) is each triangle's orientation toward the light (0: edge-on, never crossed).
+    ``face_order`` lists the casting triangles object by object, cut into runs: run k is
+    ``face_order[chunk_starts[k]:chunk_starts[k + 1]]``, object j owns runs ``object_chunks[j]`` to
+    ``object_chunks[j + 1]``, and ``chunk_boxes[k]`` (2, 3) is a padded box around run k's triangles.
+    Crossed where the point is strictly beyond the triangle's plane and inside its light cone: the four
+    plane tests of ``reference.segment_crossings``, the reference. An object's box, then a run's box, that
+    the segment misses holds no crossed triangle, so its triangles are never looked at."""
     objects = alive.shape[0]
     result = np.zeros((points.shape[0], objects), np.int64)
     for c in numba.prange(points.shape[0]):
@@ -800,19 +803,24 @@ def crossings_by_object(points, point_objects, light, vertices, faces, signs, fa
         for j in range(objects):
             if not (alive[j] and rough[j, o] and j != o):
                 continue
-            for r in range(face_offsets[j], face_offsets[j + 1]):
-                f = face_order[r]
-                s = signs[f]
-                if s == 0:
+            if not _segment_meets_box(x, light, boxes[j, 0], boxes[j, 1]):
+                continue
+            for k in range(object_chunks[j], object_chunks[j + 1]):
+                if not _segment_meets_box(x, light, chunk_boxes[k, 0], chunk_boxes[k, 1]):
                     continue
-                a, b, d = vertices[faces[f, 0]], vertices[faces[f, 1]], vertices[faces[f, 2]]
-                nx, ny, nz = _normal(vertices, faces, f)
-                beyond = -s * (nx * (x[0] - a[0]) + ny * (x[1] - a[1]) + nz * (x[2] - a[2]))
-                if not beyond > 0:
-                    continue
-                if (_edge_plane_value(a, b, d, light, x) > 0 and _edge_plane_value(b, d, a, light, x) > 0
-                        and _edge_plane_value(d, a, b, light, x) > 0):
-                    result[c, j] += 1
+                for r in range(chunk_starts[k], chunk_starts[k + 1]):
+                    f = face_order[r]
+                    s = signs[f]
+                    if s == 0:
+                        continue
+                    a, b, d = vertices[faces[f, 0]], vertices[faces[f, 1]], vertices[faces[f, 2]]
+                    nx, ny, nz = _normal(vertices, faces, f)
+                    beyond = -s * (nx * (x[0] - a[0]) + ny * (x[1] - a[1]) + nz * (x[2] - a[2]))
+                    if not beyond > 0:
+                        continue
+                    if (_edge_plane_value(a, b, d, light, x) > 0 and _edge_plane_value(b, d, a, light, x) > 0
+                            and _edge_plane_value(d, a, b, light, x) > 0):
+                        result[c, j] += 1
     return result
 
 
@@ -894,3 +902,81 @@ def occlusion_verdicts(order, crossed, alive, rough, boxes, triangles, low, high
         if covered:
             alive[o] = False
     return alive
+
+
+@_parallel
+def truncated_surface(vertices, side_edges, cap_faces, object_of_vertex, light, reach_distance):
+    """``cull.truncated_surface`` (the reference) after its selection of objects: (T, 3, 3) triangles —
+    two per side edge (a, far a, b) and (b, far a, far b), all first halves before all second halves, then
+    the caps —, their objects, their "cannot be bounded" flags, and their lowest and highest coordinates."""
+    sides, caps = side_edges.shape[0], cap_faces.shape[0]
+    count = 2 * sides + caps
+    triangles = np.empty((count, 3, 3))
+    objects = np.empty(count, np.int64)
+    unbounded = np.zeros(count, np.bool_)
+    directional = light[3] == 0.0
+    u = np.zeros(3)
+    if directional:
+        length = np.sqrt(light[0] * light[0] + light[1] * light[1] + light[2] * light[2])
+        for k in range(3):
+            u[k] = -light[k] / length
+    for s in numba.prange(sides):
+        a, b = vertices[side_edges[s, 0]], vertices[side_edges[s, 1]]
+        first, second = triangles[s], triangles[sides + s]
+        if directional:
+            move_a = max(reach_distance - (a[0] * u[0] + a[1] * u[1] + a[2] * u[2]), 0.0)
+            move_b = max(reach_distance - (b[0] * u[0] + b[1] * u[1] + b[2] * u[2]), 0.0)
+            for k in range(3):
+                first[1, k] = second[1, k] = a[k] + move_a * u[k]
+                second[2, k] = b[k] + move_b * u[k]
+        else:
+            ex, ey, ez = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+            along = (light[0] - a[0]) * ex + (light[1] - a[1]) * ey + (light[2] - a[2]) * ez
+            t = min(max(along / max(ex * ex + ey * ey + ez * ez, 1e-300), 0.0), 1.0)
+            hx = a[0] + t * ex - light[0]
+            hy = a[1] + t * ey - light[1]
+            hz = a[2] + t * ez - light[2]
+            height = np.sqrt(hx * hx + hy * hy + hz * hz)
+            flat = height <= 1e-12 * reach_distance
+            unbounded[s] = unbounded[sides + s] = flat
+            scale = max(reach_distance / (1.0 if flat else height), 1.0)
+            for k in range(3):
+                first[1, k] = second[1, k] = light[k] + scale * (a[k] - light[k])
+                second[2, k] = light[k] + scale * (b[k] - light[k])
+        for k in range(3):
+            first[0, k], first[2, k], second[0, k] = a[k], b[k], b[k]
+        objects[s] = objects[sides + s] = object_of_vertex[side_edges[s, 0]]
+    for c in numba.prange(caps):
+        for i in range(3):
+            for k in range(3):
+                triangles[2 * sides + c, i, k] = vertices[cap_faces[c, i], k]
+        objects[2 * sides + c] = object_of_vertex[cap_faces[c, 0]]
+    low = np.empty((count, 3))
+    high = np.empty((count, 3))
+    for t in numba.prange(count):
+        for k in range(3):
+            low[t, k] = min(triangles[t, 0, k], triangles[t, 1, k], triangles[t, 2, k])
+            high[t, k] = max(triangles[t, 0, k], triangles[t, 1, k], triangles[t, 2, k])
+    return triangles, objects, unbounded, low, high
+
+
+@_parallel
+def run_boxes(vertices, faces, order, starts, pad):
+    """``cull.run_boxes_reference`` (the reference): for each run ``order[starts[k]:starts[k + 1]]`` the
+    box of its triangles' corners, padded by ``pad``."""
+    runs = starts.shape[0] - 1
+    boxes = np.empty((runs, 2, 3))
+    for k in numba.prange(runs):
+        for axis in range(3):
+            boxes[k, 0, axis] = np.inf
+            boxes[k, 1, axis] = -np.inf
+        for r in range(starts[k], starts[k + 1]):
+            for i in range(3):
+                v = faces[order[r], i]
+                for axis in range(3):
+                    boxes[k, 0, axis] = min(boxes[k, 0, axis], vertices[v, axis])
+                    boxes[k, 1, axis] = max(boxes[k, 1, axis], vertices[v, axis])
+        for axis in range(3):
+            boxes[k, 0, axis] -= pad
+            boxes[k, 1, axis] += pad
+    return boxes
