@@ -40,8 +40,9 @@ def test_invariant_on_shipped_mesh(path):
     reports = verify_bake(result, scene, points=500, seed=7)
     assert all_agree(reports), reports
     assert reports[0]["shadowed"] > 0  # the sampling really reaches shadowed points
-    grazing = 2  # points behind a triangle seen nearly edge-on lie near its plane: many are resampled
-    assert all(r["resampled"] < 0.05 * r["points"] for r in reports if r["light"] != grazing)
+    # Points floating point cannot decide (behind a triangle seen nearly edge-on: light 2) are decided in
+    # rational arithmetic, not dropped; only points exactly on a boundary are drawn again.
+    assert all(r["resampled"] < 0.05 * r["points"] for r in reports)
 
 
 @pytest.mark.parametrize("path", [p for p in SHIPPED_MESHES if p.stat().st_size < 1_500_000], ids=lambda p: p.name)

@@ -204,11 +204,12 @@ def test_occlusion_pieces_match_their_references(light):
                                   np.ones((count, count), bool), geometry.boxes)
     per_object = np.zeros((len(used), count))
     per_object[np.arange(len(used)), face_objects[used]] = 1
-    expected, grazing = segment_crossings(centres, light, volume.vertices, volume.faces[used], weights=per_object,
-                                          return_ambiguous=True)
+    expected, ties, decided = segment_crossings(centres, light, volume.vertices, volume.faces[used],
+                                                weights=per_object, exact=True)
     expected[np.arange(count), np.arange(count)] = 0  # an object's own triangles are not counted
-    # A centre on a triangle's plane or cone boundary (common in a building: walls in line with box
-    # centres) is a tie the two computations may break differently.
+    # A centre on or next to a triangle's plane or cone boundary (common in a building: walls in line with
+    # box centres) is a case the float kernel may decide either way.
+    grazing = ties | decided
     assert expected[~grazing].sum() > 0 and (~grazing).sum() >= count // 2
     assert np.array_equal(crossed[~grazing], expected[~grazing])
 

@@ -170,10 +170,11 @@ def verify(meshes, bake_file, points, seed, as_json):
     if as_json:
         emit_json(reports)
     else:
-        rows = [("light", "open edges", "points", "resampled", "compared", "shadowed", "count mismatches",
+        rows = [("light", "open edges", "points", "exact", "resampled", "compared", "shadowed", "count mismatches",
                  "shadow mismatches", "negative", "time")]
         rows += [tuple("-" if value is None else value for value in (
-            r["light"], r["open_edges"], r["points"], r["resampled"], r["compared"], r["shadowed"],
+            r["light"], r["open_edges"], r["points"], r["decided_exactly"], r["resampled"], r["compared"],
+            r["shadowed"],
             r["count_mismatches"], r["shadow_mismatches"], r["negative"])) + (f"{r['seconds']:.2f} s",)
             for r in reports]
         click.echo(table(rows))

@@ -13,11 +13,14 @@ The invariant svkit rests on is ``winding_numbers(p, volume) == volume_crossings
 and ``winding > 0`` exactly where ``segment_crossings(p) > 0``.
 """
 
+from typing import NamedTuple
+
 import numpy as np
 
 from .components import triangle_solid_angles
 from .counters import facing, facing_signs
 from .errors import BadInput
+from .exact import extended_vertex, segment_crosses, segment_enters
 from .volumes import plane_is_set
 
 _PAIRS_PER_CHUNK = 4_000_000
@@ -79,33 +82,49 @@ def _inside_all(points, planes):
         yield slice(start, start + len(p)), smallest, values
 
 
-def segment_crossings(points, light, vertices, faces, t_min: float = 0.0, weights=None,
-                      return_ambiguous: bool = False, keep_planes=None):
+class Decided(NamedTuple):
+    """What the exact variants of the counts return: the counts, with every pair floating point could not
+    decide decided in rational arithmetic (``exact``); which points lie exactly on a boundary, where the
+    count is not defined (``ties``); and which points needed a rational decision at all (``decided``)."""
+
+    values: np.ndarray
+    ties: np.ndarray
+    decided: np.ndarray
+
+
+def _weight_row(weights, face: int) -> np.ndarray:
+    return weights.getrow(face).toarray().ravel() if hasattr(weights, "tocsr") else np.asarray(weights[face])
+
+
+def segment_crossings(points, light, vertices, faces, t_min: float = 0.0, weights=None, keep_planes=None,
+                      exact: bool = False):
     """(P,) number of triangles crossed by the segment point → light (ray, for a directional light).
 
     Only crossings farther than ``t_min`` (world units) from the point count, so a point on a surface can
     ignore the surface it lies on. Edge-on triangles (the light in their plane) are never crossed.
     ``weights`` (F,) or (F, K), dense or scipy sparse, counts weighted crossings instead (K counts at once:
-    one pass for several subsets of the triangles). ``keep_planes`` (k, F, 4), half-spaces g · x <= h with g = 0 for none, counts a triangle only for
-    points inside all of them: the winding of a clamped volume.
+    one pass for several subsets of the triangles). ``keep_planes`` (k, F, 4), half-spaces g · x <= h with
+    g = 0 for none, counts a triangle only for points inside all of them: the winding of a clamped volume.
 
-    With ``return_ambiguous`` also a (P,) bool: the point lies within a relative 1e-9 of some triangle's
-    plane or of the boundary of its light cone, where floating point cannot say whether it is crossed (the
-    segment grazes an edge, typically of a sliver triangle). Such points are measure-zero in exact
-    arithmetic; checks resample them rather than trust either answer.
+    With ``exact`` (and ``t_min`` 0) the result is a ``Decided``: every (point, triangle) pair whose test
+    values lie within a relative 1e-9 of zero — a segment grazing an edge, a point on a plane, floating
+    point cannot tell — is decided in rational arithmetic (``exact.segment_crosses``) instead.
     """
     points = np.asarray(points, np.float64).reshape(-1, 3)
     light = np.asarray(light, np.float64)
     faces = np.asarray(faces).reshape(-1, 3)
     vertices = np.asarray(vertices, np.float64)
+    if exact and t_min > 0:
+        raise ValueError("exact crossings are defined for t_min = 0 only")
     if weights is None:
         weights = np.ones(len(faces))
     elif not hasattr(weights, "tocsr"):  # a scipy sparse (F, K) matrix stays sparse
         weights = np.asarray(weights, np.float64)
     result = np.zeros((len(points),) + weights.shape[1:], np.int64)
-    ambiguous = np.zeros(len(points), bool)
+    ties, decided = np.zeros(len(points), bool), np.zeros(len(points), bool)
     if len(faces) and len(points):
         planes = _crossing_planes(vertices, faces, light)
+        edge_on = np.all(planes[0, :, :3] == 0, axis=1)  # never crossed, by definition: nothing to decide
         if keep_planes is not None:
             for keep in keep_planes:  # as "positive inside" planes (-g, h), or +inf (never a boundary) where g = 0
                 inside = np.where(plane_is_set(keep)[:, None],
@@ -119,9 +138,18 @@ def segment_crossings(points, light, vertices, faces, t_min: float = 0.0, weight
             if t_min > 0:
                 crossed &= _crossing_distance(points[rows], light, values[:, 0], planes[0, :, :3]) > t_min
             result[rows] = np.rint(np.asarray(crossed @ weights)).astype(np.int64)
-            if return_ambiguous:
-                ambiguous[rows] = (np.abs(smallest) < margin).any(axis=1)
-    return (result, ambiguous) if return_ambiguous else result
+            if not exact:
+                continue
+            for i, f in np.argwhere((np.abs(smallest) < margin) & ~edge_on):
+                p = rows.start + i
+                keep = () if keep_planes is None else keep_planes[:, f]
+                verdict = segment_crosses(points[p], light, vertices[faces[f]], keep)
+                decided[p] = True
+                if verdict is None:
+                    ties[p] = True
+                elif verdict != crossed[i, f]:
+                    result[p] += np.rint((verdict - int(crossed[i, f])) * _weight_row(weights, f)).astype(np.int64)
+    return Decided(result, ties, decided) if exact else result
 
 
 def _crossing_distance(points, light, beyond, unit_normals):
@@ -143,11 +171,11 @@ def face_keep_planes(volume):
     return np.stack(keep) if keep else None
 
 
-def volume_crossings(points, volume, t_min: float = 0.0, return_ambiguous: bool = False):
+def volume_crossings(points, volume, t_min: float = 0.0, exact: bool = False):
     """What the invariant says the winding number is: crossings of the triangles that cast in ``volume``
     (for a clamped object only while the point is between its near and clamp planes)."""
     return segment_crossings(points, volume.light, volume.vertices, volume.faces, t_min, weights=volume.casting,
-                             return_ambiguous=return_ambiguous, keep_planes=face_keep_planes(volume))
+                             keep_planes=face_keep_planes(volume), exact=exact)
 
 
 def plane_of(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
@@ -175,16 +203,20 @@ def _reference_point(volume, triangles, multiplicity, rng):
     raise BadInput("no generic reference point found for the winding number (is the volume degenerate?)")
 
 
-def winding_numbers(points, volume, seed: int = 12345) -> np.ndarray:
+def winding_numbers(points, volume, seed: int = 12345, exact: bool = False):
     """(P,) integer winding numbers of points w.r.t. the volume's expanded triangles, times multiplicity.
 
     winding(p) = winding(q) + signed crossings of the segment q → p, for a generic reference point q whose
     winding comes from solid angles. A crossing is the point lying in the cone from q over a triangle and
     beyond the triangle's plane: four plane tests per pair, one matrix product, valid for triangles with
-    corners at infinity because every test is an oriented 4×4 determinant.
+    corners at infinity because every test is an oriented 4×4 determinant. With ``exact`` the result is a
+    ``Decided``: pairs whose test values lie within a relative 1e-9 of zero are decided in rational
+    arithmetic on the ideal volume (``exact.segment_enters``, ``exact.extended_vertex``).
     """
     volume = volume.with_caps()
-    triangles, multiplicity, _ = volume.expand()
+    indices, multiplicity, _ = volume.per_triangle()
+    indices = indices.astype(np.int64)
+    triangles = volume.extended_vertices()[indices]
     points = np.asarray(points, np.float64).reshape(-1, 3)
     q, base = _reference_point(volume, triangles, multiplicity, np.random.default_rng(seed))
     qh = np.append(q, 1.0)
@@ -199,10 +231,30 @@ def winding_numbers(points, volume, seed: int = 12345) -> np.ndarray:
     weight = (side_of_q * multiplicity).astype(np.float64)
     weight[np.any([np.einsum("ij,ij->i", pl, opp) == 0 for pl, opp in zip(cone, (c, a, b))], axis=0)] = 0.0
     planes = np.stack([triangle_plane * -side_of_q[:, None]] + cone)  # plane 0 > 0: past the triangle from q
+    lengths = np.linalg.norm(planes[:, :, :3], axis=2, keepdims=True)
+    planes = planes / np.where(lengths > 0, lengths, 1.0)  # values become signed distances
     winding = np.full(len(points), base, np.int64)
+    ties, decided = np.zeros(len(points), bool), np.zeros(len(points), bool)
+    scale = max(float(np.ptp(volume.vertices, axis=0).max()), float(np.abs(points).max(initial=0.0)),
+                float(np.abs(q).max()), 1e-300)
+    corners = {}
     for rows, smallest, _ in _inside_all(points, planes):
-        winding[rows] += np.rint((smallest > 0) @ weight).astype(np.int64)
-    return winding
+        entered = smallest > 0
+        winding[rows] += np.rint(entered @ weight).astype(np.int64)
+        if not exact:
+            continue
+        for i, t in np.argwhere((np.abs(smallest) < 1e-9 * scale) & (weight != 0)):
+            p = rows.start + i
+            for k in indices[t]:
+                if k not in corners:
+                    corners[k] = extended_vertex(volume, int(k))
+            verdict = segment_enters(q, points[p], [corners[k] for k in indices[t]], multiplicity[t])
+            decided[p] = True
+            if verdict is None:
+                ties[p] = True
+            else:
+                winding[p] += verdict - int(entered[i, t] * weight[t])
+    return Decided(winding, ties, decided) if exact else winding
 
 
 def first_hits(origins, directions, vertices, faces):

@@ -47,34 +47,42 @@ def sample_points(vertices, faces, light, count: int, rng, boxes=None) -> np.nda
     return np.concatenate(blocks)
 
 
-def unambiguous_samples(scene: SceneMesh, volume, count: int, rng, boxes=None, rounds: int = 20):
-    """Sample points whose ground truth floating point decides: points grazing a triangle's edge, lying on
-    its plane or on a clamp plane (see ``segment_crossings``) are replaced by fresh samples.
+def decided_samples(scene: SceneMesh, volume, count: int, rng, boxes=None, rounds: int = 20):
+    """Sample points with their ground truth and winding number, decided exactly.
 
-    Returns the points, their crossings of caster triangles, the count the winding number must have, and
-    how many points were replaced.
+    Pairs of a point and a triangle that floating point cannot decide (a point grazing an edge, lying on a
+    plane or a clamp plane) are decided in rational arithmetic (``exact=True`` of the reference counts).
+    Only points lying *exactly* on a boundary — where neither the count nor the winding number is
+    defined — are replaced by fresh samples.
+
+    Returns the points, their crossings of caster triangles, the count the winding number must have, their
+    winding numbers, how many points were replaced, and how many needed a rational decision.
     """
     casters = caster_faces(scene.object_roles, scene.object_ids)
 
-    def crossings(points):
-        crossed, unsure = segment_crossings(points, volume.light, scene.vertices, scene.faces, weights=casters,
-                                            return_ambiguous=True)
-        expected, unsure_clamped = volume_crossings(points, volume, return_ambiguous=True)
-        return crossed, expected, unsure | unsure_clamped
+    def decide(points):
+        crossed = segment_crossings(points, volume.light, scene.vertices, scene.faces, weights=casters, exact=True)
+        expected = volume_crossings(points, volume, exact=True)
+        winding = winding_numbers(points, volume, exact=True)
+        parts = (crossed, expected, winding)
+        return ([part.values for part in parts], np.any([part.ties for part in parts], axis=0),
+                np.any([part.decided for part in parts], axis=0))
 
     points = sample_points(scene.vertices, scene.faces, volume.light, count, rng, boxes)
-    crossed, expected, ambiguous = crossings(points)
+    values, ties, decided = decide(points)
     resampled = 0
     for _ in range(rounds):
-        if not ambiguous.any():
+        if not ties.any():
             break
-        redo = np.flatnonzero(ambiguous)
+        redo = np.flatnonzero(ties)
         resampled += len(redo)
         points[redo] = sample_points(scene.vertices, scene.faces, volume.light, len(redo), rng, boxes)
-        crossed[redo], expected[redo], ambiguous[redo] = crossings(points[redo])
-    if ambiguous.any():
-        raise BadInput(f"could not draw {count} sample points away from triangle edges")
-    return points, crossed, expected, resampled
+        redone, ties[redo], decided[redo] = decide(points[redo])
+        for whole, part in zip(values, redone):
+            whole[redo] = part
+    if ties.any():
+        raise BadInput(f"could not draw {count} sample points off the volume's boundaries")
+    return points, *values, resampled, int(decided.sum())
 
 
 def check_scene_matches(bake, scene: SceneMesh) -> None:
@@ -103,18 +111,20 @@ def verify_bake(bake, scene: SceneMesh, points: int = 500, seed: int = 0) -> lis
     for index, volume in enumerate(bake.volumes):
         started = time.perf_counter()
         open_edges = volume_open_edges(volume)
-        report = {"light": index, "open_edges": open_edges, "points": points, "resampled": 0, "shadowed": None,
+        report = {"light": index, "open_edges": open_edges, "points": points, "resampled": 0,
+                  "decided_exactly": 0, "shadowed": None,
                   "in_receiver_boxes": None, "compared": 0, "count_mismatches": None, "shadow_mismatches": None,
                   "negative": None}
         if not open_edges:  # an open surface has no integral winding number: nothing more to check
-            samples, crossed, expected, resampled = unambiguous_samples(scene, volume, points, rng, receiver_boxes)
-            winding = winding_numbers(samples, volume)
+            samples, crossed, expected, winding, resampled, decided = decided_samples(scene, volume, points, rng,
+                                                                                       receiver_boxes)
             in_boxes = np.zeros(len(samples), bool)
             for low, high in receiver_boxes:
                 in_boxes |= np.all((samples >= low) & (samples <= high), axis=1)
             checked = in_boxes if reduced else np.ones(len(samples), bool)
             report.update({
                 "resampled": resampled,
+                "decided_exactly": decided,
                 "shadowed": int((winding > 0).sum()),
                 "in_receiver_boxes": int(in_boxes.sum()),
                 "compared": int(checked.sum()),
