@@ -226,8 +226,8 @@ def verify_render_cmd(bake_file, eye, target, up, fov, size, near, method, backe
         elif report["mismatches"]:
             click.echo(f"FAIL: {report['mismatches']} mismatching pixels outside the boundary band")
         else:
-            click.echo("FAIL: no pixel to compare for some light (is the eye inside a mesh, or is the near plane "
-                       "beyond the scene?)")
+            click.echo("FAIL: no pixel to compare for some light (is the eye inside a mesh, the near plane "
+                       "beyond the scene, or the light on a surface, so that every shadow ray grazes it?)")
     if not report["ok"]:
         click.get_current_context().exit(1)
 
