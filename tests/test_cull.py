@@ -112,7 +112,11 @@ def test_rendered_masks_identical_on_receiver_pixels(scene_files, light, view):
         for backend in ("stencil", "counter"):
             before = render(plain, camera, method, backend)
             after = render(reduced, camera, method, backend)
-            assert np.array_equal(before.mask[receivers], after.mask[receivers]), (method, backend)
+            # Inside the 1-px boundary band the two volumes' edges are the same planes rasterised from
+            # different vertices: a pixel whose centre lies on the shadow boundary may flip there.
+            outside = receivers & ~truth.band
+            assert np.array_equal(before.mask[outside], after.mask[outside]), (method, backend)
+            assert (receivers & truth.band & (before.mask != after.mask)).sum() <= 0.01 * receivers.sum()
             fills[method, backend] = (before.stats, after.stats)
     if view == "eye in clamped volume":
         stats = render(reduced, camera, "auto").stats

@@ -79,7 +79,7 @@ def load_checked(bake_file):
 
 def render_files(bake, camera, method="auto", backend="stencil", image=None, mask=None, counts=None,
                  stats=None, lights=None, technique="volumes", shadowmap=None, plane=None, mirror=None,
-                 mirror_opacity=None):
+                 mirror_opacity=None, depth="auto"):
     """Render and write whichever outputs are named (atomically); returns the RenderResult.
 
     ``technique``: volumes (default), shadowmap (``shadowmap``: size, bias, slope_bias, pcf) or planar
@@ -87,7 +87,7 @@ def render_files(bake, camera, method="auto", backend="stencil", image=None, mas
     from svrender import Renderer  # noqa: PLC0415
     from svrender.compare import render_technique  # noqa: PLC0415
 
-    with Renderer(bake) as renderer:
+    with Renderer(bake, depth) as renderer:
         result = render_technique(renderer, camera, technique, method=method, backend=backend, lights=lights,
                                   shadowmap=shadowmap, plane=plane, mirror=mirror, mirror_opacity=mirror_opacity)
     outputs = {image: lambda: _png_bytes(result.image), mask: lambda: _npy_bytes(result.mask),
@@ -107,8 +107,9 @@ def stats_table(stats) -> str:
                      f"{p['gpu_ms']:>10.2f}{p['wall_ms']:>10.2f}{'' if frags is None else frags:>12}"
                      f"{'' if fill.get('count_updates') is None else fill.get('count_updates', ''):>12}")
     frame = stats["frame"]
+    depth = f", {stats['depth']} depth" if "depth" in stats else ""
     lines.append(f"frame: {frame['draw_calls']} draw calls, {frame['gpu_ms']:.2f} ms GPU, "
-                 f"{frame['wall_ms']:.2f} ms wall ({stats['gl']['GL_RENDERER']})")
+                 f"{frame['wall_ms']:.2f} ms wall ({stats['gl']['GL_RENDERER']}{depth})")
     for light in stats["lights"]:
         if "method" in light:
             lines.append(f"light {light['light']}: {light['method']} — {light['why']}")
@@ -141,6 +142,10 @@ def camera_options(function):
         click.option("--backend", type=click.Choice(["stencil", "counter"]), default="stencil", show_default=True,
                      help="8-bit stencil, or an R32F float counter (no wrap)."),
         click.option("--light", "lights", type=int, multiple=True, help="Light indices to draw (default: all)."),
+        click.option("--depth", type=click.Choice(["auto", "snapped", "rasterised"]), default="auto", show_default=True,
+                     help="Depth of the shadow-volume passes: snapped (from the snapped triangles that decide "
+                          "coverage; exact counts on llvmpipe), rasterised (the rasteriser's own), auto "
+                          "(snapped on llvmpipe)."),
     ]
     for option in reversed(options):
         function = option(function)
@@ -167,7 +172,7 @@ def camera_options(function):
 @click.option("--mirror-opacity", type=float, default=None,
               help="How much of the mirror's own surface shows over the reflection (default 0.25).")
 @click.option("--quiet", is_flag=True, help="Print nothing.")
-def render(bake_file, eye, target, up, fov, size, near, method, backend, lights, output, mask, counts, stats,
+def render(bake_file, eye, target, up, fov, size, near, method, backend, lights, depth, output, mask, counts, stats,
            technique, shadowmap_size, bias, slope_bias, pcf, plane, mirror, mirror_opacity, quiet):
     """Render FILE.svb headless (stencil shadow volumes by default); write IMAGE.png (and mask, counts, stats).
 
@@ -195,7 +200,7 @@ def render(bake_file, eye, target, up, fov, size, near, method, backend, lights,
                           shadowmap=shadowmap,
                           plane=None if plane is None else parse_plane(plane, "plane"),
                           mirror=None if mirror is None else parse_plane(mirror, "mirror"),
-                          mirror_opacity=mirror_opacity)
+                          mirror_opacity=mirror_opacity, depth=depth)
     if not quiet:
         click.echo(stats_table(result.stats))
         click.echo(f"wrote {output}")
@@ -205,26 +210,27 @@ def render(bake_file, eye, target, up, fov, size, near, method, backend, lights,
 @click.argument("bake_file", metavar="FILE.svb", type=click.Path(dir_okay=False))
 @camera_options
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
-def verify_render_cmd(bake_file, eye, target, up, fov, size, near, method, backend, lights, as_json):
+def verify_render_cmd(bake_file, eye, target, up, fov, size, near, method, backend, lights, depth, as_json):
     """Compare a render's shadow mask with CPU ray casting, pixel by pixel; exit 1 on any mismatch outside
     the boundary band (pixels whose 3×3 neighbourhood crosses a shadow or depth boundary)."""
     from svrender.verify import verify_render  # noqa: PLC0415
 
     bake = load_checked(bake_file)
     camera = make_camera(bake, eye, target, up, fov, size, near)
-    report = verify_render(bake, camera, method, backend, list(lights) or None)
+    report = verify_render(bake, camera, method, backend, list(lights) or None, depth)
     if as_json:
         click.echo(json.dumps(report, indent=2, default=float))
     else:
         click.echo(f"{'light':<6}{'method':>14}{'compared':>10}{'shadowed':>10}{'band':>8}{'away':>8}"
-                   f"{'mismatches':>12}")
+                   f"{'mismatches':>12}{'negative':>10}")
         for e in report["lights"]:
             click.echo(f"{e['light']:<6}{e['method']:>14}{e['compared']:>10}{e['shadowed']:>10}{e['band']:>8}"
-                       f"{e['faces_away']:>8}{e['mismatches']:>12}")
+                       f"{e['faces_away']:>8}{e['mismatches']:>12}{e['negative_outside_band']:>10}")
         if report["ok"]:
             click.echo(f"OK: no mismatching pixel outside the boundary band ({report['compared']} compared)")
-        elif report["mismatches"]:
-            click.echo(f"FAIL: {report['mismatches']} mismatching pixels outside the boundary band")
+        elif report["mismatches"] or report["negative_outside_band"]:
+            click.echo(f"FAIL: {report['mismatches']} mismatching pixels and {report['negative_outside_band']} "
+                       "negative counts outside the boundary band")
         else:
             click.echo("FAIL: no pixel to compare for some light (is the eye inside a mesh, the near plane "
                        "beyond the scene, or the light on a surface, so that every shadow ray grazes it?)")

@@ -122,6 +122,11 @@ def segment_crossings(points, light, vertices, faces, t_min: float = 0.0, weight
         weights = np.asarray(weights, np.float64)
     result = np.zeros((len(points),) + weights.shape[1:], np.int64)
     ties, decided = np.zeros(len(points), bool), np.zeros(len(points), bool)
+    counted = (np.diff(weights.tocsr().indptr) > 0 if hasattr(weights, "tocsr")
+               else np.any(weights.reshape(len(faces), -1) != 0, axis=1))
+    if not counted.all():  # triangles of weight 0 change no count: leave them out (and their exact tests)
+        faces, weights = faces[counted], weights[counted]
+        keep_planes = None if keep_planes is None else keep_planes[:, counted]
     if len(faces) and len(points):
         planes = _crossing_planes(vertices, faces, light)
         edge_on = np.all(planes[0, :, :3] == 0, axis=1)  # never crossed, by definition: nothing to decide

@@ -131,9 +131,10 @@ def _timed_frames(run, repeats: int):
 
 def run_compare(bake, camera: Camera, sizes=DEFAULT_SIZES, pcf=DEFAULT_PCF, bias: float | None = None,
                 slope_bias: float | None = None, method: str = "auto", backend: str = "stencil",
-                light: int = 0, repeats: int = 3) -> dict:
+                light: int = 0, repeats: int = 3, depth: str = "auto") -> dict:
     """Render volumes and every shadow-map size × PCF kernel for light ``light``; compare each with the
-    ray-cast reference. Returns ``{"rows": [...], "images": {label: (image, error_map)}, ...}``."""
+    ray-cast reference (``depth``: the volumes' depth mode, ``renderer.DEPTH_MODES``). Returns
+    ``{"rows": [...], "images": {label: (image, error_map)}, ...}``."""
     from . import shadowmap as sm  # noqa: PLC0415
 
     if not bake.volumes:
@@ -160,7 +161,7 @@ def run_compare(bake, camera: Camera, sizes=DEFAULT_SIZES, pcf=DEFAULT_PCF, bias
                      "compared": report["compared"], "band": report["band"], "frame_ms": frame_ms})
         images[label] = (result.image, error_map(result.mask, truth))
 
-    with Renderer(bake) as renderer:
+    with Renderer(bake, depth) as renderer:
         result, ms = _timed_frames(lambda: renderer.render(camera, method, backend, [light], measure=False,
                                                            wrap_check=False), repeats)
         record("volumes", "volumes", result, ms, {"method": result.stats["lights"][0]["method"]})

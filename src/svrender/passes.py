@@ -32,11 +32,18 @@ BACKGROUND = (0.10, 0.11, 0.13)
 
 
 class Programs:
-    """The four programs, all built on the one shared vertex shader."""
+    """The four programs of the stencil shadow-volume passes, in one of two pipelines: the standard one
+    (one shared vertex shader, the rasteriser's own depth) or the snapped one (``shaders.SNAPPED_*``: depth
+    written from the snapped triangle that decides coverage). ``snapped`` says which."""
 
-    def __init__(self, ctx):
-        def build(fragment):
-            return ctx.program(vertex_shader=shaders.VERTEX, fragment_shader=fragment)
+    def __init__(self, ctx, snapped: bool = False):
+        self.snapped = snapped
+
+        def build(source):
+            if snapped:
+                return ctx.program(vertex_shader=shaders.SNAPPED_VERTEX, geometry_shader=shaders.SNAPPED_GEOMETRY,
+                                   fragment_shader=shaders.fragment(source, True))
+            return ctx.program(vertex_shader=shaders.VERTEX, fragment_shader=shaders.fragment(source, False))
 
         self.ambient = build(shaders.AMBIENT)
         self.lit = build(shaders.LIT)
@@ -44,19 +51,43 @@ class Programs:
         self.counter = build(shaders.COUNTER)
 
 
+_DOUBLE_MATRIX = 0x8F48  # GL_DOUBLE_MAT4
+
+
 def set_uniform(program, name, value):
     if name in program:
         member = program[name]
         if isinstance(value, np.ndarray) and value.shape == (4, 4):
-            member.write(np.ascontiguousarray(value.T, np.float32).tobytes())  # column-major
+            dtype = np.float64 if member.gl_type == _DOUBLE_MATRIX else np.float32
+            member.write(np.ascontiguousarray(value.T, dtype).tobytes())  # column-major
         else:
             member.value = value
+
+
+class VertexArrays:
+    """Vertex arrays of one set of buffers, made on first use for each program that draws them."""
+
+    def __init__(self, ctx, attributes, index_buffer):
+        self.ctx, self.attributes, self.index_buffer = ctx, attributes, index_buffer
+        self.arrays = {}
+
+    def __call__(self, program):
+        if program.glo not in self.arrays:
+            names = set(program)
+            attributes = [a for a in self.attributes if a[2] in names]
+            self.arrays[program.glo] = self.ctx.vertex_array(program, attributes, self.index_buffer)
+        return self.arrays[program.glo]
+
+    def release(self):
+        for array in self.arrays.values():
+            array.release()
+        self.arrays.clear()
 
 
 class GpuScene:
     """The extended vertex buffer (2N × vec4: w = 1 then w = 0), the scene's index buffer, and per-face data."""
 
-    def __init__(self, ctx, programs: Programs, vertices: np.ndarray, faces: np.ndarray, object_ids: np.ndarray):
+    def __init__(self, ctx, vertices: np.ndarray, faces: np.ndarray, object_ids: np.ndarray):
         vertices = np.asarray(vertices, np.float64)
         faces = np.asarray(faces, np.int64).reshape(-1, 3)
         n = self.vertex_count = len(vertices)
@@ -71,18 +102,18 @@ class GpuScene:
         face_data = np.concatenate([normal, np.asarray(object_ids, np.float64).reshape(-1, 1)], axis=1)
         self.face_ssbo = ctx.buffer(np.ascontiguousarray(face_data, np.float32).tobytes() or b"\0" * 16)
         self.n_faces = len(faces)
-        self.ambient = ctx.vertex_array(programs.ambient, [(self.vbo, "4f", "in_vert")], self.ibo)
-        self.lit = ctx.vertex_array(programs.lit, [(self.vbo, "4f", "in_vert")], self.ibo)
+        self.arrays = VertexArrays(ctx, [(self.vbo, "4f", "in_vert")], self.ibo)
 
     def release(self):
-        for obj in (self.ambient, self.lit, self.vbo, self.ibo, self.face_ssbo):
+        self.arrays.release()
+        for obj in (self.vbo, self.ibo, self.face_ssbo):
             obj.release()
 
 
 class GpuVolume:
     """One light's draw list on the GPU: index buffer and per-triangle signed multiplicities."""
 
-    def __init__(self, ctx, programs: Programs, scene: GpuScene, drawlist: DrawList, moved=None):
+    def __init__(self, ctx, scene: GpuScene, drawlist: DrawList, moved=None):
         """``moved`` (2N, 4): the positions of the extended buffer's copies that near or clamp planes move
         (w = 2), 0 elsewhere (``renderer.moved_positions``); None: nothing moves."""
         self.drawlist = drawlist
@@ -91,12 +122,12 @@ class GpuVolume:
         if moved is None:
             moved = np.zeros((2 * scene.vertex_count, 4), np.float32)
         self.clamp_vbo = ctx.buffer(np.ascontiguousarray(moved, np.float32).tobytes())
-        attributes = [(scene.vbo, "4f", "in_vert"), (self.clamp_vbo, "4f", "in_moved")]
-        self.stencil = ctx.vertex_array(programs.stencil, attributes, self.ibo)
-        self.counter = ctx.vertex_array(programs.counter, attributes, self.ibo)
+        self.arrays = VertexArrays(ctx, [(scene.vbo, "4f", "in_vert"), (self.clamp_vbo, "4f", "in_moved")],
+                                    self.ibo)
 
     def release(self):
-        for obj in (self.stencil, self.counter, self.ibo, self.mult_ssbo, self.clamp_vbo):
+        self.arrays.release()
+        for obj in (self.ibo, self.mult_ssbo, self.clamp_vbo):
             obj.release()
 
 
@@ -110,8 +141,14 @@ class Frame:
     mvp: np.ndarray  # (4, 4) float64
     eye: np.ndarray
     near_slab: np.ndarray  # (4,) world plane, >= 0 between the eye and the near plane
+    near: float  # the near plane's distance
     queries: dict
     scene_clip: np.ndarray | None = None  # (4,) world plane: scene passes keep only >= 0 (a mirror's clip)
+
+    @property
+    def snapped(self) -> bool:
+        """The frame is drawn by the snapped pipeline (``shaders.SNAPPED_GEOMETRY``)."""
+        return self.programs.snapped
 
     def query(self, name, samples=False):
         key = (name, samples)
@@ -164,7 +201,16 @@ def raster_state(role: int, method: str) -> tuple[bool, bool]:
 KEEP_ALL = (0.0, 0.0, 0.0, 1.0)  # a clip "plane" that every vertex (w = 1 or 0) is on the kept side of
 
 
+#: The snapped pipeline draws nothing nearer the eye than this fraction of the near-plane distance
+#: (clip-space w); only a volume passing that close to the eye could lose a crossing.
+W_MIN_FRACTION = 1e-6
+
+
 def _apply_raster_state(state, program, frame) -> None:
+    if frame.snapped:  # the geometry shader clips and the fragment shader clamps: no GL state involved
+        set_uniform(program, "u_depth_clamp", int(state[0]))
+        set_uniform(program, "u_clip", tuple(float(x) for x in frame.near_slab) if state[1] else KEEP_ALL)
+        return
     # llvmpipe clips by a written gl_ClipDistance even with GL_CLIP_DISTANCE0 disabled, so the plane itself
     # is switched too: everything passes (0, 0, 0, 1).
     rawgl.depth_clamp(state[0])
@@ -184,10 +230,15 @@ def _segments(drawlist: DrawList, method: str):
     return runs
 
 
-def _prepare_program(program, frame: Frame, light):
+def prepare_program(program, frame: Frame, light):
     set_uniform(program, "u_mvp", frame.mvp)
     set_uniform(program, "u_clip", KEEP_ALL)
     set_uniform(program, "u_light", tuple(float(x) for x in light))
+    if frame.snapped:
+        set_uniform(program, "u_inverse_mvp_d", np.linalg.inv(frame.mvp))
+        set_uniform(program, "u_viewport", (float(frame.targets.width), float(frame.targets.height)))
+        set_uniform(program, "u_w_min", W_MIN_FRACTION * frame.near)
+        set_uniform(program, "u_depth_clamp", 0)
 
 
 def apply_scene_clip(program, frame: Frame) -> None:
@@ -200,7 +251,8 @@ def apply_scene_clip(program, frame: Frame) -> None:
     if frame.scene_clip is None:
         return
     set_uniform(program, "u_clip", tuple(float(x) for x in frame.scene_clip))
-    rawgl.near_slab_clip(True)
+    if not frame.snapped:  # the snapped pipeline's geometry shader clips by u_clip itself
+        rawgl.near_slab_clip(True)
 
 
 def depth_ambient(frame: Frame, scene: GpuScene) -> dict:
@@ -215,12 +267,12 @@ def depth_ambient(frame: Frame, scene: GpuScene) -> dict:
     ctx.enable(moderngl.DEPTH_TEST)
     ctx.depth_func = "<"
     program = frame.programs.ambient
-    _prepare_program(program, frame, (0, 0, 0, 1))
+    prepare_program(program, frame, (0, 0, 0, 1))
     set_uniform(program, "u_ambient", AMBIENT)
     apply_scene_clip(program, frame)
     scene.face_ssbo.bind_to_storage_buffer(1)
     with Timed(frame, "depth", samples=True) as timed:
-        scene.ambient.render(moderngl.TRIANGLES)
+        scene.arrays(program).render(moderngl.TRIANGLES)
     rawgl.near_slab_clip(False)
     return {"pass": "depth+ambient", "draw_calls": 1, **timed.result}
 
@@ -229,7 +281,7 @@ def _draw_counter(frame: Frame, volume: GpuVolume, method: str, name: str, absol
     """Draw every range of ``method`` with the counter program, one draw per raster state; each triangle
     adds its multiplicity (``absolute``: its magnitude, for fill) times ``sign``. Returns (draws, timing)."""
     program = frame.programs.counter
-    _prepare_program(program, frame, volume.drawlist.light)
+    prepare_program(program, frame, volume.drawlist.light)
     set_uniform(program, "u_absolute", int(absolute))
     set_uniform(program, "u_sign", sign)
     volume.mult_ssbo.bind_to_storage_buffer(0)
@@ -238,7 +290,7 @@ def _draw_counter(frame: Frame, volume: GpuVolume, method: str, name: str, absol
         for state, start, count in _segments(volume.drawlist, method):
             _apply_raster_state(state, program, frame)
             set_uniform(program, "u_first", int(start))
-            volume.counter.render(moderngl.TRIANGLES, vertices=3 * count, first=3 * start)
+            volume.arrays(program).render(moderngl.TRIANGLES, vertices=3 * count, first=3 * start)
             draws += 1
     rawgl.reset_state()
     return draws, timed
@@ -284,14 +336,14 @@ def stencil_count(frame: Frame, volume: GpuVolume, method: str, offset: int) -> 
         rawgl.stencil_op("front", "keep", "keep", "incr_wrap")
         rawgl.stencil_op("back", "keep", "keep", "decr_wrap")
     program = frame.programs.stencil
-    _prepare_program(program, frame, dl.light)
+    prepare_program(program, frame, dl.light)
     draws = 0
     with Timed(frame, "count", samples=True) as timed:
         for r in dl.ranges_for(method):
             _apply_raster_state(raster_state(r.role, method), program, frame)
             rawgl.front_face_clockwise(r.clockwise)
-            volume.stencil.render(moderngl.TRIANGLES, vertices=3 * r.count, first=3 * r.start,
-                                  instances=r.multiplicity)
+            volume.arrays(program).render(moderngl.TRIANGLES, vertices=3 * r.count, first=3 * r.start,
+                                          instances=r.multiplicity)
             draws += 1
     rawgl.reset_state()
     fbo.color_mask = (True, True, True, True)
@@ -346,7 +398,7 @@ def lit(frame: Frame, scene: GpuScene, light, backend: str, light_color=(1.0, 1.
     ctx.blend_func = moderngl.ONE, moderngl.ONE
     ctx.blend_equation = moderngl.FUNC_ADD
     program = frame.programs.lit
-    _prepare_program(program, frame, light)
+    prepare_program(program, frame, light)
     set_uniform(program, "u_eye", tuple(float(x) for x in frame.eye))
     set_uniform(program, "u_light_color", tuple(float(x) for x in light_color))
     apply_scene_clip(program, frame)
@@ -361,7 +413,7 @@ def lit(frame: Frame, scene: GpuScene, light, backend: str, light_color=(1.0, 1.
         frame.targets.count_tex.use(location=0)
         set_uniform(program, "u_counts", 0)
     with Timed(frame, "lit") as timed:
-        scene.lit.render(moderngl.TRIANGLES)
+        scene.arrays(program).render(moderngl.TRIANGLES)
     rawgl.reset_state()
     ctx.disable(moderngl.BLEND)
     ctx.depth_func = "<"

@@ -100,7 +100,7 @@ class Mirror:
         _, self.radius = scene_bounds(np.asarray(bake.vertices, np.float64))
         ctx = self.ctx
         self.ibo = ctx.buffer(np.ascontiguousarray(faces[on], np.uint32).tobytes())
-        self.vao = ctx.vertex_array(renderer.programs.stencil, [(renderer.scene.vbo, "4f", "in_vert")], self.ibo)
+        self.arrays = passes.VertexArrays(ctx, [(renderer.scene.vbo, "4f", "in_vert")], self.ibo)
         self.quad_program = ctx.program(vertex_shader=_QUAD_VERTEX, fragment_shader=_QUAD_FRAGMENT)
         self.quad_vbo = ctx.buffer(np.array([-1, -1, 1, -1, -1, 1, 1, 1], np.float32).tobytes())
         self.quad = ctx.vertex_array(self.quad_program, [(self.quad_vbo, "2f", "in_pos")])
@@ -108,7 +108,8 @@ class Mirror:
 
     def release(self):
         parking_framebuffer(self.ctx).use()
-        for obj in (self.quad, self.quad_vbo, self.quad_program, self.vao, self.ibo, self.texture):
+        self.arrays.release()
+        for obj in (self.quad, self.quad_vbo, self.quad_program, self.ibo, self.texture):
             if obj is not None:
                 obj.release()
 
@@ -136,7 +137,7 @@ class Mirror:
         """Stencil 1 on the visible mirror pixels; there, blend the (column-flipped) reflection under the
         real frame's mirror surface."""
         ctx, fbo = self.ctx, frame.targets.color
-        program = self.renderer.programs.stencil
+        program = frame.programs.stencil  # the pipeline that drew the frame's depth, for the "==" test
         rawgl.reset_state()
         # moderngl applies a framebuffer's masks when it is bound (use), not when they are set
         fbo.color_mask = (False, False, False, False)
@@ -150,10 +151,8 @@ class Mirror:
             rawgl.stencil_test(True)
             rawgl.stencil_func("always", 0, 0xFF)
             rawgl.stencil_op("front_and_back", "keep", "keep", "incr_wrap")
-            passes.set_uniform(program, "u_mvp", frame.mvp)
-            passes.set_uniform(program, "u_clip", passes.KEEP_ALL)
-            passes.set_uniform(program, "u_light", (0.0, 0.0, 0.0, 1.0))
-            self.vao.render(moderngl.TRIANGLES)
+            passes.prepare_program(program, frame, (0.0, 0.0, 0.0, 1.0))
+            self.arrays(program).render(moderngl.TRIANGLES)
             fbo.color_mask = (True, True, True, True)
             fbo.use()
             ctx.disable(moderngl.DEPTH_TEST)
@@ -188,8 +187,8 @@ def render_mirrored(renderer, draw, camera: Camera, plane, opacity: float = DEFA
         mirror.keep_reflection(reflection.image)
         result = draw(camera, None)
         targets = renderer.targets(camera.width, camera.height)
-        frame = passes.Frame(renderer.ctx, targets, renderer.programs, camera.mvp(), camera.eye,
-                             camera.near_slab(), renderer._queries)
+        frame = passes.Frame(renderer.ctx, targets, renderer.last_programs, camera.mvp(), camera.eye,
+                             camera.near_slab(), camera.near, renderer._queries)
         mirror_pass, mirror_pixels = mirror.composite(frame, opacity)
         image, _ = passes.read_image(frame)
     stats = dict(result.stats)

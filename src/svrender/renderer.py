@@ -43,16 +43,38 @@ def make_mask(counts: np.ndarray, coverage: np.ndarray) -> np.ndarray:
     return np.where(coverage, (counts != 0).astype(np.uint8), np.uint8(255)).astype(np.uint8)
 
 
-class Renderer:
-    """GPU resources for one bake; ``render`` draws frames. Use as a context manager or call ``release``."""
+#: ``depth`` of ``Renderer``: how the shadow-volume passes get their depth. "snapped": from the snapped
+#: triangle that decides coverage (``shaders.SNAPPED_GEOMETRY``), for rasterisers that snap coverage but
+#: not depth; "rasterised": the rasteriser's own; "auto": snapped exactly on llvmpipe.
+DEPTH_MODES = ("auto", "snapped", "rasterised")
+#: GL_RENDERER substrings of the rasterisers known to build depth from unsnapped positions.
+SNAPPING_RASTERISERS = ("llvmpipe",)
 
-    def __init__(self, bake):
+
+def snapped_depth_wanted(depth: str) -> bool:
+    if depth not in DEPTH_MODES:
+        raise BadInput(f"depth {depth!r}: expected one of {', '.join(DEPTH_MODES)}")
+    if depth == "auto":
+        renderer = gl_info()["GL_RENDERER"].lower()
+        return any(name in renderer for name in SNAPPING_RASTERISERS)
+    return depth == "snapped"
+
+
+class Renderer:
+    """GPU resources for one bake; ``render`` draws frames. Use as a context manager or call ``release``.
+
+    ``depth`` (``DEPTH_MODES``) picks the pipeline of the shadow-volume passes; the other techniques always
+    use the standard one."""
+
+    def __init__(self, bake, depth: str = "auto"):
         if not len(bake.faces):
             raise BadInput("bake has no scene triangles to render")
         self.bake = bake
         self.ctx = get_context()
-        self.programs = _programs(self.ctx)
-        self.scene = passes.GpuScene(self.ctx, self.programs, bake.vertices, bake.faces, bake.object_ids)
+        self.programs = _programs(self.ctx, False)
+        self.volume_programs = _programs(self.ctx, True) if snapped_depth_wanted(depth) else self.programs
+        self.last_programs = self.programs
+        self.scene = passes.GpuScene(self.ctx, bake.vertices, bake.faces, bake.object_ids)
         self.drawlists = [build_drawlist(v, bake.faces) for v in bake.volumes]
         geometry = object_geometry(bake.vertices, bake.faces, bake.object_ids, bake.object_roles)
         self.receiver_boxes, self.receivers = geometry.boxes, geometry.receivers
@@ -78,8 +100,7 @@ class Renderer:
             if keep_objects is not None:
                 volume = volume.restricted(keep_objects[self.bake.vertex_objects])
                 drawlist = build_drawlist(volume, self.bake.faces)
-            self._volumes[key] = volume, passes.GpuVolume(self.ctx, self.programs, self.scene, drawlist,
-                                                          moved_positions(volume))
+            self._volumes[key] = volume, passes.GpuVolume(self.ctx, self.scene, drawlist, moved_positions(volume))
         return self._volumes[key]
 
     def casters_in_view(self, index: int, camera: Camera):
@@ -111,9 +132,11 @@ class Renderer:
             getattr(query, "release", lambda: None)()
         self._queries.clear()
 
-    def begin_frame(self, camera: Camera | None, lights, clip=None):
+    def begin_frame(self, camera: Camera | None, lights, clip=None, programs=None):
         """(camera, light indices, Frame) for one image of any technique: the default camera if none,
-        every light if none, validated indices, targets of the camera's size."""
+        every light if none, validated indices, targets of the camera's size; drawn with ``programs``
+        (default: the standard pipeline), which ``last_programs`` then remembers for passes that must
+        match this frame's depth."""
         bake = self.bake
         if not bake.volumes:
             raise BadInput("bake has no lights")
@@ -123,8 +146,9 @@ class Renderer:
             if not 0 <= i < len(bake.volumes):
                 raise BadInput(f"light index {i} out of range (the bake has {len(bake.volumes)} lights)")
         targets = self.targets(camera.width, camera.height)
-        frame = passes.Frame(self.ctx, targets, self.programs, camera.mvp(), camera.eye, camera.near_slab(),
-                             self._queries, None if clip is None else np.asarray(clip, np.float64))
+        self.last_programs = programs or self.programs
+        frame = passes.Frame(self.ctx, targets, self.last_programs, camera.mvp(), camera.eye, camera.near_slab(),
+                             camera.near, self._queries, None if clip is None else np.asarray(clip, np.float64))
         return camera, lights, frame
 
     def render(self, camera: Camera | None = None, method: str = "auto", backend: str = "stencil",
@@ -145,8 +169,9 @@ class Renderer:
         if backend not in BACKENDS:
             raise BadInput(f"backend {backend!r}: expected one of {', '.join(BACKENDS)}")
         bake = self.bake
-        camera, lights, frame = self.begin_frame(camera, lights, clip)
+        camera, lights, frame = self.begin_frame(camera, lights, clip, self.volume_programs)
         stats = {"size": [camera.width, camera.height], "backend": backend, "method_requested": method,
+                 "depth": "snapped" if frame.snapped else "rasterised",
                  "gl": gl_info(), "lights": [], "passes": [], "warnings": []}
         stats["passes"].append(passes.depth_ambient(frame, self.scene))
         counts = None
@@ -280,15 +305,15 @@ def _light_color(order: int, n: int):
 _PROGRAMS = {}
 
 
-def _programs(ctx):
-    key = id(ctx)
+def _programs(ctx, snapped: bool):
+    key = (id(ctx), snapped)
     if key not in _PROGRAMS:
-        _PROGRAMS[key] = passes.Programs(ctx)
+        _PROGRAMS[key] = passes.Programs(ctx, snapped)
     return _PROGRAMS[key]
 
 
 def render(bake, camera: Camera | None = None, method: str = "auto", backend: str = "stencil", lights=None,
-           **options) -> RenderResult:
+           depth: str = "auto", **options) -> RenderResult:
     """Render one frame of ``bake`` (see ``Renderer.render``); GPU resources are released afterwards."""
-    with Renderer(bake) as renderer:
+    with Renderer(bake, depth) as renderer:
         return renderer.render(camera, method, backend, lights, **options)

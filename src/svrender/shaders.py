@@ -12,28 +12,33 @@ Per-triangle data (multiplicities, face normals, object ids) live in shader stor
 ``gl_PrimitiveID``, which counts triangles from the start of each draw (``u_first`` adds the offset).
 """
 
-VERTEX = """
-#version 430
-uniform mat4 u_mvp;
+_POSITION = """
 uniform vec4 u_light;
-uniform vec4 u_clip;       // world-space plane, used only while GL_CLIP_DISTANCE0 is enabled
 in vec4 in_vert;           // xyz, and w = 1 (finite) or 0 (extrude to infinity away from the light)
 in vec4 in_moved;          // w = 2: xyz is where a near or clamp plane moves this copy (computed in float64 on
                            // the CPU, where the ray-plane intersection does not cancel); otherwise not moved
                            // (an unbound attribute reads (0, 0, 0, 1), so the flag cannot be w = 1)
+vec4 extended_position() {
+    vec3 d = in_vert.xyz * u_light.w - u_light.xyz;
+    if (in_moved.w > 1.5) {    // clamped volume: the point where the extrusion ray meets the plane
+        return vec4(in_moved.xyz, 1.0);
+    } else if (in_vert.w > 0.5) {
+        return vec4(in_vert.xyz, 1.0);
+    }
+    return vec4(d, 0.0);
+}
+"""
+
+VERTEX = """
+#version 430
+uniform mat4 u_mvp;
+uniform vec4 u_clip;       // world-space plane, used only while GL_CLIP_DISTANCE0 is enabled
 out vec3 v_world;
 out float gl_ClipDistance[1];
 invariant gl_Position;
+""" + _POSITION + """
 void main() {
-    vec4 p;
-    vec3 d = in_vert.xyz * u_light.w - u_light.xyz;
-    if (in_moved.w > 1.5) {    // clamped volume: the point where the extrusion ray meets the plane
-        p = vec4(in_moved.xyz, 1.0);
-    } else if (in_vert.w > 0.5) {
-        p = vec4(in_vert.xyz, 1.0);
-    } else {
-        p = vec4(d, 0.0);
-    }
+    vec4 p = extended_position();
     v_world = in_vert.xyz;
     gl_ClipDistance[0] = dot(u_clip, p);
     gl_Position = u_mvp * p;
@@ -53,16 +58,17 @@ vec3 visible_normal(vec3 eye, vec3 world) {   // the side of the flat triangle t
 
 AMBIENT = """
 #version 430
-in vec3 v_world;
 uniform vec3 u_ambient;
 out vec4 color;
 """ + _SURFACE + """
-void main() { color = vec4(albedo() * u_ambient, 1.0); }
+void main() {
+    FRAGMENT_DEPTH();
+    color = vec4(albedo() * u_ambient, 1.0);
+}
 """
 
 LIT = """
 #version 430
-in vec3 v_world;
 uniform vec4 u_light;
 uniform vec3 u_eye;
 uniform vec3 u_light_color;
@@ -71,10 +77,12 @@ uniform sampler2D u_counts;
 out vec4 color;
 """ + _SURFACE + """
 void main() {
+    FRAGMENT_DEPTH();
     if (u_use_counter != 0 && abs(texelFetch(u_counts, ivec2(gl_FragCoord.xy), 0).r) > 0.5) discard;
-    vec3 n = visible_normal(u_eye, v_world);
-    vec3 l = normalize(u_light.xyz - v_world * u_light.w);
-    vec3 v = normalize(u_eye - v_world);
+    vec3 world = WORLD;
+    vec3 n = visible_normal(u_eye, world);
+    vec3 l = normalize(u_light.xyz - world * u_light.w);
+    vec3 v = normalize(u_eye - world);
     float diffuse = max(dot(n, l), 0.0);
     float specular = diffuse > 0.0 ? pow(max(dot(n, normalize(l + v)), 0.0), 48.0) : 0.0;
     color = vec4(u_light_color * (albedo() * diffuse + 0.3 * specular), 0.0);
@@ -83,7 +91,7 @@ void main() {
 
 STENCIL_COUNT = """
 #version 430
-void main() { }
+void main() { FRAGMENT_DEPTH(); }
 """
 
 COUNTER = """
@@ -94,7 +102,190 @@ uniform float u_sign;      // +1: front faces add (z-pass); -1: back faces add (
 uniform int u_absolute;    // 1: add |m| whatever the facing (the fill / wrap-bound measurement)
 out float value;
 void main() {
+    FRAGMENT_DEPTH();
     float m = float(multiplicity[u_first + gl_PrimitiveID]);
     value = u_absolute != 0 ? abs(m) : (gl_FrontFacing ? m : -m) * u_sign;
 }
 """
+
+
+# -- Snapped depth: a count whose depth agrees with its coverage on llvmpipe ------------------------------
+#
+# llvmpipe decides coverage from vertices snapped to 1/256 px but interpolates depth from a float32 plane
+# through the *unsnapped* positions (Mesa's FIXME in lp_state_setup.c). On a shadow volume's side seen
+# almost edge-on — a sliver 1e-5 px wide and hundreds long — a pixel centre just outside the true sliver
+# falls inside the snapped one and gets an extrapolated depth on the wrong side of the receiver, while
+# its partner triangle gets the right one: the ±m no longer cancel (../shared/research/sparkles-llvmpipe.md).
+#
+# The snapped pipeline makes depth a function of the very triangle that decides coverage. Its geometry
+# shader transforms each triangle, clips it — watertight: an edge shared by two triangles is
+# cut at the same point from both — to the viewport shrunk by a quarter pixel (so no pixel centre is lost
+# and the rasteriser never clips), to w >= a tiny positive bound and to the world plane ``u_clip``, snaps
+# every corner to the rasteriser's 1/256 px grid and emits it at w = 1 with z = 0 (never clipped). The
+# fragment shader then writes the depth of the *snapped* triangle at the pixel centre: its plane's slopes
+# come from exact edge functions of the snapped corners (small dyadic numbers, whose products float64
+# holds exactly) and are evaluated in float64 — the value of the plane that decided coverage, not an
+# extrapolation from another one. Near-plane clipping
+# becomes a per-pixel test on that depth (discard below 0), depth clamp a clamp; the scene, the light caps
+# and the lit pass go through the same code, so a light cap's depth equals its surface's bit for bit.
+
+SNAPPED_VERTEX = """
+#version 430
+out vec4 v_position;
+""" + _POSITION + """
+void main() { v_position = extended_position(); }
+"""
+
+SNAPPED_GEOMETRY = """
+#version 430
+layout(triangles) in;
+layout(triangle_strip, max_vertices = 9) out;   // a triangle clipped by six planes: at most 9 corners
+in vec4 v_position[];
+uniform mat4 u_mvp;
+uniform vec4 u_clip;           // world plane kept where >= 0; (0, 0, 0, 1) keeps everything
+uniform vec2 u_viewport;       // width, height in pixels
+uniform float u_w_min;         // clip-space w below which nothing is drawn (just in front of the eye)
+flat out vec3 g_anchor;        // the emitted triangle's depth plane: a snapped corner (x, y, depth)
+flat out dvec2 g_slope;        // and d depth / d x, d depth / d y
+
+const int MAX_CORNERS = 9;
+const int PLANES = 6;
+const float GRID = 256.0;      // llvmpipe's subpixel grid (8 bits)
+vec4 corners[2][MAX_CORNERS];
+float user[2][MAX_CORNERS];
+
+float plane_value(int k, vec4 c, float u) {
+    vec2 inside = 1.0 - 0.5 / u_viewport;        // the viewport shrunk by a quarter pixel on each side
+    if (k == 0) return u;
+    if (k == 1) return c.w - u_w_min;
+    if (k == 2) return c.x + inside.x * c.w;
+    if (k == 3) return inside.x * c.w - c.x;
+    if (k == 4) return c.y + inside.y * c.w;
+    return inside.y * c.w - c.y;
+}
+
+bool ordered(vec4 a, float ua, vec4 b, float ub) {   // a total order on corners: which end cuts an edge
+    for (int i = 0; i < 4; i++) {
+        if (a[i] != b[i]) return a[i] < b[i];
+    }
+    return ua <= ub;
+}
+
+vec3 window_corner(vec4 c) {    // snapped window x, y (exact in float: 8 fraction bits) and depth
+    precise vec2 pixel = (c.xy / c.w * 0.5 + 0.5) * u_viewport;
+    precise float depth = c.z / c.w * 0.5 + 0.5;
+    return vec3(floor(pixel * GRID + 0.5) / GRID, depth);
+}
+
+// The corners as a strip (0, 1, n-1, 2, n-2, ...): each vertex from the third on closes one triangle and,
+// as its provoking (last) vertex, carries that triangle's depth plane. The plane's slopes come from exact
+// edge functions of the snapped corners (float64 holds their products exactly).
+void emit(int count) {
+    vec3 strip[MAX_CORNERS];
+    for (int i = 0, low = 1, high = count - 1; i < count; i++) {
+        int k = i == 0 ? 0 : (i % 2 == 1 ? low++ : high--);
+        strip[i] = window_corner(corners[PLANES % 2][k]);
+    }
+    for (int i = 0; i < count; i++) {
+        if (i >= 2) {
+            dvec3 a = dvec3(strip[i - 2]), b = dvec3(strip[i - 1]), c = dvec3(strip[i]);
+            precise double area = (b.x - a.x) * (c.y - a.y) - (c.x - a.x) * (b.y - a.y);
+            precise double dx = ((b.z - a.z) * (c.y - a.y) - (c.z - a.z) * (b.y - a.y)) / area;
+            precise double dy = ((b.x - a.x) * (c.z - a.z) - (c.x - a.x) * (b.z - a.z)) / area;
+            g_anchor = strip[i - 2];
+            g_slope = area != 0.0 ? dvec2(dx, dy) : dvec2(0.0);   // no area: no pixel is covered
+        }
+        gl_Position = vec4(strip[i].xy / u_viewport * 2.0 - 1.0, 0.0, 1.0);
+        gl_PrimitiveID = gl_PrimitiveIDIn;
+        EmitVertex();
+    }
+    EndPrimitive();
+}
+
+void main() {
+    int count = 3;
+    bool clipped = false;
+    for (int i = 0; i < 3; i++) {
+        corners[0][i] = u_mvp * v_position[i];
+        user[0][i] = dot(u_clip, v_position[i]);
+    }
+    for (int k = 0; k < PLANES; k++) {   // all corners outside one plane: nothing to draw
+        int outside = 0;
+        for (int i = 0; i < 3; i++) outside += plane_value(k, corners[0][i], user[0][i]) < 0.0 ? 1 : 0;
+        if (outside == 3) return;
+        clipped = clipped || outside > 0;
+    }
+    if (clipped) {
+        for (int k = 0; k < PLANES; k++) {   // Sutherland-Hodgman, watertight: shared edges cut alike
+            int from = k % 2, to = 1 - from, kept = 0;
+            for (int i = 0; i < count; i++) {
+                int j = (i + 1) % count;
+                vec4 p = corners[from][i], q = corners[from][j];
+                float up = user[from][i], uq = user[from][j];
+                precise float dp = plane_value(k, p, up), dq = plane_value(k, q, uq);
+                if (dp >= 0.0) {
+                    corners[to][kept] = p; user[to][kept] = up; kept++;
+                }
+                if ((dp >= 0.0) != (dq >= 0.0)) {     // cut from the edge's first end in the total order
+                    bool forward = ordered(p, up, q, uq);
+                    vec4 a = forward ? p : q, b = forward ? q : p;
+                    float ua = forward ? up : uq, ub = forward ? uq : up;
+                    precise float da = forward ? dp : dq, db = forward ? dq : dp;
+                    precise float t = da / (da - db);
+                    corners[to][kept] = a + t * (b - a); user[to][kept] = ua + t * (ub - ua); kept++;
+                }
+            }
+            count = kept;
+            if (count < 3) return;
+        }
+    } else {
+        for (int i = 0; i < 3; i++) corners[PLANES % 2][i] = corners[0][i];
+    }
+    emit(count);
+}
+"""
+
+_SNAPPED_FRAGMENT = """
+#define SNAPPED 1
+flat in vec3 g_anchor;
+flat in dvec2 g_slope;
+uniform int u_depth_clamp;     // 1: clamp depth to [0, 1] (GL_DEPTH_CLAMP); 0: drop what is before the near plane
+uniform dmat4 u_inverse_mvp_d;
+uniform vec2 u_viewport;
+float fragment_depth;
+void snapped_depth() {
+    vec2 offset = gl_FragCoord.xy - g_anchor.xy;   // exact: both on a 1/256 grid, under 2^13 px
+    // float64: on a sliver the two slope terms are large and cancel; float32 here leaves impossible
+    // (negative) counts where a volume side meets the surface it starts on
+    precise double exact = double(g_anchor.z) + g_slope.x * double(offset.x) + g_slope.y * double(offset.y);
+    float depth = float(exact);
+    if (u_depth_clamp != 0) {
+        depth = clamp(depth, 0.0, 1.0);
+    } else if (depth < 0.0) {
+        discard;
+    }
+    fragment_depth = min(depth, 1.0);
+    gl_FragDepth = fragment_depth;
+}
+vec3 snapped_world() {         // the surface point at this pixel: its window position unprojected
+    dvec4 ndc = dvec4(dvec2(gl_FragCoord.xy) / dvec2(u_viewport) * 2.0 - 1.0, double(fragment_depth) * 2.0 - 1.0, 1.0);
+    dvec4 world = u_inverse_mvp_d * ndc;
+    return vec3(world.xyz / world.w);
+}
+#define FRAGMENT_DEPTH() snapped_depth()
+#define WORLD snapped_world()
+"""
+
+_RASTERISED_FRAGMENT = """
+in vec3 v_world;
+#define FRAGMENT_DEPTH()
+#define WORLD v_world
+"""
+
+
+def fragment(source: str, snapped: bool) -> str:
+    """A fragment shader for the rasteriser's own depth (the standard pipeline, ``VERTEX``) or for the
+    snapped pipeline (``SNAPPED_VERTEX`` + ``SNAPPED_GEOMETRY``): the sources above use ``FRAGMENT_DEPTH()``
+    and ``WORLD``, which each variant defines."""
+    header = _SNAPPED_FRAGMENT if snapped else _RASTERISED_FRAGMENT
+    return source.replace("#version 430\n", "#version 430\n" + header, 1)

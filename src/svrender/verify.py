@@ -157,25 +157,41 @@ def compare(mask: np.ndarray, truth: GroundTruth) -> dict:
     }
 
 
+def negative_counts(result, backend: str) -> np.ndarray:
+    """(H, W) bool: visible pixels whose count is negative — impossible for a valid method on depth that
+    agrees with coverage. The stencil holds counts modulo 256, so there 128..255 reads as negative."""
+    counts = result.counts
+    negative = counts < 0 if backend == "counter" else (counts >= 128) & (counts <= 255)
+    return negative & result.coverage
+
+
 def verify_render(bake, camera: Camera | None = None, method: str = "auto", backend: str = "stencil",
-                  lights=None) -> dict:
+                  lights=None, depth: str = "auto") -> dict:
     """Render each light alone and compare its mask with ray-cast ground truth; ``ok`` is False on any
-    mismatch outside the boundary band, and for a light with no pixel to compare (nothing was checked)."""
+    mismatch or negative count outside the boundary band, and for a light with no pixel to compare
+    (nothing was checked). ``depth``: the renderer's depth mode (``renderer.DEPTH_MODES``)."""
     from .camera import default_camera  # noqa: PLC0415
     from .renderer import Renderer  # noqa: PLC0415
 
     camera = camera or default_camera(bake)
     indices = list(range(len(bake.volumes))) if lights is None else [int(i) for i in lights]
     report = {"method": method, "backend": backend, "size": [camera.width, camera.height], "lights": []}
-    with Renderer(bake) as renderer:
+    with Renderer(bake, depth) as renderer:
         for index in indices:
             result = renderer.render(camera, method, backend, lights=[index], wrap_check=True)
-            entry = compare(result.mask, ground_truth(bake, camera, index))
+            truth = ground_truth(bake, camera, index)
+            entry = compare(result.mask, truth)
+            negative = negative_counts(result, result.stats["lights"][0]["backend"])
             entry.update(light=index, method=result.stats["lights"][0]["method"],
-                         why=result.stats["lights"][0]["why"], warnings=result.stats["warnings"])
+                         why=result.stats["lights"][0]["why"], warnings=result.stats["warnings"],
+                         negative_counts=int(negative.sum()),
+                         negative_outside_band=int((negative & ~truth.band).sum()))
             report["lights"].append(entry)
+        report["depth"] = result.stats["depth"]
     report["mismatches"] = sum(e["mismatches"] for e in report["lights"])
+    report["negative_outside_band"] = sum(e["negative_outside_band"] for e in report["lights"])
     report["compared"] = sum(e["compared"] for e in report["lights"])
     # a check that compares nothing must fail: every light needs compared pixels
-    report["ok"] = report["mismatches"] == 0 and all(e["compared"] > 0 for e in report["lights"])
+    report["ok"] = (report["mismatches"] == 0 and report["negative_outside_band"] == 0
+                    and all(e["compared"] > 0 for e in report["lights"]))
     return report

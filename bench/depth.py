@@ -1,0 +1,130 @@
+"""Depth that agrees with coverage: wrong pixels and negative counts, rasterised vs snapped depth.
+
+llvmpipe snaps coverage to 1/256 px but takes depth from the unsnapped positions, which tears the ±m of
+nearly edge-on volume sides apart (``../shared/research/sparkles-llvmpipe.md``); the renderer's snapped
+pipeline (``Renderer(bake, depth="snapped")``, the default there) writes the depth of the very triangle that
+decides coverage. This benchmark renders the same views both ways, for every counting method and both
+backends, and reports per scene:
+
+* pixels outside the 1-px shadow-boundary band where the mask disagrees with ray casting;
+* pixels with a negative count (counter backend: the count itself; stencil: a count of 128..255, i.e. a
+  negative one modulo 256) — impossible for a valid method on exact depth;
+* the count pass's wall time (glFinish-bracketed), median over the views.
+
+Scenes: ``bench/fill.py``'s crowd (100 cows on a ground, a low sun; the plain bake, as in the research's
+reproduction) over its 20 orbit views, and ``bench/compare.py``'s three views (demo, zdm2 point light,
+zdm2 sun; default bakes).
+
+    .venv/bin/python bench/depth.py [--size 480x270] [--views 20]
+
+Prints a table and writes ``bench/results/depth.json``.
+"""
+
+import argparse
+import json
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+import svgeom
+from svrender import Camera
+from svrender.context import gl_info
+from svrender.renderer import Renderer
+from svrender.verify import LIT, SHADOWED, ground_truth
+
+import compare
+import fill
+
+ROOT = Path(__file__).resolve().parent.parent
+METHODS = ("auto", "zfail", "zpass-offset")
+BACKENDS = ("stencil", "counter")
+DEPTHS = ("rasterised", "snapped")
+
+
+def negative_counts(result, backend: str) -> int:
+    counts = result.counts[result.coverage]
+    return int((counts < 0).sum() if backend == "counter" else ((counts >= 128) & (counts <= 255)).sum())
+
+
+def count_pass_ms(result) -> float:
+    return sum(p["wall_ms"] for p in result.stats["passes"] if p["pass"] == "count")
+
+
+def measure(name: str, bake, cameras) -> dict:
+    truths = [ground_truth(bake, camera) for camera in cameras]
+    rows = {}
+    for depth in DEPTHS:
+        with Renderer(bake, depth) as renderer:
+            for method in METHODS:
+                for backend in BACKENDS:
+                    wrong, negative, times, per_view = 0, 0, [], []
+                    renderer.render(cameras[0], method, backend, measure=False)  # warm: programs, buffers
+                    for index, (camera, truth) in enumerate(zip(cameras, truths)):
+                        result = renderer.render(camera, method, backend, measure=False)
+                        receivers = (truth.classes == LIT) | (truth.classes == SHADOWED)
+                        expected = (truth.classes == SHADOWED).astype(np.uint8)
+                        view_wrong = int((receivers & ~truth.band & (result.mask != expected)).sum())
+                        view_negative = negative_counts(result, backend)
+                        wrong, negative = wrong + view_wrong, negative + view_negative
+                        times.append(count_pass_ms(result))
+                        if view_wrong or view_negative:
+                            per_view.append({"view": index, "wrong": view_wrong, "negative": view_negative})
+                    rows[f"{depth}/{method}/{backend}"] = {
+                        "depth": depth, "method": method, "backend": backend, "wrong_outside_band": wrong,
+                        "negative_counts": negative, "count_pass_ms_median": float(np.median(times)),
+                        "views_with_errors": per_view}
+    return {"scene": name, "triangles": int(len(bake.faces)), "views": len(cameras),
+            "compared_pixels": int(sum((((t.classes == LIT) | (t.classes == SHADOWED)) & ~t.band).sum()
+                                       for t in truths)), "rows": rows}
+
+
+def crowd_views(size, count):
+    with tempfile.TemporaryDirectory() as folder:
+        files, roles, lights, centre, radius = fill.crowd(Path(folder))
+        bake = svgeom.bake(files, lights, roles=roles, cull=False, clamp=False)
+    return bake, fill.views(centre, radius, count, size, inside=False)
+
+
+def compare_view(name, size):
+    spec = compare.SCENES[name]
+    bake = svgeom.bake([str(ROOT / m) for m in spec["meshes"]], [spec["light"]])
+    camera = Camera(np.array(spec["eye"], float), np.array(spec["target"], float), np.array(spec["up"], float),
+                    spec["fov"], *size)
+    return bake, [camera]
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--size", default="480x270")
+    parser.add_argument("--views", type=int, default=20)
+    parser.add_argument("--output", default=str(ROOT / "bench" / "results" / "depth.json"))
+    args = parser.parse_args()
+    size = tuple(int(v) for v in args.size.split("x"))
+    started = time.perf_counter()
+    scenes = [measure("crowd (plain bake)", *crowd_views(size, args.views))]
+    scenes += [measure(name, *compare_view(name, size)) for name in compare.SCENES]
+    print(f"{'scene':20s} {'method':>12s} {'backend':>8s}   {'wrong out of band':>17s}   {'negative':>13s}"
+          f"   {'count pass ms (median)':>22s}")
+    print(f"{'':20s} {'':>12s} {'':>8s}   {'raster / snapped':>17s}   {'raster / snap':>13s}   "
+          f"{'raster / snapped':>22s}")
+    for scene in scenes:
+        for method in METHODS:
+            for backend in BACKENDS:
+                a, b = (scene["rows"][f"{depth}/{method}/{backend}"] for depth in DEPTHS)
+                print(f"{scene['scene']:20s} {method:>12s} {backend:>8s}   "
+                      f"{a['wrong_outside_band']:>8d} / {b['wrong_outside_band']:<6d}   "
+                      f"{a['negative_counts']:>6d} / {b['negative_counts']:<4d}   "
+                      f"{a['count_pass_ms_median']:>9.1f} / {b['count_pass_ms_median']:<6.1f} "
+                      f"({b['count_pass_ms_median'] / max(a['count_pass_ms_median'], 1e-9):.2f}x)")
+    out = Path(args.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"machine": platform.machine(), "gl": gl_info(), "size": size, "views": args.views,
+                               "seconds": time.perf_counter() - started, "scenes": scenes}, indent=2))
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,126 @@
+"""Depth that agrees with coverage (the snapped pipeline, default on llvmpipe): the crowd view whose
+single-pixel sparkle and 19 impossible negative counts the research traced to llvmpipe's depth set-up,
+and a property test — volume sides seen almost edge-on over a receiver, rendered counts against exact
+rational counts at every compared pixel."""
+
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import svgeom
+from svgeom.reference import first_hits, volume_crossings
+from svrender import Camera
+from svrender.camera import camera_rays
+from svrender.renderer import Renderer, snapped_depth_wanted
+from svrender.verify import LIT, SHADOWED, ground_truth, negative_counts
+
+from conftest import soup
+
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
+import fill  # noqa: E402  (the crowd scene and its orbit views are the benchmark's own)
+
+
+@pytest.fixture(scope="module")
+def crowd():
+    """bench/fill.py's crowd, plain bake (no culling or clamping), and its 20 orbit views at 480×270."""
+    with tempfile.TemporaryDirectory() as folder:
+        files, roles, lights, centre, radius = fill.crowd(Path(folder))
+        bake = svgeom.bake(files, lights, roles=roles, cull=False, clamp=False)
+    return bake, fill.views(centre, radius, 20, (480, 270), inside=False)
+
+
+def test_auto_depth_is_snapped_on_llvmpipe():
+    from svrender.context import gl_info
+
+    assert snapped_depth_wanted("auto") == ("llvmpipe" in gl_info()["GL_RENDERER"].lower())
+    assert snapped_depth_wanted("snapped") and not snapped_depth_wanted("rasterised")
+
+
+def wrong_outside_band(result, truth) -> int:
+    receivers = (truth.classes == LIT) | (truth.classes == SHADOWED)
+    expected = (truth.classes == SHADOWED).astype(np.uint8)
+    return int((receivers & ~truth.band & (result.mask != expected)).sum())
+
+
+def test_the_crowd_sparkle_is_gone(crowd):
+    """View 19: row 111, column 140 is lit, and llvmpipe's own depth counts it 1 there (every method);
+    snapped depth gets every pixel outside the band right."""
+    bake, cameras = crowd
+    camera = cameras[19]
+    truth = ground_truth(bake, camera)
+    assert truth.classes[111, 140] == LIT and not truth.band[111, 140]
+    with Renderer(bake, "rasterised") as renderer:
+        rasterised = renderer.render(camera, "zfail", "counter", measure=False)
+    with Renderer(bake, "snapped") as renderer:
+        snapped = [renderer.render(camera, method, backend, measure=False)
+                   for method in ("auto", "zfail", "zpass-offset") for backend in ("stencil", "counter")]
+    if "llvmpipe" in rasterised.stats["gl"]["GL_RENDERER"].lower():
+        assert rasterised.counts[111, 140] == 1  # the reproduction still reproduces: the test has teeth
+    for result in snapped:
+        assert result.stats["depth"] == "snapped"
+        assert result.counts[111, 140] == 0
+        assert wrong_outside_band(result, truth) == 0
+
+
+def test_no_negative_counts_over_the_crowd_views(crowd):
+    """z-fail (auto picks z-pass here, with a CPU eye query per view; the negatives are the same for every
+    method), the counter backend, all 20 views."""
+    bake, cameras = crowd
+
+    def negatives(renderer):
+        return sum(int(negative_counts(renderer.render(c, "zfail", "counter", measure=False), "counter").sum())
+                   for c in cameras)
+
+    with Renderer(bake, "snapped") as snapped, Renderer(bake, "rasterised") as rasterised:
+        negative, before = negatives(snapped), negatives(rasterised)
+    assert negative == 0
+    if "llvmpipe" in snapped.ctx.info["GL_RENDERER"].lower():
+        assert before > 0  # llvmpipe's own depth does produce them here (19 at the time of writing)
+
+
+def edge_on_scene(seed: int, offset: float):
+    """A card over a floor under a point light, and an eye ``offset`` (relative) off the plane of one of
+    the card's side quads: that side is seen almost edge-on, a sliver across the shadow."""
+    rng = np.random.default_rng(seed)
+    card = rng.uniform([-1, 0.6, -1], [1, 1.4, 1], (3, 3))
+    light = np.array([*rng.uniform(-1, 1, 1), rng.uniform(3, 4), *rng.uniform(-1, 1, 1), 1.0])
+    floor = soup([[-6, 0, -6], [6, 0, -6], [6, 0, 6], [-6, 0, 6]], [[0, 2, 1], [0, 3, 2]])
+    a, b = card[0], card[1]
+    normal = np.cross(b - a, light[:3] - a)
+    normal /= np.linalg.norm(normal)
+    along = (b - a) / np.linalg.norm(b - a)
+    up = np.cross(normal, along)
+    up *= np.sign(up[1]) or 1.0
+    eye = (a + b) / 2 + along * rng.uniform(-3, 3) + up * rng.uniform(0.5, 2.0) + (a - light[:3]) * 0.2
+    eye = eye + rng.uniform(3, 5) * np.cross(up, normal) + offset * 5.0 * normal
+    eye[1] = max(eye[1], 0.3)
+    shadow = light[:3] + (card.mean(axis=0) - light[:3]) * (light[1] / (light[1] - card.mean(axis=0)[1]))
+    bake = svgeom.bake([soup(card, [[0, 1, 2]]), floor], [light], roles=["caster", "receiver"],
+                       cull=False, clamp=False)
+    return bake, Camera(eye, shadow, (0, 1, 0), 50, 160, 120)
+
+
+@settings(max_examples=12, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 10_000), offset=st.sampled_from([0.0, 1e-9, 1e-7, 1e-5, 1e-3]),
+       method=st.sampled_from(["zfail", "zpass-offset", "auto"]))
+def test_edge_on_sides_count_exactly(seed, offset, method):
+    bake, camera = edge_on_scene(seed, offset)
+    with Renderer(bake, "snapped") as renderer:
+        result = renderer.render(camera, method, "counter", measure=False)
+    truth = ground_truth(bake, camera)
+    origins, directions = camera_rays(camera)
+    t, face = first_hits(origins, directions, bake.vertices, bake.faces)
+    compared = (((truth.classes == LIT) | (truth.classes == SHADOWED)) & ~truth.band).reshape(-1)
+    assert compared.sum() > 1000  # the floor fills much of the view
+    points = origins[compared] + t[compared, None] * directions[compared]
+    exact = volume_crossings(points, bake.volumes[0], exact=True)
+    defined = ~exact.ties
+    rendered = result.counts.reshape(-1)[compared]
+    assert np.array_equal(rendered[defined], exact.values[defined])
+    assert not negative_counts(result, "counter").any()
