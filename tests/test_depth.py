@@ -124,3 +124,22 @@ def test_edge_on_sides_count_exactly(seed, offset, method):
     rendered = result.counts.reshape(-1)[compared]
     assert np.array_equal(rendered[defined], exact.values[defined])
     assert not negative_counts(result, "counter").any()
+
+
+@pytest.mark.parametrize("backend", ["stencil", "counter"])
+def test_light_caps_fail_against_their_own_surface(backend):
+    """z-fail counts a light cap as behind the surface it lies on: with snapped depth the cap's depth is
+    that surface's bit for bit (same triangle, same shader code), so every lit pixel of a box's sunlit top
+    and of the floor counts 0 — none is speckled with false shadow — and the shadowed ones count 1."""
+    box = soup([[x, y, z] for x in (-1, 1) for y in (0, 1) for z in (-1, 1)],
+               [[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    floor = soup([[-6, 0, -6], [6, 0, -6], [6, 0, 6], [-6, 0, 6]], [[0, 2, 1], [0, 3, 2]])
+    bake = svgeom.bake([box, floor], [(0.6, 1.0, 0.5, 0.0)], cull=False, clamp=False)
+    camera = Camera((-3.0, 4.5, -4.0), (0.0, 0.5, 0.0), (0, 1, 0), 50, 160, 120)
+    with Renderer(bake, "snapped") as renderer:
+        result = renderer.render(camera, "zfail", backend, measure=False)
+    truth = ground_truth(bake, camera)
+    lit, shadowed = (truth.classes == LIT) & ~truth.band, (truth.classes == SHADOWED) & ~truth.band
+    assert lit.sum() > 3000 and shadowed.sum() > 200
+    assert (result.counts[lit] == 0).all() and (result.counts[shadowed] == 1).all()
