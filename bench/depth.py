@@ -29,14 +29,13 @@ from pathlib import Path
 
 import numpy as np
 
+import compare
+import fill
 import svgeom
 from svrender import Camera
 from svrender.context import gl_info
 from svrender.renderer import Renderer
 from svrender.verify import LIT, SHADOWED, ground_truth
-
-import compare
-import fill
 
 ROOT = Path(__file__).resolve().parent.parent
 METHODS = ("auto", "zfail", "zpass-offset")

@@ -87,7 +87,8 @@ def level(objects: int, seed: int = 0) -> list:
             mesh = trimesh.creation.box(rng.uniform(0.3, 1.5, 3))
         elif kind < 0.92:
             width, height = rng.uniform(0.5, 2.0, 2)
-            mesh = trimesh.Trimesh([[-width / 2, 0, 0], [width / 2, 0, 0], [width / 2, 0, height], [-width / 2, 0, height]],
+            corners = [[-width / 2, 0, 0], [width / 2, 0, 0], [width / 2, 0, height], [-width / 2, 0, height]]
+            mesh = trimesh.Trimesh(corners,
                                    [[0, 1, 2], [0, 2, 3]], process=False)
         else:
             mesh = shipped[rng.integers(len(shipped))].copy()

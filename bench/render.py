@@ -1,12 +1,12 @@
 """Render benchmark (not a test): frame time per method and backend at 1280×720, 10k–1M triangles.
 
-Scenes: the Stanford bunny (16k triangles, open, some valence-4 edges) subdivided 0–3 times (midpoint,
-×4 each: 16k, 65k, 261k, 1.04M triangles) over a floor quad, one point light. For every scene, method and
-backend: one frame with the fill measurement (fill figures), then ``--repeats`` frames without it (the per-light method choice — one CPU winding-number query and the
-near-ball test — is cached per camera after the first frame and reported separately), timed by
-wall clock around glFinish (llvmpipe's time-elapsed queries measure submission, not rasterisation, so the
-GPU-query figure is recorded but not trusted on llvmpipe). Writes bench/results/render.json (or --output)
-and prints a table.
+Scenes: the Stanford bunny (16k triangles, open, some valence-4 edges) subdivided 0–3 times (midpoint, ×4
+each: 16k, 65k, 261k, 1.04M triangles) over a floor quad, one point light. For every scene, method and
+backend: one frame with the fill measurement (fill figures), then ``--repeats`` frames without it (the
+per-light method choice — one CPU winding-number query and the near-ball test — is cached per camera after the
+first frame and reported separately), timed by wall clock around glFinish (llvmpipe's time-elapsed queries
+measure submission, not rasterisation, so the GPU-query figure is recorded but not trusted on llvmpipe).
+Writes bench/results/render.json (or --output) and prints a table.
 
     .venv/bin/python bench/render.py [--size 1280x720] [--levels 0 1 2 3] [--repeats 3]
 """
@@ -25,10 +25,10 @@ import trimesh
 ROOT = Path(__file__).resolve().parent.parent
 sys.path[:0] = [str(ROOT / "src"), str(ROOT / "cli")]
 
-import svgeom  # noqa: E402
-from svrender import Camera  # noqa: E402
-from svrender.context import gl_info  # noqa: E402
-from svrender.renderer import Renderer  # noqa: E402
+import svgeom
+from svrender import Camera
+from svrender.context import gl_info
+from svrender.renderer import Renderer
 
 METHODS = ("zpass", "zfail", "zpass-offset", "auto")
 BACKENDS = ("stencil", "counter")

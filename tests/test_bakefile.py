@@ -6,10 +6,9 @@ import numpy as np
 import pytest
 
 import svgeom
+from conftest import MESHES
 from svgeom.bakefile import FORMAT_VERSION, MAGIC
 from svgeom.errors import BadFile
-
-from conftest import MESHES
 
 
 @pytest.fixture(scope="module")
@@ -135,7 +134,7 @@ def forged(baked, tmp_path, change_header=None, change_array=None):
     import json
     import zlib
 
-    from svgeom.bakefile import _PREAMBLE, MAGIC, FORMAT_VERSION, _encode
+    from svgeom.bakefile import _PREAMBLE, FORMAT_VERSION, MAGIC, _encode
 
     chunks = _encode(baked)
     header = json.loads(chunks[0][_PREAMBLE:])

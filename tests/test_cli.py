@@ -9,9 +9,8 @@ import pytest
 from click.testing import CliRunner
 
 import svgeom
-from svcli.main import cli
-
 from conftest import MESHES
+from svcli.main import cli
 
 SPOT = str(MESHES / "spot.obj")
 PLANE = str(MESHES / "plane.ply")

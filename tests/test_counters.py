@@ -4,12 +4,11 @@ import numpy as np
 import pytest
 
 import svgeom
+from conftest import TETRA_FACES, TETRA_VERTICES, soup
 from svgeom.counters import edge_counters, facing, facing_signs
 from svgeom.edges import build_edge_table
 from svgeom.reference import volume_crossings, winding_numbers
 from svgeom.verify import sample_points
-
-from conftest import TETRA_FACES, TETRA_VERTICES, soup
 
 ABOVE = (0.3, 0.2, 10.0, 1.0)
 

@@ -5,13 +5,12 @@ import pytest
 import trimesh
 
 import svgeom
+from conftest import write_ply
 from svgeom.intake import load_scene
 from svgeom.reference import winding_numbers
 from svgeom.verify import all_agree, verify_bake
 from svrender import Camera, render
 from svrender.verify import LIT, SHADOWED, ground_truth
-
-from conftest import write_ply
 
 ABOVE = (0.2, 6.0, 0.3, 1.0)
 SUN = (0.15, 1.0, 0.1, 0.0)

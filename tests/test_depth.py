@@ -13,14 +13,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import svgeom
+from conftest import soup
 from svgeom.reference import first_hits, volume_crossings
 from svrender import Camera
 from svrender.camera import camera_rays
 from svrender.renderer import Renderer, snapped_depth_wanted
 from svrender.verify import LIT, SHADOWED, ground_truth, negative_counts
-
-from conftest import soup
-
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
 import fill  # noqa: E402  (the crowd scene and its orbit views are the benchmark's own)

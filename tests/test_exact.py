@@ -6,10 +6,9 @@ import numpy as np
 import pytest
 
 import svgeom
+from conftest import TETRA_FACES, TETRA_VERTICES, soup
 from svgeom.exact import rational, segment_crosses
 from svgeom.reference import segment_crossings, volume_crossings, winding_numbers
-
-from conftest import TETRA_FACES, TETRA_VERTICES, soup
 
 TRIANGLE = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 LIGHT = np.array([0.25, 0.25, 1.0, 1.0])
@@ -20,9 +19,9 @@ ON_BOUNDARY = np.array([0.3, -0.25, -1.0])
 def crossed_by_cramer(point, light, corners) -> int:
     """An independent exact definition: solve p + t (L - p) = a + u (b - a) + v (c - a) by Cramer's rule
     (point light) and test 0 < t < 1, u > 0, v > 0, u + v < 1 (ties excluded by the callers)."""
-    p, l = rational(point), rational(light[:3])
+    p, q = rational(point), rational(light[:3])
     a, b, c = (rational(x) for x in corners)
-    columns = [[l[k] - p[k] for k in range(3)], [a[k] - b[k] for k in range(3)], [a[k] - c[k] for k in range(3)]]
+    columns = [[q[k] - p[k] for k in range(3)], [a[k] - b[k] for k in range(3)], [a[k] - c[k] for k in range(3)]]
     rhs = [a[k] - p[k] for k in range(3)]
 
     def det(m):  # columns

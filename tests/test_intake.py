@@ -4,10 +4,9 @@ import numpy as np
 import pytest
 import trimesh
 
+from conftest import MESHES, write_ply
 from svgeom.errors import BadInput
 from svgeom.intake import load_scene
-
-from conftest import MESHES, write_ply
 
 
 def test_gltf_scene_is_flattened_with_node_transforms(tmp_path):

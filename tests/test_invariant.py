@@ -10,10 +10,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import svgeom
+from conftest import SHIPPED_MESHES, soup
 from svgeom.intake import load_scene
 from svgeom.verify import all_agree, verify_bake
-
-from conftest import SHIPPED_MESHES, soup
 
 
 def lights_for(vertices, faces):

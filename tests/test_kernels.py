@@ -10,19 +10,25 @@ import trimesh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from conftest import SHIPPED_MESHES, soup
 from svgeom import compiled
 from svgeom.bake import bake_light
 from svgeom.certificate import compact_open_edges, volume_open_edges
 from svgeom.components import classify_components, classify_components_reference
 from svgeom.edges import build_edge_table, build_edge_table_reference
-from svgeom.intake import (count_duplicate_triangles, count_duplicate_triangles_reference, load_objects, load_scene,
-                           weld, weld_reference)
+from svgeom.intake import (
+    count_duplicate_triangles,
+    count_duplicate_triangles_reference,
+    load_objects,
+    load_scene,
+    weld,
+    weld_reference,
+)
 from svgeom.kernels import triangle_normals
 from svgeom.options import BakeOptions
 from svgeom.prepared import prepare, triangle_normals_reference
 from svgeom.volumes import Volume
 
-from conftest import SHIPPED_MESHES, soup
 
 @pytest.fixture(autouse=True, scope="module")
 def kernels_always():

@@ -9,9 +9,8 @@ import sys
 
 import pytest
 
-from svgeom.bakefile import write_atomic
-
 from conftest import MESHES
+from svgeom.bakefile import write_atomic
 from test_cli import assert_one_line_error, run
 
 

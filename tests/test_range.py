@@ -7,10 +7,9 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 import svgeom
+from conftest import TETRA_FACES, TETRA_VERTICES, soup
 from svgeom.intake import load_scene
 from svgeom.verify import all_agree, verify_bake
-
-from conftest import TETRA_FACES, TETRA_VERTICES, soup
 
 
 @pytest.mark.parametrize("scale, offset, message", [
@@ -63,9 +62,9 @@ def test_a_check_that_compares_nothing_fails():
 def test_verify_render_fails_when_no_pixel_is_compared(tmp_path):
     """The eye inside a closed box sees only back faces: nothing to compare, so the check must fail."""
     import trimesh
+    from click.testing import CliRunner
 
     from svcli.main import cli
-    from click.testing import CliRunner
 
     trimesh.creation.box((2, 2, 2)).export(tmp_path / "box.ply")
     bake = tmp_path / "box.svb"

@@ -7,7 +7,7 @@ it is not — eye inside a volume, near plane cutting one — the test checks th
 avoids it). Stencil and counter masks must be identical pixel for pixel.
 """
 
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -120,7 +120,7 @@ CASES = {
 }
 
 
-@lru_cache(maxsize=None)
+@cache
 def _case(name: str, directory: str):
     build, lights, camera, zpass_valid = CASES[name]
     folder = Path(directory) / name

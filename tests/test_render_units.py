@@ -9,9 +9,9 @@ import trimesh
 
 import svgeom
 from svgeom.errors import BadInput
+from svgeom.volumes import extended_vertices
 from svrender import Camera, camera_rays, default_camera
 from svrender.drawlist import DARK_CAP, LIGHT_CAP, SIDE, build_drawlist, match_scene_faces
-from svgeom.volumes import extended_vertices
 from svrender.methods import volume_within
 from svrender.renderer import Renderer, render
 from svrender.verify import compare, ground_truth
@@ -126,7 +126,8 @@ def test_volume_within_agrees_with_dense_sampling():
     tris = np.array([[a, b, c] for a, b, c in rng.integers(0, n, size=(60, 3))] +
                     [[a, a + n, b] for a, b in rng.integers(0, n, size=(60, 2))] +
                     [[a, b + n, a + n] for a, b in rng.integers(0, n, size=(60, 2))])
-    tris = tris[(tris[:, 0] % n != tris[:, 1] % n) & (tris[:, 1] % n != tris[:, 2] % n) & (tris[:, 0] % n != tris[:, 2] % n)]
+    corner = tris % n
+    tris = tris[(corner[:, 0] != corner[:, 1]) & (corner[:, 1] != corner[:, 2]) & (corner[:, 0] != corner[:, 2])]
     homogeneous = ext[tris]
     point, radius = np.array([0.1, 0.2, 0.3]), 0.8
     fast = volume_within(point, radius, homogeneous)
@@ -135,7 +136,8 @@ def test_volume_within_agrees_with_dense_sampling():
     keep = u + v <= 1
     u, v = u[keep], v[keep]
     for k, tri in enumerate(homogeneous):
-        finite = np.where(tri[:, 3:] > 0.5, tri[:, :3], point + 50 * tri[:, :3] / np.linalg.norm(tri[:, :3], axis=1, keepdims=True))
+        far = point + 50 * tri[:, :3] / np.linalg.norm(tri[:, :3], axis=1, keepdims=True)
+        finite = np.where(tri[:, 3:] > 0.5, tri[:, :3], far)
         pts = finite[0] + u[:, None] * (finite[1] - finite[0]) + v[:, None] * (finite[2] - finite[0])
         sampled = np.linalg.norm(pts - point, axis=1).min()
         if sampled <= radius * 0.97:

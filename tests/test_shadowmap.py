@@ -5,7 +5,7 @@ point light high over a small scene (one perspective map). Shadow-map edges are 
 screen pixels by the map's resolution, so "away from edges" here is the verify band dilated by 3 pixels.
 """
 
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
@@ -37,7 +37,7 @@ def scene_dir(tmp_path_factory):
     return tmp_path_factory.mktemp("shadowmap")
 
 
-@lru_cache(maxsize=None)
+@cache
 def _baked(kind, directory):
     from pathlib import Path
 

@@ -33,7 +33,8 @@ def bake_table(bake) -> str:
         ("polygons of 4+ corners, fan-triangulated (non-convex)",
          f"{intake.get('polygons_triangulated', 0)} ({intake.get('non_convex_polygons', 0)})"),
         ("objects", intake["objects"]),
-        ("edges (valence 1 / 2 / >=3)", f"{stats['edges']['total']} ({valence['1']} / {valence['2']} / {valence['>=3']})"),
+        ("edges (valence 1 / 2 / >=3)",
+         f"{stats['edges']['total']} ({valence['1']} / {valence['2']} / {valence['>=3']})"),
         ("components (closed)", f"{stats['components']['total']} ({stats['components']['closed']})"),
     ]
     for name, seconds in stats["timings"].items():
@@ -44,7 +45,8 @@ def bake_table(bake) -> str:
         histogram = " ".join(f"{m}:{c}" for m, c in s["multiplicity_histogram"].items()) or "-"
         schemes = s["schemes"]
         light_rows = [
-            ("light", ",".join(f"{x:g}" for x in volume.light) + (" (directional)" if volume.directional else " (point)")),
+            ("light", ",".join(f"{x:g}" for x in volume.light)
+             + (" (directional)" if volume.directional else " (point)")),
             ("schemes: one-sided / general components",
              f"{schemes['one_sided_components']} / {schemes['general_components']}"
              f"  ({schemes['one_sided_triangles']} / {schemes['general_triangles']} triangles)"),

@@ -38,7 +38,7 @@ def compare(bake_file, eye, target, up, fov, size, near, method, backend, lights
     """Render BAKE.svb with volumes and shadow maps (several sizes and PCF kernels) and the ray-cast
     reference; write a contact sheet and a table of wrong pixels (outside / inside the 1-px boundary band)
     and frame times. The light compared is the first --light (default 0)."""
-    from svrender.compare import report_json, run_compare, sheet_png, table  # noqa: PLC0415
+    from svrender.compare import report_json, run_compare, sheet_png, table
 
     if repeats < 1:
         raise BadInput(f"--repeats {repeats}: expected at least 1")

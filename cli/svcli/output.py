@@ -74,6 +74,6 @@ def check_outputs(outputs, inputs=()) -> None:
 
 def bake_inputs(bake_file) -> list:
     """A bake file and the meshes it records: what no output of a command reading it may overwrite."""
-    from svgeom.bakefile import recorded_sources  # noqa: PLC0415
+    from svgeom.bakefile import recorded_sources
 
     return [bake_file, *recorded_sources(bake_file)] if Path(bake_file).is_file() else [bake_file]

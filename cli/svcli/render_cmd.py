@@ -23,7 +23,7 @@ CAMERA_HELP = "Default: a camera framing the scene from light 0's side."
 
 
 def _png_bytes(image: np.ndarray) -> bytes:
-    from PIL import Image  # noqa: PLC0415
+    from PIL import Image
 
     buffer = io.BytesIO()
     Image.fromarray(image).save(buffer, format="PNG")
@@ -52,7 +52,7 @@ def parse_size(text):
 
 def make_camera(bake, eye, target, up, fov, size, near):
     """The camera from CLI values; with no --eye, the default camera (then --target/--near still apply)."""
-    from svrender.camera import Camera, default_camera, scene_bounds  # noqa: PLC0415
+    from svrender.camera import Camera, default_camera, scene_bounds
 
     width, height = parse_size(size)
     if not 0 < fov < 180:  # also catches NaN
@@ -70,7 +70,7 @@ def make_camera(bake, eye, target, up, fov, size, near):
 
 
 def load_checked(bake_file):
-    import svgeom  # noqa: PLC0415
+    import svgeom
 
     bake = svgeom.load_bake(bake_file)
     bake.check_inputs()
@@ -84,8 +84,8 @@ def render_files(bake, camera, method="auto", backend="stencil", image=None, mas
 
     ``technique``: volumes (default), shadowmap (``shadowmap``: size, bias, slope_bias, pcf) or planar
     (``plane``); ``mirror``: a plane (4,) for a planar reflection on any technique."""
-    from svrender import Renderer  # noqa: PLC0415
-    from svrender.compare import render_technique  # noqa: PLC0415
+    from svrender import Renderer
+    from svrender.compare import render_technique
 
     with Renderer(bake, depth) as renderer:
         result = render_technique(renderer, camera, technique, method=method, backend=backend, lights=lights,
@@ -178,7 +178,7 @@ def render(bake_file, eye, target, up, fov, size, near, method, backend, lights,
 
     --mask is light 0's: 255 no geometry, 1 shadowed, 0 lit (shadow maps: PCF shadow fraction > 0.5;
     planar: only the receiver plane is shadowed)."""
-    from svrender.planar import parse_plane  # noqa: PLC0415
+    from svrender.planar import parse_plane
 
     if technique == "planar" and plane is None:
         raise BadInput("--technique planar needs --plane A,B,C,D")
@@ -213,7 +213,7 @@ def render(bake_file, eye, target, up, fov, size, near, method, backend, lights,
 def verify_render_cmd(bake_file, eye, target, up, fov, size, near, method, backend, lights, depth, as_json):
     """Compare a render's shadow mask with CPU ray casting, pixel by pixel; exit 1 on any mismatch outside
     the boundary band (pixels whose 3×3 neighbourhood crosses a shadow or depth boundary)."""
-    from svrender.verify import verify_render  # noqa: PLC0415
+    from svrender.verify import verify_render
 
     bake = load_checked(bake_file)
     camera = make_camera(bake, eye, target, up, fov, size, near)

@@ -16,7 +16,8 @@ from .prepared import PreparedScene, prepare
 from .volumes import DARK_CAP, LIGHT_CAP, SIDE, Group, Volume
 
 __all__ = [
-    "bake", "bake_light", "bake_of", "prepare", "PreparedScene", "BakeOptions", "Bake", "load_bake", "Volume", "Group", "SIDE", "LIGHT_CAP", "DARK_CAP",
+    "bake", "bake_light", "bake_of", "prepare", "PreparedScene", "BakeOptions", "Bake", "load_bake", "Volume",
+    "Group", "SIDE", "LIGHT_CAP", "DARK_CAP",
     "SvkitError", "BadInput", "BadFile", "CertificateError",
 ]
 __version__ = "0.1.0"

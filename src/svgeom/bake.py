@@ -12,9 +12,9 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from . import compiled
 from .bakefile import Bake
 from .certificate import certify, certify_reference
-from . import compiled
 from .components import GENERAL, ONE_SIDED, component_modes, schemes_for_light
 from .counters import edge_counters, facing, facing_signs
 from .cull import BOX_PAD, reduce_for_receivers
@@ -55,7 +55,7 @@ def light_counters(prepared: PreparedScene, weights: np.ndarray, reference: bool
     table = prepared.table
     if reference:
         return edge_counters(table, weights)
-    from .kernels import edge_counters as edge_counters_kernel  # noqa: PLC0415
+    from .kernels import edge_counters as edge_counters_kernel  # noqa: PLC0415  (numba loads only when needed)
 
     return edge_counters_kernel(table.edge_offsets, table.edge_faces, table.edge_directions, weights)
 

@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import BadFile, BadInput
-from .lights import parse_light
 from .intake import BOTH, MEMORY_PREFIX, RECEIVER, Source, caster_faces, sha256_of, vertex_objects
+from .lights import parse_light
 from .volumes import Volume
 
 MAGIC = b"SVKBAKE\x00"

@@ -49,7 +49,11 @@ def classify_components(vertices: np.ndarray, faces: np.ndarray, table: EdgeTabl
     reference for small meshes: ``compiled.wanted``)."""
     if not compiled.wanted(len(faces)):
         return classify_components_reference(vertices, faces, table, pad)
-    from .kernels import component_closure, counting_order, triangle_components  # noqa: PLC0415
+    from .kernels import (  # noqa: PLC0415  (numba loads only when needed)
+        component_closure,
+        counting_order,
+        triangle_components,
+    )
 
     labels = triangle_components(table.halfedge_edge, len(table.edges))
     count = int(labels.max()) + 1

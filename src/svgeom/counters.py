@@ -18,7 +18,6 @@ import numpy as np
 
 from .edges import EdgeTable
 
-
 EDGE_ON_COSINE = 1e-12
 
 

@@ -189,8 +189,9 @@ def farthest_extents(wedges: Wedges, boxes: np.ndarray, casters: np.ndarray, rec
 def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, reference: bool = False):
     """(reach (O, O) bool, farthest (O, 7), nearest (O, 7), wedges, rough (O, O) bool): caster i's volume
     may meet receiver j's box (exactly bounded; ``rough``: any box j, by bounding spheres); and per caster,
-    over the receiver boxes it may meet, the largest and smallest n · x at which it can for each candidate clamp normal n (``farthest_extents``). Memory stays O(objects) per normal: the
-    pairs are reduced block by block."""
+    over the receiver boxes it may meet, the largest and smallest n · x at which it can for each candidate
+    clamp normal n (``farthest_extents``). Memory stays O(objects) per normal: the pairs are reduced block
+    by block."""
     count = len(geometry.boxes)
     wedges = caster_wedges(vertices, geometry, light, reference)
     rough = rough_reach(geometry, light, wedges, vertices, reference)
@@ -217,7 +218,7 @@ def rough_reach(geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, ver
     The pair tests are compiled (``kernels.cone_pairs``, ``kernels.prism_pairs``); ``reference=True`` runs
     their numpy definitions below."""
     if not reference:
-        from .kernels import cone_pairs, parallel_footprints, prism_pairs  # noqa: PLC0415
+        from .kernels import cone_pairs, parallel_footprints, prism_pairs  # noqa: PLC0415  (numba loads only when needed)
     boxes = geometry.boxes
     centres = boxes.mean(axis=1)
     radii = np.linalg.norm(boxes[:, 1] - boxes[:, 0], axis=1) / 2
@@ -301,7 +302,7 @@ def truncated_surface(volume, object_of_vertex, reach_distance: float, objects: 
     side_edges = volume.side_edges[objects[object_of_vertex[volume.side_edges[:, 0]]]]
     cap_faces = volume.faces[volume.casting & objects[object_of_vertex[volume.faces[:, 0]]]]
     if not reference:
-        from .kernels import truncated_surface as compiled_surface  # noqa: PLC0415
+        from .kernels import truncated_surface as compiled_surface  # noqa: PLC0415  (numba loads only when needed)
 
         return compiled_surface(volume.vertices, side_edges, cap_faces, object_of_vertex, light, reach_distance)
     a = volume.vertices[side_edges[:, 0]]
@@ -376,11 +377,17 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     light are lit there and skipped before any exact test (``kernels.occlusion_testable``). Each exact
     test looks only at the casters whose volumes may meet the tested box: the others can neither cover it
     nor cross its centre, so leaving them out changes no verdict. The centre crossings and the verdicts are
-    compiled (``kernels.crossings_by_object``, ``kernels.occlusion_verdicts``). ``reference=True`` skips the filter — every candidate gets the exact
-    test, which must reach the same verdicts — and counts crossings with ``reference.segment_crossings``.
+    compiled (``kernels.crossings_by_object``, ``kernels.occlusion_verdicts``). ``reference=True`` skips the
+    filter — every candidate gets the exact test, which must reach the same verdicts — and counts crossings
+    with ``reference.segment_crossings``.
     """
     if not reference:
-        from .kernels import crossings_by_object, occlusion_testable, occlusion_verdicts, run_boxes  # noqa: PLC0415
+        from .kernels import (  # noqa: PLC0415  (numba loads only when needed)
+            crossings_by_object,
+            occlusion_testable,
+            occlusion_verdicts,
+            run_boxes,
+        )
     alive = alive.copy()
     if not candidates.any() or alive.sum() < 2:
         return alive, 0  # nothing to cull, or no other caster to be in the shadow of
@@ -495,7 +502,8 @@ def clamp_planes(vertices, geometry: ObjectGeometry, light: np.ndarray, wedges: 
     if reference:
         extents, lengths = clamp_extents_reference, clamp_lengths_reference
     else:
-        from .kernels import clamp_extents as extents, clamp_lengths as lengths  # noqa: PLC0415
+        from .kernels import clamp_extents as extents  # noqa: PLC0415  (numba loads only when a bake needs it)
+        from .kernels import clamp_lengths as lengths  # noqa: PLC0415  (numba loads only when needed)
     own, steepest = extents(vertices, objects, light, normals)
     far = np.maximum(farthest, own)
     far = far + 1e-9 * np.abs(far) + 1e-12 * (1 + np.abs(far))  # strictly beyond

@@ -109,7 +109,7 @@ def extended_vertex(volume, index: int) -> list[Fraction]:
     (the extrusion direction at w = 0, or where the ray meets its clamp plane)."""
     count = len(volume.vertices)
     vertex, light = rational(volume.vertices[index % count]), rational(volume.light)
-    direction = [x * light[3] - l for x, l in zip(vertex, light[:3])]
+    direction = [x * light[3] - offset for x, offset in zip(vertex, light[:3])]
     planes = volume.vertex_near if index < count else volume.vertex_clamp
     if planes is not None and np.any(planes[index % count, :3] != 0):
         normal, offset = rational(planes[index % count, :3]), Fraction(float(planes[index % count, 3]))

@@ -59,7 +59,7 @@ def _obj_bytes(positions, multiplicity, role, light_index) -> bytes:
 
 
 def _glb_bytes(positions, multiplicity, role, light_index) -> bytes:
-    import trimesh
+    import trimesh  # noqa: PLC0415  (trimesh costs ~0.3 s to import; only this writer needs it)
 
     scene = trimesh.Scene()
     keys = np.stack([light_index, role, multiplicity], axis=1)

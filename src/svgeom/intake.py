@@ -6,6 +6,7 @@ object's shadow volume is closed on its own and can be dropped or clamped withou
 """
 
 import hashlib
+import json
 import re
 import warnings
 from dataclasses import dataclass, field
@@ -158,8 +159,6 @@ def check_binary_stl(path: Path) -> None:
 
 def check_gltf_buffers(path: Path) -> None:
     """Every buffer or image a .gltf names must be a regular file (a FIFO or a device would hang the read)."""
-    import json
-
     try:
         document = json.loads(path.read_text(encoding="utf-8", errors="replace"))
     except (ValueError, RecursionError):
@@ -215,7 +214,7 @@ def polygon_is_convex(points: np.ndarray) -> bool:
 def load_objects(path, max_triangles: int = MAX_TRIANGLES) -> list[RawObject]:
     """Read any format trimesh reads; a scene is flattened with its node transforms, one object per node.
     A scene that would expand past ``max_triangles`` (instancing) is refused before it is expanded."""
-    import trimesh
+    import trimesh  # noqa: PLC0415  (trimesh costs ~0.3 s to import; reading a bake file needs none of it)
 
     path = Path(path)
     if not path.is_file():
@@ -341,7 +340,7 @@ def count_duplicate_triangles(faces: np.ndarray) -> int:
     By hashing (``kernels.duplicate_triangle_count``) for large meshes."""
     if not compiled.wanted(len(faces)):
         return count_duplicate_triangles_reference(faces)
-    from .kernels import duplicate_triangle_count  # noqa: PLC0415
+    from .kernels import duplicate_triangle_count  # noqa: PLC0415  (numba loads only when needed)
 
     return int(duplicate_triangle_count(np.ascontiguousarray(faces, np.int64))) if len(faces) else 0
 
@@ -415,7 +414,7 @@ def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None, max_trian
                           non_convex_polygons=non_convex)
     vertex_blocks, face_blocks, id_blocks, names, object_roles = [], [], [], [], []
     offset = 0
-    for (path, objects), role in zip(raw, roles):
+    for (_, objects), role in zip(raw, roles):
         while objects:  # each raw object is released once welded: peak memory is one copy, not two
             obj = objects.pop(0)
             report.triangles_in += len(obj.faces)

@@ -10,7 +10,14 @@
 | ``duplicate_triangle_count`` | ``intake.count_duplicate_triangles_reference`` |
 | ``triangle_components`` | ``edges.edge_connected_components`` (scipy connected components) |
 | ``group_boxes`` | ``intake.group_boxes_reference`` (``np.minimum.at`` / ``np.maximum.at``) |
-| ``grid_weld_labels``, ``first_use_numbering`` | ``intake.weld_reference`` (k-d tree pairs, connected components, ``np.unique``) |
+| ``grid_weld_labels``, ``first_use_numbering`` | ``intake.weld_reference`` (k-d tree pairs, components) |
+| ``component_closure``, ``counting_order``, ``doubled_areas`` | the numpy paths of ``components`` |
+| ``clamp_extents``, ``clamp_lengths`` | ``cull.clamp_extents_reference``, ``cull.clamp_lengths_reference`` |
+| ``wedge_footprints``, ``parallel_footprints`` | the numpy path of ``cull.caster_wedges`` |
+| ``polytope_extents`` | the numpy path of ``cull.farthest_extents`` |
+| ``cone_pairs``, ``prism_pairs`` | the numpy path of ``cull.rough_reach`` |
+| ``occlusion_testable``, ``crossings_by_object``, ``occlusion_verdicts`` | ``cull.occlusion_cull(reference=True)`` |
+| ``truncated_surface``, ``run_boxes`` | ``cull.truncated_surface(reference=True)``, ``cull.run_boxes_reference`` |
 
 numba compiles them on first use and caches the machine code beside this file (``cache=True``), so only the
 first run on a machine pays the compile (``bench/perlight.py`` reports that cold start apart). The tests
@@ -703,7 +710,8 @@ def polytope_extents(planes, normals, triples, feasibility_slack):
             z = (b0 * m2 + b1 * (e0 * a1 - e1 * a0) + b2 * (a0 * c1 - a1 * c0)) / determinant
             feasible = True
             for h in range(halfspaces):
-                if planes[p, h, 0] * x + planes[p, h, 1] * y + planes[p, h, 2] * z - planes[p, h, 3] > feasibility_slack:
+                value = planes[p, h, 0] * x + planes[p, h, 1] * y + planes[p, h, 2] * z - planes[p, h, 3]
+                if value > feasibility_slack:
                     feasible = False
                     break
             if not feasible:

@@ -12,11 +12,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import compiled
 from .components import Components, classify_components
 from .cull import BOX_PAD, ObjectGeometry, object_geometry
 from .edges import EdgeTable, build_edge_table
 from .intake import SceneMesh, diagonal, load_scene
-from . import compiled
 from .options import BakeOptions
 
 
@@ -50,9 +50,10 @@ def triangle_normals_reference(vertices: np.ndarray, faces: np.ndarray):
     return normals, np.linalg.norm(normals, axis=1)
 
 
-def prepare(meshes: Sequence | SceneMesh, options: BakeOptions = BakeOptions(), roles=None) -> PreparedScene:
+def prepare(meshes: Sequence | SceneMesh, options: BakeOptions | None = None, roles=None) -> PreparedScene:
     """Load (paths or in-memory meshes, with optional per-mesh ``roles``) or take a ``SceneMesh``, and
-    compute everything a light does not change."""
+    compute everything a light does not change (``options``: default ``BakeOptions()``)."""
+    options = BakeOptions() if options is None else options
     started = time.perf_counter()
     scene = meshes if isinstance(meshes, SceneMesh) else load_scene(meshes, weld_tol=options.weld_tol, roles=roles,
                                                                      max_triangles=options.max_triangles)

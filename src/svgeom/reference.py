@@ -273,8 +273,8 @@ def first_hits(origins, directions, vertices, faces):
     faces = np.asarray(faces, np.int64).reshape(-1, 3)
     vertices = np.asarray(vertices, np.float64)
     try:
-        import trimesh
-        from trimesh.ray.ray_pyembree import RayMeshIntersector
+        import trimesh  # noqa: PLC0415  (Embree is optional: the [fast] extra)
+        from trimesh.ray.ray_pyembree import RayMeshIntersector  # noqa: PLC0415  (needs embreex)
     except ImportError:
         face = _first_hits_numpy(origins, directions, vertices, faces)
     else:

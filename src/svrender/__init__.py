@@ -8,8 +8,8 @@ compares a render with ray-cast ground truth. Importing this package needs no GL
 
 from .camera import Camera, camera_rays, default_camera
 from .context import GLUnavailable
-from .renderer import BACKENDS, RenderResult, Renderer, render
 from .methods import METHODS
+from .renderer import BACKENDS, Renderer, RenderResult, render
 
 __all__ = ["Camera", "camera_rays", "default_camera", "GLUnavailable", "render", "Renderer", "RenderResult",
            "METHODS", "BACKENDS"]

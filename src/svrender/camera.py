@@ -48,7 +48,8 @@ class Camera:
             raise BadInput("camera: eye, target and up must be finite")
         if np.linalg.norm(self.target - self.eye) == 0:
             raise BadInput("camera: eye and target coincide")
-        if np.linalg.norm(np.cross(self.target - self.eye, self.up)) <= 1e-12 * np.linalg.norm(self.target - self.eye) * np.linalg.norm(self.up):
+        forward = self.target - self.eye
+        if np.linalg.norm(np.cross(forward, self.up)) <= 1e-12 * np.linalg.norm(forward) * np.linalg.norm(self.up):
             raise BadInput("camera: up is parallel to the view direction (or zero)")
         if not 0 < self.fov < 180:
             raise BadInput(f"camera: field of view {self.fov} must be in (0, 180) degrees")

@@ -21,10 +21,14 @@ import io
 import time
 
 import numpy as np
+from PIL import Image, ImageDraw
 
 from svgeom.errors import BadInput
 
+from . import planar, reflection
+from . import shadowmap as sm
 from .camera import Camera, camera_rays
+from .passes import AMBIENT, BACKGROUND
 from .renderer import Renderer
 from .verify import AWAY, LIT, MISS, SHADOWED, compare, ground_truth
 
@@ -42,7 +46,6 @@ def render_technique(renderer: Renderer, camera: Camera, technique: str = "volum
                      backend: str = "stencil", lights=None, shadowmap: dict | None = None, plane=None,
                      mirror=None, mirror_opacity: float | None = None, measure: bool = True):
     """One frame of ``technique`` on ``renderer`` (with a planar mirror if ``mirror`` is a plane)."""
-    from . import planar, reflection, shadowmap as sm  # noqa: PLC0415
 
     if technique not in TECHNIQUES:
         raise BadInput(f"technique {technique!r}: expected one of {', '.join(TECHNIQUES)}")
@@ -79,8 +82,6 @@ def render_technique(renderer: Renderer, camera: Camera, technique: str = "volum
 def reference_image(bake, camera: Camera, truth) -> np.ndarray:
     """(H, W, 3) uint8: the ray-cast reference, Lambert-shaded like the renderer (ambient everywhere,
     diffuse from light ``truth.light_index`` where the shadow ray is clear)."""
-    from .passes import AMBIENT, BACKGROUND  # noqa: PLC0415
-
     vertices = np.asarray(bake.vertices, np.float64)
     faces = np.asarray(bake.faces, np.int64)
     light = np.asarray(bake.volumes[truth.light_index].light, np.float64)
@@ -135,8 +136,6 @@ def run_compare(bake, camera: Camera, sizes=DEFAULT_SIZES, pcf=DEFAULT_PCF, bias
     """Render volumes and every shadow-map size × PCF kernel for light ``light``; compare each with the
     ray-cast reference (``depth``: the volumes' depth mode, ``renderer.DEPTH_MODES``). Returns
     ``{"rows": [...], "images": {label: (image, error_map)}, ...}``."""
-    from . import shadowmap as sm  # noqa: PLC0415
-
     if not bake.volumes:
         raise BadInput("bake has no lights")
     if not 0 <= light < len(bake.volumes):
@@ -183,8 +182,6 @@ def run_compare(bake, camera: Camera, sizes=DEFAULT_SIZES, pcf=DEFAULT_PCF, bias
 
 def contact_sheet(report: dict, columns: int = 4):
     """A PIL image: per technique (reference first) a label, its image and its error map below it."""
-    from PIL import Image, ImageDraw  # noqa: PLC0415
-
     labels = ["reference"] + [row["label"] for row in report["rows"]]
     by_label = {row["label"]: row for row in report["rows"]}
     h, w = report["images"]["reference"][0].shape[:2]

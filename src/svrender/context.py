@@ -29,7 +29,7 @@ def get_context():
     if _CONTEXT is not None:
         return _CONTEXT
     try:
-        import moderngl  # noqa: PLC0415
+        import moderngl  # noqa: PLC0415  (so that a broken install becomes GLUnavailable's one line)
     except ImportError as exc:  # pragma: no cover - moderngl is a hard dependency
         raise GLUnavailable(f"moderngl is not installed ({exc}); pip install moderngl") from None
     try:

@@ -22,6 +22,7 @@ such triangle at a distance beyond which it cannot come back within ``r`` (see `
 import numpy as np
 
 from svgeom.errors import BadInput
+from svgeom.reference import volume_crossings
 
 from .drawlist import DARK_CAP, DrawList
 
@@ -105,8 +106,6 @@ def volume_within(point: np.ndarray, radius: float, triangles: np.ndarray) -> np
 def eye_count(volume, eye: np.ndarray) -> int:
     """The eye's count: one CPU point query (svgeom.reference). By the invariant the winding number equals
     the number of casting triangles crossed from the eye to the light, which one matrix product gives."""
-    from svgeom.reference import volume_crossings  # noqa: PLC0415
-
     return int(volume_crossings(np.asarray(eye, np.float64)[None, :], volume)[0])
 
 

@@ -36,7 +36,7 @@ from svgeom.lights import parse_numbers
 from . import passes, rawgl
 from .camera import Camera, scene_bounds
 from .context import gl_info, parking_framebuffer
-from .renderer import RenderResult, _light_color, make_mask
+from .renderer import Renderer, RenderResult, _light_color, make_mask
 
 #: A vertex is on the plane when its distance is below this fraction of the scene's bounding radius.
 PLANE_TOLERANCE = 1e-5
@@ -218,7 +218,5 @@ class PlanarShadows:
 def render_planar(bake, camera: Camera | None = None, plane=(0.0, 1.0, 0.0, 0.0), lights=None,
                   clip=None) -> RenderResult:
     """One planar-shadow frame of ``bake`` (see ``PlanarShadows``); GPU resources are released afterwards."""
-    from .renderer import Renderer  # noqa: PLC0415
-
     with Renderer(bake) as renderer, PlanarShadows(renderer, plane) as planar:
         return planar.render(camera, lights, clip)

@@ -3,12 +3,11 @@
 moderngl has no stencil API and its depth renderbuffers are depth-only, so the stencil shadow-volume passes
 need, on moderngl's own current context: a ``GL_DEPTH24_STENCIL8`` renderbuffer attached to a moderngl
 framebuffer, ``glStencilFuncSeparate``/``glStencilOpSeparate``, the stencil clear and read-back,
-``GL_DEPTH_CLAMP``, ``GL_CLIP_DISTANCE0`` and ``glFrontFace``. PyOpenGL resolves these through EGL (``PYOPENGL_PLATFORM=egl``,
-set here before OpenGL is first imported) and issues them on whatever context is current, which is the
-EGL context moderngl made current. Keeping them in one place keeps the state the rest of the renderer
-cannot see through moderngl small and auditable: every setter here is paired with a reset in
-``reset_state``.
-"""
+``GL_DEPTH_CLAMP``, ``GL_CLIP_DISTANCE0`` and ``glFrontFace``. PyOpenGL resolves these through EGL
+(``PYOPENGL_PLATFORM=egl``, set here before OpenGL is first imported) and issues them on whatever context is
+current, which is the EGL context moderngl made current. Keeping them in one place keeps the state the rest of
+the renderer cannot see through moderngl small and auditable: every setter here is paired with a reset in
+``reset_state``."""
 
 import os
 

@@ -186,10 +186,12 @@ class Renderer:
                 self._choices[key] = choose_method(method, source, dl, bake.vertices, camera)
             choice = self._choices[key]
             choose_ms = (time.perf_counter() - started) * 1e3
-            chosen, offset = choice["method"], int(choice["eye_count"] or 0) if choice["method"] == "zpass-offset" else 0
+            chosen = choice["method"]
+            offset = int(choice["eye_count"] or 0) if chosen == "zpass-offset" else 0
             entry = {"light": index, "vector": [float(x) for x in dl.light], "method": chosen, "why": choice["why"],
                      "eye_count": choice["eye_count"], "choose_ms": choose_ms, "drawlist": dl.stats,
-                     "receiver_culling": {"casters_skipped": 0 if keep is None else int((~keep & self.casting[index]).sum())}}
+                     "receiver_culling": {"casters_skipped": 0 if keep is None
+                                          else int((~keep & self.casting[index]).sum())}}
             fill_info, per_pixel = (passes.fill(frame, volume, chosen, backend) if measure else (None, None))
             light_backend = backend
             if backend == "stencil" and per_pixel is not None and wrap_fallback:

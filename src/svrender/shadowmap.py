@@ -37,7 +37,7 @@ from . import passes, rawgl, shaders
 from .camera import Camera, scene_bounds
 from .context import gl_info, parking_framebuffer
 from .methods import _point_triangle_distance
-from .renderer import RenderResult, _light_color, make_mask
+from .renderer import Renderer, RenderResult, _light_color, make_mask
 
 #: A point light gets one perspective map when the scene fits in a cone of this half-angle, else a cube map.
 SINGLE_FRUSTUM_HALF_ANGLE = 45.0
@@ -346,8 +346,6 @@ def render_shadowmap(bake, camera: Camera | None = None, size: int = DEFAULT_SIZ
                      slope_bias: float = DEFAULT_SLOPE_BIAS, pcf: int = DEFAULT_PCF, lights=None,
                      clip=None) -> RenderResult:
     """One shadow-mapped frame of ``bake`` (see ``ShadowMapper``); GPU resources are released afterwards."""
-    from .renderer import Renderer  # noqa: PLC0415
-
     with Renderer(bake) as renderer, ShadowMapper(renderer, size, bias, slope_bias, pcf) as mapper:
         return mapper.render(camera, lights, clip)
 

@@ -22,7 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .camera import Camera, camera_rays, scene_bounds
+from svgeom import reference
+
+from .camera import Camera, camera_rays, default_camera, scene_bounds
+from .renderer import Renderer
 
 MISS, LIT, SHADOWED, AWAY, NOT_RECEIVER = -1, 0, 1, 2, 3
 #: Relative second difference of 1/depth above which a pixel sits on a depth discontinuity.
@@ -67,7 +70,7 @@ def depth_discontinuities(depth: np.ndarray) -> np.ndarray:
 
 def _embree_available() -> bool:
     try:
-        import embreex  # noqa: F401, PLC0415
+        import embreex  # noqa: F401, PLC0415  (probing for the optional [fast] extra)
     except ImportError:
         return False
     return True
@@ -82,8 +85,6 @@ def shadow_truth(points: np.ndarray, light: np.ndarray, vertices: np.ndarray, fa
     point with Embree (``first_hits``) from ``tolerance`` along the ray; a point whose first hit is within
     ten tolerances (a possible self-hit at a grazing angle) is settled by the exact count instead.
     """
-    from svgeom import reference  # noqa: PLC0415
-
     if len(points) * len(faces) <= EXACT_PAIRS_LIMIT or not _embree_available():
         return reference.segment_crossings(points, light, vertices, faces, t_min=tolerance) > 0
     direction = light[:3] - points * light[3]
@@ -101,8 +102,6 @@ def shadow_truth(points: np.ndarray, light: np.ndarray, vertices: np.ndarray, fa
 
 def ground_truth(bake, camera: Camera, light_index: int = 0) -> GroundTruth:
     """Ray-cast classes and boundary band for one light (see the module docstring)."""
-    from svgeom import reference  # noqa: PLC0415
-
     vertices = np.asarray(bake.vertices, np.float64)
     faces = np.asarray(bake.faces, np.int64)
     light = np.asarray(bake.volumes[light_index].light, np.float64)
@@ -129,7 +128,8 @@ def ground_truth(bake, camera: Camera, light_index: int = 0) -> GroundTruth:
     classes[candidates] = np.where(shadowed, SHADOWED, LIT)
     classes = classes.reshape(h, w)
     _, _, forward = camera.basis()
-    depth = np.where(hit, (t + camera.near / np.einsum("ij,j->i", directions, forward)) * np.einsum("ij,j->i", directions, forward), np.inf).reshape(h, w)
+    along = np.einsum("ij,j->i", directions, forward)
+    depth = np.where(hit, (t + camera.near / along) * along, np.inf).reshape(h, w)
     mixed = _filter3(classes, np.min) != _filter3(classes, np.max)
     band = mixed | _filter3(depth_discontinuities(depth), np.max)
     return GroundTruth(classes, band, depth, np.where(hit, face, -1).reshape(h, w), light_index)
@@ -170,9 +170,6 @@ def verify_render(bake, camera: Camera | None = None, method: str = "auto", back
     """Render each light alone and compare its mask with ray-cast ground truth; ``ok`` is False on any
     mismatch or negative count outside the boundary band, and for a light with no pixel to compare
     (nothing was checked). ``depth``: the renderer's depth mode (``renderer.DEPTH_MODES``)."""
-    from .camera import default_camera  # noqa: PLC0415
-    from .renderer import Renderer  # noqa: PLC0415
-
     camera = camera or default_camera(bake)
     indices = list(range(len(bake.volumes))) if lights is None else [int(i) for i in lights]
     report = {"method": method, "backend": backend, "size": [camera.width, camera.height], "lights": []}
