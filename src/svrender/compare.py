@@ -141,9 +141,9 @@ def run_compare(bake, camera: Camera, sizes=DEFAULT_SIZES, pcf=DEFAULT_PCF, bias
     if not 0 <= light < len(bake.volumes):
         raise BadInput(f"light index {light} out of range (the bake has {len(bake.volumes)} lights)")
     for size in sizes:
-        sm._check_settings(size, 0.0, 0.0, 1)
+        sm.check_settings(size, 0.0, 0.0, 1)
     for kernel in pcf:
-        sm._check_settings(sm.DEFAULT_SIZE, 0.0, 0.0, kernel)
+        sm.check_settings(sm.DEFAULT_SIZE, 0.0, 0.0, kernel)
     settings = {"bias": sm.DEFAULT_BIAS if bias is None else float(bias),
                 "slope_bias": sm.DEFAULT_SLOPE_BIAS if slope_bias is None else float(slope_bias)}
     started = time.perf_counter()

@@ -29,7 +29,7 @@ from .drawlist import DARK_CAP, DrawList
 METHODS = ("auto", "zpass", "zfail", "zpass-offset")
 
 
-def _point_triangle_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+def point_triangle_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     """Exact distances (T,) from point p (3,) to triangles (a, b, c) (each (T, 3)); degenerate ones as segments."""
     def segment(u, v):
         d = v - u
@@ -75,7 +75,7 @@ def volume_within(point: np.ndarray, radius: float, triangles: np.ndarray) -> np
     sel = np.flatnonzero(n_finite == 3)
     if len(sel):
         t = xyz[sel]
-        result[sel] = _point_triangle_distance(p, t[:, 0], t[:, 1], t[:, 2]) <= radius
+        result[sel] = point_triangle_distance(p, t[:, 0], t[:, 1], t[:, 2]) <= radius
     # two finite corners f0, f1 and one direction d: parallelogram f0, f1, f1 + S d, f0 + S d
     sel = np.flatnonzero(n_finite == 2)
     if len(sel):
@@ -86,8 +86,8 @@ def volume_within(point: np.ndarray, radius: float, triangles: np.ndarray) -> np
         d = d / np.linalg.norm(d, axis=1, keepdims=True)
         reach = radius + np.maximum(np.linalg.norm(f0 - p, axis=1), np.linalg.norm(f1 - p, axis=1))
         far0, far1 = f0 + reach[:, None] * d, f1 + reach[:, None] * d
-        result[sel] = ((_point_triangle_distance(p, f0, f1, far1) <= radius)
-                       | (_point_triangle_distance(p, f0, far1, far0) <= radius))
+        result[sel] = ((point_triangle_distance(p, f0, f1, far1) <= radius)
+                       | (point_triangle_distance(p, f0, far1, far0) <= radius))
     # one finite corner f and two directions d1, d2: triangle f, f + S d1, f + S d2
     sel = np.flatnonzero(n_finite == 1)
     if len(sel):
@@ -99,7 +99,7 @@ def volume_within(point: np.ndarray, radius: float, triangles: np.ndarray) -> np
         d2 = d2 / np.linalg.norm(d2, axis=1, keepdims=True)
         mu = np.maximum(np.linalg.norm(d1 + d2, axis=1) / 2, 1e-9)  # cos(θ/2)
         reach = (radius + np.linalg.norm(f - p, axis=1)) / mu
-        result[sel] = _point_triangle_distance(p, f, f + reach[:, None] * d1, f + reach[:, None] * d2) <= radius
+        result[sel] = point_triangle_distance(p, f, f + reach[:, None] * d1, f + reach[:, None] * d2) <= radius
     return result
 
 

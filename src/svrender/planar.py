@@ -36,7 +36,7 @@ from svgeom.lights import parse_numbers
 from . import passes, rawgl
 from .camera import Camera, scene_bounds
 from .context import gl_info, parking_framebuffer
-from .renderer import Renderer, RenderResult, _light_color, make_mask
+from .renderer import Renderer, RenderResult, light_color, make_mask
 
 #: A vertex is on the plane when its distance is below this fraction of the scene's bounding radius.
 PLANE_TOLERANCE = 1e-5
@@ -199,7 +199,7 @@ class PlanarShadows:
             if order == 0:
                 counts = passes.read_stencil_counts(frame).astype(np.int32)
             lit = passes.lit(frame, renderer.scene, bake.volumes[index].light, "stencil",
-                             _light_color(order, len(lights)))
+                             light_color(order, len(lights)))
             lit["light"] = index
             stats["passes"].append(lit)
             stats["lights"].append({"light": index, "prepare_ms": prepare_ms, **info})

@@ -188,7 +188,7 @@ def render_mirrored(renderer, draw, camera: Camera, plane, opacity: float = DEFA
         result = draw(camera, None)
         targets = renderer.targets(camera.width, camera.height)
         frame = passes.Frame(renderer.ctx, targets, renderer.last_programs, camera.mvp(), camera.eye,
-                             camera.near_slab(), camera.near, renderer._queries)
+                             camera.near_slab(), camera.near, renderer.queries)
         mirror_pass, mirror_pixels = mirror.composite(frame, opacity)
         image, _ = passes.read_image(frame)
     stats = dict(result.stats)

@@ -82,7 +82,7 @@ class Renderer:
                         for v in bake.volumes]
         self._volumes = {}
         self._targets = None
-        self._queries = {}
+        self.queries = {}
         self._choices = {}
 
     def __enter__(self):
@@ -128,9 +128,9 @@ class Renderer:
         if self._targets is not None:
             self._targets.release()
             self._targets = None
-        for query in self._queries.values():
+        for query in self.queries.values():
             getattr(query, "release", lambda: None)()
-        self._queries.clear()
+        self.queries.clear()
 
     def begin_frame(self, camera: Camera | None, lights, clip=None, programs=None):
         """(camera, light indices, Frame) for one image of any technique: the default camera if none,
@@ -148,7 +148,7 @@ class Renderer:
         targets = self.targets(camera.width, camera.height)
         self.last_programs = programs or self.programs
         frame = passes.Frame(self.ctx, targets, self.last_programs, camera.mvp(), camera.eye, camera.near_slab(),
-                             camera.near, self._queries, None if clip is None else np.asarray(clip, np.float64))
+                             camera.near, self.queries, None if clip is None else np.asarray(clip, np.float64))
         return camera, lights, frame
 
     def render(self, camera: Camera | None = None, method: str = "auto", backend: str = "stencil",
@@ -220,7 +220,7 @@ class Renderer:
             if backend == "stencil" and per_pixel is not None and not wrap_fallback:
                 entry["stencil_wrap"] = self._wrap_report(frame, index, volume, chosen, offset, per_pixel, counts,
                                                           order == 0 and wrap_check, stats)
-            lit = passes.lit(frame, self.scene, dl.light, light_backend, _light_color(order, len(lights)))
+            lit = passes.lit(frame, self.scene, dl.light, light_backend, light_color(order, len(lights)))
             lit["light"] = index
             stats["passes"].append(lit)
             stats["lights"].append(entry)
@@ -299,7 +299,7 @@ def _fill_figures(fill_info, count_pass, backend, method):
     return {"volume_fragments": total, "count_updates": updates, "depth_test_passed": samples}
 
 
-def _light_color(order: int, n: int):
+def light_color(order: int, n: int):
     """Every light the same colour, so an image with more lights is never darker anywhere."""
     return (0.8, 0.8, 0.76)
 

@@ -36,8 +36,8 @@ from svgeom.errors import BadInput
 from . import passes, rawgl, shaders
 from .camera import Camera, scene_bounds
 from .context import gl_info, parking_framebuffer
-from .methods import _point_triangle_distance
-from .renderer import Renderer, RenderResult, _light_color, make_mask
+from .methods import point_triangle_distance
+from .renderer import Renderer, RenderResult, light_color, make_mask
 
 #: A point light gets one perspective map when the scene fits in a cone of this half-angle, else a cube map.
 SINGLE_FRUSTUM_HALF_ANGLE = 45.0
@@ -105,7 +105,7 @@ void main() {
 """
 
 
-def _check_settings(size: int, bias: float, slope_bias: float, pcf: int) -> None:
+def check_settings(size: int, bias: float, slope_bias: float, pcf: int) -> None:
     if int(size) != size or not 16 <= size <= 8192:
         raise BadInput(f"shadow map size {size}: expected an integer in 16..8192")
     if int(pcf) not in PCF_SIZES:
@@ -151,7 +151,7 @@ def plan_views(vertices: np.ndarray, faces: np.ndarray, light, size: int) -> dic
     d = vertices - position
     distance = np.linalg.norm(d, axis=1)
     a, b, c = (vertices[faces[:, k]] for k in range(3))
-    nearest = float(_point_triangle_distance(position, a, b, c).min(initial=np.inf))
+    nearest = float(point_triangle_distance(position, a, b, c).min(initial=np.inf))
     if not nearest > 0:
         raise BadInput("shadow map: the point light lies on a scene triangle")
     near = 0.5 * nearest
@@ -182,7 +182,7 @@ class ShadowMapper:
 
     def __init__(self, renderer, size: int = DEFAULT_SIZE, bias: float = DEFAULT_BIAS,
                  slope_bias: float = DEFAULT_SLOPE_BIAS, pcf: int = DEFAULT_PCF):
-        _check_settings(size, bias, slope_bias, pcf)
+        check_settings(size, bias, slope_bias, pcf)
         self.renderer, self.size, self.bias, self.slope_bias, self.pcf = renderer, int(size), float(bias), \
             float(slope_bias), int(pcf)
         ctx = renderer.ctx
@@ -325,7 +325,7 @@ class ShadowMapper:
             self.plan(index)
             plan_ms = (time.perf_counter() - started) * 1e3
             stats["passes"].append(self.depth_from_light(frame, index))
-            stats["passes"].append(self._shade(frame, index, _light_color(order, len(lights)), False))
+            stats["passes"].append(self._shade(frame, index, light_color(order, len(lights)), False))
             stats["lights"].append({"light": index, "kind": self.plans[index]["kind"], "plan_ms": plan_ms})
         targets.color.use()
         image, coverage = passes.read_image(frame)
