@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import trimesh
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from conftest import SHIPPED_MESHES, soup
@@ -16,6 +16,7 @@ from svgeom.bake import bake_light
 from svgeom.certificate import compact_open_edges, volume_open_edges
 from svgeom.components import classify_components, classify_components_reference
 from svgeom.edges import build_edge_table, build_edge_table_reference
+from svgeom.errors import BadInput
 from svgeom.intake import (
     count_duplicate_triangles,
     count_duplicate_triangles_reference,
@@ -140,16 +141,15 @@ def test_kernels_match_the_reference_on_soups(case):
     """Random soups on few vertices: fins of any valence, both windings, duplicates, open edges."""
     count, faces, rng = case
     faces = faces[(faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])]
-    if not len(faces):
-        return
+    assume(len(faces))
     vertices = rng.uniform(-1, 1, (count, 3))
     table, reference = build_edge_table(faces), build_edge_table_reference(faces)
     for name in TABLE_FIELDS:
         assert np.array_equal(getattr(table, name), getattr(reference, name)), name
     try:
         scene = load_scene([soup(vertices, faces)])
-    except Exception:  # every triangle degenerate: nothing to bake
-        return
+    except BadInput:  # every triangle degenerate: nothing to bake
+        assume(False)
     for options in (BakeOptions(), BakeOptions(cull=False, clamp=False)):
         prepared = prepare(scene, options)
         for light in [(*rng.uniform(-2, 2, 3), 1.0), (*rng.normal(size=3), 0.0)]:
