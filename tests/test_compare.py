@@ -72,7 +72,8 @@ def test_render_techniques_write_masks(scene, extra):
 @pytest.mark.parametrize("extra, message", [
     (["--technique", "planar"], "needs --plane"),
     (["--technique", "planar", "--plane", "0,1,0,-9"], "no scene triangle"),
-    (["--plane", "0,1,0,0"], "receiver of --technique planar"),
+    (["--plane", "0,1,0,0"], "--plane applies to --technique planar"),
+    (["--bias", "2"], "--bias applies to --technique shadowmap"),
     (["--technique", "shadowmap", "--pcf", "4"], "PCF kernel 4"),
     (["--mirror", "1,2"], "expected four numbers"),
 ])

@@ -50,11 +50,11 @@ def bakes(tmp_path_factory):
 @pytest.mark.parametrize("technique", ["volumes", "planar"])
 def test_mirror_equals_reflected_camera(bakes, technique):
     with_mirror, without = bakes
-    plane = (0, 1, 0, 0) if technique == "planar" else None
+    options = {"plane": (0, 1, 0, 0)} if technique == "planar" else {}
     with Renderer(with_mirror) as renderer:
-        result = render_technique(renderer, CAMERA, technique, plane=plane, mirror=MIRROR, mirror_opacity=0.0)
+        result = render_technique(renderer, CAMERA, technique, mirror=MIRROR, mirror_opacity=0.0, **options)
     with Renderer(without) as renderer:
-        reference = render_technique(renderer, reflected_camera(CAMERA, MIRROR), technique, plane=plane)
+        reference = render_technique(renderer, reflected_camera(CAMERA, MIRROR), technique, **options)
     inside = result.mirror_pixels
     assert inside.sum() > 3000
     expected = reference.image[:, ::-1]
@@ -63,7 +63,7 @@ def test_mirror_equals_reflected_camera(bakes, technique):
     assert (reference.mask[:, ::-1][inside] == 1).sum() > 50
     # outside the mirror the frame is the plain frame
     with Renderer(with_mirror) as renderer:
-        plain = render_technique(renderer, CAMERA, technique, plane=plane)
+        plain = render_technique(renderer, CAMERA, technique, **options)
     assert np.array_equal(result.image[~inside], plain.image[~inside])
     assert np.array_equal(result.mask, plain.mask)
 
@@ -83,6 +83,6 @@ def test_mirror_opacity_blends_the_surface(bakes):
 def test_shadowmap_with_mirror_runs(bakes):
     with_mirror, _ = bakes
     with Renderer(with_mirror) as renderer:
-        result = render_technique(renderer, CAMERA, "shadowmap", shadowmap={"size": 512}, mirror=MIRROR)
+        result = render_technique(renderer, CAMERA, "shadowmap", size=512, mirror=MIRROR)
     assert result.mirror_pixels.sum() > 3000
     assert result.stats["frame"]["draw_calls"] > 0

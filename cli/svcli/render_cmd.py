@@ -15,10 +15,15 @@ import numpy as np
 from svgeom.bakefile import write_all_atomic
 from svgeom.errors import BadInput
 from svgeom.lights import parse_numbers
+from svrender.techniques import REQUIRED, TECHNIQUES, owner_of
 
 from .output import bake_inputs, check_outputs
 
-SHADOWMAP_DEFAULTS = {"size": 1024, "bias": 1.0, "slope_bias": 1.0, "pcf": 3}
+#: The CLI flag of each technique option (``svrender.techniques``); method and backend have defaults of
+#: their own, so they only go to the techniques that take them.
+OPTION_FLAGS = {"size": "--shadowmap-size", "bias": "--bias", "slope_bias": "--slope-bias", "pcf": "--pcf",
+                "plane": "--plane", "method": "--method", "backend": "--backend"}
+ALWAYS_GIVEN = ("method", "backend")
 CAMERA_HELP = "Default: a camera framing the scene from light 0's side."
 
 
@@ -77,19 +82,38 @@ def load_checked(bake_file):
     return bake
 
 
-def render_files(bake, camera, method="auto", backend="stencil", image=None, mask=None, counts=None,
-                 stats=None, lights=None, technique="volumes", shadowmap=None, plane=None, mirror=None,
-                 mirror_opacity=None, depth="auto"):
+def technique_options(technique: str, values: dict) -> dict:
+    """The options given on the command line (``values``: None where a flag was not given) that
+    ``technique`` takes, checked against the registry: a flag of another technique, or a required one
+    missing, is one line naming the flag."""
+    spec = TECHNIQUES[technique]
+    options = {}
+    for name, value in values.items():
+        if value is None or (name in ALWAYS_GIVEN and name not in spec.options):
+            continue
+        if name not in spec.options:
+            raise BadInput(f"{OPTION_FLAGS[name]} applies to --technique {' or '.join(owner_of(name))}")
+        options[name] = value
+    missing = [OPTION_FLAGS[name] for name, default in spec.options.items()
+               if default is REQUIRED and name not in options]
+    if missing:
+        raise BadInput(f"--technique {technique} needs {', '.join(missing)}")
+    return options
+
+
+def render_files(bake, camera, image=None, mask=None, counts=None, stats=None, lights=None,
+                 technique="volumes", options=None, mirror=None, mirror_opacity=None, depth="auto"):
     """Render and write whichever outputs are named (atomically); returns the RenderResult.
 
-    ``technique``: volumes (default), shadowmap (``shadowmap``: size, bias, slope_bias, pcf) or planar
-    (``plane``); ``mirror``: a plane (4,) for a planar reflection on any technique."""
+    ``technique``: a name in ``svrender.TECHNIQUES`` with its ``options`` (e.g. method and backend for
+    volumes, size/bias/slope_bias/pcf for shadowmap, plane for planar); ``mirror``: a plane (4,) for a
+    planar reflection on any technique."""
     from svrender import Renderer
     from svrender.compare import render_technique
 
     with Renderer(bake, depth) as renderer:
-        result = render_technique(renderer, camera, technique, method=method, backend=backend, lights=lights,
-                                  shadowmap=shadowmap, plane=plane, mirror=mirror, mirror_opacity=mirror_opacity)
+        result = render_technique(renderer, camera, technique, lights=lights, mirror=mirror,
+                                  mirror_opacity=mirror_opacity, **(options or {}))
     outputs = {image: lambda: _png_bytes(result.image), mask: lambda: _npy_bytes(result.mask),
                counts: lambda: _npy_bytes(result.counts),
                stats: lambda: json.dumps(result.stats, indent=2, default=float).encode()}
@@ -160,8 +184,8 @@ def camera_options(function):
               help="MASK.npy: H×W uint8, row 0 at the top; 255 no geometry, 1 shadowed from light 0, 0 lit.")
 @click.option("--counts", type=click.Path(dir_okay=False), help="COUNTS.npy: H×W int32 counts of light 0.")
 @click.option("--stats", type=click.Path(dir_okay=False), help="STATS.json: per-pass fill, times, methods.")
-@click.option("--technique", type=click.Choice(["volumes", "shadowmap", "planar"]), default="volumes",
-              show_default=True, help="Shadow volumes (exact), shadow maps, or planar projected shadows.")
+@click.option("--technique", type=click.Choice(list(TECHNIQUES)), default="volumes", show_default=True,
+              help="; ".join(f"{t.name}: {t.summary}" for t in TECHNIQUES.values()) + ".")
 @click.option("--shadowmap-size", type=int, default=None, help="Shadow map N×N (per cube face) [default: 1024].")
 @click.option("--bias", type=float, default=None, help="Shadow-map constant bias, in texels [default: 1].")
 @click.option("--slope-bias", type=float, default=None,
@@ -180,26 +204,17 @@ def render(bake_file, eye, target, up, fov, size, near, method, backend, lights,
     planar: only the receiver plane is shadowed)."""
     from svrender.planar import parse_plane
 
-    if technique == "planar" and plane is None:
-        raise BadInput("--technique planar needs --plane A,B,C,D")
-    if plane is not None and technique != "planar":
-        raise BadInput("--plane is the receiver of --technique planar")
-    options = {("size", "--shadowmap-size"): shadowmap_size, ("bias", "--bias"): bias,
-               ("slope_bias", "--slope-bias"): slope_bias, ("pcf", "--pcf"): pcf}
-    given = {key: value for key, value in options.items() if value is not None}
-    if given and technique != "shadowmap":
-        raise BadInput(f"{next(iter(given))[1]} applies to --technique shadowmap")
-    shadowmap = {**SHADOWMAP_DEFAULTS, **{name: value for (name, _), value in given.items()}}
+    options = technique_options(technique, {"size": shadowmap_size, "bias": bias, "slope_bias": slope_bias,
+                                            "pcf": pcf, "plane": plane, "method": method, "backend": backend})
+    if "plane" in options:
+        options["plane"] = parse_plane(options["plane"], "plane")
     if Path(output).suffix.lower() != ".png":
         raise BadInput(f"{output}: the image is written as PNG; name it .png")
     check_outputs([output, mask, counts, stats], bake_inputs(bake_file))
     bake = load_checked(bake_file)
     camera = make_camera(bake, eye, target, up, fov, size, near)
-    result = render_files(bake, camera, method, backend, output, mask, counts, stats, list(lights) or None,
-                          technique=technique,
-                          shadowmap=shadowmap,
-                          plane=None if plane is None else parse_plane(plane, "plane"),
-                          mirror=None if mirror is None else parse_plane(mirror, "mirror"),
+    result = render_files(bake, camera, output, mask, counts, stats, list(lights) or None, technique=technique,
+                          options=options, mirror=None if mirror is None else parse_plane(mirror, "mirror"),
                           mirror_opacity=mirror_opacity, depth=depth)
     if not quiet:
         click.echo(stats_table(result.stats))

@@ -6,10 +6,12 @@ compares a render with ray-cast ground truth. Importing this package needs no GL
 (``context.GLUnavailable`` says what to install).
 """
 
+from . import planar, shadowmap, volumeshadows  # noqa: F401  (importing each registers its technique)
 from .camera import Camera, camera_rays, default_camera
 from .context import GLUnavailable
 from .methods import METHODS
 from .renderer import BACKENDS, Renderer, RenderResult, render
+from .techniques import TECHNIQUES
 
 __all__ = ["Camera", "camera_rays", "default_camera", "GLUnavailable", "render", "Renderer", "RenderResult",
-           "METHODS", "BACKENDS"]
+           "METHODS", "BACKENDS", "TECHNIQUES"]

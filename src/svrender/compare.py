@@ -25,14 +25,13 @@ from PIL import Image, ImageDraw
 
 from svgeom.errors import BadInput
 
-from . import planar, reflection
+from . import reflection, techniques
 from . import shadowmap as sm
 from .camera import Camera, camera_rays
 from .passes import AMBIENT, BACKGROUND
 from .renderer import Renderer
 from .verify import AWAY, LIT, MISS, SHADOWED, compare, ground_truth
 
-TECHNIQUES = ("volumes", "shadowmap", "planar")
 DEFAULT_SIZES = (512, 1024, 2048)
 DEFAULT_PCF = (1, 3, 5)
 #: The shader's palette and the renderer's ambient/background, for the ray-cast reference image.
@@ -42,41 +41,22 @@ WRONG_SHADOWED, WRONG_LIT = (230, 40, 40), (40, 110, 255)
 WRONG_SHADOWED_BAND, WRONG_LIT_BAND = (240, 160, 160), (160, 190, 255)
 
 
-def render_technique(renderer: Renderer, camera: Camera, technique: str = "volumes", *, method: str = "auto",
-                     backend: str = "stencil", lights=None, shadowmap: dict | None = None, plane=None,
-                     mirror=None, mirror_opacity: float | None = None, measure: bool = True):
-    """One frame of ``technique`` on ``renderer`` (with a planar mirror if ``mirror`` is a plane)."""
+def render_technique(renderer: Renderer, camera: Camera, technique: str = "volumes", *, lights=None, mirror=None,
+                     mirror_opacity: float | None = None, **options):
+    """One frame of ``technique`` (a name in ``techniques.TECHNIQUES``, with its ``options``) on
+    ``renderer``, with a planar mirror if ``mirror`` is a plane."""
+    helper = techniques.build(renderer, technique, options)
 
-    if technique not in TECHNIQUES:
-        raise BadInput(f"technique {technique!r}: expected one of {', '.join(TECHNIQUES)}")
-    helpers = []
-    if technique == "volumes":
-        def draw(cam, clip):
-            result = renderer.render(cam, method, backend, lights, measure=measure, clip=clip)
-            result.stats.setdefault("technique", "volumes")
-            return result
-    elif technique == "shadowmap":
-        mapper = sm.ShadowMapper(renderer, **(shadowmap or {}))
-        helpers.append(mapper)
+    def draw(cam, clip):
+        return helper.render(cam, lights, clip)
 
-        def draw(cam, clip):
-            return mapper.render(cam, lights, clip)
-    else:
-        if plane is None:
-            raise BadInput("technique planar needs --plane A,B,C,D (the receiver plane)")
-        shadows = planar.PlanarShadows(renderer, plane)
-        helpers.append(shadows)
-
-        def draw(cam, clip):
-            return shadows.render(cam, lights, clip)
     try:
         if mirror is None:
             return draw(camera, None)
         opacity = reflection.DEFAULT_OPACITY if mirror_opacity is None else mirror_opacity
         return reflection.render_mirrored(renderer, draw, camera, mirror, opacity)
     finally:
-        for helper in helpers:
-            helper.release()
+        helper.release()
 
 
 def reference_image(bake, camera: Camera, truth) -> np.ndarray:

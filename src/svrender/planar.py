@@ -37,6 +37,7 @@ from . import passes, rawgl
 from .camera import Camera, scene_bounds
 from .context import gl_info, parking_framebuffer
 from .renderer import Renderer, RenderResult, light_color, make_mask
+from .techniques import REQUIRED, register
 
 #: A vertex is on the plane when its distance is below this fraction of the scene's bounding radius.
 PLANE_TOLERANCE = 1e-5
@@ -69,6 +70,7 @@ def projection_matrix(plane: np.ndarray, light: np.ndarray) -> np.ndarray:
     return float(plane @ light) * np.eye(4) - np.outer(light, plane)
 
 
+@register("planar", "planar shadows: the casters projected onto one receiver plane", {"plane": REQUIRED})
 class PlanarShadows:
     """Planar-shadow frames of one bake on a ``Renderer``'s context, GPU scene and render targets."""
 

@@ -38,6 +38,7 @@ from .camera import Camera, scene_bounds
 from .context import gl_info, parking_framebuffer
 from .methods import point_triangle_distance
 from .renderer import Renderer, RenderResult, light_color, make_mask
+from .techniques import register
 
 #: A point light gets one perspective map when the scene fits in a cone of this half-angle, else a cube map.
 SINGLE_FRUSTUM_HALF_ANGLE = 45.0
@@ -177,6 +178,8 @@ def plan_views(vertices: np.ndarray, faces: np.ndarray, light, size: int) -> dic
             "tiles": [(size * (k % 3), size * (k // 3)) for k in range(6)]}
 
 
+@register("shadowmap", "shadow maps: depth from the light, PCF (cube maps for point lights)",
+          {"size": DEFAULT_SIZE, "bias": DEFAULT_BIAS, "slope_bias": DEFAULT_SLOPE_BIAS, "pcf": DEFAULT_PCF})
 class ShadowMapper:
     """Shadow-map frames of one bake, on a ``Renderer``'s GPU scene, context and render targets."""
 
