@@ -56,22 +56,13 @@ def parse_size(text):
 
 
 def make_camera(bake, eye, target, up, fov, size, near):
-    """The camera from CLI values; with no --eye, the default camera (then --target/--near still apply)."""
-    from svrender.camera import Camera, default_camera, scene_bounds
+    """The camera from CLI values (``svrender.camera.camera_for`` fills in what is not given)."""
+    from svrender.camera import camera_for
 
-    width, height = parse_size(size)
     if not 0 < fov < 180:  # also catches NaN
         raise BadInput(f"--fov {fov}: must be in (0, 180) degrees")
-    eye, target, up = parse_vector(eye, "eye"), parse_vector(target, "target"), parse_vector(up, "up")
-    if eye is None:
-        camera = default_camera(bake, size=(width, height), fov=fov)
-        if target is not None or up is not None or near is not None:
-            camera = Camera(camera.eye, camera.target if target is None else target,
-                            camera.up if up is None else up, fov, width, height, near)
-        return camera
-    if target is None:
-        target, _ = scene_bounds(np.asarray(bake.vertices, np.float64))
-    return Camera(eye, target, np.array([0.0, 1.0, 0.0]) if up is None else up, fov, width, height, near)
+    return camera_for(bake, parse_vector(eye, "eye"), parse_vector(target, "target"), parse_vector(up, "up"),
+                      fov, parse_size(size), near)
 
 
 def load_checked(bake_file):

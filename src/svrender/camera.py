@@ -172,3 +172,20 @@ def default_camera(bake, light_index: int = 0, size=DEFAULT_SIZE, fov: float = D
     narrow = min(half, np.arctan(np.tan(half) * width / height))
     distance = 1.1 * radius / np.sin(narrow)
     return Camera(centre + distance * direction, centre, up, fov, width, height)
+
+
+def camera_for(bake, eye=None, target=None, up=None, fov: float = DEFAULT_FOV, size=DEFAULT_SIZE,
+               near: float | None = None) -> Camera:
+    """The camera a user means by what they gave: with no ``eye`` the default camera (``default_camera``;
+    ``target``, ``up`` and ``near`` still apply); with an ``eye`` and no ``target``, looking at the scene's
+    centre; ``up`` defaults to +y."""
+    width, height = size
+    if eye is None:
+        camera = default_camera(bake, size=(width, height), fov=fov)
+        if target is None and up is None and near is None:
+            return camera
+        return Camera(camera.eye, camera.target if target is None else target, camera.up if up is None else up,
+                      fov, width, height, near)
+    if target is None:
+        target, _ = scene_bounds(np.asarray(bake.vertices, np.float64))
+    return Camera(eye, target, np.array([0.0, 1.0, 0.0]) if up is None else up, fov, width, height, near)
