@@ -9,9 +9,9 @@ import trimesh
 
 import svgeom
 from svgeom.errors import BadInput
-from svgeom.volumes import extended_vertices
+from svgeom.volumes import DARK_CAP, LIGHT_CAP, SIDE, extended_vertices
 from svrender import Camera, camera_rays, default_camera
-from svrender.drawlist import DARK_CAP, LIGHT_CAP, SIDE, build_drawlist, match_scene_faces
+from svrender.drawlist import build_drawlist, match_scene_faces
 from svrender.methods import volume_within
 from svrender.renderer import Renderer, render
 from svrender.verify import compare, ground_truth
@@ -99,7 +99,7 @@ def test_multiplicities_count_m_times_and_wrap_only_in_the_stencil(backend):
     indices = [[8, 10, 9], [8, 11, 10], [4, 5, 6], [4, 6, 7]]  # ranges sorted by multiplicity: 2, then 300
     volume = _fake_volume((0, 0, 10, 1), indices, [(SIDE, 2, 0, 2), (SIDE, 300, 2, 2)], has_caps=False)
     bake = SimpleNamespace(vertices=vertices, faces=faces, object_ids=np.zeros(2, np.int32), volumes=[volume],
-                           object_names=["floor"], object_roles=np.array([3], np.uint8))
+                           object_names=["floor"], object_roles=np.array([3], np.uint8), parameters={})
     camera = Camera((0, 0, 5), (0, 0, 0), (0, 1, 0), 60, 40, 40)
     result = render(bake, camera, "zpass", backend, wrap_fallback=False)
     left, right = result.counts[20, 12], result.counts[20, 28]

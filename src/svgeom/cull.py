@@ -55,10 +55,11 @@ class ObjectGeometry:
         return (self.roles & RECEIVER) != 0
 
 
-def object_geometry(vertices, faces, object_ids, roles) -> ObjectGeometry:
+def object_geometry(vertices, faces, object_ids, roles, box_pad: float = BOX_PAD) -> ObjectGeometry:
+    """Boxes padded by ``box_pad`` of the scene diagonal (a bake's recorded pad, to redo its tests)."""
     objects = vertex_objects(faces, object_ids, len(vertices))
     size = diagonal(vertices)
-    pad = BOX_PAD * size
+    pad = box_pad * size
     own = np.arange(len(vertices)).reshape(-1, 1)  # each vertex is its own row
     boxes = group_boxes(vertices, own, objects, len(roles)) + np.array([-pad, pad])[None, :, None]
     scale = size + float(np.abs(vertices).max(initial=0.0))

@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 from .certificate import volume_open_edges
-from .cull import object_geometry
+from .cull import BOX_PAD, object_geometry
 from .errors import BadInput
 from .intake import SceneMesh, caster_faces, diagonal
 from .lights import extrude
@@ -104,7 +104,8 @@ def verify_bake(bake, scene: SceneMesh, points: int = 500, seed: int = 0) -> lis
     """
     check_scene_matches(bake, scene)
     rng = np.random.default_rng(seed)
-    geometry = object_geometry(scene.vertices, scene.faces, scene.object_ids, scene.object_roles)
+    geometry = object_geometry(scene.vertices, scene.faces, scene.object_ids, scene.object_roles,
+                               bake.parameters.get("box_pad", BOX_PAD))
     receiver_boxes = geometry.boxes[geometry.receivers]
     reduced = bool(bake.parameters.get("cull") or bake.parameters.get("clamp"))
     reports = []

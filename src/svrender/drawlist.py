@@ -20,9 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from svgeom.volumes import plane_is_set
-
-SIDE, LIGHT_CAP, DARK_CAP = 0, 1, 2
+from svgeom.volumes import DARK_CAP, LIGHT_CAP, SIDE, plane_is_set
 
 
 @dataclass(frozen=True)
@@ -36,14 +34,24 @@ class DrawRange:
 
 @dataclass
 class DrawList:
-    light: np.ndarray
+    volume: object  # the svgeom Volume these ranges draw: the light and whether it has caps are its facts
     indices: np.ndarray  # (K, 3) uint32 into the extended 2N vertex buffer
     signed: np.ndarray  # (K,) int32
     ranges: list[DrawRange]
-    has_caps: bool
-    directional: bool
     stats: dict = field(default_factory=dict)
     scene_faces: np.ndarray | None = None  # (F, 3) the bake's scene triangles (for caps-less checks)
+
+    @property
+    def light(self) -> np.ndarray:
+        return np.asarray(self.volume.light, np.float64)
+
+    @property
+    def has_caps(self) -> bool:
+        return bool(self.volume.has_caps)
+
+    @property
+    def directional(self) -> bool:
+        return bool(self.volume.light[3] == 0.0)
 
     @property
     def sides_end(self) -> int:
@@ -139,8 +147,7 @@ def build_drawlist(volume, faces: np.ndarray) -> DrawList:
             signed.append(np.full(len(part), -multiplicity if clockwise else multiplicity, np.int32))
             start += len(part)
     all_indices = np.ascontiguousarray(np.concatenate(blocks) if blocks else np.zeros((0, 3), np.uint32), np.uint32)
-    light = np.asarray(volume.light, np.float64)
     stats = {"triangles": int(len(all_indices)), "light_caps_unmatched": unmatched,
              "light_caps_reversed": int(sum(r.count for r in ranges if r.clockwise))}
-    return DrawList(light, all_indices, np.concatenate(signed) if signed else np.zeros(0, np.int32), ranges,
-                    bool(volume.has_caps), bool(light[3] == 0.0), stats, np.asarray(faces, np.int64))
+    return DrawList(volume, all_indices, np.concatenate(signed) if signed else np.zeros(0, np.int32), ranges,
+                    stats, np.asarray(faces, np.int64))

@@ -23,8 +23,9 @@ import numpy as np
 
 from svgeom.errors import BadInput
 from svgeom.reference import volume_crossings
+from svgeom.volumes import DARK_CAP
 
-from .drawlist import DARK_CAP, DrawList
+from .drawlist import DrawList
 
 METHODS = ("auto", "zpass", "zfail", "zpass-offset")
 

@@ -24,8 +24,10 @@ from dataclasses import dataclass
 import moderngl
 import numpy as np
 
+from svgeom.volumes import DARK_CAP, LIGHT_CAP
+
 from . import rawgl, shaders
-from .drawlist import DARK_CAP, LIGHT_CAP, DrawList
+from .drawlist import DrawList
 
 AMBIENT = (0.22, 0.22, 0.25)
 BACKGROUND = (0.10, 0.11, 0.13)

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from svgeom.cull import object_geometry
+from svgeom.cull import BOX_PAD, object_geometry
 from svgeom.errors import BadInput
 from svgeom.volumes import plane_is_set
 
@@ -76,7 +76,8 @@ class Renderer:
         self.last_programs = self.programs
         self.scene = passes.GpuScene(self.ctx, bake.vertices, bake.faces, bake.object_ids)
         self.drawlists = [build_drawlist(v, bake.faces) for v in bake.volumes]
-        geometry = object_geometry(bake.vertices, bake.faces, bake.object_ids, bake.object_roles)
+        geometry = object_geometry(bake.vertices, bake.faces, bake.object_ids, bake.object_roles,
+                                   bake.parameters.get("box_pad", BOX_PAD))
         self.receiver_boxes, self.receivers = geometry.boxes, geometry.receivers
         self.casting = [np.bincount(bake.object_ids, weights=v.casting, minlength=len(bake.object_names)) > 0
                         for v in bake.volumes]
