@@ -19,6 +19,7 @@ pixel where that bound is below 256 cannot wrap the 8-bit stencil.
 """
 
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import moderngl
@@ -257,25 +258,56 @@ def apply_scene_clip(program, frame: Frame) -> None:
         rawgl.near_slab_clip(True)
 
 
-def depth_ambient(frame: Frame, scene: GpuScene) -> dict:
-    ctx, fbo = frame.ctx, frame.targets.color
+@contextmanager
+def gl_pass(frame: Frame, target, program, light, *, color: bool = True, depth_write: bool = False,
+            depth_test: str | None = "<", blend: bool = False, scene: bool = False):
+    """One pass's GL state, from a clean slate, and the program's per-frame uniforms.
+
+    Binds ``target`` with the colour and depth write masks asked for, sets the depth test (``None``: off)
+    and additive blending (ONE, ONE) or none, never face culling, and prepares ``program`` for ``light``.
+    A ``scene`` pass is clipped like the depth pass (``apply_scene_clip``), so that a pass testing depth
+    ``==`` rasterises exactly what the depth pass did — by construction, not by remembering. On exit the
+    raw state is reset (stencil, clip distance, depth clamp, front face), blending off, the depth test back
+    to ``<``, and ``target``'s masks as they were.
+    """
+    ctx = frame.ctx
+    masks = target.color_mask, target.depth_mask
     rawgl.reset_state()
-    fbo.color_mask = (True, True, True, True)
-    fbo.depth_mask = True
-    fbo.use()
+    target.color_mask = (color,) * 4
+    target.depth_mask = depth_write
+    target.use()  # moderngl applies a framebuffer's masks when it is bound
     ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
-    fbo.clear(*BACKGROUND, 0.0, depth=1.0)
-    rawgl.clear_stencil(0)
-    ctx.enable(moderngl.DEPTH_TEST)
-    ctx.depth_func = "<"
-    program = frame.programs.ambient
-    prepare_program(program, frame, (0, 0, 0, 1))
-    set_uniform(program, "u_ambient", AMBIENT)
-    apply_scene_clip(program, frame)
-    scene.face_ssbo.bind_to_storage_buffer(1)
-    with Timed(frame, "depth", samples=True) as timed:
-        scene.arrays(program).render(moderngl.TRIANGLES)
-    rawgl.near_slab_clip(False)
+    if depth_test is None:
+        ctx.disable(moderngl.DEPTH_TEST)
+    else:
+        ctx.enable(moderngl.DEPTH_TEST)
+        ctx.depth_func = depth_test
+    if blend:
+        ctx.enable(moderngl.BLEND)
+        ctx.blend_func = moderngl.ONE, moderngl.ONE
+        ctx.blend_equation = moderngl.FUNC_ADD
+    prepare_program(program, frame, light)
+    if scene:
+        apply_scene_clip(program, frame)
+    try:
+        yield program
+    finally:
+        rawgl.reset_state()
+        ctx.disable(moderngl.BLEND)
+        ctx.enable(moderngl.DEPTH_TEST)
+        ctx.depth_func = "<"
+        target.color_mask, target.depth_mask = masks
+
+
+def depth_ambient(frame: Frame, scene: GpuScene) -> dict:
+    fbo = frame.targets.color
+    with gl_pass(frame, fbo, frame.programs.ambient, (0, 0, 0, 1), depth_write=True, scene=True) as program:
+        fbo.clear(*BACKGROUND, 0.0, depth=1.0)
+        rawgl.clear_stencil(0)
+        set_uniform(program, "u_ambient", AMBIENT)
+        scene.face_ssbo.bind_to_storage_buffer(1)
+        with Timed(frame, "depth", samples=True) as timed:
+            scene.arrays(program).render(moderngl.TRIANGLES)
     return {"pass": "depth+ambient", "draw_calls": 1, **timed.result}
 
 
@@ -283,7 +315,6 @@ def _draw_counter(frame: Frame, volume: GpuVolume, method: str, name: str, absol
     """Draw every range of ``method`` with the counter program, one draw per raster state; each triangle
     adds its multiplicity (``absolute``: its magnitude, for fill) times ``sign``. Returns (draws, timing)."""
     program = frame.programs.counter
-    prepare_program(program, frame, volume.drawlist.light)
     set_uniform(program, "u_absolute", int(absolute))
     set_uniform(program, "u_sign", sign)
     volume.mult_ssbo.bind_to_storage_buffer(0)
@@ -294,22 +325,15 @@ def _draw_counter(frame: Frame, volume: GpuVolume, method: str, name: str, absol
             set_uniform(program, "u_first", int(start))
             volume.arrays(program).render(moderngl.TRIANGLES, vertices=3 * count, first=3 * start)
             draws += 1
-    rawgl.reset_state()
     return draws, timed
 
 
 def fill(frame: Frame, volume: GpuVolume, method: str, backend: str) -> tuple[dict, np.ndarray]:
     """Fill measurement (depth test off): fragments rasterised, with and without multiplicity, per pixel."""
-    ctx, fbo = frame.ctx, frame.targets.fill
-    rawgl.reset_state()
-    fbo.use()
-    fbo.clear(0.0, 0.0, 0.0, 0.0)
-    ctx.disable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
-    ctx.enable(moderngl.BLEND)
-    ctx.blend_func = moderngl.ONE, moderngl.ONE
-    ctx.blend_equation = moderngl.FUNC_ADD
-    draws, timed = _draw_counter(frame, volume, method, "fill", absolute=True, sign=1.0)
-    ctx.disable(moderngl.BLEND)
+    fbo = frame.targets.fill
+    with gl_pass(frame, fbo, frame.programs.counter, volume.drawlist.light, depth_test=None, blend=True):
+        fbo.clear(0.0, 0.0, 0.0, 0.0)
+        draws, timed = _draw_counter(frame, volume, method, "fill", absolute=True, sign=1.0)
     per_pixel = np.frombuffer(frame.targets.fill_tex.read(), np.float32).reshape(fbo.height, fbo.width)
     weighted = int(np.rint(per_pixel.astype(np.float64).sum()))
     unweighted = timed.result.pop("samples")
@@ -320,35 +344,25 @@ def fill(frame: Frame, volume: GpuVolume, method: str, backend: str) -> tuple[di
 
 
 def stencil_count(frame: Frame, volume: GpuVolume, method: str, offset: int) -> dict:
-    ctx, fbo, dl = frame.ctx, frame.targets.color, volume.drawlist
-    rawgl.reset_state()
-    fbo.color_mask = (False, False, False, False)
-    fbo.depth_mask = False
-    fbo.use()
-    rawgl.clear_stencil(offset)
-    ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
-    ctx.enable(moderngl.DEPTH_TEST)
-    ctx.depth_func = "<"
-    rawgl.stencil_test(True)
-    rawgl.stencil_func("always", 0, 0xFF)
-    if method == "zfail":
-        rawgl.stencil_op("back", "keep", "incr_wrap", "keep")
-        rawgl.stencil_op("front", "keep", "decr_wrap", "keep")
-    else:
-        rawgl.stencil_op("front", "keep", "keep", "incr_wrap")
-        rawgl.stencil_op("back", "keep", "keep", "decr_wrap")
-    program = frame.programs.stencil
-    prepare_program(program, frame, dl.light)
-    draws = 0
-    with Timed(frame, "count", samples=True) as timed:
-        for r in dl.ranges_for(method):
-            _apply_raster_state(raster_state(r.role, method), program, frame)
-            rawgl.front_face_clockwise(r.clockwise)
-            volume.arrays(program).render(moderngl.TRIANGLES, vertices=3 * r.count, first=3 * r.start,
-                                          instances=r.multiplicity)
-            draws += 1
-    rawgl.reset_state()
-    fbo.color_mask = (True, True, True, True)
+    dl = volume.drawlist
+    with gl_pass(frame, frame.targets.color, frame.programs.stencil, dl.light, color=False) as program:
+        rawgl.clear_stencil(offset)
+        rawgl.stencil_test(True)
+        rawgl.stencil_func("always", 0, 0xFF)
+        if method == "zfail":
+            rawgl.stencil_op("back", "keep", "incr_wrap", "keep")
+            rawgl.stencil_op("front", "keep", "decr_wrap", "keep")
+        else:
+            rawgl.stencil_op("front", "keep", "keep", "incr_wrap")
+            rawgl.stencil_op("back", "keep", "keep", "decr_wrap")
+        draws = 0
+        with Timed(frame, "count", samples=True) as timed:
+            for r in dl.ranges_for(method):
+                _apply_raster_state(raster_state(r.role, method), program, frame)
+                rawgl.front_face_clockwise(r.clockwise)
+                volume.arrays(program).render(moderngl.TRIANGLES, vertices=3 * r.count, first=3 * r.start,
+                                              instances=r.multiplicity)
+                draws += 1
     return {"pass": "count", "backend": "stencil", "method": method, "draw_calls": draws, **timed.result}
 
 
@@ -365,19 +379,12 @@ def read_stencil_counts(frame: Frame) -> np.ndarray:
 
 
 def counter_count(frame: Frame, volume: GpuVolume, method: str, offset: int) -> dict:
-    ctx, fbo = frame.ctx, frame.targets.count
-    rawgl.reset_state()
-    fbo.use()
-    fbo.clear(float(offset), 0.0, 0.0, 0.0)
-    ctx.disable(moderngl.CULL_FACE)
-    ctx.enable(moderngl.DEPTH_TEST | moderngl.BLEND)
-    ctx.depth_func = ">=" if method == "zfail" else "<"
-    ctx.blend_func = moderngl.ONE, moderngl.ONE
-    ctx.blend_equation = moderngl.FUNC_ADD
-    draws, timed = _draw_counter(frame, volume, method, "count", absolute=False,
-                                 sign=-1.0 if method == "zfail" else 1.0)
-    ctx.disable(moderngl.BLEND)
-    ctx.depth_func = "<"
+    fbo = frame.targets.count
+    with gl_pass(frame, fbo, frame.programs.counter, volume.drawlist.light,
+                 depth_test=">=" if method == "zfail" else "<", blend=True):
+        fbo.clear(float(offset), 0.0, 0.0, 0.0)
+        draws, timed = _draw_counter(frame, volume, method, "count", absolute=False,
+                                     sign=-1.0 if method == "zfail" else 1.0)
     return {"pass": "count", "backend": "counter", "method": method, "draw_calls": draws, **timed.result}
 
 
@@ -389,37 +396,22 @@ def read_counter_counts(frame: Frame) -> np.ndarray:
 
 
 def lit(frame: Frame, scene: GpuScene, light, backend: str, light_color=(1.0, 1.0, 1.0)) -> dict:
-    ctx, fbo = frame.ctx, frame.targets.color
-    rawgl.reset_state()
-    fbo.color_mask = (True, True, True, True)
-    fbo.depth_mask = False
-    fbo.use()
-    ctx.disable(moderngl.CULL_FACE)
-    ctx.enable(moderngl.DEPTH_TEST | moderngl.BLEND)
-    ctx.depth_func = "=="
-    ctx.blend_func = moderngl.ONE, moderngl.ONE
-    ctx.blend_equation = moderngl.FUNC_ADD
-    program = frame.programs.lit
-    prepare_program(program, frame, light)
-    set_uniform(program, "u_eye", tuple(float(x) for x in frame.eye))
-    set_uniform(program, "u_light_color", tuple(float(x) for x in light_color))
-    apply_scene_clip(program, frame)
-    scene.face_ssbo.bind_to_storage_buffer(1)
-    if backend == "stencil":
-        set_uniform(program, "u_use_counter", 0)
-        rawgl.stencil_test(True)
-        rawgl.stencil_func("equal", 0, 0xFF)
-        rawgl.stencil_op("front_and_back", "keep", "keep", "keep")
-    else:
-        set_uniform(program, "u_use_counter", 1)
-        frame.targets.count_tex.use(location=0)
-        set_uniform(program, "u_counts", 0)
-    with Timed(frame, "lit") as timed:
-        scene.arrays(program).render(moderngl.TRIANGLES)
-    rawgl.reset_state()
-    ctx.disable(moderngl.BLEND)
-    ctx.depth_func = "<"
-    fbo.depth_mask = True
+    with gl_pass(frame, frame.targets.color, frame.programs.lit, light, depth_test="==", blend=True,
+                 scene=True) as program:
+        set_uniform(program, "u_eye", tuple(float(x) for x in frame.eye))
+        set_uniform(program, "u_light_color", tuple(float(x) for x in light_color))
+        scene.face_ssbo.bind_to_storage_buffer(1)
+        if backend == "stencil":
+            set_uniform(program, "u_use_counter", 0)
+            rawgl.stencil_test(True)
+            rawgl.stencil_func("equal", 0, 0xFF)
+            rawgl.stencil_op("front_and_back", "keep", "keep", "keep")
+        else:
+            set_uniform(program, "u_use_counter", 1)
+            frame.targets.count_tex.use(location=0)
+            set_uniform(program, "u_counts", 0)
+        with Timed(frame, "lit") as timed:
+            scene.arrays(program).render(moderngl.TRIANGLES)
     return {"pass": "lit", "draw_calls": 1, **timed.result}
 
 
