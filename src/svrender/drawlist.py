@@ -20,7 +20,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from svgeom.volumes import DARK_CAP, LIGHT_CAP, SIDE, plane_is_set
+from svgeom.volumes import LIGHT_CAP, SIDE, plane_is_set
+
+from .counting import COUNTING
 
 
 @dataclass(frozen=True)
@@ -62,14 +64,10 @@ class DrawList:
         return next((r.start for r in self.ranges if r.role == LIGHT_CAP), len(self.indices))
 
     def ranges_for(self, method: str) -> list[DrawRange]:
-        """z-fail: everything. z-pass: sides. z-pass-offset: sides and light caps (the renderer clips the
-        caps to the slab between the eye and the near plane: the scene triangles the near plane cut away
-        are the only caps that can lie between the eye and a visible surface)."""
-        if method == "zfail":
-            return [r for r in self.ranges if r.count]
-        if method == "zpass-offset":
-            return [r for r in self.ranges if r.role != DARK_CAP and r.count]
-        return [r for r in self.ranges if r.role == SIDE and r.count]
+        """The non-empty ranges of the roles ``method`` draws (``counting.COUNTING``: z-fail everything,
+        z-pass the sides, z-pass-offset sides and light caps)."""
+        roles = COUNTING[method].roles
+        return [r for r in self.ranges if r.role in roles and r.count]
 
     @property
     def max_multiplicity(self) -> int:

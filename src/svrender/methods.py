@@ -25,9 +25,10 @@ from svgeom.errors import BadInput
 from svgeom.reference import volume_crossings
 from svgeom.volumes import DARK_CAP
 
+from .counting import COUNTING
 from .drawlist import DrawList
 
-METHODS = ("auto", "zpass", "zfail", "zpass-offset")
+METHODS = ("auto", *COUNTING)  # "auto" chooses one of the counting methods per light and view
 
 
 def point_triangle_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:

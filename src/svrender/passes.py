@@ -25,9 +25,8 @@ from dataclasses import dataclass
 import moderngl
 import numpy as np
 
-from svgeom.volumes import DARK_CAP, LIGHT_CAP
-
 from . import rawgl, shaders
+from .counting import COUNTING
 from .drawlist import DrawList
 
 AMBIENT = (0.22, 0.22, 0.25)
@@ -185,20 +184,8 @@ class Timed:
 
 
 def raster_state(role: int, method: str) -> tuple[bool, bool]:
-    """(depth clamp, near-slab clip) for a range of ``role`` counted by ``method``.
-
-    Sides: clamped (nothing clipped at the near plane or at infinity) except in textbook z-pass, which
-    counts from the near plane. Dark caps: clamped (they lie at infinity, depth 1). Light caps: z-fail
-    draws them unclamped, so they are clipped and rasterised exactly like the scene triangles they
-    coincide with; z-pass-offset draws only their part between the eye and the near plane (clamped, so at
-    depth 0: always in front of the near-clipped scene), because there a scene triangle the near plane cut
-    away lies between the eye and the visible surface and must be counted.
-    """
-    if role == LIGHT_CAP:
-        return (True, True) if method == "zpass-offset" else (False, False)
-    if role == DARK_CAP:
-        return True, False
-    return method != "zpass", False
+    """(depth clamp, near-slab clip) for a range of ``role`` counted by ``method`` (``counting``)."""
+    return COUNTING[method].raster_state(role)
 
 
 KEEP_ALL = (0.0, 0.0, 0.0, 1.0)  # a clip "plane" that every vertex (w = 1 or 0) is on the kept side of
@@ -349,12 +336,8 @@ def stencil_count(frame: Frame, volume: GpuVolume, method: str, offset: int) -> 
         rawgl.clear_stencil(offset)
         rawgl.stencil_test(True)
         rawgl.stencil_func("always", 0, 0xFF)
-        if method == "zfail":
-            rawgl.stencil_op("back", "keep", "incr_wrap", "keep")
-            rawgl.stencil_op("front", "keep", "decr_wrap", "keep")
-        else:
-            rawgl.stencil_op("front", "keep", "keep", "incr_wrap")
-            rawgl.stencil_op("back", "keep", "keep", "decr_wrap")
+        for face, stencil_fail, depth_fail, depth_pass in COUNTING[method].stencil_ops:
+            rawgl.stencil_op(face, stencil_fail, depth_fail, depth_pass)
         draws = 0
         with Timed(frame, "count", samples=True) as timed:
             for r in dl.ranges_for(method):
@@ -380,11 +363,11 @@ def read_stencil_counts(frame: Frame) -> np.ndarray:
 
 def counter_count(frame: Frame, volume: GpuVolume, method: str, offset: int) -> dict:
     fbo = frame.targets.count
-    with gl_pass(frame, fbo, frame.programs.counter, volume.drawlist.light,
-                 depth_test=">=" if method == "zfail" else "<", blend=True):
+    counting = COUNTING[method]
+    with gl_pass(frame, fbo, frame.programs.counter, volume.drawlist.light, depth_test=counting.counter_depth_test,
+                 blend=True):
         fbo.clear(float(offset), 0.0, 0.0, 0.0)
-        draws, timed = _draw_counter(frame, volume, method, "count", absolute=False,
-                                     sign=-1.0 if method == "zfail" else 1.0)
+        draws, timed = _draw_counter(frame, volume, method, "count", absolute=False, sign=counting.counter_sign)
     return {"pass": "count", "backend": "counter", "method": method, "draw_calls": draws, **timed.result}
 
 

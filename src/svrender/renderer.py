@@ -23,6 +23,7 @@ from svgeom.volumes import plane_is_set
 from . import passes
 from .camera import Camera, boxes_in_view, default_camera
 from .context import Targets, get_context, gl_info
+from .counting import COUNTING
 from .drawlist import build_drawlist
 from .methods import METHODS, choose_method
 
@@ -188,7 +189,7 @@ class Renderer:
             choice = self._choices[key]
             choose_ms = (time.perf_counter() - started) * 1e3
             chosen = choice["method"]
-            offset = int(choice["eye_count"] or 0) if chosen == "zpass-offset" else 0
+            offset = int(choice["eye_count"] or 0) if COUNTING[chosen].from_eye else 0
             entry = {"light": index, "vector": [float(x) for x in dl.light], "method": chosen, "why": choice["why"],
                      "eye_count": choice["eye_count"], "choose_ms": choose_ms, "drawlist": dl.stats,
                      "receiver_culling": {"casters_skipped": 0 if keep is None
@@ -290,13 +291,13 @@ def moved_positions(volume) -> np.ndarray | None:
 def _fill_figures(fill_info, count_pass, backend, method):
     samples = count_pass.pop("samples")
     if fill_info is None:
-        return {"volume_fragments": None, "count_updates": samples if method != "zfail" else None,
+        return {"volume_fragments": None, "count_updates": COUNTING[method].count_updates(samples, None),
                 "depth_test_passed": samples}
     total = fill_info["volume_fragments_weighted" if backend == "stencil" else "volume_fragments_unweighted"]
     if backend == "counter":
         updates = samples  # the counter's depth test already selects the updating fragments
     else:
-        updates = samples if method != "zfail" else total - samples
+        updates = COUNTING[method].count_updates(samples, total)
     return {"volume_fragments": total, "count_updates": updates, "depth_test_passed": samples}
 
 
