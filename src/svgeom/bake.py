@@ -136,8 +136,7 @@ def bake_of(prepared: PreparedScene, volumes: list[Volume]) -> Bake:
         "weld_tolerance_absolute": scene.report.weld_tolerance,
         "box_pad": BOX_PAD,
     }
-    return Bake(scene.vertices, scene.faces, scene.object_ids, scene.object_names, scene.sources,
-                parameters, statistics, volumes, scene.object_roles)
+    return Bake(scene, parameters, statistics, volumes)
 
 
 def light_statistics(volume, schemes, components, build_seconds, certificate_seconds) -> dict:

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import BadFile, BadInput
-from .intake import BOTH, MEMORY_PREFIX, RECEIVER, Source, caster_faces, sha256_of, vertex_objects
+from .intake import MEMORY_PREFIX, RECEIVER, SceneMesh, Source, caster_faces, sha256_of, vertex_objects
 from .lights import parse_light
 from .volumes import Volume
 
@@ -30,21 +30,39 @@ _PREAMBLE = 8 + 4 + 8 + 4
 
 @dataclass(eq=False)
 class Bake:
-    """A scene and its shadow volumes for one or more lights: what ``svgeom.bake`` returns and files hold."""
+    """A scene and its shadow volumes for one or more lights: what ``svgeom.bake`` returns and files hold.
 
-    vertices: np.ndarray  # (N, 3) float64 welded world positions
-    faces: np.ndarray  # (F, 3) int64 cleaned scene triangles
-    object_ids: np.ndarray  # (F,) int32
-    object_names: list[str]
-    sources: list[Source]
+    The scene is the ``SceneMesh`` the volumes were baked from (its welded vertices, cleaned triangles,
+    objects, roles and sources); the bake's own facts are its parameters, statistics and volumes."""
+
+    scene: SceneMesh
     parameters: dict
     statistics: dict
     volumes: list[Volume] = field(default_factory=list)
-    object_roles: np.ndarray | None = None  # (O,) uint8 CASTER | RECEIVER flags; None: every object both
 
-    def __post_init__(self):
-        if self.object_roles is None:
-            self.object_roles = np.full(len(self.object_names), BOTH, np.uint8)
+    @property
+    def vertices(self) -> np.ndarray:
+        return self.scene.vertices
+
+    @property
+    def faces(self) -> np.ndarray:
+        return self.scene.faces
+
+    @property
+    def object_ids(self) -> np.ndarray:
+        return self.scene.object_ids
+
+    @property
+    def object_names(self) -> list[str]:
+        return self.scene.object_names
+
+    @property
+    def sources(self) -> list[Source]:
+        return self.scene.sources
+
+    @property
+    def object_roles(self) -> np.ndarray:
+        return self.scene.object_roles
 
     @property
     def vertex_objects(self) -> np.ndarray:
@@ -329,9 +347,9 @@ def load_bake(path) -> Bake:
         roles = arrays["object_roles"].astype(np.uint8)
         if len(roles) != objects or (object_ids.size and object_ids.max() >= objects):
             raise BadFile(f"{path}: corrupt (object ids or roles do not match the objects)")
-        bake = Bake(vertices, faces, object_ids, list(header["objects"]),
-                    [Source(s["path"], s["sha256"], s["role"]) for s in header["inputs"]],
-                    header["parameters"], header["statistics"], object_roles=roles)
+        scene = SceneMesh(vertices, faces, object_ids, list(header["objects"]),
+                          [Source(s["path"], s["sha256"], s["role"]) for s in header["inputs"]], object_roles=roles)
+        bake = Bake(scene, header["parameters"], header["statistics"])
         vertex_objects = bake.vertex_objects
         for i, entry in enumerate(header["lights"]):
             edges = arrays[f"light{i}.side_edges"].astype(np.int64)
