@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import BadFile, BadInput
-from .intake import MEMORY_PREFIX, RECEIVER, SceneMesh, Source, caster_faces, sha256_of, vertex_objects
+from .intake import MEMORY_PREFIX, RECEIVER, OfScene, SceneMesh, Source, caster_faces, sha256_of, vertex_objects
 from .lights import parse_light
 from .volumes import Volume
 
@@ -29,7 +29,7 @@ _PREAMBLE = 8 + 4 + 8 + 4
 
 
 @dataclass(eq=False)
-class Bake:
+class Bake(OfScene):
     """A scene and its shadow volumes for one or more lights: what ``svgeom.bake`` returns and files hold.
 
     The scene is the ``SceneMesh`` the volumes were baked from (its welded vertices, cleaned triangles,
@@ -39,30 +39,6 @@ class Bake:
     parameters: dict
     statistics: dict
     volumes: list[Volume] = field(default_factory=list)
-
-    @property
-    def vertices(self) -> np.ndarray:
-        return self.scene.vertices
-
-    @property
-    def faces(self) -> np.ndarray:
-        return self.scene.faces
-
-    @property
-    def object_ids(self) -> np.ndarray:
-        return self.scene.object_ids
-
-    @property
-    def object_names(self) -> list[str]:
-        return self.scene.object_names
-
-    @property
-    def sources(self) -> list[Source]:
-        return self.scene.sources
-
-    @property
-    def object_roles(self) -> np.ndarray:
-        return self.scene.object_roles
 
     @property
     def vertex_objects(self) -> np.ndarray:

@@ -115,6 +115,37 @@ class SceneMesh:
             self.object_roles = np.full(len(self.object_names), BOTH, np.uint8)
 
 
+class OfScene:
+    """The scene's fields, read through an object that holds a ``SceneMesh`` as ``scene`` (a bake, a
+    prepared scene): one owner for them, no copies."""
+
+    scene: SceneMesh
+
+    @property
+    def vertices(self) -> np.ndarray:
+        return self.scene.vertices
+
+    @property
+    def faces(self) -> np.ndarray:
+        return self.scene.faces
+
+    @property
+    def object_ids(self) -> np.ndarray:
+        return self.scene.object_ids
+
+    @property
+    def object_names(self) -> list[str]:
+        return self.scene.object_names
+
+    @property
+    def sources(self) -> list[Source]:
+        return self.scene.sources
+
+    @property
+    def object_roles(self) -> np.ndarray:
+        return self.scene.object_roles
+
+
 @dataclass
 class RawObject:
     """One object as loaded: world-space vertices and triangles, before welding."""

@@ -16,12 +16,12 @@ from . import compiled
 from .components import Components, classify_components
 from .cull import BOX_PAD, ObjectGeometry, object_geometry
 from .edges import EdgeTable, build_edge_table
-from .intake import SceneMesh, diagonal, load_scene
+from .intake import OfScene, SceneMesh, diagonal, load_scene
 from .options import BakeOptions
 
 
 @dataclass(frozen=True, eq=False)
-class PreparedScene:
+class PreparedScene(OfScene):
     scene: SceneMesh
     options: BakeOptions
     table: EdgeTable
@@ -32,14 +32,6 @@ class PreparedScene:
     first_corners: np.ndarray  # (F,) int32 first vertex of each triangle: the point the facing test uses
     component_objects: np.ndarray  # (C,) the object of each component (components never span objects)
     timings: dict = field(default_factory=dict)  # seconds per stage: intake, edge table, components
-
-    @property
-    def vertices(self) -> np.ndarray:
-        return self.scene.vertices
-
-    @property
-    def faces(self) -> np.ndarray:
-        return self.scene.faces
 
 
 def triangle_normals_reference(vertices: np.ndarray, faces: np.ndarray):
