@@ -8,7 +8,7 @@ first frame and reported separately), timed by wall clock around glFinish (llvmp
 measure submission, not rasterisation, so the GPU-query figure is recorded but not trusted on llvmpipe).
 Writes bench/results/render.json (or --output) and prints a table.
 
-    .venv/bin/python bench/render.py [--size 1280x720] [--levels 0 1 2 3] [--repeats 3]
+    .venv/bin/python bench/render.py [--size 1280x720] [--levels 0 1 2 3] [--repeats 3] [--depth rasterised]
 """
 
 import argparse
@@ -53,6 +53,8 @@ def main(argv=None):
     parser.add_argument("--size", default="1280x720")
     parser.add_argument("--levels", type=int, nargs="+", default=[0, 1, 2, 3])
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--depth", choices=["auto", "snapped", "rasterised"], default="auto",
+                        help="the renderer's depth mode (auto: snapped on llvmpipe)")
     parser.add_argument("--output", default=str(ROOT / "bench" / "results" / "render.json"))
     args = parser.parse_args(argv)
     width, height = (int(v) for v in args.size.split("x"))
@@ -66,7 +68,7 @@ def main(argv=None):
             bake_s = time.perf_counter() - started
             triangles = len(bake.faces)
             volume_triangles = int(len(bake.volumes[0].indices))
-            with Renderer(bake) as renderer:
+            with Renderer(bake, args.depth) as renderer:
                 renderer.render(camera, "zfail", "stencil", measure=False)  # warm-up: upload, compile
                 for method in METHODS:
                     for backend in BACKENDS:
@@ -96,7 +98,7 @@ def main(argv=None):
                               f"choose {row['choose_ms']:7.1f} ms  fill {row['volume_fragments']:>11} "
                               f"updates {row['count_updates']:>11}  draws {row['draw_calls']}", flush=True)
     result = {"size": [width, height], "gl": gl_info(), "machine": platform.platform(),
-              "processor": platform.processor(), "repeats": args.repeats, "rows": rows}
+              "processor": platform.processor(), "repeats": args.repeats, "depth": args.depth, "rows": rows}
     Path(args.output).parent.mkdir(parents=True, exist_ok=True)
     Path(args.output).write_text(json.dumps(result, indent=2))
     print(f"\n{gl_info()['GL_RENDERER']}, {width}x{height}; wrote {args.output}")
