@@ -258,9 +258,11 @@ def gl_pass(frame: Frame, target, program, light, *, color: bool = True, depth_w
     to ``<``, and ``target``'s masks as they were.
     """
     ctx = frame.ctx
+    has_color = bool(target.color_attachments)  # a shadow map's framebuffer is depth only
     masks = target.color_mask, target.depth_mask
     rawgl.reset_state()
-    target.color_mask = (color,) * 4
+    if has_color:
+        target.color_mask = (color,) * 4
     target.depth_mask = depth_write
     target.use()  # moderngl applies a framebuffer's masks when it is bound
     ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
@@ -283,7 +285,9 @@ def gl_pass(frame: Frame, target, program, light, *, color: bool = True, depth_w
         ctx.disable(moderngl.BLEND)
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.depth_func = "<"
-        target.color_mask, target.depth_mask = masks
+        if has_color:
+            target.color_mask = masks[0]
+        target.depth_mask = masks[1]
 
 
 def depth_ambient(frame: Frame, scene: GpuScene) -> dict:

@@ -147,42 +147,32 @@ class PlanarShadows:
 
     def shadow_stencil(self, frame, index: int) -> dict:
         """Steps 1–3 of the module docstring: stencil 1 exactly on the visible receiver pixels in shadow."""
-        ctx, fbo = self.ctx, frame.targets.color
+        ctx = self.ctx
         light = np.asarray(self.renderer.bake.volumes[index].light, np.float64)
         plane = self.oriented_plane(light)
         _, vao, info = self.casters(index)
-        program = self.renderer.programs.stencil
-        rawgl.reset_state()
-        fbo.color_mask = (False, False, False, False)
-        fbo.depth_mask = False
-        fbo.use()
-        rawgl.clear_stencil(0)
-        ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
-        passes.set_uniform(program, "u_light", (0.0, 0.0, 0.0, 1.0))
-        rawgl.stencil_test(True)
-        with passes.Timed(frame, f"planar{index}") as timed:
-            ctx.enable(moderngl.DEPTH_TEST)
-            ctx.depth_func = "=="
-            rawgl.stencil_func("always", 0, 0xFF)
-            self._draw_receivers(frame, program, "incr_wrap")
-            draws = 1
-            if vao is not None:
-                ctx.disable(moderngl.DEPTH_TEST)
-                rawgl.stencil_func("equal", 1, 0xFF)
-                rawgl.stencil_op("front_and_back", "keep", "keep", "incr_wrap")
-                passes.set_uniform(program, "u_mvp", frame.mvp @ projection_matrix(plane, light))
-                passes.set_uniform(program, "u_clip", tuple(float(x) for x in plane))
-                rawgl.near_slab_clip(True)  # keep only the casters' parts above the plane
-                vao.render(moderngl.TRIANGLES)
-                rawgl.near_slab_clip(False)
-                ctx.enable(moderngl.DEPTH_TEST)
-                ctx.depth_func = "=="
+        with passes.gl_pass(frame, frame.targets.color, self.renderer.programs.stencil, (0.0, 0.0, 0.0, 1.0),
+                            color=False, depth_test="==") as program:
+            rawgl.clear_stencil(0)
+            rawgl.stencil_test(True)
+            with passes.Timed(frame, f"planar{index}") as timed:
                 rawgl.stencil_func("always", 0, 0xFF)
-                self._draw_receivers(frame, program, "decr_wrap")
-                draws += 2
-        rawgl.reset_state()
-        ctx.depth_func = "<"
-        fbo.color_mask = (True, True, True, True)
+                self._draw_receivers(frame, program, "incr_wrap")
+                draws = 1
+                if vao is not None:
+                    ctx.disable(moderngl.DEPTH_TEST)
+                    rawgl.stencil_func("equal", 1, 0xFF)
+                    rawgl.stencil_op("front_and_back", "keep", "keep", "incr_wrap")
+                    passes.set_uniform(program, "u_mvp", frame.mvp @ projection_matrix(plane, light))
+                    passes.set_uniform(program, "u_clip", tuple(float(x) for x in plane))
+                    rawgl.near_slab_clip(True)  # keep only the casters' parts above the plane
+                    vao.render(moderngl.TRIANGLES)
+                    rawgl.near_slab_clip(False)
+                    ctx.enable(moderngl.DEPTH_TEST)
+                    ctx.depth_func = "=="
+                    rawgl.stencil_func("always", 0, 0xFF)
+                    self._draw_receivers(frame, program, "decr_wrap")
+                    draws += 2
         return {"pass": "planar-stencil", "light": index, "draw_calls": draws, **timed.result, **info}
 
     def render(self, camera: Camera | None = None, lights=None, clip=None) -> RenderResult:

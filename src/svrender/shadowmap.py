@@ -239,52 +239,36 @@ class ShadowMapper:
         """Render the light's depth into its map (every view, one draw each), both faces, depth test <."""
         plan = self.plan(index)
         texture, fbo = self._map(index)
-        ctx = self.ctx
-        rawgl.reset_state()
-        fbo.depth_mask = True
-        fbo.use()
-        fbo.viewport = (0, 0, *plan["atlas"])
-        fbo.clear(depth=1.0)
-        ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
-        ctx.enable(moderngl.DEPTH_TEST)
-        ctx.depth_func = "<"
-        rawgl.depth_clamp(plan["kind"] == "ortho")  # casters beyond the fitted slab still occlude
-        program = self.renderer.programs.stencil
-        passes.set_uniform(program, "u_clip", passes.KEEP_ALL)
-        passes.set_uniform(program, "u_light", (0.0, 0.0, 0.0, 1.0))
-        with passes.Timed(frame, f"shadowmap{index}") as timed:
-            for view, (x, y) in zip(plan["views"], plan["tiles"]):
-                fbo.viewport = (x, y, self.size, self.size)
-                passes.set_uniform(program, "u_mvp", view["mvp"])
-                self.depth_vao.render(moderngl.TRIANGLES)
-        rawgl.reset_state()
+        with passes.gl_pass(frame, fbo, self.renderer.programs.stencil, (0.0, 0.0, 0.0, 1.0),
+                            depth_write=True) as program:
+            fbo.viewport = (0, 0, *plan["atlas"])
+            fbo.clear(depth=1.0)
+            rawgl.depth_clamp(plan["kind"] == "ortho")  # casters beyond the fitted slab still occlude
+            with passes.Timed(frame, f"shadowmap{index}") as timed:
+                for view, (x, y) in zip(plan["views"], plan["tiles"]):
+                    fbo.viewport = (x, y, self.size, self.size)
+                    passes.set_uniform(program, "u_mvp", view["mvp"])
+                    self.depth_vao.render(moderngl.TRIANGLES)
         return {"pass": "shadowmap", "light": index, "kind": plan["kind"], "map": list(plan["atlas"]),
                 "draw_calls": len(plan["views"]), **timed.result}
 
     def _shade(self, frame: passes.Frame, index: int, light_color, write_fraction: bool) -> dict:
         plan = self.plan(index)
         texture, _ = self._map(index)
-        ctx, targets = self.ctx, frame.targets
-        fbo = targets.count if write_fraction else targets.color
-        rawgl.reset_state()
-        fbo.depth_mask = False  # moderngl applies a framebuffer's masks when it is bound
-        fbo.color_mask = (True, True, True, True)
-        fbo.use()
-        if write_fraction:
-            fbo.clear(0.0, 0.0, 0.0, 0.0)
-            ctx.disable(moderngl.BLEND)
-        else:
-            ctx.enable(moderngl.BLEND)
-            ctx.blend_func = moderngl.ONE, moderngl.ONE
-            ctx.blend_equation = moderngl.FUNC_ADD
-        ctx.disable(moderngl.CULL_FACE)
-        ctx.enable(moderngl.DEPTH_TEST)
-        ctx.depth_func = "=="
-        program = self.program
+        fbo = frame.targets.count if write_fraction else frame.targets.color
         light = np.asarray(self.renderer.bake.volumes[index].light, np.float64)
-        passes.set_uniform(program, "u_mvp", frame.mvp)
-        passes.set_uniform(program, "u_clip", passes.KEEP_ALL)
-        passes.set_uniform(program, "u_light", tuple(float(x) for x in light))
+        with passes.gl_pass(frame, fbo, self.program, light, depth_test="==", blend=not write_fraction,
+                            scene=True) as program:
+            if write_fraction:
+                fbo.clear(0.0, 0.0, 0.0, 0.0)
+            self._set_lit_uniforms(frame, program, plan, texture, light_color, write_fraction)
+            with passes.Timed(frame, "shadowmap-fraction" if write_fraction else "shadowmap-lit") as timed:
+                self.lit_vao.render(moderngl.TRIANGLES)
+        return {"pass": "fraction" if write_fraction else "lit", "light": index, "draw_calls": 1,
+                **timed.result}
+
+    def _set_lit_uniforms(self, frame, program, plan, texture, light_color, write_fraction: bool) -> None:
+        """The lit program's uniforms: the eye, the light's colour, the views of its map and the filter."""
         passes.set_uniform(program, "u_eye", tuple(float(x) for x in frame.eye))
         passes.set_uniform(program, "u_light_color", tuple(float(x) for x in light_color))
         passes.set_uniform(program, "u_write_fraction", int(write_fraction))
@@ -302,16 +286,7 @@ class ShadowMapper:
         passes.set_uniform(program, "u_radius", (self.pcf - 1) // 2)
         texture.use(location=0)
         passes.set_uniform(program, "u_map", 0)
-        passes.apply_scene_clip(program, frame)
         self.renderer.scene.face_ssbo.bind_to_storage_buffer(1)
-        with passes.Timed(frame, "shadowmap-fraction" if write_fraction else "shadowmap-lit") as timed:
-            self.lit_vao.render(moderngl.TRIANGLES)
-        rawgl.reset_state()
-        ctx.disable(moderngl.BLEND)
-        ctx.depth_func = "<"
-        targets.color.depth_mask = True
-        return {"pass": "fraction" if write_fraction else "lit", "light": index, "draw_calls": 1,
-                **timed.result}
 
     def render(self, camera: Camera | None = None, lights=None, clip=None) -> RenderResult:
         """One frame: depth + ambient; per light its map and its shadow-mapped diffuse + specular; then
