@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -66,9 +67,8 @@ def test_verify_passes_on_a_good_bake(spot_bake):
 
 def test_verify_fails_with_exit_1_on_a_tampered_bake(spot_bake, tmp_path):
     bake = svgeom.load_bake(spot_bake)
-    volume = bake.volumes[0]
-    volume.side_edges = volume.side_edges[1:]  # drop one silhouette quad
-    volume.side_multiplicity = volume.side_multiplicity[1:]
+    volume = bake.volumes[0]  # drop one silhouette quad:
+    bake.volumes[0] = replace(volume, side_edges=volume.side_edges[1:], side_multiplicity=volume.side_multiplicity[1:])
     tampered = tmp_path / "tampered.svb"
     bake.save(tampered)
     result = run("verify", SPOT, "--bake", tampered, "--points", 300, "--json")
@@ -162,7 +162,7 @@ def test_real_process_error_has_no_traceback(tmp_path):
 def test_verify_catches_a_closed_but_wrong_volume(spot_bake, tmp_path):
     """Volumes for one light relabelled as another's stay closed; the point checks must catch them."""
     bake = svgeom.load_bake(spot_bake)
-    bake.volumes[0].light = np.array([-1.0, 2.5, -2.0, 1.0])
+    bake.volumes[0] = replace(bake.volumes[0], light=np.array([-1.0, 2.5, -2.0, 1.0]))
     wrong = tmp_path / "wrong.svb"
     bake.save(wrong)
     result = run("verify", SPOT, "--bake", wrong, "--points", 300, "--json")

@@ -9,6 +9,7 @@ the two to identical volumes.
 
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 
 import numpy as np
 
@@ -81,9 +82,8 @@ def bake_light(prepared: PreparedScene, light, *, reference: bool = False) -> Vo
     built = time.perf_counter()
     (certify_reference if reference else certify)(volume, prepared.table)  # on the capped volume, always
     certified = time.perf_counter()
-    volume.stats = light_statistics(volume, schemes, components, built - started, certified - built)
-    volume.stats["reduction"] = reduction
-    return volume
+    stats = light_statistics(volume, schemes, components, built - started, certified - built)
+    return replace(volume, stats={**stats, "reduction": reduction})
 
 
 def bake(meshes: Sequence | SceneMesh | PreparedScene, lights: Sequence, options: BakeOptions | None = None, *,

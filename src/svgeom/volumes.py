@@ -40,11 +40,12 @@ class Group(NamedTuple):
     count: int
 
 
-@dataclass(eq=False)
+@dataclass(frozen=True, eq=False)
 class Volume:
     """One light's volume. ``casting``/``flipped`` say which scene triangles cast and which of those are used
     with reversed winding: the caps in implicit form (2 bits a triangle), also kept for z-pass-only bakes
-    (``has_caps`` False) so that they can still be verified against ground truth."""
+    (``has_caps`` False) so that they can still be verified against ground truth. Frozen: a changed volume
+    is a new one (``dataclasses.replace``); what is derived from it (per-vertex planes, groups) is cached."""
 
     light: np.ndarray  # (4,) float64
     vertices: np.ndarray  # (N, 3) the scene's welded vertices, shared with the Bake
