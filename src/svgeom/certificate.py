@@ -15,6 +15,7 @@ the two to the same verdict on closed and on deliberately broken volumes.
 
 import numpy as np
 
+from .edges import pair_keys
 from .errors import CertificateError
 
 
@@ -34,7 +35,7 @@ def open_edge_count(indices: np.ndarray, multiplicity: np.ndarray, vertex_count:
     starts = ids.reshape(-1)
     ends = ids[:, [1, 2, 0]].reshape(-1)
     weight = np.repeat(multiplicity, 3) * np.sign(ends - starts)
-    keys = np.minimum(starts, ends) * (2 * vertex_count + 1) + np.maximum(starts, ends)
+    keys = pair_keys(starts, ends, 2 * vertex_count + 1)
     unique_keys, inverse = np.unique(keys, return_inverse=True)
     sums = np.bincount(inverse.reshape(-1), weights=weight, minlength=len(unique_keys))
     return int(np.count_nonzero(np.rint(sums)))

@@ -16,6 +16,23 @@ import scipy.sparse.csgraph
 from . import compiled
 
 
+def pair_keys(starts: np.ndarray, ends: np.ndarray, width: int) -> np.ndarray:
+    """One int64 key per unordered vertex pair, ``min * width + max`` (``width`` above every index): the
+    one way edges are hashed (the edge table, its id lookups, the certificate's definition)."""
+    starts, ends = np.asarray(starts, np.int64), np.asarray(ends, np.int64)
+    return np.minimum(starts, ends) * width + np.maximum(starts, ends)
+
+
+def triangle_classes(triangles: np.ndarray) -> np.ndarray:
+    """(T,) int64: the same id for triangles with the same three vertices, in any order (``np.unique`` of
+    the sorted rows): the one way triangles are matched (duplicates at intake, light caps to scene faces)."""
+    triangles = np.asarray(triangles, np.int64).reshape(-1, 3)
+    if not len(triangles):
+        return np.zeros(0, np.int64)
+    _, inverse = np.unique(np.sort(triangles, axis=1), axis=0, return_inverse=True)
+    return inverse.reshape(-1)
+
+
 @dataclass(frozen=True)
 class EdgeTable:
     edges: np.ndarray  # (E, 2) int64, edges[:, 0] < edges[:, 1]
@@ -31,15 +48,15 @@ class EdgeTable:
     def _packed(self) -> tuple[int, np.ndarray]:
         """(width, keys): ``low * width + high`` per edge, ascending because edges are sorted by (low, high)."""
         width = int(self.edges.max(initial=0)) + 1
-        return width, self.edges[:, 0] * width + self.edges[:, 1]
+        return width, pair_keys(self.edges[:, 0], self.edges[:, 1], width)
 
     def ids_of(self, pairs: np.ndarray) -> np.ndarray:
         """Edge id of each (unordered) vertex pair by binary search; -1 for a pair that is no edge."""
         width, keys = self._packed
-        low, high = np.minimum(pairs[:, 0], pairs[:, 1]), np.maximum(pairs[:, 0], pairs[:, 1])
+        high = np.maximum(pairs[:, 0], pairs[:, 1])
         if not len(keys):
             return np.full(len(pairs), -1, np.int64)
-        wanted = low * width + high
+        wanted = pair_keys(pairs[:, 0], pairs[:, 1], width)
         found = np.minimum(np.searchsorted(keys, wanted), len(keys) - 1)
         return np.where((high < width) & (keys[found] == wanted), found, -1)
 
@@ -77,7 +94,7 @@ def build_edge_table_reference(faces: np.ndarray) -> EdgeTable:
     starts = faces.reshape(-1)
     ends = np.roll(faces, -1, axis=1).reshape(-1)
     low, high = np.minimum(starts, ends), np.maximum(starts, ends)
-    keys = low * (int(faces.max()) + 1) + high
+    keys = pair_keys(starts, ends, int(faces.max()) + 1)
     unique_keys, inverse = np.unique(keys, return_inverse=True)
     inverse = inverse.reshape(-1)
     first = np.zeros(len(unique_keys), np.int64)

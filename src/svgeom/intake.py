@@ -18,6 +18,7 @@ import scipy.sparse.csgraph
 from scipy.spatial import cKDTree
 
 from . import compiled
+from .edges import triangle_classes
 from .errors import BadInput
 from .lights import MAX_COORDINATE
 
@@ -380,7 +381,7 @@ def count_duplicate_triangles_reference(faces: np.ndarray) -> int:
     """The definition: distinct sorted rows by ``np.unique``."""
     if not len(faces):
         return 0
-    return int(len(faces) - len(np.unique(np.sort(faces, axis=1), axis=0)))
+    return int(len(faces) - len(np.unique(triangle_classes(faces))))
 
 
 MEMORY_PREFIX = "<memory"

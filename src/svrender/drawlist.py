@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from svgeom.edges import triangle_classes
 from svgeom.volumes import LIGHT_CAP, SIDE, plane_is_set
 
 from .counting import COUNTING
@@ -81,9 +82,7 @@ def match_scene_faces(caps: np.ndarray, faces: np.ndarray):
     faces = np.asarray(faces, np.int64).reshape(-1, 3)
     if not len(caps):
         return np.zeros(0, np.int64), np.zeros(0, bool)
-    keys = np.concatenate([np.sort(faces, axis=1), np.sort(caps, axis=1)])
-    _, inverse = np.unique(keys, axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
+    inverse = triangle_classes(np.concatenate([faces, caps]))
     face_key, cap_key = inverse[:len(faces)], inverse[len(faces):]
     face_of_key = np.full(inverse.max() + 1, -1, np.int64)
     face_of_key[face_key] = np.arange(len(faces))
