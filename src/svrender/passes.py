@@ -9,9 +9,12 @@
      with additive blending — no 8-bit wrap. z-pass keeps fragments passing ``<``; z-fail keeps exactly
      the complement, ``>=`` (a blended fragment must pass the depth test, so "depth fail" is expressed as
      the opposite test). One draw per depth-clamp state.
-   Depth clamp and clipping per range: see ``raster_state``.
+   Depth clamp and clipping per range, stencil ops and the counter's test: the method's
+   ``counting.CountingMethod``.
 3. ``lit``: diffuse + specular added (blend ONE, ONE) where the count is 0, depth test ``==`` against the
-   depth pass (the same triangles through the same vertex shader).
+   depth pass (the same triangles through the same pipeline).
+Every pass sets its state through ``gl_pass``; the frame's ``programs`` are the standard or the snapped
+pipeline (``Renderer(depth=...)``).
 ``fill``: the same volume draws with the depth test off, under a samples query, adding |m| into an R32F
 target: the samples are the fragments rasterised once each, the target's sum the fragments rasterised with
 multiplicity (what the stencil path costs), and its per-pixel value an upper bound on |count| there — a
