@@ -2,9 +2,10 @@
 (``SNAPPED_VERTEX`` + ``SNAPPED_GEOMETRY`` + the same fragment shader with ``fragment(..., True)``), used
 by the shadow-volume passes on rasterisers that snap coverage but not depth (see below).
 
-Within a pipeline one vertex stage serves every program (scene and volumes alike). Why: the depth pass, the lit pass and the light caps of the z-fail count must produce
-bit-identical depths for the same triangle; ``invariant gl_Position`` guarantees that only when the same
-expression computes it from the same inputs. The shader also does the Doom 3 BFG extrusion: a vertex with
+Within a pipeline one vertex stage serves every program (scene and volumes alike). Why: the depth pass,
+the lit pass and the light caps of the z-fail count must produce bit-identical depths for the same
+triangle; ``invariant gl_Position`` guarantees that only when the same expression computes it from the
+same inputs. The shader also does the Doom 3 BFG extrusion: a vertex with
 w = 0 in the bake's extended buffer goes to the point at infinity ``(v.xyz * L.w - L.xyz, 0)`` — for the
 scene's own vertices (w = 1) it is the identity, so the scene and the volumes share one vertex buffer. A
 clamped caster's far vertices (and near-clamped ones' near vertices) are moved to their planes instead:
