@@ -8,6 +8,7 @@ import click
 import svgeom
 from svgeom.errors import BadInput
 from svgeom.export import export_volumes
+from svgeom.gltf_lights import punctual_lights
 from svgeom.intake import DEFAULT_WELD_TOL, MAX_TRIANGLES, load_scene
 from svgeom.lights import parse_light
 from svgeom.verify import all_agree, enough_compared, verify_bake
@@ -100,8 +101,9 @@ def _meshes_and_roles(meshes, casters, receivers):
               help="A mesh that casts shadows but receives none. Repeatable. (A plain MESH does both.)")
 @click.option("--receiver", "receivers", multiple=True, type=click.Path(dir_okay=False),
               help="A mesh that receives shadows but casts none (it gets no volume). Repeatable.")
-@click.option("--light", "lights", multiple=True, required=True, metavar="X,Y,Z,W",
-              help="Point light X,Y,Z,1 or directional light DX,DY,DZ,0 (toward the light). Repeatable.")
+@click.option("--light", "lights", multiple=True, metavar="X,Y,Z,W",
+              help="Point light X,Y,Z,1 or directional light DX,DY,DZ,0 (toward the light). Repeatable; "
+                   "added to the point and directional lights of glTF inputs (KHR_lights_punctual).")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="Bake file to write (.svb).")
 @click.option("--no-caps", is_flag=True, help="Z-pass only: emit no light or dark caps.")
 @click.option("--general", is_flag=True, help="Use the general per-triangle scheme for closed components too.")
@@ -115,12 +117,16 @@ def _meshes_and_roles(meshes, casters, receivers):
               help="Refuse inputs holding (or whose glTF nodes expand to) more triangles.")
 @click.option("--json", "as_json", is_flag=True, help="Print the statistics as JSON.")
 def bake(meshes, casters, receivers, lights, output, no_caps, general, cull, clamp, weld_tol, max_triangles, as_json):
-    """Bake exact shadow volumes of MESHES for every --light into a .svb file."""
+    """Bake exact shadow volumes of MESHES for every light into a .svb file: the lights of glTF inputs
+    (KHR_lights_punctual point and directional lights, in input and node order), then every --light."""
     paths, roles = _meshes_and_roles(meshes, casters, receivers)
     check_output(output, paths)
     options = svgeom.BakeOptions(weld_tol=weld_tol, caps=not no_caps, general=general, cull=cull, clamp=clamp,
                                  max_triangles=max_triangles)
-    result = svgeom.bake(paths, _lights(lights), options, roles=roles, progress=Progress())
+    every_light = [light for path in paths for light in punctual_lights(path)] + _lights(lights)
+    if not every_light:
+        raise BadInput("no light: give --light X,Y,Z,W (or a glTF scene with KHR_lights_punctual lights)")
+    result = svgeom.bake(paths, every_light, options, roles=roles, progress=Progress())
     started = time.perf_counter()
     result.save(output)
     result.statistics["timings"]["write_s"] = time.perf_counter() - started

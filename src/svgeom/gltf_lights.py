@@ -1,0 +1,97 @@
+"""The lights a glTF scene brings (``KHR_lights_punctual``), as svkit's homogeneous light vectors.
+
+trimesh flattens a glTF scene's meshes to world space but ignores this extension, so the JSON is read
+here: every node of the default scene that names a punctual light, with its world transform (the node's
+``matrix``, or translation · rotation · scale, times its parents'). A point light sits at the node's
+origin: ``(x, y, z, 1)``. A directional light shines along the node's −Z axis, so the vector toward it is
+the node's +Z axis: ``(dx, dy, dz, 0)``. Spot lights are refused with one line: svkit has no spot lights
+yet (their cone culling and shading are future work), and baking one as its point light would draw it lit
+outside its cone.
+"""
+
+import json
+import struct
+from pathlib import Path
+
+import numpy as np
+
+from .errors import BadInput
+
+GLB_MAGIC = b"glTF"
+JSON_CHUNK = 0x4E4F534A
+
+
+def gltf_document(path) -> dict:
+    """The glTF JSON of a .gltf or .glb file."""
+    path = Path(path)
+    data = path.read_bytes()
+    try:
+        if data[:4] == GLB_MAGIC:
+            length, kind = struct.unpack_from("<II", data, 12)
+            if kind != JSON_CHUNK:
+                raise ValueError("first chunk is not JSON")
+            return json.loads(data[20:20 + length].decode("utf-8"))
+        return json.loads(data.decode("utf-8"))
+    except (ValueError, UnicodeDecodeError, struct.error, RecursionError) as error:
+        raise BadInput(f"{path}: not a readable glTF file ({error})") from None
+
+
+def _local_matrix(node: dict) -> np.ndarray:
+    if "matrix" in node:
+        return np.asarray(node["matrix"], np.float64).reshape(4, 4).T  # glTF stores columns
+    x, y, z, w = node.get("rotation", (0.0, 0.0, 0.0, 1.0))
+    rotation = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    matrix = np.eye(4)
+    matrix[:3, :3] = rotation * np.asarray(node.get("scale", (1.0, 1.0, 1.0)), np.float64)[None, :]
+    matrix[:3, 3] = node.get("translation", (0.0, 0.0, 0.0))
+    return matrix
+
+
+def punctual_lights(path) -> list[np.ndarray]:
+    """The (4,) light vectors of the default scene's punctual lights, in node order (empty: none)."""
+    path = Path(path)
+    if path.suffix.lower() not in (".gltf", ".glb"):
+        return []
+    document = gltf_document(path)
+    lights = document.get("extensions", {}).get("KHR_lights_punctual", {}).get("lights", [])
+    if not lights:
+        return []
+    nodes = document.get("nodes", [])
+    scenes = document.get("scenes", [])
+    children = {c for n in nodes for c in n.get("children", [])}
+    roots = scenes[document.get("scene", 0)].get("nodes", []) if scenes else \
+        [i for i in range(len(nodes)) if i not in children]
+    found, stack, seen = [], [(int(i), np.eye(4)) for i in reversed(roots)], set()
+    while stack:
+        index, parent = stack.pop()
+        if index in seen or not 0 <= index < len(nodes):
+            raise BadInput(f"{path}: node {index} is out of range or part of a cycle")
+        seen.add(index)
+        node = nodes[index]
+        world = parent @ _local_matrix(node)
+        reference = node.get("extensions", {}).get("KHR_lights_punctual", {}).get("light")
+        if reference is not None:
+            if not isinstance(reference, int) or not 0 <= reference < len(lights):
+                raise BadInput(f"{path}: node {index} names light {reference!r}, which does not exist")
+            found.append(_light_vector(path, lights[reference], reference, world))
+        stack.extend((int(c), world) for c in reversed(node.get("children", [])))
+    return found
+
+
+def _light_vector(path, light: dict, index: int, world: np.ndarray) -> np.ndarray:
+    kind = light.get("type")
+    name = f"light {index}" + (f" ({light['name']})" if light.get("name") else "")
+    if kind == "point":
+        return np.append(world[:3, 3], 1.0)
+    if kind == "directional":
+        toward = world[:3, 2]
+        length = np.linalg.norm(toward)
+        if not length > 0:
+            raise BadInput(f"{path}: {name} has a degenerate transform (no direction)")
+        return np.append(toward / length, 0.0)
+    if kind == "spot":
+        raise BadInput(f"{path}: {name} is a spot light, which svkit does not support yet; "
+                       "give its position as a point light with --light X,Y,Z,1 or remove it")
+    raise BadInput(f"{path}: {name} has unknown type {kind!r}")

@@ -1,0 +1,82 @@
+"""glTF scenes bring their own lights (KHR_lights_punctual): node transforms applied, point and directional
+lights baked without --light, --light adding more, spot lights and lightless scenes refused in one line."""
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+from click.testing import CliRunner
+
+import svgeom
+from svcli.main import cli
+from svgeom.errors import BadInput
+from svgeom.gltf_lights import punctual_lights
+from svgeom.intake import load_scene
+from svgeom.verify import all_agree, verify_bake
+
+SQRT_HALF = float(np.sqrt(0.5))
+
+
+def write_scene(path, lights, light_nodes):
+    """A box over a floor plate as a .gltf (buffers embedded), plus punctual ``lights`` placed by
+    ``light_nodes`` (glTF node dicts naming them); one light node is the child of a translated parent."""
+    box = trimesh.creation.box([1, 1, 1])
+    box.apply_translation([0, 1.0, 0])
+    floor = trimesh.creation.box([8, 0.1, 8])
+    floor.apply_translation([0, -0.05, 0])
+    document = json.loads(trimesh.Scene([box, floor]).export(file_type="gltf", embed_buffers=True)["model.gltf"])
+    first = len(document["nodes"])
+    document["nodes"].extend(light_nodes)
+    document["scenes"][0]["nodes"].extend(i for i, n in enumerate(light_nodes, first) if not n.pop("_child", False))
+    document["extensions"] = {"KHR_lights_punctual": {"lights": lights}}
+    document["extensionsUsed"] = ["KHR_lights_punctual"]
+    path.write_text(json.dumps(document))
+    return path
+
+
+def scene_with_point_and_sun(tmp_path):
+    lights = [{"type": "point", "name": "lamp"}, {"type": "directional", "name": "sun"}]
+    nodes = [
+        {"name": "rig", "translation": [0.5, 0.0, 0.0], "children": [0]},  # index fixed up below
+        {"_child": True, "translation": [0.0, 4.0, 0.5], "extensions": {"KHR_lights_punctual": {"light": 0}}},
+        # rotated -90° about X: its -Z (the direction of travel) points down, so the sun is straight above
+        {"rotation": [-SQRT_HALF, 0.0, 0.0, SQRT_HALF], "extensions": {"KHR_lights_punctual": {"light": 1}}},
+    ]
+    path = write_scene(tmp_path / "scene.gltf", lights, nodes)
+    document = json.loads(path.read_text())
+    rig = next(i for i, n in enumerate(document["nodes"]) if n.get("name") == "rig")
+    document["nodes"][rig]["children"] = [rig + 1]
+    path.write_text(json.dumps(document))
+    return path
+
+
+def test_lights_come_with_their_node_transforms(tmp_path):
+    lights = punctual_lights(scene_with_point_and_sun(tmp_path))
+    assert len(lights) == 2
+    assert np.allclose(lights[0], [0.5, 4.0, 0.5, 1.0])  # the parent's translation applies
+    assert np.allclose(lights[1], [0.0, 1.0, 0.0, 0.0], atol=1e-12)
+
+
+def test_bake_uses_the_scene_lights_and_adds_given_ones(tmp_path):
+    path = scene_with_point_and_sun(tmp_path)
+    out = tmp_path / "scene.svb"
+    result = CliRunner().invoke(cli, ["bake", str(path), "--light", "2,5,1,1", "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    bake = svgeom.load_bake(out)
+    assert np.allclose(bake.lights, [[0.5, 4.0, 0.5, 1.0], [0.0, 1.0, 0.0, 0.0], [2.0, 5.0, 1.0, 1.0]], atol=1e-12)
+    scene = load_scene([path], weld_tol=bake.parameters["weld_tol"])
+    reports = verify_bake(bake, scene, points=300)
+    assert all_agree(reports) and all(r["shadowed"] > 0 for r in reports)
+
+
+def test_spot_lights_and_lightless_scenes_are_one_line_errors(tmp_path):
+    spot = write_scene(tmp_path / "spot.gltf", [{"type": "spot", "name": "torch", "spot": {}}],
+                       [{"translation": [0, 3, 0], "extensions": {"KHR_lights_punctual": {"light": 0}}}])
+    with pytest.raises(BadInput, match="torch.*spot light"):
+        punctual_lights(spot)
+    bare = write_scene(tmp_path / "bare.gltf", [], [])
+    for path, message in ((spot, "spot light"), (bare, "no light")):
+        result = CliRunner().invoke(cli, ["bake", str(path), "-o", str(tmp_path / "x.svb")])
+        assert result.exit_code == 2 and message in result.output and "Traceback" not in result.output
+        assert not (tmp_path / "x.svb").exists()
