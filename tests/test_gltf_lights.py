@@ -80,3 +80,25 @@ def test_spot_lights_and_lightless_scenes_are_one_line_errors(tmp_path):
         result = CliRunner().invoke(cli, ["bake", str(path), "-o", str(tmp_path / "x.svb")])
         assert result.exit_code == 2 and message in result.output and "Traceback" not in result.output
         assert not (tmp_path / "x.svb").exists()
+
+
+def test_glb_scenes_carry_lights_too(tmp_path):
+    """The same lights read from a .glb: its JSON chunk re-packed with the extension added."""
+    import struct
+
+    box = trimesh.creation.box([1, 1, 1])
+    data = trimesh.Scene([box]).export(file_type="glb")
+    length = struct.unpack_from("<I", data, 12)[0]
+    document = json.loads(data[20:20 + length])
+    rest = data[20 + length:]  # the binary chunk, untouched
+    (tmp_path / "plain.glb").write_bytes(data)
+    assert punctual_lights(tmp_path / "plain.glb") == []
+    document["nodes"].append({"translation": [1, 3, 2], "extensions": {"KHR_lights_punctual": {"light": 0}}})
+    document["scenes"][0]["nodes"].append(len(document["nodes"]) - 1)
+    document["extensions"] = {"KHR_lights_punctual": {"lights": [{"type": "point"}]}}
+    chunk = json.dumps(document).encode()
+    chunk += b" " * (-len(chunk) % 4)
+    body = struct.pack("<II", len(chunk), 0x4E4F534A) + chunk + rest
+    (tmp_path / "lit.glb").write_bytes(b"glTF" + struct.pack("<II", 2, 12 + len(body)) + body)
+    assert np.allclose(punctual_lights(tmp_path / "lit.glb"), [[1, 3, 2, 1]])
+    assert len(load_scene([tmp_path / "lit.glb"]).faces) == 12  # trimesh still reads the meshes
