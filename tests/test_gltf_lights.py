@@ -102,3 +102,17 @@ def test_glb_scenes_carry_lights_too(tmp_path):
     (tmp_path / "lit.glb").write_bytes(b"glTF" + struct.pack("<II", 2, 12 + len(body)) + body)
     assert np.allclose(punctual_lights(tmp_path / "lit.glb"), [[1, 3, 2, 1]])
     assert len(load_scene([tmp_path / "lit.glb"]).faces) == 12  # trimesh still reads the meshes
+
+
+def test_a_trimesh_scene_bakes_with_its_node_transforms():
+    """An in-memory ``trimesh.Scene`` is flattened like a file's scene (one object per node), not an
+    AttributeError; something that is not a mesh is one line."""
+    box = trimesh.creation.box([1, 1, 1])
+    scene = trimesh.Scene()
+    scene.add_geometry(box, node_name="high", transform=trimesh.transformations.translation_matrix([0, 2, 0]))
+    scene.add_geometry(trimesh.creation.box([6, 0.1, 6]), node_name="floor")
+    bake = svgeom.bake([scene], [(0.3, 6.0, 0.2, 1.0)])
+    assert len(bake.object_names) == 2 and bake.vertices[:, 1].max() == pytest.approx(2.5)
+    assert bake.volumes[0].stats["silhouette_edges"] > 0
+    with pytest.raises(BadInput, match="not a mesh"):
+        svgeom.bake([42], [(0.3, 6.0, 0.2, 1.0)])

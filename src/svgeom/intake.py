@@ -262,20 +262,9 @@ def load_objects(path, max_triangles: int = MAX_TRIANGLES) -> list[RawObject]:
     except Exception as exc:  # trimesh raises many kinds; all mean "cannot read"
         message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise BadInput(f"{path}: cannot read mesh ({message})") from None
-    if isinstance(loaded, trimesh.Scene):
-        expanded = sum(len(getattr(loaded.geometry[loaded.graph[node][1]], "faces", []))
-                       for node in loaded.graph.nodes_geometry)
-        if expanded > max_triangles:
-            raise BadInput(f"{path}: its nodes expand to {expanded} triangles, more than the limit of "
-                           f"{max_triangles} (--max-triangles)")
     objects = []
     if isinstance(loaded, trimesh.Scene):
-        for node in loaded.graph.nodes_geometry:
-            transform, geometry_name = loaded.graph[node]
-            geometry = loaded.geometry[geometry_name]
-            if isinstance(geometry, trimesh.Trimesh) and len(geometry.faces):
-                vertices = trimesh.transform_points(np.asarray(geometry.vertices, np.float64), transform)
-                objects.append(RawObject(f"{path.name}:{node}", vertices, np.asarray(geometry.faces)))
+        objects = scene_objects(loaded, path, path.name, max_triangles)
     elif isinstance(loaded, trimesh.Trimesh):
         if len(loaded.faces):
             objects.append(RawObject(path.name, np.asarray(loaded.vertices, np.float64), np.asarray(loaded.faces)))
@@ -387,18 +376,48 @@ def count_duplicate_triangles_reference(faces: np.ndarray) -> int:
 MEMORY_PREFIX = "<memory"
 
 
-def objects_in_memory(index: int, mesh) -> tuple[Source, list[RawObject]]:
-    """An in-memory trimesh (or anything with ``vertices`` and ``faces``) as one object and its source."""
-    vertices = np.asarray(mesh.vertices, np.float64).reshape(-1, 3)
-    faces = np.asarray(mesh.faces, np.int64).reshape(-1, 3)
+def scene_objects(scene, where, label: str, max_triangles: int) -> list[RawObject]:
+    """A ``trimesh.Scene`` flattened with its node transforms, one object per node (named ``label:node``).
+    A scene that would expand past ``max_triangles`` (instancing) is refused before it is expanded."""
+    import trimesh  # noqa: PLC0415  (trimesh costs ~0.3 s to import; reading a bake file needs none of it)
+
+    expanded = sum(len(getattr(scene.geometry[scene.graph[node][1]], "faces", []))
+                   for node in scene.graph.nodes_geometry)
+    if expanded > max_triangles:
+        raise BadInput(f"{where}: its nodes expand to {expanded} triangles, more than the limit of "
+                       f"{max_triangles} (--max-triangles)")
+    objects = []
+    for node in scene.graph.nodes_geometry:
+        transform, geometry_name = scene.graph[node]
+        geometry = scene.geometry[geometry_name]
+        if isinstance(geometry, trimesh.Trimesh) and len(geometry.faces):
+            vertices = trimesh.transform_points(np.asarray(geometry.vertices, np.float64), transform)
+            objects.append(RawObject(f"{label}:{node}", vertices, np.asarray(geometry.faces)))
+    return objects
+
+
+def objects_in_memory(index: int, mesh, max_triangles: int = MAX_TRIANGLES) -> tuple[Source, list[RawObject]]:
+    """An in-memory mesh (a trimesh, or anything with ``vertices`` and ``faces``) as one object, or a
+    ``trimesh.Scene`` as one object per node, and its source (a digest of the geometry)."""
     name = f"{MEMORY_PREFIX} {index}>"
-    if not len(faces):
+    if hasattr(mesh, "graph") and hasattr(mesh, "geometry"):  # a trimesh.Scene
+        objects = scene_objects(mesh, name, name, max_triangles)
+    elif hasattr(mesh, "vertices") and hasattr(mesh, "faces"):
+        objects = [RawObject(name, np.asarray(mesh.vertices, np.float64).reshape(-1, 3),
+                             np.asarray(mesh.faces, np.int64).reshape(-1, 3))]
+    else:
+        raise BadInput(f"{name}: {type(mesh).__name__} is not a mesh (expected a path, an object with vertices "
+                       "and faces, or a trimesh.Scene)")
+    objects = [obj for obj in objects if len(obj.faces)]
+    if not objects:
         raise BadInput(f"{name}: contains no triangles")
-    check_coordinates(name, vertices, "in memory")
-    if faces.min() < 0 or faces.max() >= len(vertices):
-        raise BadInput(f"{name}: triangle indices out of range")
-    digest = hashlib.sha256(vertices.tobytes() + faces.tobytes()).hexdigest()
-    return Source(name, digest), [RawObject(name, vertices, faces)]
+    digest = hashlib.sha256()
+    for obj in objects:
+        check_coordinates(name, obj.vertices, "in memory" if obj.name == name else obj.name)
+        if obj.faces.min() < 0 or obj.faces.max() >= len(obj.vertices):
+            raise BadInput(f"{name}: triangle indices out of range ({obj.name})")
+        digest.update(obj.vertices.tobytes() + np.asarray(obj.faces, np.int64).tobytes())
+    return Source(name, digest.hexdigest()), objects
 
 
 def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None, max_triangles: int = MAX_TRIANGLES) -> SceneMesh:
@@ -425,7 +444,7 @@ def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None, max_trian
             polygons, non_convex = polygons + counted, non_convex + bent
             sources.append(Source(str(path.resolve()), sha256_of(path), role))  # valid from any directory
         else:
-            source, objects = objects_in_memory(index, item)
+            source, objects = objects_in_memory(index, item, max_triangles)
             raw.append((Path(source.path), objects))
             sources.append(Source(source.path, source.sha256, role))
     paths = [path for path, _ in raw]
