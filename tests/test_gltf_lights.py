@@ -116,3 +116,44 @@ def test_a_trimesh_scene_bakes_with_its_node_transforms():
     assert bake.volumes[0].stats["silhouette_edges"] > 0
     with pytest.raises(BadInput, match="not a mesh"):
         svgeom.bake([42], [(0.3, 6.0, 0.2, 1.0)])
+
+
+def test_a_rotated_scaled_parent_moves_lights_and_meshes_alike(tmp_path):
+    """A light node under a parent rotated 90° about Y and scaled 2×: the light lands where the parent's
+    transform puts the child's origin, as trimesh puts a mesh under the same parent."""
+    s = SQRT_HALF
+    lights = [{"type": "point"}]
+    nodes = [{"name": "parent", "rotation": [0.0, s, 0.0, s], "scale": [2, 2, 2], "translation": [1, 0, 0],
+              "children": []},
+             {"_child": True, "translation": [1.0, 0.5, 0.0], "extensions": {"KHR_lights_punctual": {"light": 0}}}]
+    path = write_scene(tmp_path / "rig.gltf", lights, nodes)
+    document = json.loads(path.read_text())
+    parent = next(i for i, n in enumerate(document["nodes"]) if n.get("name") == "parent")
+    document["nodes"][parent]["children"] = [parent + 1, 0]  # the light and the box mesh node
+    document["scenes"][0]["nodes"].remove(0)
+    path.write_text(json.dumps(document))
+    # rotating (1, 0.5, 0) by 90° about +Y gives (0, 0.5, -1); scaled 2× and moved by (1, 0, 0): (1, 1, -2)
+    assert np.allclose(punctual_lights(path), [[1.0, 1.0, -2.0, 1.0]])
+    box = load_scene([path]).vertices[:8]  # the box (centred at (0, 1, 0), unit) under the same parent
+    assert np.allclose(box.mean(axis=0), [1.0, 2.0, 0.0]) and np.allclose(np.ptp(box, axis=0), 2.0)
+
+
+def test_bake_of_a_trimesh_scene_equals_bake_of_its_glb(tmp_path):
+    scene = trimesh.Scene()
+    scene.add_geometry(trimesh.creation.icosphere(2), node_name="ball",
+                       transform=trimesh.transformations.translation_matrix([0, 1.5, 0]))
+    scene.add_geometry(trimesh.creation.box([6, 0.1, 6]), node_name="floor")
+    (tmp_path / "scene.glb").write_bytes(scene.export(file_type="glb"))
+    light = (0.4, 5.0, 0.3, 1.0)
+    from_memory, from_file = svgeom.bake([scene], [light]), svgeom.bake([tmp_path / "scene.glb"], [light])
+
+    def triangles(bake):  # the triangles as coordinates, in an order that does not depend on node order
+        corners = np.round(bake.vertices[bake.faces], 6)
+        return corners[np.lexsort(corners.reshape(len(corners), -1).T[::-1])]
+
+    assert sorted(n.split(":")[-1] for n in from_memory.object_names) == ["ball", "floor"]
+    assert np.array_equal(triangles(from_memory), triangles(from_file))
+    a, b = from_memory.volumes[0], from_file.volumes[0]
+    assert a.stats["silhouette_edges"] == b.stats["silhouette_edges"] > 0
+    assert np.array_equal(np.sort(a.side_multiplicity), np.sort(b.side_multiplicity))
+    assert a.casting.sum() == b.casting.sum() and a.flipped.sum() == b.flipped.sum()
