@@ -17,6 +17,28 @@ from .intake import diagonal
 from .volumes import ROLE_NAMES
 
 FORMATS = (".ply", ".obj", ".glb")
+#: Points at infinity are placed this many scene diagonals away unless a distance is given.
+DEFAULT_DISTANCE_DIAGONALS = 10.0
+
+
+def export_distance(vertices, distance: float | None) -> float:
+    """The distance at which points at infinity are placed (default: ``DEFAULT_DISTANCE_DIAGONALS`` scene
+    diagonals), checked."""
+    if distance is None:
+        distance = DEFAULT_DISTANCE_DIAGONALS * diagonal(vertices)
+    if not (np.isfinite(distance) and distance > 0):
+        raise BadInput(f"export distance {distance}: must be a finite number > 0")
+    return float(distance)
+
+
+def volume_mesh(volume, distance: float | None = None):
+    """One light's volume as a ``trimesh.Trimesh`` for inspection (``Volume.to_trimesh``): finite triangles
+    (``finite_triangles``), with ``face_attributes`` ``multiplicity`` and ``role`` per triangle."""
+    import trimesh  # noqa: PLC0415  (trimesh costs ~0.3 s to import; only inspection needs it)
+
+    positions, multiplicity, role = finite_triangles(volume, export_distance(volume.vertices, distance))
+    return trimesh.Trimesh(positions.reshape(-1, 3), np.arange(3 * len(positions)).reshape(-1, 3), process=False,
+                           face_attributes={"multiplicity": multiplicity, "role": role})
 
 
 def finite_triangles(volume, distance: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -77,10 +99,7 @@ def export_volumes(bake, path, distance: float | None = None, lights=None) -> in
     suffix = path.suffix.lower()
     if suffix not in FORMATS:
         raise BadInput(f"{path}: unsupported export format {suffix or '(none)'} (use .ply, .obj or .glb)")
-    if distance is None:
-        distance = 10.0 * diagonal(bake.vertices)
-    if not (np.isfinite(distance) and distance > 0):
-        raise BadInput(f"export distance {distance}: must be a finite number > 0")
+    distance = export_distance(bake.vertices, distance)
     chosen = range(len(bake.volumes)) if lights is None else lights
     blocks = []
     for index in chosen:

@@ -61,6 +61,14 @@ class Volume:
     reach: np.ndarray | None = None  # (O, O) bool: caster i's volume may meet receiver j's box
     vertex_objects: np.ndarray | None = None  # (N,) object of each vertex; required with planes
 
+    def to_trimesh(self, distance: float | None = None):
+        """The volume as a ``trimesh.Trimesh`` of finite triangles, for inspection: corners at infinity
+        placed ``distance`` away (default: 10 scene diagonals), multiplicity and role per triangle in
+        ``face_attributes`` (``export.volume_mesh``)."""
+        from .export import volume_mesh  # noqa: PLC0415  (export imports this module)
+
+        return volume_mesh(self, distance)
+
     def restricted(self, keep_vertices: np.ndarray) -> "Volume":
         """The volume of the objects whose vertices are kept (objects never share vertices, so each
         object's part is closed on its own): for skipping the volumes of receivers out of view."""
