@@ -8,7 +8,7 @@ import click
 import svgeom
 from svgeom.errors import BadInput
 from svgeom.export import export_volumes
-from svgeom.gltf_lights import punctual_lights
+from svgeom.gltf_scene import punctual_lights
 from svgeom.intake import DEFAULT_WELD_TOL, MAX_TRIANGLES, load_scene
 from svgeom.lights import parse_light
 from svgeom.verify import all_agree, enough_compared, verify_bake

@@ -14,6 +14,7 @@ import numpy as np
 
 from svgeom.bakefile import write_all_atomic
 from svgeom.errors import BadInput
+from svgeom.gltf_scene import find_camera
 from svgeom.lights import parse_numbers
 from svrender.techniques import REQUIRED, TECHNIQUES, owner_of
 
@@ -55,10 +56,18 @@ def parse_size(text):
     return width, height
 
 
-def make_camera(bake, eye, target, up, fov, size, near):
-    """The camera from CLI values (``svrender.camera.camera_for`` fills in what is not given)."""
-    from svrender.camera import camera_for
+def make_camera(bake, eye, target, up, fov, size, near, scene_camera=None):
+    """The camera from CLI values (``svrender.camera.camera_for`` fills in what is not given); with
+    ``scene_camera`` (``--camera NAME|INDEX``) a glTF camera of the bake's inputs gives eye, target, up and
+    field of view (``--size`` and ``--near`` still apply)."""
+    from svrender.camera import Camera, camera_for
 
+    if scene_camera is not None:
+        if eye is not None or target is not None or up is not None:
+            raise BadInput("--camera gives the eye, target and up: drop --eye, --target and --up")
+        chosen = find_camera([source.path for source in bake.sources], scene_camera)
+        return Camera(chosen.eye, chosen.target, chosen.up, chosen.fov, *parse_size(size),
+                      chosen.near if near is None else near)
     if not 0 < fov < 180:  # also catches NaN
         raise BadInput(f"--fov {fov}: must be in (0, 180) degrees")
     return camera_for(bake, parse_vector(eye, "eye"), parse_vector(target, "target"), parse_vector(up, "up"),
@@ -186,9 +195,11 @@ def camera_options(function):
 @click.option("--mirror", metavar="A,B,C,D", help="A planar mirror: the scene triangles on this plane reflect.")
 @click.option("--mirror-opacity", type=float, default=None,
               help="How much of the mirror's own surface shows over the reflection (default 0.25).")
+@click.option("--camera", "scene_camera", metavar="NAME|INDEX",
+              help="A perspective camera of the bake's glTF inputs, by name or index (instead of --eye).")
 @click.option("--quiet", is_flag=True, help="Print nothing.")
 def render(bake_file, eye, target, up, fov, size, near, method, backend, lights, depth, output, mask, counts, stats,
-           technique, shadowmap_size, bias, slope_bias, pcf, plane, mirror, mirror_opacity, quiet):
+           technique, shadowmap_size, bias, slope_bias, pcf, plane, mirror, mirror_opacity, scene_camera, quiet):
     """Render FILE.svb headless (stencil shadow volumes by default); write IMAGE.png (and mask, counts, stats).
 
     --mask is light 0's: 255 no geometry, 1 shadowed, 0 lit (shadow maps: PCF shadow fraction > 0.5;
@@ -203,7 +214,7 @@ def render(bake_file, eye, target, up, fov, size, near, method, backend, lights,
         raise BadInput(f"{output}: the image is written as PNG; name it .png")
     check_outputs([output, mask, counts, stats], bake_inputs(bake_file))
     bake = load_checked(bake_file)
-    camera = make_camera(bake, eye, target, up, fov, size, near)
+    camera = make_camera(bake, eye, target, up, fov, size, near, scene_camera)
     result = render_files(bake, camera, output, mask, counts, stats, list(lights) or None, technique=technique,
                           options=options, mirror=None if mirror is None else parse_plane(mirror, "mirror"),
                           mirror_opacity=mirror_opacity, depth=depth)

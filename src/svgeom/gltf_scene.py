@@ -1,8 +1,9 @@
-"""The lights a glTF scene brings (``KHR_lights_punctual``), as svkit's homogeneous light vectors.
+"""What a glTF scene brings besides its meshes: its lights (``KHR_lights_punctual``) as svkit's
+homogeneous light vectors, and its perspective cameras.
 
-trimesh flattens a glTF scene's meshes to world space but ignores this extension, so the JSON is read
-here: every node of the default scene that names a punctual light, with its world transform (the node's
-``matrix``, or translation · rotation · scale, times its parents'). A point light sits at the node's
+trimesh flattens a glTF scene's meshes to world space but ignores lights and cameras, so the JSON is read
+here: every node of the default scene, with its world transform (the node's ``matrix``, or translation ·
+rotation · scale, times its parents'). A camera looks along its node's −Z with +Y up. A point light sits at the node's
 origin: ``(x, y, z, 1)``. A directional light shines along the node's −Z axis, so the vector toward it is
 the node's +Z axis: ``(dx, dy, dz, 0)``. Spot lights are refused with one line: svkit has no spot lights
 yet (their cone culling and shading are future work), and baking one as its point light would draw it lit
@@ -11,6 +12,7 @@ outside its cone.
 
 import json
 import struct
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -49,6 +51,25 @@ def _local_matrix(node: dict) -> np.ndarray:
     return matrix
 
 
+def _scene_nodes(path, document: dict):
+    """Yield (node index, node, world matrix) for every node of the default scene, parents first."""
+    nodes = document.get("nodes", [])
+    scenes = document.get("scenes", [])
+    children = {c for n in nodes for c in n.get("children", [])}
+    roots = scenes[document.get("scene", 0)].get("nodes", []) if scenes else \
+        [i for i in range(len(nodes)) if i not in children]
+    stack, seen = [(int(i), np.eye(4)) for i in reversed(roots)], set()
+    while stack:
+        index, parent = stack.pop()
+        if index in seen or not 0 <= index < len(nodes):
+            raise BadInput(f"{path}: node {index} is out of range or part of a cycle")
+        seen.add(index)
+        node = nodes[index]
+        world = parent @ _local_matrix(node)
+        yield index, node, world
+        stack.extend((int(c), world) for c in reversed(node.get("children", [])))
+
+
 def punctual_lights(path) -> list[np.ndarray]:
     """The (4,) light vectors of the default scene's punctual lights, in node order (empty: none)."""
     path = Path(path)
@@ -58,26 +79,68 @@ def punctual_lights(path) -> list[np.ndarray]:
     lights = document.get("extensions", {}).get("KHR_lights_punctual", {}).get("lights", [])
     if not lights:
         return []
-    nodes = document.get("nodes", [])
-    scenes = document.get("scenes", [])
-    children = {c for n in nodes for c in n.get("children", [])}
-    roots = scenes[document.get("scene", 0)].get("nodes", []) if scenes else \
-        [i for i in range(len(nodes)) if i not in children]
-    found, stack, seen = [], [(int(i), np.eye(4)) for i in reversed(roots)], set()
-    while stack:
-        index, parent = stack.pop()
-        if index in seen or not 0 <= index < len(nodes):
-            raise BadInput(f"{path}: node {index} is out of range or part of a cycle")
-        seen.add(index)
-        node = nodes[index]
-        world = parent @ _local_matrix(node)
+    found = []
+    for index, node, world in _scene_nodes(path, document):
         reference = node.get("extensions", {}).get("KHR_lights_punctual", {}).get("light")
         if reference is not None:
             if not isinstance(reference, int) or not 0 <= reference < len(lights):
                 raise BadInput(f"{path}: node {index} names light {reference!r}, which does not exist")
             found.append(_light_vector(path, lights[reference], reference, world))
-        stack.extend((int(c), world) for c in reversed(node.get("children", [])))
     return found
+
+
+@dataclass(frozen=True)
+class SceneCamera:
+    """A glTF perspective camera placed by its node: where it is, what it looks at, its vertical field of
+    view in degrees and its near plane."""
+
+    name: str
+    eye: np.ndarray
+    target: np.ndarray
+    up: np.ndarray
+    fov: float
+    near: float | None
+
+
+def scene_cameras(path) -> list[SceneCamera]:
+    """The default scene's perspective cameras, in node order (orthographic ones are skipped: svkit's
+    camera is perspective)."""
+    path = Path(path)
+    if path.suffix.lower() not in (".gltf", ".glb"):
+        return []
+    document = gltf_document(path)
+    cameras = document.get("cameras", [])
+    found = []
+    for index, node, world in _scene_nodes(path, document):
+        reference = node.get("camera")
+        if reference is None:
+            continue
+        if not isinstance(reference, int) or not 0 <= reference < len(cameras):
+            raise BadInput(f"{path}: node {index} names camera {reference!r}, which does not exist")
+        camera = cameras[reference]
+        if camera.get("type") != "perspective":
+            continue
+        perspective = camera.get("perspective", {})
+        eye = world[:3, 3]
+        forward, up = -world[:3, 2], world[:3, 1]
+        name = camera.get("name") or node.get("name") or f"camera {reference}"
+        found.append(SceneCamera(name, eye, eye + forward / max(np.linalg.norm(forward), 1e-300), up,
+                                 float(np.degrees(perspective.get("yfov", np.radians(45.0)))),
+                                 perspective.get("znear")))
+    return found
+
+
+def find_camera(paths, which: str) -> SceneCamera:
+    """The camera ``which`` (a name, or an index into all cameras of ``paths`` in order) — one line naming
+    the cameras there are when it is not found."""
+    cameras = [camera for path in paths for camera in scene_cameras(path)]
+    if which.isdigit() and int(which) < len(cameras):
+        return cameras[int(which)]
+    for camera in cameras:
+        if camera.name == which:
+            return camera
+    names = ", ".join(f"{i}: {c.name}" for i, c in enumerate(cameras)) or "none"
+    raise BadInput(f"--camera {which!r}: no such glTF camera in the bake's inputs (cameras: {names})")
 
 
 def _light_vector(path, light: dict, index: int, world: np.ndarray) -> np.ndarray:

@@ -11,7 +11,7 @@ from click.testing import CliRunner
 import svgeom
 from svcli.main import cli
 from svgeom.errors import BadInput
-from svgeom.gltf_lights import punctual_lights
+from svgeom.gltf_scene import punctual_lights
 from svgeom.intake import load_scene
 from svgeom.verify import all_agree, verify_bake
 
@@ -157,3 +157,32 @@ def test_bake_of_a_trimesh_scene_equals_bake_of_its_glb(tmp_path):
     assert a.stats["silhouette_edges"] == b.stats["silhouette_edges"] > 0
     assert np.array_equal(np.sort(a.side_multiplicity), np.sort(b.side_multiplicity))
     assert a.casting.sum() == b.casting.sum() and a.flipped.sum() == b.flipped.sum()
+
+
+def test_render_takes_a_gltf_camera(tmp_path):
+    """A camera node two units up and five back, looking along its −Z toward the box: ``--camera`` by name
+    and by index gives the same image, an unknown name is one line listing the cameras there are."""
+    path = scene_with_point_and_sun(tmp_path)
+    document = json.loads(path.read_text())
+    document["cameras"] = [{"type": "perspective", "name": "front",
+                            "perspective": {"yfov": 0.8, "znear": 0.1, "aspectRatio": 1.5}}]
+    document["nodes"].append({"camera": 0, "translation": [0.0, 2.0, 5.0]})
+    document["scenes"][0]["nodes"].append(len(document["nodes"]) - 1)
+    path.write_text(json.dumps(document))
+    from svgeom.gltf_scene import scene_cameras
+
+    (camera,) = scene_cameras(path)
+    assert np.allclose(camera.eye, [0, 2, 5]) and np.allclose(camera.target, [0, 2, 4])
+    assert camera.fov == pytest.approx(np.degrees(0.8)) and camera.near == 0.1
+    bake_file = tmp_path / "scene.svb"
+    assert CliRunner().invoke(cli, ["bake", str(path), "-o", str(bake_file)]).exit_code == 0
+    images = []
+    for which in ("front", "0"):
+        out = tmp_path / f"{which}.png"
+        result = CliRunner().invoke(cli, ["render", str(bake_file), "--camera", which, "--size", "96x64",
+                                          "-o", str(out), "--mask", str(tmp_path / f"{which}.npy"), "--quiet"])
+        assert result.exit_code == 0, result.output
+        images.append(np.load(tmp_path / f"{which}.npy"))
+    assert np.array_equal(*images) and (images[0] != 255).sum() > 1000
+    result = CliRunner().invoke(cli, ["render", str(bake_file), "--camera", "back", "-o", str(tmp_path / "x.png")])
+    assert result.exit_code == 2 and "0: front" in result.output
