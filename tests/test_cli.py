@@ -209,3 +209,17 @@ def test_demo_refuses_malformed_scenes(tmp_path, scene, message):
     result = run("demo", "--scene", path, "--out", tmp_path / "out")
     assert_one_line_error(result, message)
     assert not (tmp_path / "out").exists()
+
+
+def test_json_output_is_the_json_alone_and_a_closed_pipe_is_quiet(spot_bake):
+    """``verify --json`` writes only JSON to stdout (the verdict goes to stderr), and a reader that stops
+    early (``svkit inspect ... | head -1``) ends the command quietly: no error line, SIGPIPE's status."""
+    command = [sys.executable, "-m", "svcli", "verify", SPOT, "--bake", str(spot_bake), "--points", "100", "--json"]
+    done = subprocess.run(command, capture_output=True, text=True, check=False)
+    assert done.returncode == 0 and len(json.loads(done.stdout)) == 2
+    assert "invariant holds" in done.stderr
+    reader = subprocess.Popen([sys.executable, "-m", "svcli", "inspect", str(spot_bake)], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE)
+    reader.stdout.close()  # the reader is gone before the command (still starting up) writes a line
+    _, errors = reader.communicate()
+    assert reader.returncode == 141 and b"error" not in errors.lower(), errors

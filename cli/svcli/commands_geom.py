@@ -188,7 +188,7 @@ def verify(meshes, bake_file, points, seed, as_json):
         click.echo(table(rows))
     ok = all_agree(reports)
     if ok:
-        click.echo("invariant holds at every point")
+        click.echo("invariant holds at every point", err=as_json)  # with --json, stdout is the JSON alone
     elif not all(enough_compared(r) for r in reports) and all(r["count_mismatches"] == 0 for r in reports):
         click.echo("TOO FEW POINTS COMPARED: the check is inconclusive", err=True)
     else:

@@ -4,6 +4,7 @@ Every SvkitError (bad input, bad file, missing GL library) and every OS error on
 line on stderr and exit code 2, with no traceback.
 """
 
+import os
 import signal
 import sys
 
@@ -25,6 +26,10 @@ class SvkitGroup(click.Group):
         except SvkitError as error:
             click.echo(f"svkit: error: {error}", err=True)
             ctx.exit(2)
+        except BrokenPipeError:
+            # The reader stopped (`svkit inspect ... | head`): end quietly, as Unix tools do on SIGPIPE.
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            ctx.exit(128 + 13)
         except OSError as error:
             name = f"{error.filename}: " if error.filename else ""
             click.echo(f"svkit: error: {name}{error.strerror or error}", err=True)
