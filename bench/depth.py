@@ -35,17 +35,12 @@ import svgeom
 from svrender import Camera
 from svrender.context import gl_info
 from svrender.renderer import Renderer
-from svrender.verify import LIT, SHADOWED, ground_truth
+from svrender.verify import LIT, SHADOWED, ground_truth, negative_counts
 
 ROOT = Path(__file__).resolve().parent.parent
 METHODS = ("auto", "zfail", "zpass-offset")
 BACKENDS = ("stencil", "counter")
 DEPTHS = ("rasterised", "snapped")
-
-
-def negative_counts(result, backend: str) -> int:
-    counts = result.counts[result.coverage]
-    return int((counts < 0).sum() if backend == "counter" else ((counts >= 128) & (counts <= 255)).sum())
 
 
 def count_pass_ms(result) -> float:
@@ -66,7 +61,7 @@ def measure(name: str, bake, cameras) -> dict:
                         receivers = (truth.classes == LIT) | (truth.classes == SHADOWED)
                         expected = (truth.classes == SHADOWED).astype(np.uint8)
                         view_wrong = int((receivers & ~truth.band & (result.mask != expected)).sum())
-                        view_negative = negative_counts(result, backend)
+                        view_negative = int(negative_counts(result, backend).sum())
                         wrong, negative = wrong + view_wrong, negative + view_negative
                         times.append(count_pass_ms(result))
                         if view_wrong or view_negative:

@@ -16,6 +16,8 @@ from svgeom.bakefile import write_all_atomic
 from svgeom.errors import BadInput
 from svgeom.gltf_scene import find_camera
 from svgeom.lights import parse_numbers
+from svrender import BACKENDS, METHODS
+from svrender.renderer import DEPTH_MODES
 from svrender.techniques import REQUIRED, TECHNIQUES, owner_of
 
 from .output import bake_inputs, check_outputs
@@ -161,12 +163,12 @@ def camera_options(function):
         click.option("--size", default="640x480", show_default=True, metavar="WxH", help="Image size in pixels."),
         click.option("--near", type=float, default=None,
                      help="Near plane distance (default: 1% of the eye–target distance)."),
-        click.option("--method", type=click.Choice(["auto", "zpass", "zfail", "zpass-offset"]), default="auto",
+        click.option("--method", type=click.Choice(list(METHODS)), default="auto",
                      show_default=True, help="Counting method (auto: z-pass when provably safe, else z-fail)."),
-        click.option("--backend", type=click.Choice(["stencil", "counter"]), default="stencil", show_default=True,
+        click.option("--backend", type=click.Choice(list(BACKENDS)), default="stencil", show_default=True,
                      help="8-bit stencil, or an R32F float counter (no wrap)."),
         click.option("--light", "lights", type=int, multiple=True, help="Light indices to draw (default: all)."),
-        click.option("--depth", type=click.Choice(["auto", "snapped", "rasterised"]), default="auto", show_default=True,
+        click.option("--depth", type=click.Choice(list(DEPTH_MODES)), default="auto", show_default=True,
                      help="Depth of the shadow-volume passes: snapped (from the snapped triangles that decide "
                           "coverage; exact counts on llvmpipe), rasterised (the rasteriser's own), auto "
                           "(snapped on llvmpipe)."),

@@ -186,11 +186,6 @@ class Timed:
         return False
 
 
-def raster_state(role: int, method: str) -> tuple[bool, bool]:
-    """(depth clamp, near-slab clip) for a range of ``role`` counted by ``method`` (``counting``)."""
-    return COUNTING[method].raster_state(role)
-
-
 KEEP_ALL = (0.0, 0.0, 0.0, 1.0)  # a clip "plane" that every vertex (w = 1 or 0) is on the kept side of
 
 
@@ -200,22 +195,23 @@ W_MIN_FRACTION = 1e-6
 
 
 def _apply_raster_state(state, program, frame) -> None:
-    if frame.snapped:  # the geometry shader clips and the fragment shader clamps: no GL state involved
+    """(depth clamp, near-slab clip) ``state`` (``CountingMethod.raster_state``) for the next draw. The
+    clip plane is a uniform either way: the snapped pipeline's geometry shader clips by it and its fragment
+    shader clamps depth, so no GL state is involved there. llvmpipe clips by a written gl_ClipDistance even
+    with GL_CLIP_DISTANCE0 disabled, so the plane itself is switched too: everything passes (0, 0, 0, 1)."""
+    set_uniform(program, "u_clip", tuple(float(x) for x in frame.near_slab) if state[1] else KEEP_ALL)
+    if frame.snapped:
         set_uniform(program, "u_depth_clamp", int(state[0]))
-        set_uniform(program, "u_clip", tuple(float(x) for x in frame.near_slab) if state[1] else KEEP_ALL)
         return
-    # llvmpipe clips by a written gl_ClipDistance even with GL_CLIP_DISTANCE0 disabled, so the plane itself
-    # is switched too: everything passes (0, 0, 0, 1).
     rawgl.depth_clamp(state[0])
     rawgl.near_slab_clip(state[1])
-    set_uniform(program, "u_clip", tuple(float(x) for x in frame.near_slab) if state[1] else KEEP_ALL)
 
 
 def _segments(drawlist: DrawList, method: str):
     """Maximal runs of consecutive ranges that share a raster state: [(state, start, count)]."""
     runs = []
     for r in drawlist.ranges_for(method):
-        state = raster_state(r.role, method)
+        state = COUNTING[method].raster_state(r.role)
         if runs and runs[-1][0] == state and runs[-1][1] + runs[-1][2] == r.start:
             runs[-1][2] += r.count
         else:
@@ -348,7 +344,7 @@ def stencil_count(frame: Frame, volume: GpuVolume, method: str, offset: int) -> 
         draws = 0
         with Timed(frame, "count", samples=True) as timed:
             for r in dl.ranges_for(method):
-                _apply_raster_state(raster_state(r.role, method), program, frame)
+                _apply_raster_state(COUNTING[method].raster_state(r.role), program, frame)
                 rawgl.front_face_clockwise(r.clockwise)
                 volume.arrays(program).render(moderngl.TRIANGLES, vertices=3 * r.count, first=3 * r.start,
                                               instances=r.multiplicity)

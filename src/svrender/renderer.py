@@ -87,6 +87,11 @@ class Renderer:
         self.queries = {}
         self._choices = {}
 
+    @property
+    def depth(self) -> str:
+        """The depth mode the shadow-volume passes run with: "snapped" or "rasterised" (``auto`` resolved)."""
+        return "snapped" if self.volume_programs.snapped else "rasterised"
+
     def __enter__(self):
         return self
 
@@ -173,7 +178,7 @@ class Renderer:
         bake = self.bake
         camera, lights, frame = self.begin_frame(camera, lights, clip, self.volume_programs)
         stats = {"size": [camera.width, camera.height], "backend": backend, "method_requested": method,
-                 "depth": "snapped" if frame.snapped else "rasterised",
+                 "depth": self.depth,
                  "gl": gl_info(), "lights": [], "passes": [], "warnings": []}
         stats["passes"].append(passes.depth_ambient(frame, self.scene))
         counts = None

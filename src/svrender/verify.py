@@ -184,7 +184,7 @@ def verify_render(bake, camera: Camera | None = None, method: str = "auto", back
                          negative_counts=int(negative.sum()),
                          negative_outside_band=int((negative & ~truth.band).sum()))
             report["lights"].append(entry)
-        report["depth"] = result.stats["depth"]
+        report["depth"] = renderer.depth
     report["mismatches"] = sum(e["mismatches"] for e in report["lights"])
     report["negative_outside_band"] = sum(e["negative_outside_band"] for e in report["lights"])
     report["compared"] = sum(e["compared"] for e in report["lights"])
