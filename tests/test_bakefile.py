@@ -24,7 +24,7 @@ def test_round_trip_preserves_everything(baked, tmp_path):
     assert np.array_equal(loaded.object_ids, baked.object_ids) and loaded.object_names == baked.object_names
     assert loaded.inputs == baked.inputs and loaded.parameters == baked.parameters
     for a, b in zip(loaded.volumes, baked.volumes):
-        assert np.array_equal(a.light, b.light)
+        assert a.light == b.light
         assert np.array_equal(a.indices, b.indices) and a.groups == b.groups
         ta, ma, ra = a.expand()
         tb, mb, rb = b.expand()
@@ -57,7 +57,7 @@ def test_wrong_version_is_rejected(baked, tmp_path):
     data = bytearray(path.read_bytes())
     data[8:12] = np.uint32(FORMAT_VERSION + 1).tobytes()
     path.write_bytes(bytes(data))
-    with pytest.raises(BadFile, match="version 2 is not supported"):
+    with pytest.raises(BadFile, match=f"version {FORMAT_VERSION + 1} is not supported"):
         svgeom.load_bake(path)
 
 

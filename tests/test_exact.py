@@ -80,7 +80,7 @@ def boundary_points(volume, count: int, rng) -> np.ndarray:
     edges = volume.side_edges[rng.integers(0, len(volume.side_edges), count)]
     w = rng.uniform(0.1, 0.9, (count, 1))
     on_edge = volume.vertices[edges[:, 0]] * w + volume.vertices[edges[:, 1]] * (1 - w)
-    away = on_edge - volume.light[:3] if volume.light[3] else np.broadcast_to(-volume.light[:3], on_edge.shape)
+    away = -volume.light.toward(on_edge)
     points = on_edge + rng.uniform(0.2, 2.0, (count, 1)) * away
     return points + rng.integers(-3, 4, (count, 3)) * np.spacing(np.abs(points))
 

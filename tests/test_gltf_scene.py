@@ -1,5 +1,5 @@
-"""glTF scenes bring their own lights (KHR_lights_punctual): node transforms applied, point and directional
-lights baked without --light, --light adding more, spot lights and lightless scenes refused in one line."""
+"""glTF scenes bring their own lights (KHR_lights_punctual): node transforms applied, point, directional and
+spot lights baked without --light, --light adding more, lightless scenes refused in one line."""
 
 import json
 
@@ -54,8 +54,9 @@ def scene_with_point_and_sun(tmp_path):
 def test_lights_come_with_their_node_transforms(tmp_path):
     lights = punctual_lights(scene_with_point_and_sun(tmp_path))
     assert len(lights) == 2
-    assert np.allclose(lights[0], [0.5, 4.0, 0.5, 1.0])  # the parent's translation applies
-    assert np.allclose(lights[1], [0.0, 1.0, 0.0, 0.0], atol=1e-12)
+    assert np.allclose(lights[0].homogeneous, [0.5, 4.0, 0.5, 1.0])  # the parent's translation applies
+    assert np.allclose(lights[1].homogeneous, [0.0, 1.0, 0.0, 0.0], atol=1e-12)
+    assert [light.kind for light in lights] == ["point", "directional"] and lights[1].name == "sun"
 
 
 def test_bake_uses_the_scene_lights_and_adds_given_ones(tmp_path):
@@ -64,19 +65,47 @@ def test_bake_uses_the_scene_lights_and_adds_given_ones(tmp_path):
     result = CliRunner().invoke(cli, ["bake", str(path), "--light", "2,5,1,1", "-o", str(out)])
     assert result.exit_code == 0, result.output
     bake = svgeom.load_bake(out)
-    assert np.allclose(bake.lights, [[0.5, 4.0, 0.5, 1.0], [0.0, 1.0, 0.0, 0.0], [2.0, 5.0, 1.0, 1.0]], atol=1e-12)
+    assert np.allclose([light.homogeneous for light in bake.lights],
+                       [[0.5, 4.0, 0.5, 1.0], [0.0, 1.0, 0.0, 0.0], [2.0, 5.0, 1.0, 1.0]], atol=1e-12)
     scene = load_scene([path], weld_tol=bake.parameters["weld_tol"])
     reports = verify_bake(bake, scene, points=300)
     assert all_agree(reports) and all(r["shadowed"] > 0 for r in reports)
 
 
-def test_spot_lights_and_lightless_scenes_are_one_line_errors(tmp_path):
-    spot = write_scene(tmp_path / "spot.gltf", [{"type": "spot", "name": "torch", "spot": {}}],
-                       [{"translation": [0, 3, 0], "extensions": {"KHR_lights_punctual": {"light": 0}}}])
-    with pytest.raises(BadInput, match="torch.*spot light"):
-        punctual_lights(spot)
+def test_one_light_of_each_kind_bakes_three_volumes(tmp_path):
+    """A hand-written scene with a point, a directional and a spot light (rotated to shine down, cone
+    angles given): three volumes with the right kinds, world positions and cone, and the spot's
+    invariant holds inside its cone."""
+    lights = [{"type": "point"}, {"type": "directional"},
+              {"type": "spot", "name": "torch", "color": [1, 0.5, 0.2], "intensity": 3.0,
+               "spot": {"innerConeAngle": 0.2, "outerConeAngle": 0.4}}]
+    down = [-SQRT_HALF, 0.0, 0.0, SQRT_HALF]  # -90° about X: the node's -Z points down
+    nodes = [{"translation": [0.3, 5.0, 0.2], "extensions": {"KHR_lights_punctual": {"light": 0}}},
+             {"rotation": down, "extensions": {"KHR_lights_punctual": {"light": 1}}},
+             {"translation": [0.0, 4.0, 0.0], "rotation": down, "extensions": {"KHR_lights_punctual": {"light": 2}}}]
+    path = write_scene(tmp_path / "three.gltf", lights, nodes)
+    out = tmp_path / "three.svb"
+    result = CliRunner().invoke(cli, ["bake", str(path), "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    bake = svgeom.load_bake(out)
+    assert [light.kind for light in bake.lights] == ["point", "directional", "spot"]
+    point, sun, spot = bake.lights
+    assert np.allclose(point.homogeneous, [0.3, 5.0, 0.2, 1.0]) and np.allclose(sun.homogeneous, [0, 1, 0, 0])
+    assert np.allclose(spot.position, [0, 4, 0]) and np.allclose(spot.spot_axis, [0, -1, 0], atol=1e-12)
+    assert (spot.inner_cone, spot.outer_cone, spot.name, spot.intensity) == (0.2, 0.4, "torch", 3.0)
+    assert spot.color == (1.0, 0.5, 0.2)
+    reports = verify_bake(bake, load_scene([path], weld_tol=bake.parameters["weld_tol"]), points=300)
+    assert all_agree(reports) and all(r["shadowed"] > 0 for r in reports)
+
+
+def test_lightless_scenes_and_bad_spots_are_one_line_errors(tmp_path):
+    bad = write_scene(tmp_path / "bad.gltf", [{"type": "spot", "name": "torch",
+                                                "spot": {"innerConeAngle": 0.5, "outerConeAngle": 0.4}}],
+                      [{"translation": [0, 3, 0], "extensions": {"KHR_lights_punctual": {"light": 0}}}])
+    with pytest.raises(BadInput, match="torch.*inner cone angle"):
+        punctual_lights(bad)
     bare = write_scene(tmp_path / "bare.gltf", [], [])
-    for path, message in ((spot, "spot light"), (bare, "no light")):
+    for path, message in ((bad, "inner cone angle"), (bare, "no light")):
         result = CliRunner().invoke(cli, ["bake", str(path), "-o", str(tmp_path / "x.svb")])
         assert result.exit_code == 2 and message in result.output and "Traceback" not in result.output
         assert not (tmp_path / "x.svb").exists()
@@ -100,7 +129,7 @@ def test_glb_scenes_carry_lights_too(tmp_path):
     chunk += b" " * (-len(chunk) % 4)
     body = struct.pack("<II", len(chunk), 0x4E4F534A) + chunk + rest
     (tmp_path / "lit.glb").write_bytes(b"glTF" + struct.pack("<II", 2, 12 + len(body)) + body)
-    assert np.allclose(punctual_lights(tmp_path / "lit.glb"), [[1, 3, 2, 1]])
+    assert np.allclose([light.homogeneous for light in punctual_lights(tmp_path / "lit.glb")], [[1, 3, 2, 1]])
     assert len(load_scene([tmp_path / "lit.glb"]).faces) == 12  # trimesh still reads the meshes
 
 
@@ -133,7 +162,7 @@ def test_a_rotated_scaled_parent_moves_lights_and_meshes_alike(tmp_path):
     document["scenes"][0]["nodes"].remove(0)
     path.write_text(json.dumps(document))
     # rotating (1, 0.5, 0) by 90° about +Y gives (0, 0.5, -1); scaled 2× and moved by (1, 0, 0): (1, 1, -2)
-    assert np.allclose(punctual_lights(path), [[1.0, 1.0, -2.0, 1.0]])
+    assert np.allclose([light.homogeneous for light in punctual_lights(path)], [[1.0, 1.0, -2.0, 1.0]])
     box = load_scene([path]).vertices[:8]  # the box (centred at (0, 1, 0), unit) under the same parent
     assert np.allclose(box.mean(axis=0), [1.0, 2.0, 0.0]) and np.allclose(np.ptp(box, axis=0), 2.0)
 

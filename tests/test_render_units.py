@@ -9,6 +9,7 @@ import trimesh
 
 import svgeom
 from svgeom.errors import BadInput
+from svgeom.lights import Light
 from svgeom.volumes import DARK_CAP, LIGHT_CAP, SIDE, extended_vertices
 from svrender import Camera, camera_rays, default_camera
 from svrender.drawlist import build_drawlist, match_scene_faces
@@ -67,7 +68,7 @@ def test_caps_are_matched_to_scene_order():
 
 
 def _fake_volume(light, indices, groups, has_caps=True):
-    return SimpleNamespace(light=np.asarray(light, float), indices=np.asarray(indices, np.uint32),
+    return SimpleNamespace(light=Light.parse(light), indices=np.asarray(indices, np.uint32),
                            groups=[svgeom.Group(*g) for g in groups], has_caps=has_caps, reach=None,
                            vertex_clamp=None, vertex_near=None, casting=np.zeros(2, bool))
 

@@ -10,14 +10,10 @@ from svgeom.errors import BadInput
 from svgeom.export import export_volumes
 from svgeom.gltf_scene import punctual_lights
 from svgeom.intake import DEFAULT_WELD_TOL, MAX_TRIANGLES, load_scene
-from svgeom.lights import parse_light
+from svgeom.lights import Light
 from svgeom.verify import all_agree, enough_compared, verify_bake
 
 from .output import Progress, bake_inputs, check_output, emit_json, table
-
-
-def _lights(values) -> list:
-    return [parse_light(value) for value in values]
 
 
 def bake_table(bake) -> str:
@@ -46,8 +42,7 @@ def bake_table(bake) -> str:
         histogram = " ".join(f"{m}:{c}" for m, c in s["multiplicity_histogram"].items()) or "-"
         schemes = s["schemes"]
         light_rows = [
-            ("light", ",".join(f"{x:g}" for x in volume.light)
-             + (" (directional)" if volume.directional else " (point)")),
+            ("light", f"{volume.light.shown} ({volume.light.kind})"),
             ("schemes: one-sided / general components",
              f"{schemes['one_sided_components']} / {schemes['general_components']}"
              f"  ({schemes['one_sided_triangles']} / {schemes['general_triangles']} triangles)"),
@@ -70,6 +65,8 @@ def reduction_rows(reduction) -> list[tuple]:
     return [
         ("culled casters (no receiver reached / in shadow)",
          f"{reduction['culled_by_reach']} / {reduction['culled_by_occlusion']}"),
+        *([("culled casters outside the spot's cone", reduction["culled_by_cone"])]
+          if reduction.get("culled_by_cone") else []),
         ("clamped casters (with a near plane)",
          f"{reduction['clamped_casters']} ({reduction.get('near_clamped_casters', 0)})"),
         ("volume triangles (plain -> culled and clamped)",
@@ -82,7 +79,7 @@ def bake_summary(bake) -> dict:
         "inputs": bake.inputs,
         "parameters": bake.parameters,
         "statistics": bake.statistics,
-        "lights": [{"light": v.light.tolist(), "has_caps": v.has_caps,
+        "lights": [{**v.light.as_record(), "has_caps": v.has_caps,
                     "groups": [g._asdict() for g in v.groups], "statistics": v.stats} for v in bake.volumes],
     }
 
@@ -104,6 +101,9 @@ def _meshes_and_roles(meshes, casters, receivers):
 @click.option("--light", "lights", multiple=True, metavar="X,Y,Z,W",
               help="Point light X,Y,Z,1 or directional light DX,DY,DZ,0 (toward the light). Repeatable; "
                    "added to the point and directional lights of glTF inputs (KHR_lights_punctual).")
+@click.option("--spot", "spots", multiple=True, metavar="X,Y,Z,DX,DY,DZ,OUTER[,INNER]",
+              help="Spot light at X,Y,Z shining along DX,DY,DZ, cone half-angles OUTER (<= 90) and INNER "
+                   "(default 0) in degrees. Repeatable; added after the --light lights.")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="Bake file to write (.svb).")
 @click.option("--no-caps", is_flag=True, help="Z-pass only: emit no light or dark caps.")
 @click.option("--general", is_flag=True, help="Use the general per-triangle scheme for closed components too.")
@@ -116,16 +116,19 @@ def _meshes_and_roles(meshes, casters, receivers):
 @click.option("--max-triangles", type=int, default=MAX_TRIANGLES, show_default=True,
               help="Refuse inputs holding (or whose glTF nodes expand to) more triangles.")
 @click.option("--json", "as_json", is_flag=True, help="Print the statistics as JSON.")
-def bake(meshes, casters, receivers, lights, output, no_caps, general, cull, clamp, weld_tol, max_triangles, as_json):
+def bake(meshes, casters, receivers, lights, spots, output, no_caps, general, cull, clamp, weld_tol, max_triangles,
+         as_json):
     """Bake exact shadow volumes of MESHES for every light into a .svb file: the lights of glTF inputs
-    (KHR_lights_punctual point and directional lights, in input and node order), then every --light."""
+    (KHR_lights_punctual point, directional and spot lights, in input and node order), then every --light
+    and --spot."""
     paths, roles = _meshes_and_roles(meshes, casters, receivers)
     check_output(output, paths)
     options = svgeom.BakeOptions(weld_tol=weld_tol, caps=not no_caps, general=general, cull=cull, clamp=clamp,
                                  max_triangles=max_triangles)
-    every_light = [light for path in paths for light in punctual_lights(path)] + _lights(lights)
+    every_light = ([light for path in paths for light in punctual_lights(path)] + [Light.parse(v) for v in lights]
+                   + [Light.parse_spot(v) for v in spots])
     if not every_light:
-        raise BadInput("no light: give --light X,Y,Z,W (or a glTF scene with KHR_lights_punctual lights)")
+        raise BadInput("no light: give --light X,Y,Z,W or --spot (or a glTF scene with KHR_lights_punctual lights)")
     result = svgeom.bake(paths, every_light, options, roles=roles, progress=Progress())
     started = time.perf_counter()
     result.save(output)

@@ -240,16 +240,21 @@ def verify_render_cmd(bake_file, eye, target, up, fov, size, near, method, backe
     if as_json:
         click.echo(json.dumps(report, indent=2, default=float))
     else:
+        spots = any("outside_cone" in e for e in report["lights"])
+        cone_header = f"{'outside cone':>14}{'lit there':>11}" if spots else ""
         click.echo(f"{'light':<6}{'method':>14}{'compared':>10}{'shadowed':>10}{'band':>8}{'away':>8}"
-                   f"{'mismatches':>12}{'negative':>10}")
+                   f"{'mismatches':>12}{'negative':>10}{cone_header}")
         for e in report["lights"]:
+            cone = f"{e.get('outside_cone', '-'):>14}{e.get('lit_outside_cone', '-'):>11}" if spots else ""
             click.echo(f"{e['light']:<6}{e['method']:>14}{e['compared']:>10}{e['shadowed']:>10}{e['band']:>8}"
-                       f"{e['faces_away']:>8}{e['mismatches']:>12}{e['negative_outside_band']:>10}")
+                       f"{e['faces_away']:>8}{e['mismatches']:>12}{e['negative_outside_band']:>10}{cone}")
+        lit_outside = sum(e.get("lit_outside_cone", 0) for e in report["lights"])
         if report["ok"]:
             click.echo(f"OK: no mismatching pixel outside the boundary band ({report['compared']} compared)")
-        elif report["mismatches"] or report["negative_outside_band"]:
-            click.echo(f"FAIL: {report['mismatches']} mismatching pixels and {report['negative_outside_band']} "
-                       "negative counts outside the boundary band")
+        elif report["mismatches"] or report["negative_outside_band"] or lit_outside:
+            click.echo(f"FAIL: {report['mismatches']} mismatching pixels, {report['negative_outside_band']} "
+                       f"negative counts and {lit_outside} pixels lit outside a spot's cone, outside the "
+                       "boundary band")
         else:
             click.echo("FAIL: no pixel to compare for some light (is the eye inside a mesh, the near plane "
                        "beyond the scene, or the light on a surface, so that every shadow ray grazes it?)")

@@ -20,8 +20,8 @@ from .components import GENERAL, ONE_SIDED, component_modes, schemes_for_light
 from .counters import edge_counters, facing, facing_signs
 from .cull import BOX_PAD, reduce_for_receivers
 from .errors import BadInput
-from .intake import SceneMesh
-from .lights import parse_light
+from .intake import CASTER, RECEIVER, SceneMesh
+from .lights import Light
 from .options import BakeOptions
 from .prepared import PreparedScene, prepare
 from .volumes import Volume, silhouette
@@ -38,7 +38,7 @@ def casting_weights(facing_values: np.ndarray, modes: np.ndarray, labels: np.nda
     return np.where((mode != 0) & (signs != mode), 0, signs).astype(np.int8)
 
 
-def light_weights(prepared: PreparedScene, light: np.ndarray, modes: np.ndarray, object_casts: np.ndarray,
+def light_weights(prepared: PreparedScene, light: Light, modes: np.ndarray, object_casts: np.ndarray,
                   reference: bool) -> np.ndarray:
     """(F,) int8 casting weight of every triangle for this light."""
     scene, labels = prepared.scene, prepared.components.labels
@@ -48,7 +48,8 @@ def light_weights(prepared: PreparedScene, light: np.ndarray, modes: np.ndarray,
     from .kernels import NO_CAST, cast_weights  # noqa: PLC0415  (numba loads only when a bake needs it)
 
     modes = np.where(object_casts[prepared.component_objects], modes, NO_CAST).astype(np.int8)
-    return cast_weights(scene.vertices, prepared.first_corners, prepared.normals, prepared.normal_lengths, light,
+    return cast_weights(scene.vertices, prepared.first_corners, prepared.normals, prepared.normal_lengths,
+                        light.homogeneous,
                         labels, modes)
 
 
@@ -62,10 +63,12 @@ def light_counters(prepared: PreparedScene, weights: np.ndarray, reference: bool
 
 
 def bake_light(prepared: PreparedScene, light, *, reference: bool = False) -> Volume:
-    """One light's certified volume (``light``: a 4-vector or ``"x,y,z,w"``). The kernels run for scenes
-    large enough to pay for them (``compiled.wanted``); ``reference=True`` forces the numpy definitions."""
-    light = parse_light(light)
-    options, scene, geometry, components = prepared.options, prepared.scene, prepared.geometry, prepared.components
+    """One light's certified volume (``light``: a ``Light``, a 4-vector or ``"x,y,z,w"``). The kernels run
+    for scenes large enough to pay for them (``compiled.wanted``); ``reference=True`` forces the numpy
+    definitions."""
+    light = Light.parse(light)
+    options, scene, components = prepared.options, prepared.scene, prepared.components
+    geometry, outside_cone = geometry_for_light(prepared, light)
     reference = reference or not compiled.wanted(len(scene.faces))
     started = time.perf_counter()
     schemes = schemes_for_light(scene.vertices, scene.faces, components, light, options.general)
@@ -73,7 +76,8 @@ def bake_light(prepared: PreparedScene, light, *, reference: bool = False) -> Vo
     side_edges, multiplicity, _ = silhouette(prepared.table.edges, light_counters(prepared, weights, reference))
     volume = Volume(light, scene.vertices, scene.faces, side_edges, multiplicity, weights != 0, weights < 0,
                     options.caps, vertex_objects=geometry.vertex_objects)
-    reduction = {"culled_by_reach": 0, "culled_by_occlusion": 0, "clamped_casters": 0, "near_clamped_casters": 0,
+    reduction = {"culled_by_cone": outside_cone, "culled_by_reach": 0, "culled_by_occlusion": 0,
+                 "clamped_casters": 0, "near_clamped_casters": 0,
                  "volume_triangles_plain": volume.with_caps().triangle_count}
     if options.cull or options.clamp:
         volume, counts = reduce_for_receivers(volume, geometry, options.cull, options.clamp, reference)
@@ -86,6 +90,20 @@ def bake_light(prepared: PreparedScene, light, *, reference: bool = False) -> Vo
     return replace(volume, stats={**stats, "reduction": reduction})
 
 
+def geometry_for_light(prepared: PreparedScene, light: Light):
+    """(the objects' geometry as this light sees it, casters culled by its cone). A spot lights nothing
+    outside its cone, and a segment from a point in the cone to the light stays in the cone: objects whose
+    boxes miss it (``Light.boxes_meet_cone``) neither receive (with culling or clamping, whose volumes
+    then need not reach them) nor cast (with culling) — no count inside the cone changes."""
+    geometry, options = prepared.geometry, prepared.options
+    if not light.is_spot or not (options.cull or options.clamp):
+        return geometry, 0
+    outside = ~light.boxes_meet_cone(geometry.boxes)
+    dropped = RECEIVER | (CASTER if options.cull else 0)
+    roles = np.where(outside, geometry.roles & ~np.uint8(dropped), geometry.roles).astype(np.uint8)
+    return replace(geometry, roles=roles), int((outside & geometry.casters).sum()) if options.cull else 0
+
+
 def bake(meshes: Sequence | SceneMesh | PreparedScene, lights: Sequence, options: BakeOptions | None = None, *,
          roles: Sequence[str] | None = None, progress: Progress | None = None, **option_fields) -> Bake:
     """Bake exact shadow volumes of ``meshes`` (paths, in-memory meshes, a ``SceneMesh`` or a prepared scene)
@@ -93,7 +111,7 @@ def bake(meshes: Sequence | SceneMesh | PreparedScene, lights: Sequence, options
     fields (``caps=False``, ``cull=False``, ...); ``roles`` gives each mesh's role (``"both"``, ``"caster"``,
     ``"receiver"``): receivers that are not casters get no volume."""
     report = progress or (lambda stage, done, total: None)
-    light_vectors = [parse_light(light) for light in lights]
+    light_vectors = [Light.parse(light) for light in lights]
     if not light_vectors:
         raise BadInput("no light given (use --light X,Y,Z,W)")
     if isinstance(meshes, PreparedScene):

@@ -20,11 +20,13 @@ import numpy as np
 
 from .errors import BadFile, BadInput
 from .intake import MEMORY_PREFIX, RECEIVER, OfScene, SceneMesh, Source, caster_faces, sha256_of, vertex_objects
-from .lights import parse_light
+from .lights import Light
 from .volumes import Volume
 
 MAGIC = b"SVKBAKE\x00"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: Versions this svkit reads: 1 (point and directional lights as bare 4-vectors) and 2 (lights with kinds).
+READABLE_VERSIONS = (1, 2)
 _PREAMBLE = 8 + 4 + 8 + 4
 
 
@@ -57,8 +59,8 @@ class Bake(OfScene):
         return [{"path": s.path, "sha256": s.sha256, "role": s.role} for s in self.sources]
 
     @property
-    def lights(self) -> np.ndarray:
-        return np.array([v.light for v in self.volumes]).reshape(-1, 4)
+    def lights(self) -> list[Light]:
+        return [volume.light for volume in self.volumes]
 
     def check_inputs(self) -> None:
         """Raise BadInput if a recorded source is missing or its content changed since baking."""
@@ -101,7 +103,7 @@ def _encode(bake: Bake) -> list:
             arrays[f"light{i}.reach"] = _packed(volume.reach.reshape(-1))
         values, counts = np.unique(volume.side_multiplicity, return_counts=True)
         lights.append({
-            "light": volume.light.tolist(),
+            **volume.light.as_record(),
             "has_caps": volume.has_caps,
             "side_runs": [[int(v), int(c)] for v, c in zip(values, counts)],
             "groups": [list(map(int, g)) for g in volume.groups],
@@ -189,8 +191,9 @@ def _read_header(path: Path, data: bytes) -> tuple[dict, int]:
     if len(data) < _PREAMBLE or data[:8] != MAGIC:
         raise BadFile(f"{path}: not an svkit bake file (bad magic)")
     version = int(np.frombuffer(data, "<u4", 1, 8)[0])
-    if version != FORMAT_VERSION:
-        raise BadFile(f"{path}: bake format version {version} is not supported (this svkit reads {FORMAT_VERSION})")
+    if version not in READABLE_VERSIONS:
+        raise BadFile(f"{path}: bake format version {version} is not supported "
+                      f"(this svkit reads {', '.join(map(str, READABLE_VERSIONS))})")
     length = int(np.frombuffer(data, "<u8", 1, 12)[0])
     crc = int(np.frombuffer(data, "<u4", 1, 20)[0])
     if _PREAMBLE + length > len(data):
@@ -346,8 +349,8 @@ def load_bake(path) -> Bake:
                 reach = np.unpackbits(reach, count=objects * objects, bitorder="little").astype(bool)
                 reach = reach.reshape(objects, objects)
             try:
-                light = parse_light(entry["light"])
-            except BadInput as error:
+                light = Light.from_record(entry)
+            except (BadInput, KeyError, TypeError, ValueError) as error:
                 raise BadFile(f"{path}: corrupt ({error})") from None
             bake.volumes.append(Volume(
                 light, vertices, faces, edges, multiplicity, casting, flipped,

@@ -63,7 +63,7 @@ def compact_open_edges(volume, table) -> int:
 def _raise_if_open(volume, bad: int) -> None:
     if bad:
         raise CertificateError(
-            f"light {volume.light.tolist()}: shadow volume is not closed ({bad} edges with unbalanced multiplicity)"
+            f"light {volume.light.shown}: shadow volume is not closed ({bad} edges with unbalanced multiplicity)"
         )
 
 

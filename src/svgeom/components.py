@@ -17,6 +17,7 @@ from . import compiled
 from .counters import facing
 from .edges import EdgeTable, edge_connected_components
 from .intake import group_boxes, group_boxes_reference
+from .lights import as_vector
 
 GENERAL, ONE_SIDED = 0, 1
 SCHEME_NAMES = {GENERAL: "general", ONE_SIDED: "one-sided"}
@@ -111,7 +112,7 @@ def triangle_solid_angles(directions_a, directions_b, directions_c) -> np.ndarra
 ON_SURFACE_COSINE = 1e-8
 
 
-def schemes_for_light(vertices: np.ndarray, faces: np.ndarray, components: Components, light: np.ndarray,
+def schemes_for_light(vertices: np.ndarray, faces: np.ndarray, components: Components, light,
                       force_general: bool) -> np.ndarray:
     """Scheme per component for one light (GENERAL or ONE_SIDED).
 
@@ -122,6 +123,7 @@ def schemes_for_light(vertices: np.ndarray, faces: np.ndarray, components: Compo
     box contains the light are looked at triangle by triangle.
     """
     schemes = np.where(components.closed & (not force_general), ONE_SIDED, GENERAL).astype(np.int8)
+    light = as_vector(light)
     if light[3] == 0.0 or not (schemes == ONE_SIDED).any():
         return schemes  # a directional light is never inside a finite component
     boxes = components.boxes

@@ -17,13 +17,15 @@ no area (a flat dark cap would be a degenerate spherical triangle whose solid an
 import numpy as np
 
 from .edges import EdgeTable
+from .lights import as_vector
 
 EDGE_ON_COSINE = 1e-12
 
 
-def facing(vertices: np.ndarray, faces: np.ndarray, light: np.ndarray) -> np.ndarray:
+def facing(vertices: np.ndarray, faces: np.ndarray, light) -> np.ndarray:
     """Cosine between each triangle's normal and the direction to the light: > 0 where its front (CCW)
     side sees the light. Normalised so one relative threshold decides which triangles are edge-on."""
+    light = as_vector(light)
     a, b, c = (vertices[faces[:, k]] for k in range(3))
     normal = np.cross(b - a, c - a)
     to_light = light[:3] - a * light[3]

@@ -299,7 +299,7 @@ def truncated_surface(volume, object_of_vertex, reach_distance: float, objects: 
     (directional): (T, 3, 3) triangles, their object, a flag for sides that cannot be bounded (an edge
     through the light), and the triangles' lowest and highest coordinates (T, 3) each. This numpy code is
     the reference of ``kernels.truncated_surface``, which runs unless ``reference``."""
-    light = volume.light
+    light = volume.light.homogeneous
     side_edges = volume.side_edges[objects[object_of_vertex[volume.side_edges[:, 0]]]]
     cap_faces = volume.faces[volume.casting & objects[object_of_vertex[volume.faces[:, 0]]]]
     if not reference:
@@ -392,7 +392,7 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     alive = alive.copy()
     if not candidates.any() or alive.sum() < 2:
         return alive, 0  # nothing to cull, or no other caster to be in the shadow of
-    light = volume.light
+    light = volume.light.homogeneous
     boxes = geometry.boxes
     if not reference:
         candidates = candidates & occlusion_testable(boxes, light, alive, candidates, rough)
@@ -537,7 +537,7 @@ def reduce_for_receivers(volume, geometry: ObjectGeometry, cull: bool, clamp: bo
     share no edges, so that is exactly the volume of the casters kept), with its planes. ``reference=True``
     runs every compiled step's numpy definition instead.
     """
-    light, vertices = volume.light, volume.vertices
+    light, vertices = volume.light.homogeneous, volume.vertices
     objects = geometry.vertex_objects
     reach, farthest, nearest, wedges, rough = reach_and_extents(vertices, geometry, light, reference)
     casting_objects = np.zeros(len(geometry.roles), bool)

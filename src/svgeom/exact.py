@@ -108,7 +108,7 @@ def extended_vertex(volume, index: int) -> list[Fraction]:
     (the scene vertex, or where its extrusion ray meets its near plane) for index < N, else a far copy
     (the extrusion direction at w = 0, or where the ray meets its clamp plane)."""
     count = len(volume.vertices)
-    vertex, light = rational(volume.vertices[index % count]), rational(volume.light)
+    vertex, light = rational(volume.vertices[index % count]), rational(volume.light.homogeneous)
     direction = [x * light[3] - offset for x, offset in zip(vertex, light[:3])]
     planes = volume.vertex_near if index < count else volume.vertex_clamp
     if planes is not None and np.any(planes[index % count, :3] != 0):

@@ -46,7 +46,7 @@ def finite_triangles(volume, distance: float) -> tuple[np.ndarray, np.ndarray, n
     triangles, multiplicity, role = volume.expand()
     xyz, w = triangles[..., :3], triangles[..., 3]
     direction = xyz / np.maximum(np.linalg.norm(xyz, axis=-1, keepdims=True), 1e-300)
-    anchor = volume.light[:3] if volume.light[3] else volume.vertices.mean(axis=0)
+    anchor = volume.vertices.mean(axis=0) if volume.light.directional else volume.light.position
     placed = np.where((w == 0)[..., None], anchor + distance * direction, xyz)
     return placed, multiplicity, role
 

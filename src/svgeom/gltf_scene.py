@@ -1,13 +1,13 @@
-"""What a glTF scene brings besides its meshes: its lights (``KHR_lights_punctual``) as svkit's
-homogeneous light vectors, and its perspective cameras.
+"""What a glTF scene brings besides its meshes: its lights (``KHR_lights_punctual``) as svkit ``Light``s,
+and its perspective cameras.
 
 trimesh flattens a glTF scene's meshes to world space but ignores lights and cameras, so the JSON is read
 here: every node of the default scene, with its world transform (the node's ``matrix``, or translation ·
 rotation · scale, times its parents'). A camera looks along its node's −Z with +Y up. A point light sits at the node's
 origin: ``(x, y, z, 1)``. A directional light shines along the node's −Z axis, so the vector toward it is
-the node's +Z axis: ``(dx, dy, dz, 0)``. Spot lights are refused with one line: svkit has no spot lights
-yet (their cone culling and shading are future work), and baking one as its point light would draw it lit
-outside its cone.
+the node's +Z axis: ``(dx, dy, dz, 0)``. A spot light sits at the node's origin and shines along its −Z
+axis, with the extension's ``innerConeAngle`` (default 0) and ``outerConeAngle`` (default π/4). Colour,
+intensity, range and name are kept.
 """
 
 import json
@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import BadInput
+from .lights import DEFAULT_OUTER_CONE, Light
 
 GLB_MAGIC = b"glTF"
 JSON_CHUNK = 0x4E4F534A
@@ -70,8 +71,8 @@ def _scene_nodes(path, document: dict):
         stack.extend((int(c), world) for c in reversed(node.get("children", [])))
 
 
-def punctual_lights(path) -> list[np.ndarray]:
-    """The (4,) light vectors of the default scene's punctual lights, in node order (empty: none)."""
+def punctual_lights(path) -> list[Light]:
+    """The default scene's punctual lights, in node order (empty: none)."""
     path = Path(path)
     if path.suffix.lower() not in (".gltf", ".glb"):
         return []
@@ -85,7 +86,7 @@ def punctual_lights(path) -> list[np.ndarray]:
         if reference is not None:
             if not isinstance(reference, int) or not 0 <= reference < len(lights):
                 raise BadInput(f"{path}: node {index} names light {reference!r}, which does not exist")
-            found.append(_light_vector(path, lights[reference], reference, world))
+            found.append(_light(path, lights[reference], reference, world))
     return found
 
 
@@ -143,18 +144,24 @@ def find_camera(paths, which: str) -> SceneCamera:
     raise BadInput(f"--camera {which!r}: no such glTF camera in the bake's inputs (cameras: {names})")
 
 
-def _light_vector(path, light: dict, index: int, world: np.ndarray) -> np.ndarray:
+def _light(path, light: dict, index: int, world: np.ndarray) -> Light:
     kind = light.get("type")
     name = f"light {index}" + (f" ({light['name']})" if light.get("name") else "")
-    if kind == "point":
-        return np.append(world[:3, 3], 1.0)
-    if kind == "directional":
-        toward = world[:3, 2]
-        length = np.linalg.norm(toward)
-        if not length > 0:
-            raise BadInput(f"{path}: {name} has a degenerate transform (no direction)")
-        return np.append(toward / length, 0.0)
-    if kind == "spot":
-        raise BadInput(f"{path}: {name} is a spot light, which svkit does not support yet; "
-                       "give its position as a point light with --light X,Y,Z,1 or remove it")
-    raise BadInput(f"{path}: {name} has unknown type {kind!r}")
+    if kind not in ("point", "directional", "spot"):
+        raise BadInput(f"{path}: {name} has unknown type {kind!r}")
+    details = {"color": light.get("color", (1.0, 1.0, 1.0)), "intensity": float(light.get("intensity", 1.0)),
+               "range": light.get("range"), "name": str(light.get("name", ""))}
+    toward = world[:3, 2]  # the node's +Z: the reverse of the direction it shines along
+    length = np.linalg.norm(toward)
+    if kind != "point" and not length > 0:
+        raise BadInput(f"{path}: {name} has a degenerate transform (no direction)")
+    try:
+        if kind == "point":
+            return Light.point(world[:3, 3], **details)
+        if kind == "directional":
+            return Light.directional_toward(toward / length, **details)
+        spot = light.get("spot", {})
+        return Light.spot(world[:3, 3], -toward / length, float(spot.get("outerConeAngle", DEFAULT_OUTER_CONE)),
+                          float(spot.get("innerConeAngle", 0.0)), **details)
+    except (BadInput, TypeError, ValueError) as error:
+        raise BadInput(f"{path}: {name}: {error}") from None

@@ -21,6 +21,7 @@ from .components import triangle_solid_angles
 from .counters import facing, facing_signs
 from .errors import BadInput
 from .exact import extended_vertex, segment_crosses, segment_enters
+from .lights import as_vector
 from .volumes import plane_is_set
 
 _PAIRS_PER_CHUNK = 4_000_000
@@ -111,7 +112,7 @@ def segment_crossings(points, light, vertices, faces, t_min: float = 0.0, weight
     point cannot tell — is decided in rational arithmetic (``exact.segment_crosses``) instead.
     """
     points = np.asarray(points, np.float64).reshape(-1, 3)
-    light = np.asarray(light, np.float64)
+    light = as_vector(light)
     faces = np.asarray(faces).reshape(-1, 3)
     vertices = np.asarray(vertices, np.float64)
     if exact and t_min > 0:
@@ -179,8 +180,8 @@ def face_keep_planes(volume):
 def volume_crossings(points, volume, t_min: float = 0.0, exact: bool = False):
     """What the invariant says the winding number is: crossings of the triangles that cast in ``volume``
     (for a clamped object only while the point is between its near and clamp planes)."""
-    return segment_crossings(points, volume.light, volume.vertices, volume.faces, t_min, weights=volume.casting,
-                             keep_planes=face_keep_planes(volume), exact=exact)
+    return segment_crossings(points, volume.light.homogeneous, volume.vertices, volume.faces, t_min,
+                             weights=volume.casting, keep_planes=face_keep_planes(volume), exact=exact)
 
 
 def plane_of(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:

@@ -10,8 +10,12 @@ For each light:
   change counts by design);
 * **sign** — winding(p) >= 0 everywhere.
 
-Points are a third uniform in the scene's enlarged box, a third just behind scene triangles as seen from
-the light (so that many are shadowed), and a third uniform in receiver boxes.
+For a spot light the shadow check is made inside its cone only (outside it the spot lights nothing, and its
+bake may cull the casters and receivers there); the count and sign checks still hold everywhere.
+
+Points are a third uniform in the scene's enlarged box (for a spot: in its cone, out to the scene), a third
+just behind scene triangles as seen from the light (so that many are shadowed), and a third uniform in
+receiver boxes (for a spot: the part of them in its cone, where there is one).
 """
 
 import time
@@ -22,18 +26,22 @@ from .certificate import volume_open_edges
 from .cull import BOX_PAD, object_geometry
 from .errors import BadInput
 from .intake import SceneMesh, caster_faces, diagonal
-from .lights import extrude
+from .lights import Light, extrude
 from .reference import segment_crossings, volume_crossings, winding_numbers
 
 
-def sample_points(vertices, faces, light, count: int, rng, boxes=None) -> np.ndarray:
-    """``count`` points: uniform in the box enlarged by 30 % of its diagonal, just behind triangles, and
-    (if ``boxes`` (B, 2, 3) are given) uniform in those boxes."""
+def sample_points(vertices, faces, light: Light, count: int, rng, boxes=None) -> np.ndarray:
+    """``count`` points: uniform in the box enlarged by 30 % of its diagonal (a spot: in its cone), just
+    behind triangles, and (if ``boxes`` (B, 2, 3) are given) uniform in those boxes (a spot: in the cone)."""
     low, high = vertices.min(axis=0), vertices.max(axis=0)
     scale = diagonal(vertices) or 1.0
     parts = 3 if boxes is not None and len(boxes) else 2
     sizes = [count // parts + (1 if i < count % parts else 0) for i in range(parts)]
-    uniform = rng.uniform(low - 0.3 * scale, high + 0.3 * scale, size=(sizes[0], 3))
+    if light.is_spot:
+        uniform = points_in_cone(light, np.linalg.norm(vertices - light.position, axis=1).max() + 0.3 * scale,
+                                 sizes[0], rng)
+    else:
+        uniform = rng.uniform(low - 0.3 * scale, high + 0.3 * scale, size=(sizes[0], 3))
     chosen = faces[rng.integers(0, len(faces), sizes[1])]
     weights = rng.dirichlet(np.ones(3), sizes[1])
     on_surface = np.einsum("pk,pki->pi", weights, vertices[chosen])
@@ -42,9 +50,40 @@ def sample_points(vertices, faces, light, count: int, rng, boxes=None) -> np.nda
     offsets = scale * 10.0 ** rng.uniform(-4, -2, size=(sizes[1], 1))
     blocks = [uniform, on_surface + away * offsets]
     if parts == 3:
-        box = boxes[rng.integers(0, len(boxes), sizes[2])]
-        blocks.append(box[:, 0] + rng.random((sizes[2], 3)) * (box[:, 1] - box[:, 0]))
+        blocks.append(points_in_boxes(boxes, light, sizes[2], rng))
     return np.concatenate(blocks)
+
+
+def points_in_boxes(boxes: np.ndarray, light: Light, count: int, rng, rounds: int = 20) -> np.ndarray:
+    """``count`` points uniform in random ``boxes``; for a spot, redrawn (``rounds`` times at most) until they
+    lie in its cone, so that the shadow check has points to compare where the spot lights a receiver."""
+    def draw(size):
+        box = boxes[rng.integers(0, len(boxes), size)]
+        return box[:, 0] + rng.random((size, 3)) * (box[:, 1] - box[:, 0])
+
+    points = draw(count)
+    for _ in range(rounds if light.is_spot else 0):
+        outside = np.flatnonzero(~light.in_cone(points))
+        if not len(outside):
+            break
+        points[outside] = draw(len(outside))
+    return points
+
+
+def points_in_cone(light: Light, reach: float, count: int, rng) -> np.ndarray:
+    """``count`` points uniform in the spot's cone (its outer angle) up to ``reach`` from the light."""
+    cos_outer = np.cos(light.outer_cone)
+    cosine = rng.uniform(cos_outer, 1.0, count)  # uniform in solid angle
+    sine = np.sqrt(np.clip(1 - cosine ** 2, 0, 1))
+    angle = rng.uniform(0, 2 * np.pi, count)
+    axis = light.spot_axis
+    helper = np.array([1.0, 0, 0]) if abs(axis[0]) < 0.9 else np.array([0, 1.0, 0])
+    e1 = np.cross(axis, helper)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    directions = (cosine[:, None] * axis + sine[:, None] * (np.cos(angle)[:, None] * e1 + np.sin(angle)[:, None] * e2))
+    distance = reach * rng.random(count) ** (1 / 3)  # uniform in volume
+    return light.position + distance[:, None] * directions
 
 
 def decided_samples(scene: SceneMesh, volume, count: int, rng, boxes=None, rounds: int = 20):
@@ -61,7 +100,8 @@ def decided_samples(scene: SceneMesh, volume, count: int, rng, boxes=None, round
     casters = caster_faces(scene.object_roles, scene.object_ids)
 
     def decide(points):
-        crossed = segment_crossings(points, volume.light, scene.vertices, scene.faces, weights=casters, exact=True)
+        crossed = segment_crossings(points, volume.light.homogeneous, scene.vertices, scene.faces, weights=casters,
+                                    exact=True)
         expected = volume_crossings(points, volume, exact=True)
         winding = winding_numbers(points, volume, exact=True)
         parts = (crossed, expected, winding)
@@ -122,7 +162,7 @@ def verify_bake(bake, scene: SceneMesh, points: int = 500, seed: int = 0) -> lis
             in_boxes = np.zeros(len(samples), bool)
             for low, high in receiver_boxes:
                 in_boxes |= np.all((samples >= low) & (samples <= high), axis=1)
-            checked = in_boxes if reduced else np.ones(len(samples), bool)
+            checked = (in_boxes if reduced else np.ones(len(samples), bool)) & volume.light.in_cone(samples)
             report.update({
                 "resampled": resampled,
                 "decided_exactly": decided,

@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .lights import extrude
+from .lights import Light, as_vector, extrude
 
 SIDE, LIGHT_CAP, DARK_CAP = 0, 1, 2
 ROLE_NAMES = {SIDE: "side", LIGHT_CAP: "light cap", DARK_CAP: "dark cap"}
@@ -47,7 +47,7 @@ class Volume:
     (``has_caps`` False) so that they can still be verified against ground truth. Frozen: a changed volume
     is a new one (``dataclasses.replace``); what is derived from it (per-vertex planes, groups) is cached."""
 
-    light: np.ndarray  # (4,) float64
+    light: Light
     vertices: np.ndarray  # (N, 3) the scene's welded vertices, shared with the Bake
     faces: np.ndarray  # (F, 3) the scene's triangles, shared with the Bake
     side_edges: np.ndarray  # (S, 2) int64 oriented edges, sorted by multiplicity
@@ -60,6 +60,9 @@ class Volume:
     near_planes: np.ndarray | None = None  # (O, 4) near plane per object: the volume starts there
     reach: np.ndarray | None = None  # (O, O) bool: caster i's volume may meet receiver j's box
     vertex_objects: np.ndarray | None = None  # (N,) object of each vertex; required with planes
+
+    def __post_init__(self):
+        object.__setattr__(self, "light", Light.parse(self.light))  # a 4-vector or string becomes a Light
 
     def to_trimesh(self, distance: float | None = None):
         """The volume as a ``trimesh.Trimesh`` of finite triangles, for inspection: corners at infinity
@@ -116,7 +119,7 @@ class Volume:
 
     @property
     def directional(self) -> bool:
-        return bool(self.light[3] == 0.0)
+        return self.light.directional
 
     @cached_property
     def groups(self) -> list[Group]:
@@ -194,11 +197,12 @@ def plane_is_set(planes: np.ndarray) -> np.ndarray:
     return np.any(planes[:, :3] != 0, axis=1)
 
 
-def extended_vertices(vertices: np.ndarray, light: np.ndarray, vertex_clamp: np.ndarray | None = None,
+def extended_vertices(vertices: np.ndarray, light, vertex_clamp: np.ndarray | None = None,
                       vertex_near: np.ndarray | None = None) -> np.ndarray:
     """(2N, 4): the near copies — the scene vertices at w = 1, or where ``vertex_near`` gives a plane the
     point where their extrusion ray meets it —, then the far copies: pushed to infinity (w = 0), or where
     ``vertex_clamp`` gives a plane, the finite point where the extrusion ray meets it (w = 1)."""
+    light = as_vector(light)
     direction = extrude(vertices, light)
     near = np.concatenate([vertices, np.ones((len(vertices), 1))], axis=1)
     far = np.concatenate([direction, np.zeros((len(vertices), 1))], axis=1)

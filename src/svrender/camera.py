@@ -159,7 +159,7 @@ def default_camera(bake, light_index: int = 0, size=DEFAULT_SIZE, fov: float = D
     """
     centre, radius = scene_bounds(np.asarray(bake.vertices, np.float64))
     radius = max(radius, 1e-9)
-    light = np.asarray(bake.volumes[light_index].light if bake.volumes else (0, 1, 0, 0), np.float64)
+    light = bake.volumes[light_index].light.homogeneous if bake.volumes else np.array([0.0, 1.0, 0.0, 0.0])
     toward = light[:3] - centre * light[3]
     toward = toward / np.linalg.norm(toward) if np.linalg.norm(toward) > 0 else np.array([0.0, 0.0, 1.0])
     up = np.array([0.0, 1.0, 0.0]) if abs(toward[1]) < 0.95 else np.array([0.0, 0.0, 1.0])

@@ -64,7 +64,7 @@ def reference_image(bake, camera: Camera, truth) -> np.ndarray:
     diffuse from light ``truth.light_index`` where the shadow ray is clear)."""
     vertices = np.asarray(bake.vertices, np.float64)
     faces = np.asarray(bake.faces, np.int64)
-    light = np.asarray(bake.volumes[truth.light_index].light, np.float64)
+    light = bake.volumes[truth.light_index].light
     _, directions = camera_rays(camera)
     _, _, forward = camera.basis()
     face = truth.face.reshape(-1)
@@ -76,9 +76,10 @@ def reference_image(bake, camera: Camera, truth) -> np.ndarray:
     normal = np.cross(b - a, c - a)
     normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
     normal *= np.where(np.einsum("ij,ij->i", normal, directions) > 0, -1.0, 1.0)[:, None]
-    to_light = light[:3] - points * light[3]
+    to_light = light.toward(points)
     to_light /= np.maximum(np.linalg.norm(to_light, axis=1, keepdims=True), 1e-300)
-    diffuse = np.clip(np.einsum("ij,ij->i", normal, to_light), 0, 1) * (truth.classes.reshape(-1) == LIT)
+    diffuse = (np.clip(np.einsum("ij,ij->i", normal, to_light), 0, 1) * light.cone_factor(points)
+               * (truth.classes.reshape(-1) == LIT))
     albedo = PALETTE[np.asarray(bake.object_ids)[safe] % len(PALETTE)]
     colour = albedo * (np.array(AMBIENT) + 0.8 * diffuse[:, None])
     colour = np.where(hit[:, None], colour, np.array(BACKGROUND))
@@ -153,7 +154,7 @@ def run_compare(bake, camera: Camera, sizes=DEFAULT_SIZES, pcf=DEFAULT_PCF, bias
                         **settings})
     return {"camera": {"eye": camera.eye.tolist(), "target": camera.target.tolist(), "up": camera.up.tolist(),
                        "fov": camera.fov, "size": [camera.width, camera.height], "near": camera.near},
-            "light": light, "light_vector": [float(x) for x in bake.volumes[light].light],
+            "light": light, "light_vector": [float(x) for x in bake.volumes[light].light.homogeneous],
             "ground_truth_s": truth_s, "gl": result.stats["gl"],
             "classes": {"lit": int((truth.classes == LIT).sum()), "shadowed": int((truth.classes == SHADOWED).sum()),
                         "away": int((truth.classes == AWAY).sum()), "band": int(truth.band.sum())},

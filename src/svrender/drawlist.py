@@ -45,8 +45,9 @@ class DrawList:
     scene_faces: np.ndarray | None = None  # (F, 3) the bake's scene triangles (for caps-less checks)
 
     @property
-    def light(self) -> np.ndarray:
-        return np.asarray(self.volume.light, np.float64)
+    def light(self):
+        """The volume's ``svgeom.lights.Light``."""
+        return self.volume.light
 
     @property
     def has_caps(self) -> bool:
@@ -54,7 +55,7 @@ class DrawList:
 
     @property
     def directional(self) -> bool:
-        return bool(self.volume.light[3] == 0.0)
+        return self.volume.light.directional
 
     @property
     def sides_end(self) -> int:

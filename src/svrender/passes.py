@@ -28,6 +28,8 @@ from dataclasses import dataclass
 import moderngl
 import numpy as np
 
+from svgeom.lights import Light
+
 from . import rawgl, shaders
 from .counting import COUNTING
 from .drawlist import DrawList
@@ -220,9 +222,15 @@ def _segments(drawlist: DrawList, method: str):
 
 
 def prepare_program(program, frame: Frame, light):
+    """The per-frame uniforms every program reads: matrices, clip plane, the light (a ``Light`` or a
+    4-vector) and its cone, and the snapped pipeline's viewport terms."""
+    light = Light.parse(light)
     set_uniform(program, "u_mvp", frame.mvp)
     set_uniform(program, "u_clip", KEEP_ALL)
-    set_uniform(program, "u_light", tuple(float(x) for x in light))
+    set_uniform(program, "u_light", tuple(float(x) for x in light.homogeneous))
+    cone = light.cone_uniforms()
+    set_uniform(program, "u_spot_axis", cone[:3])
+    set_uniform(program, "u_spot_cone", cone[3:])
     if frame.snapped:
         set_uniform(program, "u_inverse_mvp_d", np.linalg.inv(frame.mvp))
         set_uniform(program, "u_viewport", (float(frame.targets.width), float(frame.targets.height)))

@@ -116,7 +116,7 @@ class PlanarShadows:
     def casters(self, index: int):
         """(ibo, vao, info) of light ``index``'s caster triangles: off the plane, below the light."""
         if index not in self._casters:
-            light = np.asarray(self.renderer.bake.volumes[index].light, np.float64)
+            light = self.renderer.bake.volumes[index].light.homogeneous
             plane = self.oriented_plane(light)
             height = self.vertices @ plane[:3] + plane[3]  # > 0 on the light's side
             candidate = ~self.receivers
@@ -148,7 +148,7 @@ class PlanarShadows:
     def shadow_stencil(self, frame, index: int) -> dict:
         """Steps 1–3 of the module docstring: stencil 1 exactly on the visible receiver pixels in shadow."""
         ctx = self.ctx
-        light = np.asarray(self.renderer.bake.volumes[index].light, np.float64)
+        light = self.renderer.bake.volumes[index].light.homogeneous
         plane = self.oriented_plane(light)
         _, vao, info = self.casters(index)
         with passes.gl_pass(frame, frame.targets.color, self.renderer.programs.stencil, (0.0, 0.0, 0.0, 1.0),

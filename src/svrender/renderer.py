@@ -40,7 +40,10 @@ class RenderResult:
     stats: dict = field(default_factory=dict)
 
 
-def make_mask(counts: np.ndarray, coverage: np.ndarray) -> np.ndarray:
+def make_mask(counts: np.ndarray | None, coverage: np.ndarray) -> np.ndarray:
+    """255 where no geometry, else 1 where the count is non-zero (no light drawn: every count is 0)."""
+    if counts is None:
+        counts = np.zeros(coverage.shape, np.int32)
     return np.where(coverage, (counts != 0).astype(np.uint8), np.uint8(255)).astype(np.uint8)
 
 
@@ -195,7 +198,8 @@ class Renderer:
             choose_ms = (time.perf_counter() - started) * 1e3
             chosen = choice["method"]
             offset = int(choice["eye_count"] or 0) if COUNTING[chosen].from_eye else 0
-            entry = {"light": index, "vector": [float(x) for x in dl.light], "method": chosen, "why": choice["why"],
+            entry = {"light": index, "vector": [float(x) for x in dl.light.homogeneous], "kind": dl.light.kind,
+                     "method": chosen, "why": choice["why"],
                      "eye_count": choice["eye_count"], "choose_ms": choose_ms, "drawlist": dl.stats,
                      "receiver_culling": {"casters_skipped": 0 if keep is None
                                           else int((~keep & self.casting[index]).sum())}}
@@ -233,6 +237,7 @@ class Renderer:
             stats["lights"].append(entry)
         image, coverage = passes.read_image(frame)
         mask = make_mask(counts, coverage)
+        counts = np.zeros(coverage.shape, np.int32) if counts is None else counts
         frame_passes = [p for p in stats["passes"] if p["pass"] != "fill"]
         stats["frame"] = {
             "gpu_ms": sum(p["gpu_ms"] for p in frame_passes),

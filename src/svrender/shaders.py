@@ -70,6 +70,19 @@ void main() {
 }
 """
 
+#: A spot light's cone (svgeom.lights.Light.cone_uniforms): KHR_lights_punctual's angular attenuation,
+#: clamp(cos · scale + offset)², with cos the cosine between the spot's axis and the direction from the light.
+#: Lights without a cone pass scale 0 and get 1. Needs ``u_light`` declared before it.
+SPOT = """
+uniform vec3 u_spot_axis;
+uniform vec2 u_spot_cone;  // (scale, offset)
+float spot_factor(vec3 world) {
+    if (u_spot_cone.x == 0.0) return 1.0;
+    float t = clamp(dot(u_spot_axis, normalize(world - u_light.xyz)) * u_spot_cone.x + u_spot_cone.y, 0.0, 1.0);
+    return t * t;
+}
+"""
+
 LIT = """
 #version 430
 uniform vec4 u_light;
@@ -78,7 +91,7 @@ uniform vec3 u_light_color;
 uniform int u_use_counter;
 uniform sampler2D u_counts;
 out vec4 color;
-""" + _SURFACE + """
+""" + _SURFACE + SPOT + """
 void main() {
     FRAGMENT_DEPTH();
     if (u_use_counter != 0 && abs(texelFetch(u_counts, ivec2(gl_FragCoord.xy), 0).r) > 0.5) discard;
@@ -88,7 +101,7 @@ void main() {
     vec3 v = normalize(u_eye - world);
     float diffuse = max(dot(n, l), 0.0);
     float specular = diffuse > 0.0 ? pow(max(dot(n, normalize(l + v)), 0.0), 48.0) : 0.0;
-    color = vec4(u_light_color * (albedo() * diffuse + 0.3 * specular), 0.0);
+    color = vec4(spot_factor(world) * u_light_color * (albedo() * diffuse + 0.3 * specular), 0.0);
 }
 """
 

@@ -6,8 +6,9 @@ camera, move each visible point toward the light by a bias, project it into the 
 PCF averages N×N taps one texel apart. Why each choice:
 
 * **Projection.** Directional light (w = 0): orthographic, fitted to the scene's extent across the light
-  direction (every texel lands on the scene). Point light: one perspective frustum when every scene vertex
-  is within ``SINGLE_FRUSTUM_HALF_ANGLE`` of the mean direction (one map, all texels useful); otherwise the
+  direction (every texel lands on the scene). Spot light: one perspective frustum over its cone (up to
+  ``SPOT_FRUSTUM_HALF_ANGLE``; wider cones as point lights). Point light: one perspective frustum when every
+  scene vertex is within ``SINGLE_FRUSTUM_HALF_ANGLE`` of the mean direction (one map, all texels useful); otherwise the
   scene surrounds the light and a cube map is used — six 90° perspective faces, each N×N, laid out 3×2 in
   one depth texture (an atlas instead of a cube texture so that every face is sampled with the same 2D
   PCF code; taps are clamped to their face's tile). The face of a point is its major axis from the light,
@@ -32,6 +33,7 @@ import moderngl
 import numpy as np
 
 from svgeom.errors import BadInput
+from svgeom.lights import Light, as_vector
 
 from . import passes, rawgl, shaders
 from .camera import Camera, scene_bounds
@@ -42,6 +44,8 @@ from .techniques import register
 
 #: A point light gets one perspective map when the scene fits in a cone of this half-angle, else a cube map.
 SINGLE_FRUSTUM_HALF_ANGLE = 45.0
+#: A spot light gets one perspective map over its cone when the cone's half-angle is at most this.
+SPOT_FRUSTUM_HALF_ANGLE = 75.0
 PCF_SIZES = (1, 3, 5)
 DEFAULT_SIZE, DEFAULT_BIAS, DEFAULT_SLOPE_BIAS, DEFAULT_PCF = 1024, 1.0, 1.0, 3
 MAX_VIEWS = 6
@@ -64,7 +68,7 @@ uniform float u_bias;
 uniform float u_slope_bias;
 uniform int u_radius;           // PCF radius: the kernel is (2r + 1)^2 taps
 out vec4 color;
-""" + shaders._SURFACE + """
+""" + shaders._SURFACE + shaders.SPOT + """
 int view_of(vec3 d) {
     if (u_views == 1) return 0;
     vec3 a = abs(d);
@@ -101,7 +105,7 @@ void main() {
     vec3 v = normalize(u_eye - v_world);
     float diffuse = max(cosine, 0.0);
     float specular = diffuse > 0.0 ? pow(max(dot(n, normalize(l + v)), 0.0), 48.0) : 0.0;
-    color = vec4((1.0 - shadow) * u_light_color * (albedo() * diffuse + 0.3 * specular), 0.0);
+    color = vec4((1.0 - shadow) * spot_factor(v_world) * u_light_color * (albedo() * diffuse + 0.3 * specular), 0.0);
 }
 """
 
@@ -142,8 +146,11 @@ def _ortho_view(vertices: np.ndarray, light: np.ndarray, size: int) -> dict:
 
 def plan_views(vertices: np.ndarray, faces: np.ndarray, light, size: int) -> dict:
     """The light's shadow-map views: ``kind`` ('ortho', 'perspective' or 'cube') and per view its matrix,
-    forward axis and texel-size terms; the atlas holds the views side by side (3×2 for a cube)."""
-    light = np.asarray(light, np.float64)
+    forward axis and texel-size terms; the atlas holds the views side by side (3×2 for a cube). A spot
+    whose cone is at most ``SPOT_FRUSTUM_HALF_ANGLE`` wide gets one perspective view along its axis
+    covering its cone (it lights nothing outside); a wider one is mapped as its point light."""
+    spot = light if isinstance(light, Light) and light.is_spot else None
+    light = as_vector(light)
     vertices = np.asarray(vertices, np.float64)
     if light[3] == 0:
         views = [_ortho_view(vertices, light, size)]
@@ -159,7 +166,10 @@ def plan_views(vertices: np.ndarray, faces: np.ndarray, light, size: int) -> dic
     unit = d / np.maximum(distance, 1e-300)[:, None]
     mean = unit.mean(axis=0)
     cone = np.degrees(np.arccos(np.clip(unit @ (mean / max(np.linalg.norm(mean), 1e-300)), -1, 1))).max()
-    if np.linalg.norm(mean) > 1e-9 and cone <= SINGLE_FRUSTUM_HALF_ANGLE:
+    over_cone = spot is not None and np.degrees(spot.outer_cone) <= SPOT_FRUSTUM_HALF_ANGLE
+    if over_cone:
+        mean, cone = spot.spot_axis, float(np.degrees(spot.outer_cone))
+    if over_cone or (np.linalg.norm(mean) > 1e-9 and cone <= SINGLE_FRUSTUM_HALF_ANGLE):
         axis = mean / np.linalg.norm(mean)
         half = min(cone * 1.02 + 0.5, 89.0)
         up = np.array([0.0, 1.0, 0.0]) if abs(axis[1]) < 0.9 else np.array([1.0, 0.0, 0.0])
@@ -256,7 +266,7 @@ class ShadowMapper:
         plan = self.plan(index)
         texture, _ = self._map(index)
         fbo = frame.targets.count if write_fraction else frame.targets.color
-        light = np.asarray(self.renderer.bake.volumes[index].light, np.float64)
+        light = self.renderer.bake.volumes[index].light
         with passes.gl_pass(frame, fbo, self.program, light, depth_test="==", blend=not write_fraction,
                             scene=True) as program:
             if write_fraction:

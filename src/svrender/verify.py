@@ -10,7 +10,10 @@ scene triangles (``svgeom.reference.first_hits``, Embree when installed). A hit 
 * ``LIT`` / ``SHADOWED`` — the segment from the hit point to the light crosses no / some caster triangle
   (``svgeom.reference.segment_crossings`` with a small ``t_min`` so the surface itself does not count);
 * ``NOT_RECEIVER`` — the hit triangle belongs to an object that is only a caster: its shadow state is not
-  defined (culling and clamping may change it), so it is not compared.
+  defined (culling and clamping may change it), so it is not compared;
+* ``OUTSIDE_CONE`` — a spot light's cone does not reach the point: the count there is not defined (the bake
+  culls what the cone cannot reach), but the spot must add no light: the rendered pixel must equal the
+  ambient-only frame's (``lit_outside_cone``).
 
 The boundary band is every pixel whose 3×3 neighbourhood holds more than one class, or touches a depth
 discontinuity (a jump in 1/depth, which is exactly linear in screen space on a plane, so its second
@@ -27,7 +30,7 @@ from svgeom import reference
 from .camera import Camera, camera_rays, default_camera, scene_bounds
 from .renderer import Renderer
 
-MISS, LIT, SHADOWED, AWAY, NOT_RECEIVER = -1, 0, 1, 2, 3
+MISS, LIT, SHADOWED, AWAY, NOT_RECEIVER, OUTSIDE_CONE = -1, 0, 1, 2, 3, 4
 #: Relative second difference of 1/depth above which a pixel sits on a depth discontinuity.
 DEPTH_JUMP = 5e-3
 #: Crossings nearer to the hit point than this fraction of the scene diagonal are the surface itself.
@@ -39,7 +42,7 @@ EXACT_PAIRS_LIMIT = 3e7
 
 @dataclass
 class GroundTruth:
-    classes: np.ndarray  # (H, W) int8: MISS, LIT, SHADOWED, AWAY, NOT_RECEIVER
+    classes: np.ndarray  # (H, W) int8: MISS, LIT, SHADOWED, AWAY, NOT_RECEIVER, OUTSIDE_CONE
     band: np.ndarray  # (H, W) bool: excluded from the comparison
     depth: np.ndarray  # (H, W) float64 distance along the view direction (inf on a miss)
     face: np.ndarray  # (H, W) int64 hit triangle (−1 on a miss)
@@ -104,7 +107,7 @@ def ground_truth(bake, camera: Camera, light_index: int = 0) -> GroundTruth:
     """Ray-cast classes and boundary band for one light (see the module docstring)."""
     vertices = np.asarray(bake.vertices, np.float64)
     faces = np.asarray(bake.faces, np.int64)
-    light = np.asarray(bake.volumes[light_index].light, np.float64)
+    light = bake.volumes[light_index].light
     h, w = camera.height, camera.width
     origins, directions = camera_rays(camera)
     t, face = reference.first_hits(origins, directions, vertices, faces)
@@ -114,17 +117,19 @@ def ground_truth(bake, camera: Camera, light_index: int = 0) -> GroundTruth:
     normal = np.cross(b - a, c - a)
     normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
     normal *= np.where(np.einsum("ij,ij->i", normal, directions) > 0, -1.0, 1.0)[:, None]  # the visible side
-    to_light = light[:3] - points * light[3]
+    to_light = light.toward(points)
     to_light /= np.maximum(np.linalg.norm(to_light, axis=1, keepdims=True), 1e-300)
     facing = np.einsum("ij,ij->i", normal, to_light) > 1e-9
     classes = np.full(h * w, MISS, np.int8)
     classes[hit & ~facing] = AWAY
     receiver = np.asarray(bake.receiver_faces)[np.where(hit, face, 0)]
     classes[hit & ~receiver] = NOT_RECEIVER
-    candidates = np.flatnonzero(hit & facing & receiver)
+    in_cone = light.in_cone(points)
+    classes[hit & facing & receiver & ~in_cone] = OUTSIDE_CONE
+    candidates = np.flatnonzero(hit & facing & receiver & in_cone)
     _, radius = scene_bounds(vertices)
     casters = faces[np.asarray(bake.caster_faces)]
-    shadowed = shadow_truth(points[candidates], light, vertices, casters, SELF_TOLERANCE * 2 * radius)
+    shadowed = shadow_truth(points[candidates], light.homogeneous, vertices, casters, SELF_TOLERANCE * 2 * radius)
     classes[candidates] = np.where(shadowed, SHADOWED, LIT)
     classes = classes.reshape(h, w)
     _, _, forward = camera.basis()
@@ -168,16 +173,24 @@ def negative_counts(result, backend: str) -> np.ndarray:
 def verify_render(bake, camera: Camera | None = None, method: str = "auto", backend: str = "stencil",
                   lights=None, depth: str = "auto") -> dict:
     """Render each light alone and compare its mask with ray-cast ground truth; ``ok`` is False on any
-    mismatch or negative count outside the boundary band, and for a light with no pixel to compare
-    (nothing was checked). ``depth``: the renderer's depth mode (``renderer.DEPTH_MODES``)."""
+    mismatch or negative count outside the boundary band, on a spot's light outside its cone, and for a
+    light with no pixel to compare (nothing was checked). ``depth``: the renderer's depth mode
+    (``renderer.DEPTH_MODES``)."""
     camera = camera or default_camera(bake)
     indices = list(range(len(bake.volumes))) if lights is None else [int(i) for i in lights]
     report = {"method": method, "backend": backend, "size": [camera.width, camera.height], "lights": []}
     with Renderer(bake, depth) as renderer:
+        ambient = None
         for index in indices:
             result = renderer.render(camera, method, backend, lights=[index], wrap_check=True)
             truth = ground_truth(bake, camera, index)
             entry = compare(result.mask, truth)
+            if bake.volumes[index].light.is_spot:
+                if ambient is None:
+                    ambient = renderer.render(camera, lights=[], measure=False).image
+                outside = (truth.classes == OUTSIDE_CONE) & ~truth.band
+                entry.update(outside_cone=int(outside.sum()),
+                             lit_outside_cone=int((outside & np.any(result.image != ambient, axis=2)).sum()))
             negative = negative_counts(result, result.stats["lights"][0]["backend"])
             entry.update(light=index, method=result.stats["lights"][0]["method"],
                          why=result.stats["lights"][0]["why"], warnings=result.stats["warnings"],
@@ -190,5 +203,5 @@ def verify_render(bake, camera: Camera | None = None, method: str = "auto", back
     report["compared"] = sum(e["compared"] for e in report["lights"])
     # a check that compares nothing must fail: every light needs compared pixels
     report["ok"] = (report["mismatches"] == 0 and report["negative_outside_band"] == 0
-                    and all(e["compared"] > 0 for e in report["lights"]))
+                    and all(e["compared"] > 0 and not e.get("lit_outside_cone") for e in report["lights"]))
     return report
