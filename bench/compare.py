@@ -1,6 +1,6 @@
 """Benchmark (not a test): exact volumes vs shadow maps, wrong pixels against ray casting, three scenes.
 
-Scenes: the demo (data/scenes/demo.json: spot over a floor, light [1.6, 2.4, 1.2, 1]) and a game level
+Scenes: the demo (data/scenes/demo.toml: spot over a floor, light [1.6, 2.4, 1.2, 1]) and a game level
 (data/meshes/zdm2.obj) twice: a point light inside one of its rooms, and a directional sun over the
 whole level. For each: volumes (auto, stencil) and
 shadow maps of 512², 1024², 2048² with 1×1, 3×3 and 5×5 PCF (default bias), compared with the ray-cast

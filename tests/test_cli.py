@@ -197,20 +197,6 @@ def test_render_outputs_are_all_or_nothing(spot_bake, tmp_path):
     assert_one_line_error(run("render", spot_bake, "--fov", "0", "-o", image), "--fov")
 
 
-@pytest.mark.parametrize("scene, message", [
-    ({"meshes": "x.obj", "lights": [[0, 1, 0, 1]], "camera": {}}, "meshes must be"),
-    ({"meshes": ["x.obj"], "camera": {}}, "KeyError"),
-    ({"meshes": ["x.obj"], "lights": [[0, 1, 0, 1]],
-      "camera": {"eye": [3, 3], "target": [0, 0, 0], "up": [0, 1, 0], "fov": 40}}, "camera.eye"),
-])
-def test_demo_refuses_malformed_scenes(tmp_path, scene, message):
-    path = tmp_path / "scene.json"
-    path.write_text(json.dumps(scene))
-    result = run("demo", "--scene", path, "--out", tmp_path / "out")
-    assert_one_line_error(result, message)
-    assert not (tmp_path / "out").exists()
-
-
 def test_json_output_is_the_json_alone_and_a_closed_pipe_is_quiet(spot_bake):
     """``verify --json`` writes only JSON to stdout (the verdict goes to stderr), and a reader that stops
     early (``svkit inspect ... | head -1``) ends the command quietly: no error line, SIGPIPE's status."""

@@ -1,9 +1,11 @@
 """Geometry commands: bake, inspect, verify, export."""
 
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import click
+from click.core import ParameterSource
 
 import svgeom
 from svgeom.errors import BadInput
@@ -11,6 +13,7 @@ from svgeom.export import export_volumes
 from svgeom.gltf_scene import punctual_lights
 from svgeom.intake import DEFAULT_WELD_TOL, MAX_TRIANGLES, load_scene
 from svgeom.lights import Light
+from svgeom.scene import SCENE_ROLE, read_scene
 from svgeom.verify import all_agree, enough_compared, verify_bake
 
 from .output import Progress, bake_inputs, check_output, emit_json, table
@@ -115,21 +118,39 @@ def _meshes_and_roles(meshes, casters, receivers):
               help="Weld tolerance, relative to the scene's bounding-box diagonal.")
 @click.option("--max-triangles", type=int, default=MAX_TRIANGLES, show_default=True,
               help="Refuse inputs holding (or whose glTF nodes expand to) more triangles.")
+@click.option("--scene", "scene_file", type=click.Path(dir_okay=False),
+              help="A scene file (docs/SCENES.md): its meshes, roles, transforms, lights and [bake] settings; "
+                   "options given here override its settings, --light and --spot add lights.")
 @click.option("--json", "as_json", is_flag=True, help="Print the statistics as JSON.")
 def bake(meshes, casters, receivers, lights, spots, output, no_caps, general, cull, clamp, weld_tol, max_triangles,
-         as_json):
-    """Bake exact shadow volumes of MESHES for every light into a .svb file: the lights of glTF inputs
-    (KHR_lights_punctual point, directional and spot lights, in input and node order), then every --light
-    and --spot."""
-    paths, roles = _meshes_and_roles(meshes, casters, receivers)
-    check_output(output, paths)
-    options = svgeom.BakeOptions(weld_tol=weld_tol, caps=not no_caps, general=general, cull=cull, clamp=clamp,
-                                 max_triangles=max_triangles)
-    every_light = ([light for path in paths for light in punctual_lights(path)] + [Light.parse(v) for v in lights]
-                   + [Light.parse_spot(v) for v in spots])
+         scene_file, as_json):
+    """Bake exact shadow volumes of MESHES (or of a --scene) for every light into a .svb file: the lights of
+    the scene file or of glTF inputs (KHR_lights_punctual point, directional and spot lights, in input and
+    node order), then every --light and --spot."""
+    given = {"caps": not no_caps, "general": general, "cull": cull, "clamp": clamp, "weld_tol": weld_tol,
+             "max_triangles": max_triangles}
+    extra = [Light.parse(v) for v in lights] + [Light.parse_spot(v) for v in spots]
+    if scene_file is None:
+        paths, roles = _meshes_and_roles(meshes, casters, receivers)
+        check_output(output, paths)
+        options = svgeom.BakeOptions(**given)
+        inputs = paths
+        every_light = [light for path in paths for light in punctual_lights(path)] + extra
+    else:
+        if meshes or casters or receivers:
+            raise BadInput("--scene gives the meshes: drop the MESH arguments, --caster and --receiver")
+        scene = read_scene(scene_file)
+        check_output(output, [mesh.path for mesh in scene.meshes] + [scene_file])
+        flags = {"caps": "no_caps", "general": "general", "cull": "cull", "clamp": "clamp", "weld_tol": "weld_tol",
+                 "max_triangles": "max_triangles"}
+        context = click.get_current_context()
+        options = replace(scene.options, **{name: given[name] for name, flag in flags.items()
+                                            if context.get_parameter_source(flag) == ParameterSource.COMMANDLINE})
+        inputs, roles = replace(scene, options=options).load(), None
+        every_light = scene.lights + extra
     if not every_light:
         raise BadInput("no light: give --light X,Y,Z,W or --spot (or a glTF scene with KHR_lights_punctual lights)")
-    result = svgeom.bake(paths, every_light, options, roles=roles, progress=Progress())
+    result = svgeom.bake(inputs, every_light, options, roles=roles, progress=Progress())
     started = time.perf_counter()
     result.save(output)
     result.statistics["timings"]["write_s"] = time.perf_counter() - started
@@ -159,24 +180,35 @@ def inspect(bake_file, as_json):
 
 
 @click.command()
-@click.argument("meshes", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.argument("meshes", nargs=-1, type=click.Path(dir_okay=False))
 @click.option("--bake", "bake_file", required=True, type=click.Path(dir_okay=False), help="Bake file to check.")
+@click.option("--scene", "scene_file", type=click.Path(dir_okay=False),
+              help="The scene file the bake was made from (instead of MESHES).")
 @click.option("--points", default=500, show_default=True, type=click.IntRange(1), help="Sample points per light.")
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(0), help="Random seed for the sample points.")
 @click.option("--json", "as_json", is_flag=True, help="Print the reports as JSON.")
-def verify(meshes, bake_file, points, seed, as_json):
+def verify(meshes, bake_file, scene_file, points, seed, as_json):
     """Check the invariant at random points: winding number of the bake = triangles crossed toward the light.
 
-    Give the meshes in the order they were baked (plain MESH arguments first, then casters, then receivers).
+    Give the meshes in the order they were baked (plain MESH arguments first, then casters, then receivers),
+    or the --scene file they were baked from.
 
     Exit code 1 on any disagreement.
     """
     result = svgeom.load_bake(bake_file)
-    roles = [source.role for source in result.sources]
-    if len(roles) != len(meshes):
+    roles = [source.role for source in result.sources if source.role != SCENE_ROLE]
+    max_triangles = int(result.parameters.get("max_triangles", MAX_TRIANGLES))
+    if scene_file is not None:
+        if meshes:
+            raise BadInput("--scene gives the meshes: drop the MESH arguments")
+        scene = read_scene(scene_file)
+        scene = replace(scene, options=replace(scene.options, weld_tol=result.parameters["weld_tol"],
+                                               max_triangles=max_triangles)).load()
+    elif len(roles) != len(meshes):
         raise BadInput(f"{bake_file}: baked from {len(roles)} meshes, {len(meshes)} given")
-    scene = load_scene(list(meshes), weld_tol=result.parameters["weld_tol"], roles=roles,
-                       max_triangles=int(result.parameters.get("max_triangles", MAX_TRIANGLES)))
+    else:
+        scene = load_scene(list(meshes), weld_tol=result.parameters["weld_tol"], roles=roles,
+                           max_triangles=max_triangles)
     reports = verify_bake(result, scene, points=points, seed=seed)
     if as_json:
         emit_json(reports)

@@ -178,9 +178,50 @@ def camera_options(function):
     return function
 
 
+def scene_settings(scene_file, bake, camera_values: dict, render_values: dict, scene_camera=None):
+    """(camera, method, backend, depth) from a scene file's ``[render]`` table and cameras, where the
+    command line did not give them (``camera_values``: eye, target, up, fov, size, near; ``render_values``:
+    method, backend, depth — each as given, with click's defaults)."""
+    from svgeom.scene import read_scene
+    from svrender.scenes import checked_settings, scene_view
+
+    scene = read_scene(scene_file)
+    settings = checked_settings(scene)
+    context = click.get_current_context()
+
+    def given(name):
+        return context.get_parameter_source(name) == click.core.ParameterSource.COMMANDLINE
+
+    chosen = {name: value if given(name) else getattr(settings, name) for name, value in render_values.items()}
+    size = parse_size(camera_values["size"]) if given("size") else None
+    if any(given(name) for name in ("eye", "target", "up", "fov")):
+        if scene_camera is not None:
+            raise BadInput("--camera gives the eye, target and up: drop --eye, --target, --up and --fov")
+        values = dict(camera_values, size=camera_values["size"] if given("size") else "x".join(map(str,
+                                                                                                  settings.size)))
+        camera = make_camera(bake, **values)
+    else:
+        camera = scene_view(scene, bake, scene_camera, size, camera_values["near"])
+    return camera, chosen["method"], chosen["backend"], chosen["depth"]
+
+
+def baked_scene(scene_file):
+    """A scene file baked in memory (``svkit render --scene`` without a bake file)."""
+    import svgeom
+    from svgeom.scene import read_scene
+
+    scene = read_scene(scene_file)
+    if not scene.lights:
+        raise BadInput(f"{scene_file}: the scene has no [[lights]] to bake")
+    return svgeom.bake(scene.load(), scene.lights, scene.options)
+
+
 @click.command()
-@click.argument("bake_file", metavar="FILE.svb", type=click.Path(dir_okay=False))
+@click.argument("bake_file", metavar="[FILE.svb]", required=False, type=click.Path(dir_okay=False))
 @camera_options
+@click.option("--scene", "scene_file", type=click.Path(dir_okay=False),
+              help="A scene file (docs/SCENES.md): its camera and [render] settings, where not given here; "
+                   "without FILE.svb, the scene is baked in memory first.")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="IMAGE.png to write.")
 @click.option("--mask", type=click.Path(dir_okay=False),
               help="MASK.npy: H×W uint8, row 0 at the top; 255 no geometry, 1 shadowed from light 0, 0 lit.")
@@ -200,23 +241,32 @@ def camera_options(function):
 @click.option("--camera", "scene_camera", metavar="NAME|INDEX",
               help="A perspective camera of the bake's glTF inputs, by name or index (instead of --eye).")
 @click.option("--quiet", is_flag=True, help="Print nothing.")
-def render(bake_file, eye, target, up, fov, size, near, method, backend, lights, depth, output, mask, counts, stats,
-           technique, shadowmap_size, bias, slope_bias, pcf, plane, mirror, mirror_opacity, scene_camera, quiet):
-    """Render FILE.svb headless (stencil shadow volumes by default); write IMAGE.png (and mask, counts, stats).
+def render(bake_file, eye, target, up, fov, size, near, method, backend, lights, depth, scene_file, output, mask,
+           counts, stats, technique, shadowmap_size, bias, slope_bias, pcf, plane, mirror, mirror_opacity,
+           scene_camera, quiet):
+    """Render FILE.svb (or a --scene) headless (stencil shadow volumes by default); write IMAGE.png (and mask,
+    counts, stats).
 
     --mask is light 0's: 255 no geometry, 1 shadowed, 0 lit (shadow maps: PCF shadow fraction > 0.5;
     planar: only the receiver plane is shadowed)."""
     from svrender.planar import parse_plane
 
+    if bake_file is None and scene_file is None:
+        raise BadInput("nothing to render: give FILE.svb or --scene SCENE.toml")
+    if Path(output).suffix.lower() != ".png":
+        raise BadInput(f"{output}: the image is written as PNG; name it .png")
+    check_outputs([output, mask, counts, stats], bake_inputs(bake_file) if bake_file else [scene_file])
+    bake = load_checked(bake_file) if bake_file else baked_scene(scene_file)
+    if scene_file is None:
+        camera = make_camera(bake, eye, target, up, fov, size, near, scene_camera)
+    else:
+        camera, method, backend, depth = scene_settings(
+            scene_file, bake, {"eye": eye, "target": target, "up": up, "fov": fov, "size": size, "near": near},
+            {"method": method, "backend": backend, "depth": depth}, scene_camera)
     options = technique_options(technique, {"size": shadowmap_size, "bias": bias, "slope_bias": slope_bias,
                                             "pcf": pcf, "plane": plane, "method": method, "backend": backend})
     if "plane" in options:
         options["plane"] = parse_plane(options["plane"], "plane")
-    if Path(output).suffix.lower() != ".png":
-        raise BadInput(f"{output}: the image is written as PNG; name it .png")
-    check_outputs([output, mask, counts, stats], bake_inputs(bake_file))
-    bake = load_checked(bake_file)
-    camera = make_camera(bake, eye, target, up, fov, size, near, scene_camera)
     result = render_files(bake, camera, output, mask, counts, stats, list(lights) or None, technique=technique,
                           options=options, mirror=None if mirror is None else parse_plane(mirror, "mirror"),
                           mirror_opacity=mirror_opacity, depth=depth)

@@ -420,13 +420,29 @@ def objects_in_memory(index: int, mesh, max_triangles: int = MAX_TRIANGLES) -> t
     return Source(name, digest.hexdigest()), objects
 
 
-def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None, max_triangles: int = MAX_TRIANGLES) -> SceneMesh:
+def place_objects(path, objects: list[RawObject], matrix, name) -> None:
+    """Move one mesh's objects by ``matrix`` (None: where they are) and rename them after ``name`` (None:
+    keep; one object takes the name, several become ``name/object``)."""
+    if matrix is not None:
+        matrix = np.asarray(matrix, np.float64)
+        for obj in objects:
+            obj.vertices = obj.vertices @ matrix[:3, :3].T + matrix[:3, 3]
+            check_coordinates(path, obj.vertices, f"{obj.name}, transformed")
+    if name is not None:
+        for obj in objects:
+            obj.name = name if len(objects) == 1 else f"{name}/{obj.name}"
+
+
+def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None, max_triangles: int = MAX_TRIANGLES,
+               transforms=None, names=None) -> SceneMesh:
     """Load, flatten, weld (per object) and clean every input; the single entry point of the intake stage.
 
     ``meshes`` are paths of files trimesh reads, or in-memory meshes (objects with ``vertices``/``faces``).
     ``roles`` gives each mesh's role, ``"both"`` (default), ``"caster"`` or ``"receiver"``; every object of
-    a mesh takes its role. More than ``max_triangles`` triangles in all (instanced nodes counted once each)
-    are refused before the scene is expanded.
+    a mesh takes its role. ``transforms``: per mesh a (4, 4) world matrix applied to all its objects before
+    welding, or None (a scene file's mesh transforms). ``names``: per mesh a name for its objects, or None
+    (the file's own: its name, or its nodes'). More than ``max_triangles`` triangles in all (instanced nodes
+    counted once each) are refused before the scene is expanded.
     """
     if weld_tol < 0 or not np.isfinite(weld_tol):
         raise BadInput(f"weld tolerance {weld_tol}: must be a finite number >= 0")
@@ -436,6 +452,8 @@ def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None, max_trian
     if len(roles) != len(meshes) or any(role not in ROLE_FLAGS for role in roles):
         raise BadInput(f"roles {roles}: one of 'both', 'caster', 'receiver' per mesh")
     raw, sources, polygons, non_convex = [], [], 0, 0
+    transforms = [None] * len(meshes) if transforms is None else list(transforms)
+    names = [None] * len(meshes) if names is None else list(names)
     for index, (item, role) in enumerate(zip(meshes, roles)):
         if isinstance(item, (str, Path)):
             path = Path(item)
@@ -447,6 +465,7 @@ def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None, max_trian
             source, objects = objects_in_memory(index, item, max_triangles)
             raw.append((Path(source.path), objects))
             sources.append(Source(source.path, source.sha256, role))
+        place_objects(raw[-1][0], raw[-1][1], transforms[index], names[index])
     paths = [path for path, _ in raw]
     total = sum(len(obj.faces) for _, objects in raw for obj in objects)
     if total > max_triangles:
