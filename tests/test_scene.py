@@ -252,3 +252,12 @@ def test_a_trimesh_scene_bakes_like_its_glb(tmp_path):
     a, b = in_memory.volumes[0], from_file.volumes[0]
     assert np.array_equal(a.side_edges, b.side_edges) and np.array_equal(a.casting, b.casting)
     assert a.stats["silhouette_edges"] > 0
+
+
+def test_bake_takes_a_scene_object(scene_dir):
+    """``svgeom.bake(read_scene(...))``: the scene's lights and options, the same bake as the CLI's."""
+    scene = read_scene(scene_dir / "scene.toml")
+    bake = svgeom.bake(scene, [(0.0, 5.0, 0.0, 1.0)])
+    assert [light.kind for light in bake.lights] == ["point", "directional", "spot", "point"]
+    assert bake.parameters["cull"] is False and bake.parameters["weld_tol"] == 1e-5
+    assert svgeom.bake(scene, cull=True).parameters["cull"] is True

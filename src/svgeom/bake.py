@@ -24,6 +24,7 @@ from .intake import CASTER, RECEIVER, SceneMesh
 from .lights import Light
 from .options import BakeOptions
 from .prepared import PreparedScene, prepare
+from .scene import Scene
 from .volumes import Volume, silhouette
 
 Progress = Callable[[str, int, int], None]
@@ -104,13 +105,19 @@ def geometry_for_light(prepared: PreparedScene, light: Light):
     return replace(geometry, roles=roles), int((outside & geometry.casters).sum()) if options.cull else 0
 
 
-def bake(meshes: Sequence | SceneMesh | PreparedScene, lights: Sequence, options: BakeOptions | None = None, *,
-         roles: Sequence[str] | None = None, progress: Progress | None = None, **option_fields) -> Bake:
-    """Bake exact shadow volumes of ``meshes`` (paths, in-memory meshes, a ``SceneMesh`` or a prepared scene)
-    for every light: ``prepare`` then ``bake_light`` for each. Options come as a ``BakeOptions`` or as its
-    fields (``caps=False``, ``cull=False``, ...); ``roles`` gives each mesh's role (``"both"``, ``"caster"``,
-    ``"receiver"``): receivers that are not casters get no volume."""
+def bake(meshes: Sequence | SceneMesh | PreparedScene | Scene, lights: Sequence = (),
+         options: BakeOptions | None = None, *, roles: Sequence[str] | None = None, progress: Progress | None = None,
+         **option_fields) -> Bake:
+    """Bake exact shadow volumes of ``meshes`` (paths, in-memory meshes — ``trimesh.Trimesh`` or
+    ``trimesh.Scene`` —, a ``SceneMesh``, a prepared scene, or a scene file's ``svgeom.scene.Scene``, whose
+    lights come first and whose ``[bake]`` options are the default) for every light: ``prepare`` then
+    ``bake_light`` for each. Options come as a ``BakeOptions`` or as its fields (``caps=False``,
+    ``cull=False``, ...); ``roles`` gives each mesh's role (``"both"``, ``"caster"``, ``"receiver"``):
+    receivers that are not casters get no volume."""
     report = progress or (lambda stage, done, total: None)
+    if isinstance(meshes, Scene):
+        options = options or (replace(meshes.options, **option_fields) if option_fields else meshes.options)
+        meshes, lights = replace(meshes, options=options).load(), [*meshes.lights, *lights]
     light_vectors = [Light.parse(light) for light in lights]
     if not light_vectors:
         raise BadInput("no light given (use --light X,Y,Z,W)")
