@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.svkit-installed
 
-.PHONY: demo test lint install clean
+.PHONY: demo test lint install web-deps vendor-three clean
 
 $(STAMP): pyproject.toml scripts/ensure-gl.sh
 	bash scripts/ensure-gl.sh
@@ -18,7 +18,19 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/svkit demo
 
-test: $(STAMP)
+# Node, the pinned npm packages (three, gltf-validator) and Chromium, for the browser and glTF tests.
+web-deps:
+	bash scripts/ensure-web.sh
+
+# Refresh the viewer's copy of three.js from the pinned npm package (tests/test_web.py checks they agree).
+vendor-three: web-deps
+	for f in LICENSE build/three.module.js build/three.core.js examples/jsm/controls/OrbitControls.js \
+	         examples/jsm/loaders/GLTFLoader.js examples/jsm/utils/BufferGeometryUtils.js \
+	         examples/jsm/utils/SkeletonUtils.js; do \
+	    mkdir -p src/svrender/web/vendor/three/$$(dirname $$f); \
+	    cp web/node_modules/three/$$f src/svrender/web/vendor/three/$$f; done
+
+test: $(STAMP) web-deps
 	$(BIN)/python -m pytest -q
 
 lint: $(STAMP)

@@ -86,7 +86,7 @@ def test_export_formats(spot_bake, tmp_path, suffix):
     import trimesh
 
     out = tmp_path / f"vol{suffix}"
-    result = run("export", spot_bake, "-o", out, "--distance", 5)
+    result = run("export", spot_bake, "-o", out, "--finite", 5)
     assert result.exit_code == 0, result.output
     loaded = trimesh.load(str(out), force="mesh", process=False)
     expected = sum(len(v.indices) for v in svgeom.load_bake(spot_bake).volumes)

@@ -9,7 +9,7 @@ from click.core import ParameterSource
 
 import svgeom
 from svgeom.errors import BadInput
-from svgeom.export import export_volumes
+from svgeom.export import GLTF_SUFFIXES, export_volumes
 from svgeom.gltf_scene import punctual_lights
 from svgeom.intake import DEFAULT_WELD_TOL, MAX_TRIANGLES, load_scene
 from svgeom.lights import Light
@@ -234,15 +234,27 @@ def verify(meshes, bake_file, scene_file, points, seed, as_json):
 
 @click.command()
 @click.argument("bake_file", type=click.Path(dir_okay=False))
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="VOL.ply, VOL.obj or VOL.glb")
-@click.option("--distance", type=float, default=None,
-              help="Where points at infinity are placed [default: 10 x scene diagonal].")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+              help="OUT.glb or OUT.gltf (indexed, for engines), or VOL.ply / VOL.obj (finite triangles).")
+@click.option("--finite", "distance", type=float, default=None, metavar="DISTANCE",
+              help="Finite triangle soup with points at infinity placed DISTANCE away (for MeshLab or Blender); "
+                   "always so for .ply and .obj [default distance: 10 x scene diagonal].")
 @click.option("--light", "light_indices", type=int, multiple=True, help="Export only these light indices.")
 def export(bake_file, output, distance, light_indices):
-    """Write baked volumes as an ordinary mesh, with multiplicity and role per face where the format allows."""
+    """Write baked volumes for other programs: .glb/.gltf in svkit's indexed glTF layout (scene, lights,
+    per light the extended vertex buffer with points at infinity and one primitive per draw range;
+    docs/FORMAT.md), or with --finite (and for .ply/.obj) as an ordinary mesh with multiplicity and role
+    per face where the format allows."""
     check_output(output, bake_inputs(bake_file))
     result = svgeom.load_bake(bake_file)
-    count = export_volumes(result, output, distance, list(light_indices) or None)
+    lights = list(light_indices) or None
+    if Path(output).suffix.lower() in GLTF_SUFFIXES and distance is None:
+        from svrender.gltf_export import export_gltf
+
+        count = export_gltf(result, output, lights)
+        click.echo(f"wrote {output} (svkit glTF layout: {count} volume triangles, points at infinity kept)")
+        return
+    count = export_volumes(result, output, distance, lights)
     click.echo(f"wrote {output} ({count} triangles)")
 
 

@@ -154,15 +154,27 @@ def stats_table(stats) -> str:
     return "\n".join(lines)
 
 
+VIEW_OPTIONS = [
+    click.option("--eye", metavar="X,Y,Z", help=f"Eye position. {CAMERA_HELP}"),
+    click.option("--target", metavar="X,Y,Z", help="Point looked at (default: the scene's centre)."),
+    click.option("--up", metavar="X,Y,Z", help="Up direction (default 0,1,0)."),
+    click.option("--fov", type=float, default=45.0, show_default=True, help="Vertical field of view, degrees."),
+    click.option("--size", default="640x480", show_default=True, metavar="WxH", help="Image size in pixels."),
+    click.option("--near", type=float, default=None,
+                 help="Near plane distance (default: 1% of the eye–target distance)."),
+]
+
+
+def view_options(function):
+    """The camera's options (eye, target, up, fov, size, near), shared by every command that draws."""
+    for option in reversed(VIEW_OPTIONS):
+        function = option(function)
+    return function
+
+
 def camera_options(function):
     options = [
-        click.option("--eye", metavar="X,Y,Z", help=f"Eye position. {CAMERA_HELP}"),
-        click.option("--target", metavar="X,Y,Z", help="Point looked at (default: the scene's centre)."),
-        click.option("--up", metavar="X,Y,Z", help="Up direction (default 0,1,0)."),
-        click.option("--fov", type=float, default=45.0, show_default=True, help="Vertical field of view, degrees."),
-        click.option("--size", default="640x480", show_default=True, metavar="WxH", help="Image size in pixels."),
-        click.option("--near", type=float, default=None,
-                     help="Near plane distance (default: 1% of the eye–target distance)."),
+        *VIEW_OPTIONS,
         click.option("--method", type=click.Choice(list(METHODS)), default="auto",
                      show_default=True, help="Counting method (auto: z-pass when provably safe, else z-fail)."),
         click.option("--backend", type=click.Choice(list(BACKENDS)), default="stencil", show_default=True,

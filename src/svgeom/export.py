@@ -3,7 +3,8 @@
 Points at infinity are placed at a finite distance D: for a point light at ``L + D · d/|d|`` (a sphere of
 radius D around the light), for a directional light at ``centre + D · d/|d|``, where d is the extrusion
 direction. Multiplicity and role are kept as face properties in PLY, as group names in OBJ and as one named
-mesh per (light, role, multiplicity) in glTF.
+mesh per (light, role, multiplicity) in glTF. (A .glb or .gltf export is by default the indexed layout of
+``svrender.gltf_export``, with points at infinity kept; this finite one is ``svkit export --finite D``.)
 """
 
 import io
@@ -16,7 +17,9 @@ from .errors import BadInput
 from .intake import diagonal
 from .volumes import ROLE_NAMES
 
-FORMATS = (".ply", ".obj", ".glb")
+FORMATS = (".ply", ".obj", ".glb", ".gltf")
+#: The suffixes whose default export is the indexed layout (``svrender.gltf_export``), not a finite soup.
+GLTF_SUFFIXES = (".glb", ".gltf")
 #: Points at infinity are placed this many scene diagonals away unless a distance is given.
 DEFAULT_DISTANCE_DIAGONALS = 10.0
 
@@ -80,7 +83,7 @@ def _obj_bytes(positions, multiplicity, role, light_index) -> bytes:
     return out.getvalue().encode()
 
 
-def _glb_bytes(positions, multiplicity, role, light_index) -> bytes:
+def _glb_bytes(positions, multiplicity, role, light_index, file_type: str = "glb") -> bytes:
     import trimesh  # noqa: PLC0415  (trimesh costs ~0.3 s to import; only this writer needs it)
 
     scene = trimesh.Scene()
@@ -90,7 +93,13 @@ def _glb_bytes(positions, multiplicity, role, light_index) -> bytes:
         selected = positions[inverse.reshape(-1) == group]
         mesh = trimesh.Trimesh(selected.reshape(-1, 3), np.arange(3 * len(selected)).reshape(-1, 3), process=False)
         scene.add_geometry(mesh, node_name=f"light{light}_{ROLE_NAMES[int(r)].replace(' ', '_')}_m{m}")
-    return scene.export(file_type="glb")
+    exported = scene.export(file_type=file_type, embed_buffers=True) if file_type == "gltf" else \
+        scene.export(file_type="glb")
+    return exported["model.gltf"] if file_type == "gltf" else exported
+
+
+def _gltf_bytes(positions, multiplicity, role, light_index) -> bytes:
+    return _glb_bytes(positions, multiplicity, role, light_index, "gltf")
 
 
 def export_volumes(bake, path, distance: float | None = None, lights=None) -> int:
@@ -98,7 +107,7 @@ def export_volumes(bake, path, distance: float | None = None, lights=None) -> in
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in FORMATS:
-        raise BadInput(f"{path}: unsupported export format {suffix or '(none)'} (use .ply, .obj or .glb)")
+        raise BadInput(f"{path}: unsupported export format {suffix or '(none)'} (use .ply, .obj, .glb or .gltf)")
     distance = export_distance(bake.vertices, distance)
     chosen = range(len(bake.volumes)) if lights is None else lights
     blocks = []
@@ -110,6 +119,6 @@ def export_volumes(bake, path, distance: float | None = None, lights=None) -> in
     positions, multiplicity, role, light_index = (np.concatenate(parts) for parts in zip(*blocks))
     if not len(positions):
         raise BadInput(f"{path}: nothing to export (the chosen lights' volumes are empty: no caster casts)")
-    writer = {".ply": _ply_bytes, ".obj": _obj_bytes, ".glb": _glb_bytes}[suffix]
+    writer = {".ply": _ply_bytes, ".obj": _obj_bytes, ".glb": _glb_bytes, ".gltf": _gltf_bytes}[suffix]
     write_atomic(path, writer(positions, multiplicity, role, light_index))
     return len(positions)
