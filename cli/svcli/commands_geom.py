@@ -37,7 +37,7 @@ def bake_table(bake) -> str:
          f"{stats['edges']['total']} ({valence['1']} / {valence['2']} / {valence['>=3']})"),
         ("components (closed)", f"{stats['components']['total']} ({stats['components']['closed']})"),
     ]
-    for name, seconds in stats["timings"].items():
+    for name, seconds in stats.get("timings", {}).items():  # a bake in memory has them; a file does not
         rows.append((f"time {name.removesuffix('_s').replace('_', ' ')}", f"{seconds * 1000:.1f} ms"))
     out = [table(rows, "scene")]
     for index, volume in enumerate(bake.volumes):
@@ -55,7 +55,9 @@ def bake_table(bake) -> str:
             ("multiplicity histogram", histogram),
             ("closedness certificate", s["certificate"]),
             *reduction_rows(s.get("reduction")),
-            ("time volume / certificate", f"{s['time_volume_s'] * 1000:.1f} / {s['time_certificate_s'] * 1000:.1f} ms"),
+            *([("time volume / certificate",
+                f"{s['time_volume_s'] * 1000:.1f} / {s['time_certificate_s'] * 1000:.1f} ms")] if "time_volume_s" in s
+              else []),
         ]
         out.append(table(light_rows, f"light {index}"))
     return "\n\n".join(out)
@@ -121,9 +123,13 @@ def _meshes_and_roles(meshes, casters, receivers):
 @click.option("--scene", "scene_file", type=click.Path(dir_okay=False),
               help="A scene file (docs/SCENES.md): its meshes, roles, transforms, lights and [bake] settings; "
                    "options given here override its settings, --light and --spot add lights.")
+@click.option("--jobs", type=click.IntRange(1), default=None,
+              help="Bake the lights in N worker processes [default: every core]; the file is the same for any N.")
+@click.option("--scheduler", metavar="tcp://HOST:PORT",
+              help="Bake the lights on this Dask cluster instead (started with dask scheduler / dask worker).")
 @click.option("--json", "as_json", is_flag=True, help="Print the statistics as JSON.")
 def bake(meshes, casters, receivers, lights, spots, output, no_caps, general, cull, clamp, weld_tol, max_triangles,
-         scene_file, as_json):
+         scene_file, jobs, scheduler, as_json):
     """Bake exact shadow volumes of MESHES (or of a --scene) for every light into a .svb file: the lights of
     the scene file or of glTF inputs (KHR_lights_punctual point, directional and spot lights, in input and
     node order), then every --light and --spot."""
@@ -150,7 +156,8 @@ def bake(meshes, casters, receivers, lights, spots, output, no_caps, general, cu
         every_light = scene.lights + extra
     if not every_light:
         raise BadInput("no light: give --light X,Y,Z,W or --spot (or a glTF scene with KHR_lights_punctual lights)")
-    result = svgeom.bake(inputs, every_light, options, roles=roles, progress=Progress())
+    result = svgeom.bake(inputs, every_light, options, roles=roles, progress=Progress(), jobs=jobs,
+                         scheduler=scheduler)
     started = time.perf_counter()
     result.save(output)
     result.statistics["timings"]["write_s"] = time.perf_counter() - started

@@ -43,9 +43,9 @@ def cli():
 
 
 def _register() -> None:
-    from . import commands_geom, compare_cmd, demo_cmd, render_cmd, web_cmd
+    from . import batch_cmd, commands_geom, compare_cmd, demo_cmd, render_cmd, web_cmd
 
-    for module in (commands_geom, render_cmd, compare_cmd, demo_cmd, web_cmd):
+    for module in (commands_geom, render_cmd, compare_cmd, demo_cmd, web_cmd, batch_cmd):
         for command in module.COMMANDS:
             cli.add_command(command)
 

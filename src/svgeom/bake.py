@@ -107,13 +107,15 @@ def geometry_for_light(prepared: PreparedScene, light: Light):
 
 def bake(meshes: Sequence | SceneMesh | PreparedScene | Scene, lights: Sequence = (),
          options: BakeOptions | None = None, *, roles: Sequence[str] | None = None, progress: Progress | None = None,
-         **option_fields) -> Bake:
+         jobs: int = 1, scheduler: str | None = None, **option_fields) -> Bake:
     """Bake exact shadow volumes of ``meshes`` (paths, in-memory meshes — ``trimesh.Trimesh`` or
     ``trimesh.Scene`` —, a ``SceneMesh``, a prepared scene, or a scene file's ``svgeom.scene.Scene``, whose
     lights come first and whose ``[bake]`` options are the default) for every light: ``prepare`` then
     ``bake_light`` for each. Options come as a ``BakeOptions`` or as its fields (``caps=False``,
     ``cull=False``, ...); ``roles`` gives each mesh's role (``"both"``, ``"caster"``, ``"receiver"``):
-    receivers that are not casters get no volume."""
+    receivers that are not casters get no volume. ``jobs``: bake the lights in that many worker processes
+    (None: every core); ``scheduler``: on the Dask cluster there instead (``svgeom.parallel``); the bake is
+    the same byte for byte."""
     report = progress or (lambda stage, done, total: None)
     if isinstance(meshes, Scene):
         options = options or (replace(meshes.options, **option_fields) if option_fields else meshes.options)
@@ -127,12 +129,9 @@ def bake(meshes: Sequence | SceneMesh | PreparedScene | Scene, lights: Sequence 
         report("edge table", 0, 1)
         prepared = prepare(meshes, options or BakeOptions(**option_fields), roles=roles)
         report("edge table", 1, 1)
-    volumes = []
-    for index, light in enumerate(light_vectors):
-        report("lights", index, len(light_vectors))
-        volumes.append(bake_light(prepared, light))
-    report("lights", len(light_vectors), len(light_vectors))
-    return bake_of(prepared, volumes)
+    from .parallel import bake_lights  # noqa: PLC0415  (parallel imports this module)
+
+    return bake_of(prepared, bake_lights(prepared, light_vectors, jobs, scheduler, report))
 
 
 def bake_of(prepared: PreparedScene, volumes: list[Volume]) -> Bake:

@@ -77,6 +77,15 @@ class Bake(OfScene):
         write_bake(self, path)
 
 
+def without_timings(statistics: dict) -> dict:
+    """``statistics`` less what describes the run rather than the bake — seconds (``timings``, ``time_*``)
+    — which are kept in memory and printed but never written: a bake file is a function of its inputs,
+    options and svkit version alone, so a parallel bake equals the serial one byte for byte and a build
+    pipeline can compare outputs by content."""
+    return {key: without_timings(value) if isinstance(value, dict) else value for key, value in statistics.items()
+            if key != "timings" and not key.startswith("time_")}
+
+
 def _packed(mask: np.ndarray) -> np.ndarray:
     return np.packbits(mask.astype(bool), bitorder="little")
 
@@ -107,7 +116,7 @@ def _encode(bake: Bake) -> list:
             "has_caps": volume.has_caps,
             "side_runs": [[int(v), int(c)] for v, c in zip(values, counts)],
             "groups": [list(map(int, g)) for g in volume.groups],
-            "statistics": volume.stats,
+            "statistics": without_timings(volume.stats),
         })
     blobs, table, offset = [], {}, 0
     for name, array in arrays.items():
@@ -120,7 +129,7 @@ def _encode(bake: Bake) -> list:
     header = {
         "format": "svkit-bake", "version": FORMAT_VERSION,
         "inputs": bake.inputs, "objects": bake.object_names,
-        "parameters": bake.parameters, "statistics": bake.statistics,
+        "parameters": bake.parameters, "statistics": without_timings(bake.statistics),
         "lights": lights, "arrays": table,
     }
     header_bytes = json.dumps(header, separators=(",", ":")).encode()

@@ -225,7 +225,7 @@ _KIND_NAMES = {float: "a number", int: "a whole number", str: "a string", bool: 
 
 def _tables(path, document: _Table, name: str) -> list[_Table]:
     entries = document.take(name, list, [])
-    return [_Table(path, f"{name}[{i}]", entry) for i, entry in enumerate(entries)]
+    return [_Table(path, f"{document.key(name)}[{i}]", entry) for i, entry in enumerate(entries)]
 
 
 def _read_mesh(path: Path, table: _Table) -> MeshEntry:
@@ -327,7 +327,7 @@ def _read_options(table: _Table) -> BakeOptions:
     try:
         return BakeOptions(**values)
     except BadInput as error:
-        raise BadInput(f"{table.path}: bake: {error}") from None
+        raise BadInput(f"{table.path}: {table.where}: {error}") from None
 
 
 def read_scene(path) -> Scene:
@@ -340,19 +340,29 @@ def read_scene(path) -> Scene:
     except (OSError, UnicodeDecodeError) as error:
         raise BadInput(f"{path}: cannot read scene file ({error})") from None
     try:
-        document = _Table(path, "", tomllib.loads(text))
+        values = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
         raise BadInput(f"{path}: not valid TOML ({error})") from None
+    return scene_from_table(path, values)
+
+
+def scene_from_table(path, values: dict, where: str = "", own_keys: tuple = ()) -> Scene:
+    """A ``Scene`` from a parsed table of the scene-file schema, found in file ``path`` at ``where`` (""
+    for a whole scene file; ``scenes[2]`` for a batch manifest's entry). ``own_keys`` are the caller's
+    keys at that level, left to it (they are not unknown)."""
+    path = Path(path)
+    document = _Table(path, where, values)
+    document.used.update(own_keys)
     description = document.take("description", str, "")
     meshes = [_read_mesh(path, table) for table in _tables(path, document, "meshes")]
     if not meshes:
         document.fail("meshes", "the scene needs at least one [[meshes]] entry")
     lights = [_read_light(table) for table in _tables(path, document, "lights")]
     cameras = [_read_camera(table, i) for i, table in enumerate(_tables(path, document, "cameras"))]
-    render = _read_render(_Table(path, "render", document.take("render", dict, {})))
-    options = _read_options(_Table(path, "bake", document.take("bake", dict, {})))
+    render = _read_render(_Table(path, document.key("render"), document.take("render", dict, {})))
+    options = _read_options(_Table(path, document.key("bake"), document.take("bake", dict, {})))
     document.done()
-    scene = Scene(path, meshes, lights, cameras, render, options, description)
+    scene = Scene(path if not where else None, meshes, lights, cameras, render, options, description)
     if render.camera is not None:
         scene.camera()  # an unknown [render].camera is a problem of the file, found now
     return scene

@@ -98,7 +98,7 @@ def camera_query(camera: Camera, light: int) -> str:
     return urllib.parse.urlencode(values)
 
 
-def browser_mask(directory, camera: Camera, light: int = 0, timeout_s: float = 120.0) -> tuple[np.ndarray, dict]:
+def browser_mask(directory, camera: Camera, light: int = 0, timeout_s: float = 60.0) -> tuple[np.ndarray, dict]:
     """((H, W) uint8 mask, info) of light ``light`` drawn by headless Chromium from the viewer in
     ``directory`` (``write_viewer``) with ``camera``."""
     try:
