@@ -133,7 +133,7 @@ def prepare_task(scene: Scene):
 
 
 def light_task(prepared, light):
-    return _task(lambda value: bake_light_parts(value, light), prepared)
+    return _task(lambda value: bake_light_parts(value, light, threads=1), prepared)
 
 
 def _assemble(prepared, *lights):

@@ -15,6 +15,8 @@ import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
+import numpy as np
+
 from . import compiled
 from .bake import bake_light
 from .errors import BadInput
@@ -22,25 +24,42 @@ from .lights import Light
 from .prepared import PreparedScene
 from .volumes import Volume
 
-#: The per-light fields of a ``Volume`` — everything but the scene's arrays it shares.
-PARTS = ("light", "side_edges", "side_multiplicity", "casting", "flipped", "has_caps", "stats", "clamp_planes",
-         "near_planes", "reach")
+#: The per-light fields of a ``Volume`` sent as they are — with the silhouette and the bitsets, packed
+#: below, everything but the scene's arrays it shares.
+PLAIN_PARTS = ("light", "has_caps", "stats", "clamp_planes", "near_planes", "reach")
 
 Progress = Callable[[str, int, int], None]
 
 
 def volume_parts(volume: Volume) -> dict:
-    return {name: getattr(volume, name) for name in PARTS}
+    """What crosses a process boundary for one light, packed as the file packs it (edges as u4,
+    multiplicities as runs, bitsets as bits): a few hundred kilobytes for a 70k-triangle level."""
+    values, counts = np.unique(volume.side_multiplicity, return_counts=True)
+    return {**{name: getattr(volume, name) for name in PLAIN_PARTS},
+            "side_edges": volume.side_edges.astype(np.uint32), "side_runs": (values, counts),
+            "casting": np.packbits(volume.casting), "flipped": np.packbits(volume.flipped)}
 
 
 def volume_from_parts(parts: dict, prepared: PreparedScene) -> Volume:
     scene = prepared.scene
+    count = len(scene.faces)
+    values, counts = parts["side_runs"]
     return Volume(vertices=scene.vertices, faces=scene.faces, vertex_objects=prepared.geometry.vertex_objects,
-                  **parts)
+                  side_edges=parts["side_edges"].astype(np.int64),
+                  side_multiplicity=np.repeat(values, counts).astype(np.int64),
+                  casting=np.unpackbits(parts["casting"], count=count).astype(bool),
+                  flipped=np.unpackbits(parts["flipped"], count=count).astype(bool),
+                  **{name: parts[name] for name in PLAIN_PARTS})
 
 
-def bake_light_parts(prepared: PreparedScene, light) -> dict:
-    """``bake_light``, returning only the light's own parts (what crosses a process boundary)."""
+def bake_light_parts(prepared: PreparedScene, light, threads: int | None = None) -> dict:
+    """``bake_light``, returning only the light's own parts (what crosses a process boundary). ``threads``:
+    the compiled kernels' thread count for this call (a worker among several on one machine gets its share
+    of the cores: more threads than cores make OpenMP's spinning threads slow every worker down)."""
+    if threads is not None and compiled.wanted(len(prepared.scene.faces)):
+        import numba  # noqa: PLC0415  (already loaded wherever the kernels run)
+
+        numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
     return volume_parts(bake_light(prepared, light))
 
 
@@ -57,13 +76,12 @@ _installed: dict = {}
 def _install(prepared: PreparedScene, policy: str, threads: int) -> None:
     """Worker-process initializer: keep the prepared scene, follow the parent's kernel policy, and use
     ``threads`` numba threads (the cores divided among the workers, so they do not oversubscribe)."""
-    os.environ["NUMBA_NUM_THREADS"] = str(threads)
     compiled.policy = policy
-    _installed["prepared"] = prepared
+    _installed.update(prepared=prepared, threads=threads)
 
 
 def _bake_installed(index: int, light: Light) -> tuple[int, dict]:
-    return index, bake_light_parts(_installed["prepared"], light)
+    return index, bake_light_parts(_installed["prepared"], light, _installed["threads"])
 
 
 def bake_lights(prepared: PreparedScene, lights: Sequence, jobs: int | None = None, scheduler: str | None = None,
@@ -123,7 +141,8 @@ def _on_dask(prepared, lights, scheduler, report) -> list[dict]:
     client = dask_client(scheduler)
     try:
         shared = client.scatter(prepared, broadcast=True, hash=False)
-        futures = {client.submit(bake_light_parts, shared, light, pure=False): index
+        # one kernel thread per task: Dask workers run one task per thread (docs/BATCH.md: --nthreads 1)
+        futures = {client.submit(bake_light_parts, shared, light, 1, pure=False): index
                    for index, light in enumerate(lights)}
         parts = [None] * len(lights)
         for done, future in enumerate(dask_completed(futures), 1):
