@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.svkit-installed
 
-.PHONY: demo test lint install web-deps vendor-three clean
+.PHONY: demo test lint install web-deps vendor-three wheel-check clean
 
 $(STAMP): pyproject.toml scripts/ensure-gl.sh
 	bash scripts/ensure-gl.sh
@@ -32,6 +32,10 @@ vendor-three: web-deps
 
 test: $(STAMP) web-deps
 	$(BIN)/python -m pytest -q
+
+# Build the wheel, install it into a fresh venv and run the README's commands with it (CI does).
+wheel-check: $(STAMP)
+	bash scripts/wheel-smoke.sh
 
 lint: $(STAMP)
 	$(BIN)/ruff check src cli tests bench

@@ -36,7 +36,7 @@ def run(*args):
 
 def test_compare_writes_sheet_and_json(scene):
     result = run("compare", scene / "scene.svb", *CAMERA, "--sizes", "256,1024", "--pcf", "1,3", "--repeats", 1,
-                 "-o", scene / "sheet.png", "--json", scene / "table.json")
+                 "-o", scene / "sheet.png", "--stats", scene / "table.json")
     assert result.exit_code == 0, result.output
     assert "| volumes" in result.output
     report = json.loads((scene / "table.json").read_text())

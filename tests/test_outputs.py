@@ -30,7 +30,7 @@ def own_bake(tmp_path_factory):
     ["render", "{bake}", "--size", "32x24", "-o", "{dir}/y.png", "--mask", "{dir}/a.npy", "--counts", "{dir}/a.npy"],
     ["render", "{bake}", "--size", "32x24", "-o", "{dir}/z.png", "--stats", "{mesh}"],
     ["export", "{bake}", "-o", "{mesh}"],
-    ["compare", "{bake}", "-o", "{dir}/s.png", "--json", "{dir}/s.png"],
+    ["compare", "{bake}", "-o", "{dir}/s.png", "--stats", "{dir}/s.png"],
 ], ids=["image and stats", "mask and counts", "stats over the source mesh", "export over the source mesh",
         "sheet and json"])
 def test_colliding_outputs_are_refused_before_any_work(own_bake, arguments):

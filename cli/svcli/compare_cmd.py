@@ -26,15 +26,16 @@ def _int_list(text: str, name: str) -> list[int]:
 @camera_options
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
               help="SHEET.png: the contact sheet (each image above its error map).")
-@click.option("--json", "json_path", type=click.Path(dir_okay=False), help="OUT.json: the table and settings.")
+@click.option("--stats", "json_path", type=click.Path(dir_okay=False), help="STATS.json: the table and settings.")
+@click.option("--json", "as_json", is_flag=True, help="Print the table and settings as JSON (instead of the table).")
 @click.option("--sizes", default="512,1024,2048", show_default=True, help="Shadow-map sizes (N for N×N).")
 @click.option("--pcf", "kernels", default="1,3,5", show_default=True, help="PCF kernels (N for N×N).")
 @click.option("--bias", type=float, default=None, help="Constant shadow-map bias, in texels (default 1).")
 @click.option("--slope-bias", type=float, default=None, help="Slope-scaled bias, in texels (default 1).")
 @click.option("--repeats", type=int, default=3, show_default=True, help="Timed frames per technique.")
 @click.option("--quiet", is_flag=True, help="Print nothing.")
-def compare(bake_file, eye, target, up, fov, size, near, method, backend, lights, depth, output, json_path, sizes,
-            kernels, bias, slope_bias, repeats, quiet):
+def compare(bake_file, eye, target, up, fov, size, near, method, backend, lights, depth, output, json_path, as_json,
+            sizes, kernels, bias, slope_bias, repeats, quiet):
     """Render BAKE.svb with volumes and shadow maps (several sizes and PCF kernels) and the ray-cast
     reference; write a contact sheet and a table of wrong pixels (outside / inside the 1-px boundary band)
     and frame times. The light compared is the first --light (default 0)."""
@@ -51,7 +52,9 @@ def compare(bake_file, eye, target, up, fov, size, near, method, backend, lights
     if json_path:
         files[json_path] = json.dumps(report_json(report), indent=2, default=float).encode()
     write_all_atomic(files)
-    if not quiet:
+    if as_json:
+        click.echo(json.dumps(report_json(report), indent=2, default=float))
+    elif not quiet:
         click.echo(table(report))
         click.echo(f"wrote {output}" + (f" and {json_path}" if json_path else ""))
 

@@ -1,5 +1,6 @@
 """``svkit demo``: bake and render the bundled default scene, the job ``make demo`` runs."""
 
+from importlib.resources import files
 from pathlib import Path
 
 import click
@@ -11,7 +12,8 @@ from svgeom.scene import read_scene
 from .commands_geom import bake_table
 from .output import Progress
 
-DEFAULT_SCENE = Path(__file__).resolve().parents[2] / "data" / "scenes" / "demo.toml"
+#: The bundled demo scene, wherever svkit is installed (the svkit_data package is the checkout's data/).
+DEFAULT_SCENE = Path(str(files("svkit_data") / "scenes" / "demo.toml"))
 
 
 @click.command()

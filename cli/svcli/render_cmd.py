@@ -253,9 +253,10 @@ def baked_scene(scene_file):
 @click.option("--camera", "scene_camera", metavar="NAME|INDEX",
               help="A perspective camera of the bake's glTF inputs, by name or index (instead of --eye).")
 @click.option("--quiet", is_flag=True, help="Print nothing.")
+@click.option("--json", "as_json", is_flag=True, help="Print the render statistics as JSON (instead of the table).")
 def render(bake_file, eye, target, up, fov, size, near, method, backend, lights, depth, scene_file, output, mask,
            counts, stats, technique, shadowmap_size, bias, slope_bias, pcf, plane, mirror, mirror_opacity,
-           scene_camera, quiet):
+           scene_camera, quiet, as_json):
     """Render FILE.svb (or a --scene) headless (stencil shadow volumes by default); write IMAGE.png (and mask,
     counts, stats).
 
@@ -282,7 +283,9 @@ def render(bake_file, eye, target, up, fov, size, near, method, backend, lights,
     result = render_files(bake, camera, output, mask, counts, stats, list(lights) or None, technique=technique,
                           options=options, mirror=None if mirror is None else parse_plane(mirror, "mirror"),
                           mirror_opacity=mirror_opacity, depth=depth)
-    if not quiet:
+    if as_json:
+        click.echo(json.dumps(result.stats, indent=2, default=float))
+    elif not quiet:
         click.echo(stats_table(result.stats))
         click.echo(f"wrote {output}")
 

@@ -13,6 +13,7 @@ The invariant svkit rests on is ``winding_numbers(p, volume) == volume_crossings
 and ``winding > 0`` exactly where ``segment_crossings(p) > 0``.
 """
 
+import sys
 from typing import NamedTuple
 
 import numpy as np
@@ -277,6 +278,7 @@ def first_hits(origins, directions, vertices, faces):
         import trimesh  # noqa: PLC0415  (Embree is optional: the [fast] extra)
         from trimesh.ray.ray_pyembree import RayMeshIntersector  # noqa: PLC0415  (needs embreex)
     except ImportError:
+        warn_slow_rays()
         face = _first_hits_numpy(origins, directions, vertices, faces)
     else:
         mesh = trimesh.Trimesh(vertices, faces, process=False, validate=False)
@@ -288,6 +290,19 @@ def first_hits(origins, directions, vertices, faces):
         normal = np.cross(b - a, c - a)
         t[hit] = np.einsum("ij,ij->i", normal, a - origins[hit]) / np.einsum("ij,ij->i", normal, directions[hit])
     return t, face
+
+
+_warned_slow_rays: list = []
+
+
+def warn_slow_rays() -> None:
+    """Say once per process, on stderr, that ray casting runs without Embree (about 300× slower on the
+    README's verify-render example): embreex is a dependency wherever it has wheels, so this is a platform
+    without them, or an install that skipped it."""
+    if not _warned_slow_rays:
+        _warned_slow_rays.append(True)
+        sys.stderr.write("svkit: embreex (Embree) is not installed: ray casting uses the slow numpy path "
+                         "(pip install embreex)\n")
 
 
 def _first_hits_numpy(origins, directions, vertices, faces):

@@ -89,6 +89,8 @@ def shadow_truth(points: np.ndarray, light: np.ndarray, vertices: np.ndarray, fa
     ten tolerances (a possible self-hit at a grazing angle) is settled by the exact count instead.
     """
     if len(points) * len(faces) <= EXACT_PAIRS_LIMIT or not _embree_available():
+        if len(points) * len(faces) > EXACT_PAIRS_LIMIT:
+            reference.warn_slow_rays()
         return reference.segment_crossings(points, light, vertices, faces, t_min=tolerance) > 0
     direction = light[:3] - points * light[3]
     length = np.linalg.norm(direction, axis=1)
