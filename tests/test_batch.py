@@ -59,10 +59,10 @@ def cluster():
                 process.kill()
 
 
-def serial_bytes(scene) -> bytes:
-    """The file a serial in-process bake of a manifest scene writes."""
+def serial_bytes(scene, output) -> bytes:
+    """The file a serial in-process bake of a manifest scene writes to ``output``."""
     bake = svgeom.bake(scene.scene.load(), scene.scene.lights, scene.scene.options)
-    return b"".join(bytes(chunk) for chunk in _encode(bake))
+    return b"".join(bytes(chunk) for chunk in _encode(bake, output))
 
 
 def test_jobs_2_equals_jobs_1_byte_for_byte(tmp_path):
@@ -132,7 +132,7 @@ def test_batch_on_a_local_cluster_equals_serial_bakes_and_is_incremental(tmp_pat
     assert result.exit_code == 0, result.output
     scenes = read_manifest(manifest)
     for scene in scenes:
-        assert (out / f"{scene.name}.svb").read_bytes() == serial_bytes(scene), scene.name
+        assert (out / f"{scene.name}.svb").read_bytes() == serial_bytes(scene, out / f"{scene.name}.svb"), scene.name
     report = json.loads((tmp_path / "report.json").read_text())
     tasks = [t for t in report["tasks"] if t["task"] != "scene"]
     assert {t["task"] for t in tasks} == {"prepare", "light 0", "light 1", "assemble"}
@@ -196,4 +196,4 @@ def test_a_worker_killed_mid_batch_is_survived(cluster, tmp_path):
     assert killed is not None, "the batch finished before a prepared scene could be found to kill its worker"
     assert batch.returncode == 0, stdout + stderr
     for scene in read_manifest(manifest):
-        assert (out / f"{scene.name}.svb").read_bytes() == serial_bytes(scene), scene.name
+        assert (out / f"{scene.name}.svb").read_bytes() == serial_bytes(scene, out / f"{scene.name}.svb"), scene.name

@@ -34,8 +34,8 @@ def _int_list(text: str, name: str) -> list[int]:
 @click.option("--slope-bias", type=float, default=None, help="Slope-scaled bias, in texels (default 1).")
 @click.option("--repeats", type=int, default=3, show_default=True, help="Timed frames per technique.")
 @click.option("--quiet", is_flag=True, help="Print nothing.")
-def compare(bake_file, eye, target, up, fov, size, near, method, backend, lights, depth, output, json_path, as_json,
-            sizes, kernels, bias, slope_bias, repeats, quiet):
+def compare(bake_file, eye, target, up, fov, size, near, mesh_dir, method, backend, lights, depth, output, json_path,
+            as_json, sizes, kernels, bias, slope_bias, repeats, quiet):
     """Render BAKE.svb with volumes and shadow maps (several sizes and PCF kernels) and the ray-cast
     reference; write a contact sheet and a table of wrong pixels (outside / inside the 1-px boundary band)
     and frame times. The light compared is the first --light (default 0)."""
@@ -44,7 +44,7 @@ def compare(bake_file, eye, target, up, fov, size, near, method, backend, lights
     if repeats < 1:
         raise BadInput(f"--repeats {repeats}: expected at least 1")
     check_outputs([output, json_path], bake_inputs(bake_file))
-    bake = load_checked(bake_file)
+    bake = load_checked(bake_file, mesh_dir)
     camera = make_camera(bake, eye, target, up, fov, size, near)
     report = run_compare(bake, camera, _int_list(sizes, "sizes"), _int_list(kernels, "pcf"), bias, slope_bias,
                          method, backend, lights[0] if lights else 0, repeats, depth)

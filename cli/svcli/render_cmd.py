@@ -76,11 +76,12 @@ def make_camera(bake, eye, target, up, fov, size, near, scene_camera=None):
                       fov, parse_size(size), near)
 
 
-def load_checked(bake_file):
+def load_checked(bake_file, mesh_dir=None):
+    """The bake, its inputs found (beside it, where they were, or in ``mesh_dir``) and unchanged."""
     import svgeom
 
     bake = svgeom.load_bake(bake_file)
-    bake.check_inputs()
+    bake.check_inputs(mesh_dir)
     return bake
 
 
@@ -162,6 +163,9 @@ VIEW_OPTIONS = [
     click.option("--size", default="640x480", show_default=True, metavar="WxH", help="Image size in pixels."),
     click.option("--near", type=float, default=None,
                  help="Near plane distance (default: 1% of the eye–target distance)."),
+    click.option("--mesh-dir", type=click.Path(file_okay=False),
+                 help="Where to look for the bake's meshes (by name) if they are neither beside the bake nor "
+                      "where they were baked."),
 ]
 
 
@@ -254,8 +258,8 @@ def baked_scene(scene_file):
               help="A perspective camera of the bake's glTF inputs, by name or index (instead of --eye).")
 @click.option("--quiet", is_flag=True, help="Print nothing.")
 @click.option("--json", "as_json", is_flag=True, help="Print the render statistics as JSON (instead of the table).")
-def render(bake_file, eye, target, up, fov, size, near, method, backend, lights, depth, scene_file, output, mask,
-           counts, stats, technique, shadowmap_size, bias, slope_bias, pcf, plane, mirror, mirror_opacity,
+def render(bake_file, eye, target, up, fov, size, near, mesh_dir, method, backend, lights, depth, scene_file, output,
+           mask, counts, stats, technique, shadowmap_size, bias, slope_bias, pcf, plane, mirror, mirror_opacity,
            scene_camera, quiet, as_json):
     """Render FILE.svb (or a --scene) headless (stencil shadow volumes by default); write IMAGE.png (and mask,
     counts, stats).
@@ -269,7 +273,7 @@ def render(bake_file, eye, target, up, fov, size, near, method, backend, lights,
     if Path(output).suffix.lower() != ".png":
         raise BadInput(f"{output}: the image is written as PNG; name it .png")
     check_outputs([output, mask, counts, stats], bake_inputs(bake_file) if bake_file else [scene_file])
-    bake = load_checked(bake_file) if bake_file else baked_scene(scene_file)
+    bake = load_checked(bake_file, mesh_dir) if bake_file else baked_scene(scene_file)
     if scene_file is None:
         camera = make_camera(bake, eye, target, up, fov, size, near, scene_camera)
     else:
@@ -294,12 +298,13 @@ def render(bake_file, eye, target, up, fov, size, near, method, backend, lights,
 @click.argument("bake_file", metavar="FILE.svb", type=click.Path(dir_okay=False))
 @camera_options
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
-def verify_render_cmd(bake_file, eye, target, up, fov, size, near, method, backend, lights, depth, as_json):
+def verify_render_cmd(bake_file, eye, target, up, fov, size, near, mesh_dir, method, backend, lights, depth,
+                      as_json):
     """Compare a render's shadow mask with CPU ray casting, pixel by pixel; exit 1 on any mismatch outside
     the boundary band (pixels whose 3×3 neighbourhood crosses a shadow or depth boundary)."""
     from svrender.verify import verify_render
 
-    bake = load_checked(bake_file)
+    bake = load_checked(bake_file, mesh_dir)
     camera = make_camera(bake, eye, target, up, fov, size, near)
     report = verify_render(bake, camera, method, backend, list(lights) or None, depth)
     if as_json:

@@ -14,7 +14,7 @@ from .render_cmd import _npy_bytes, load_checked, make_camera, view_options
 @click.argument("bake_file", metavar="FILE.svb", type=click.Path(dir_okay=False))
 @click.option("-o", "--output", required=True, type=click.Path(file_okay=False), help="Directory to create.")
 @view_options
-def web(bake_file, output, eye, target, up, fov, size, near):
+def web(bake_file, output, eye, target, up, fov, size, near, mesh_dir):
     """Write a self-contained web viewer of FILE.svb: index.html, the bake as svkit's glTF layout, the
     svkit-three.js loader and three.js (vendored, MIT). It draws the baked volumes with WebGL2 stencil
     operations (z-fail against an infinite far plane), with orbit controls and a light switcher; the camera
@@ -22,7 +22,7 @@ def web(bake_file, output, eye, target, up, fov, size, near):
     python -m http.server -d DIR 8000, and open http://localhost:8000/."""
     from svrender.webviewer import viewer_summary, write_viewer
 
-    bake = load_checked(bake_file)
+    bake = load_checked(bake_file, mesh_dir)
     camera = make_camera(bake, eye, target, up, fov, size, near)
     write_viewer(bake, output, camera)
     summary = viewer_summary(output)
@@ -38,7 +38,7 @@ def web(bake_file, output, eye, target, up, fov, size, near):
 @click.option("--mask", "mask_path", type=click.Path(dir_okay=False),
               help="MASK.npy: the browser's H×W uint8 mask (255 no geometry, 1 shadowed, 0 lit).")
 @click.option("--json", "as_json", is_flag=True, help="Print the comparison as JSON.")
-def web_check(bake_file, eye, target, up, fov, size, near, light, mask_path, as_json):
+def web_check(bake_file, eye, target, up, fov, size, near, mesh_dir, light, mask_path, as_json):
     """Draw light LIGHT's shadow mask of FILE.svb in headless Chromium (the web viewer, WebGL2 on
     SwiftShader) and compare it with CPU ray casting, pixel by pixel outside the 1-px boundary band, as
     verify-render does; exit 1 on any mismatch."""
@@ -48,7 +48,7 @@ def web_check(bake_file, eye, target, up, fov, size, near, light, mask_path, as_
     from svrender.webviewer import browser_mask, write_viewer
 
     check_outputs([mask_path], bake_inputs(bake_file))
-    bake = load_checked(bake_file)
+    bake = load_checked(bake_file, mesh_dir)
     if not 0 <= light < len(bake.volumes):
         raise BadInput(f"light index {light} out of range (the bake has {len(bake.volumes)} lights)")
     camera = make_camera(bake, eye, target, up, fov, size, near)

@@ -13,7 +13,7 @@ import json
 import os
 import tempfile
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +41,7 @@ class Bake(OfScene):
     parameters: dict
     statistics: dict
     volumes: list[Volume] = field(default_factory=list)
+    location: Path | None = None  # the file it was read from or last saved to
 
     @property
     def vertex_objects(self) -> np.ndarray:
@@ -62,19 +63,30 @@ class Bake(OfScene):
     def lights(self) -> list[Light]:
         return [volume.light for volume in self.volumes]
 
-    def check_inputs(self) -> None:
-        """Raise BadInput if a recorded source is missing or its content changed since baking."""
-        for source in self.sources:
+    def check_inputs(self, mesh_dir=None) -> None:
+        """Find every recorded source and check its content: beside the bake (the path relative to it that
+        the file records: a bake moved with its meshes), where it was, or in ``mesh_dir`` by name (a bake
+        moved without them). Where it is found becomes its path; BadInput if it is missing or changed."""
+        for index, source in enumerate(self.sources):
             if source.path.startswith(MEMORY_PREFIX):
                 continue  # baked from an in-memory mesh: nothing on disk to compare
-            path = Path(source.path)
-            if not path.is_file():
-                raise BadInput(f"{path}: input of this bake is missing")
-            if sha256_of(path) != source.sha256:
-                raise BadInput(f"{path}: changed since it was baked (SHA-256 differs); bake it again")
+            candidates = []
+            if source.relative is not None and self.location is not None:
+                candidates.append(self.location.parent / source.relative)
+            candidates.append(Path(source.path))
+            if mesh_dir is not None:
+                candidates.append(Path(mesh_dir) / Path(source.path).name)
+            found = next((path for path in candidates if path.is_file()), None)
+            if found is None:
+                hint = "" if mesh_dir is not None else " (give --mesh-dir DIR if the meshes moved)"
+                raise BadInput(f"{source.path}: input of this bake is missing{hint}")
+            if sha256_of(found) != source.sha256:
+                raise BadInput(f"{found}: changed since it was baked (SHA-256 differs); bake it again")
+            self.scene.sources[index] = replace(source, path=str(found.resolve()))
 
     def save(self, path) -> None:
         write_bake(self, path)
+        self.location = Path(path)
 
 
 def without_timings(statistics: dict) -> dict:
@@ -90,9 +102,24 @@ def _packed(mask: np.ndarray) -> np.ndarray:
     return np.packbits(mask.astype(bool), bitorder="little")
 
 
-def _encode(bake: Bake) -> list:
+def _recorded_inputs(bake: Bake, where) -> list[dict]:
+    """The header's inputs: as given (absolute), and — for a file written to ``where`` — relative to its
+    directory too, so that the bake still finds its meshes when both move together."""
+    entries = []
+    for source in bake.sources:
+        entry = {"path": source.path, "sha256": source.sha256, "role": source.role}
+        if where is not None and not source.path.startswith(MEMORY_PREFIX):
+            try:
+                entry["relative"] = os.path.relpath(source.path, Path(where).resolve().parent)
+            except ValueError:  # another drive (Windows): only the absolute path
+                pass
+        entries.append(entry)
+    return entries
+
+
+def _encode(bake: Bake, where=None) -> list:
     """The file as a list of byte chunks (the preamble and header, then each array's buffer and padding),
-    so that writing it never holds a second copy of the arrays."""
+    so that writing it never holds a second copy of the arrays. ``where``: the path it is written to."""
     arrays: dict[str, np.ndarray] = {
         "vertices": np.asarray(bake.vertices, "<f8"),
         "faces": bake.faces.astype("<u4"),
@@ -128,7 +155,7 @@ def _encode(bake: Bake) -> list:
         offset += len(data) + padding
     header = {
         "format": "svkit-bake", "version": FORMAT_VERSION,
-        "inputs": bake.inputs, "objects": bake.object_names,
+        "inputs": _recorded_inputs(bake, where), "objects": bake.object_names,
         "parameters": bake.parameters, "statistics": without_timings(bake.statistics),
         "lights": lights, "arrays": table,
     }
@@ -193,7 +220,7 @@ def remove_stale_temporaries(path: Path) -> None:
 
 
 def write_bake(bake: Bake, path) -> None:
-    write_atomic(path, _encode(bake))
+    write_atomic(path, _encode(bake, path))
 
 
 def _read_header(path: Path, data: bytes) -> tuple[dict, int]:
@@ -238,8 +265,9 @@ def header_problem(header) -> str | None:
         if not isinstance(header.get(key), kind):
             return f"'{key}' missing or not a {kind.__name__}"
     for entry in header["inputs"]:
-        if not (isinstance(entry, dict) and all(isinstance(entry.get(k), str) for k in ("path", "sha256", "role"))):
-            return "an input is not {path, sha256, role}"
+        if not (isinstance(entry, dict) and all(isinstance(entry.get(k), str) for k in ("path", "sha256", "role"))
+                and isinstance(entry.get("relative", ""), str)):
+            return "an input is not {path, sha256, role[, relative]}"
     if not all(isinstance(name, str) for name in header["objects"]):
         return "an object name is not a string"
     if not header["lights"]:
@@ -336,8 +364,9 @@ def load_bake(path) -> Bake:
         if len(roles) != objects or (object_ids.size and object_ids.max() >= objects):
             raise BadFile(f"{path}: corrupt (object ids or roles do not match the objects)")
         scene = SceneMesh(vertices, faces, object_ids, list(header["objects"]),
-                          [Source(s["path"], s["sha256"], s["role"]) for s in header["inputs"]], object_roles=roles)
-        bake = Bake(scene, header["parameters"], header["statistics"])
+                          [Source(s["path"], s["sha256"], s["role"], s.get("relative")) for s in header["inputs"]],
+                          object_roles=roles)
+        bake = Bake(scene, header["parameters"], header["statistics"], location=path)
         vertex_objects = bake.vertex_objects
         for i, entry in enumerate(header["lights"]):
             edges = arrays[f"light{i}.side_edges"].astype(np.int64)

@@ -136,15 +136,15 @@ def light_task(prepared, light):
     return _task(lambda value: bake_light_parts(value, light, threads=1), prepared)
 
 
-def _assemble(prepared, *lights):
+def _assemble(output, prepared, *lights):
     bake = bake_of(prepared, [volume_from_parts(parts, prepared) for parts in lights])
-    return b"".join(bytes(chunk) for chunk in _encode(bake))
+    return b"".join(bytes(chunk) for chunk in _encode(bake, output))
 
 
-def assemble_task(prepared, *lights):
-    """The encoded ``.svb``, with the infos of the tasks it was made from (so the driver never fetches
-    the prepared scene itself)."""
-    result, info = _task(_assemble, prepared, *lights)
+def assemble_task(output, prepared, *lights):
+    """The encoded ``.svb`` of the file ``output``, with the infos of the tasks it was made from (so the
+    driver never fetches the prepared scene itself)."""
+    result, info = _task(lambda *values: _assemble(output, *values), prepared, *lights)
     info["upstream"] = [("prepare", prepared[1])] + [(f"light {i}", light[1]) for i, light in enumerate(lights)]
     return result, info
 
@@ -183,7 +183,7 @@ def run_batch(scenes: list[BatchScene], outdir, client, stale: dict[str, str], o
             continue
         prepared = client.submit(prepare_task, item.scene, pure=False)
         lights = [client.submit(light_task, prepared, light, pure=False) for light in item.scene.lights]
-        assembled = client.submit(assemble_task, prepared, *lights, pure=False)
+        assembled = client.submit(assemble_task, str(outdir / f"{item.name}.svb"), prepared, *lights, pure=False)
         pending.append((item, key, assembled))
     for item, key, assembled in pending:
         started = time.perf_counter()

@@ -80,6 +80,7 @@ class Source:
     path: str
     sha256: str
     role: str = "both"  # "both", "caster" or "receiver"
+    relative: str | None = None  # read from a bake file: the path relative to the bake's directory
 
 
 @dataclass
