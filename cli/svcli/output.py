@@ -2,7 +2,6 @@
 
 import json
 import sys
-import time
 from pathlib import Path
 
 import click
@@ -26,25 +25,33 @@ def emit_json(data) -> None:
 
 
 class Progress:
-    """A bake progress callback that draws a bar on stderr for stages that take more than about a second."""
+    """A progress callback ``(stage, done, total)`` that shows each stage as a ``click.progressbar`` on
+    stderr — from the stage's start, item by item (meshes read, objects welded, lights baked) — on a
+    terminal only: piped or redirected, it prints nothing."""
 
-    def __init__(self):
-        self.enabled = sys.stderr.isatty()
-        self.started: dict[str, float] = {}
+    def __init__(self, enabled: bool | None = None):
+        self.enabled = sys.stderr.isatty() if enabled is None else enabled
+        self.stage, self.bar, self.shown = None, None, 0
 
     def __call__(self, stage: str, done: int, total: int) -> None:
         if not self.enabled:
             return
-        now = time.perf_counter()
-        start = self.started.setdefault(stage, now)
-        if now - start < 1.0 and done < total:
-            return
-        width = 30
-        filled = int(width * done / max(total, 1))
-        sys.stderr.write(f"\r{stage:12s} [{'#' * filled}{'.' * (width - filled)}] {done}/{total}")
+        if stage != self.stage:
+            self.close()
+            self.stage, self.shown = stage, 0
+            self.bar = click.progressbar(length=max(total, 1), label=f"{stage:12s}", file=sys.stderr,
+                                         show_pos=True, width=30)
+            self.bar.render_progress()
+        if done > self.shown:
+            self.bar.update(done - self.shown)
+            self.shown = done
         if done >= total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
+            self.close()
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.render_finish()
+            self.bar, self.stage = None, None
 
 
 def check_output(output, inputs=()) -> None:

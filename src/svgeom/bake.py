@@ -126,9 +126,7 @@ def bake(meshes: Sequence | SceneMesh | PreparedScene | Scene, lights: Sequence 
     if isinstance(meshes, PreparedScene):
         prepared = meshes
     else:
-        report("edge table", 0, 1)
-        prepared = prepare(meshes, options or BakeOptions(**option_fields), roles=roles)
-        report("edge table", 1, 1)
+        prepared = prepare(meshes, options or BakeOptions(**option_fields), roles=roles, progress=report)
     from .parallel import bake_lights  # noqa: PLC0415  (parallel imports this module)
 
     return bake_of(prepared, bake_lights(prepared, light_vectors, jobs, scheduler, report))

@@ -435,7 +435,7 @@ def place_objects(path, objects: list[RawObject], matrix, name) -> None:
 
 
 def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None, max_triangles: int = MAX_TRIANGLES,
-               transforms=None, names=None) -> SceneMesh:
+               transforms=None, names=None, progress=None) -> SceneMesh:
     """Load, flatten, weld (per object) and clean every input; the single entry point of the intake stage.
 
     ``meshes`` are paths of files trimesh reads, or in-memory meshes (objects with ``vertices``/``faces``).
@@ -443,8 +443,10 @@ def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None, max_trian
     a mesh takes its role. ``transforms``: per mesh a (4, 4) world matrix applied to all its objects before
     welding, or None (a scene file's mesh transforms). ``names``: per mesh a name for its objects, or None
     (the file's own: its name, or its nodes'). More than ``max_triangles`` triangles in all (instanced nodes
-    counted once each) are refused before the scene is expanded.
+    counted once each) are refused before the scene is expanded. ``progress(stage, done, total)`` hears of
+    each mesh read and each object welded.
     """
+    tell = progress or (lambda stage, done, total: None)
     if weld_tol < 0 or not np.isfinite(weld_tol):
         raise BadInput(f"weld tolerance {weld_tol}: must be a finite number >= 0")
     if not len(meshes):
@@ -456,6 +458,7 @@ def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None, max_trian
     transforms = [None] * len(meshes) if transforms is None else list(transforms)
     names = [None] * len(meshes) if names is None else list(names)
     for index, (item, role) in enumerate(zip(meshes, roles)):
+        tell("reading", index, len(meshes))
         if isinstance(item, (str, Path)):
             path = Path(item)
             raw.append((path, load_objects(path, max_triangles)))
@@ -467,6 +470,7 @@ def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None, max_trian
             raw.append((Path(source.path), objects))
             sources.append(Source(source.path, source.sha256, role))
         place_objects(raw[-1][0], raw[-1][1], transforms[index], names[index])
+    tell("reading", len(meshes), len(meshes))
     paths = [path for path, _ in raw]
     total = sum(len(obj.faces) for _, objects in raw for obj in objects)
     if total > max_triangles:
@@ -485,8 +489,11 @@ def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None, max_trian
                           non_convex_polygons=non_convex)
     vertex_blocks, face_blocks, id_blocks, names, object_roles = [], [], [], [], []
     offset = 0
+    object_count, welded = sum(len(objects) for _, objects in raw), 0
     for (_, objects), role in zip(raw, roles):
         while objects:  # each raw object is released once welded: peak memory is one copy, not two
+            tell("welding", welded, object_count)
+            welded += 1
             obj = objects.pop(0)
             report.triangles_in += len(obj.faces)
             report.vertices_in += len(obj.vertices)
@@ -508,6 +515,7 @@ def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None, max_trian
             names.append(name)
             object_roles.append(ROLE_FLAGS[role])
             offset += len(vertices)
+    tell("welding", object_count, object_count)
     if not face_blocks:
         raise BadInput(f"{paths[0]}: every triangle is degenerate (collapsed or zero-area)")
     report.objects = len(names)

@@ -42,16 +42,23 @@ def triangle_normals_reference(vertices: np.ndarray, faces: np.ndarray):
     return normals, np.linalg.norm(normals, axis=1)
 
 
-def prepare(meshes: Sequence | SceneMesh, options: BakeOptions | None = None, roles=None) -> PreparedScene:
+def prepare(meshes: Sequence | SceneMesh, options: BakeOptions | None = None, roles=None,
+            progress=None) -> PreparedScene:
     """Load (paths or in-memory meshes, with optional per-mesh ``roles``) or take a ``SceneMesh``, and
-    compute everything a light does not change (``options``: default ``BakeOptions()``)."""
+    compute everything a light does not change (``options``: default ``BakeOptions()``).
+    ``progress(stage, done, total)``: each stage as it goes (reading, welding, edge table, components)."""
+    report = progress or (lambda stage, done, total: None)
     options = BakeOptions() if options is None else options
     started = time.perf_counter()
     scene = meshes if isinstance(meshes, SceneMesh) else load_scene(meshes, weld_tol=options.weld_tol, roles=roles,
-                                                                     max_triangles=options.max_triangles)
+                                                                     max_triangles=options.max_triangles,
+                                                                     progress=report)
     timings = {"intake_s": time.perf_counter() - started}
+    report("edge table", 0, 1)
     started = time.perf_counter()
     table = build_edge_table(scene.faces)
+    report("edge table", 1, 1)
+    report("components", 0, 1)
     timings["edge_table_s"] = time.perf_counter() - started
     started = time.perf_counter()
     if compiled.wanted(len(scene.faces)):
@@ -66,5 +73,6 @@ def prepare(meshes: Sequence | SceneMesh, options: BakeOptions | None = None, ro
     component_objects = np.zeros(components.count, np.int64)
     component_objects[components.labels] = scene.object_ids
     timings["components_s"] = time.perf_counter() - started
+    report("components", 1, 1)
     return PreparedScene(scene, options, table, normals, normal_lengths, components, geometry,
                          scene.faces[:, 0].astype(np.int32), component_objects, timings)
