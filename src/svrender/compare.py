@@ -19,9 +19,10 @@ render``), with ``mirror`` wrapping any of them in ``reflection.render_mirrored`
 
 import io
 import time
+from pathlib import Path
 
 import numpy as np
-from PIL import Image, ImageDraw
+from PIL import Image, ImageDraw, ImageFont
 
 from svgeom.errors import BadInput
 
@@ -29,12 +30,15 @@ from . import reflection, techniques
 from . import shadowmap as sm
 from .camera import Camera, camera_rays
 from .passes import AMBIENT, BACKGROUND
-from .renderer import Renderer
+from .renderer import Renderer, light_color
 from .verify import AWAY, LIT, MISS, SHADOWED, compare, ground_truth
 
 DEFAULT_SIZES = (512, 1024, 2048)
 DEFAULT_PCF = (1, 3, 5)
 #: The shader's palette and the renderer's ambient/background, for the ray-cast reference image.
+#: DejaVu Sans 2.37 (Debian fonts-dejavu-core; Bitstream Vera licence, DejaVu changes public domain, in
+#: fonts/DejaVuSans-LICENSE.txt): shipped, so captions (with ² and ×) look the same on every machine.
+FONT = Path(__file__).with_name("fonts") / "DejaVuSans.ttf"
 PALETTE = np.array([(0.80, 0.78, 0.74), (0.85, 0.55, 0.35), (0.45, 0.62, 0.85), (0.55, 0.78, 0.50),
                     (0.82, 0.70, 0.40), (0.70, 0.55, 0.80)])
 WRONG_SHADOWED, WRONG_LIT = (230, 40, 40), (40, 110, 255)
@@ -60,8 +64,9 @@ def render_technique(renderer: Renderer, camera: Camera, technique: str = "volum
 
 
 def reference_image(bake, camera: Camera, truth) -> np.ndarray:
-    """(H, W, 3) uint8: the ray-cast reference, Lambert-shaded like the renderer (ambient everywhere,
-    diffuse from light ``truth.light_index`` where the shadow ray is clear)."""
+    """(H, W, 3) uint8: the ray-cast reference, shaded as the renderer's lit pass shades (ambient
+    everywhere; diffuse and the same Blinn specular from light ``truth.light_index``, in its colour and
+    cone, where the shadow ray is clear), so that reference and renders differ by shadows only."""
     vertices = np.asarray(bake.vertices, np.float64)
     faces = np.asarray(bake.faces, np.int64)
     light = bake.volumes[truth.light_index].light
@@ -78,10 +83,16 @@ def reference_image(bake, camera: Camera, truth) -> np.ndarray:
     normal *= np.where(np.einsum("ij,ij->i", normal, directions) > 0, -1.0, 1.0)[:, None]
     to_light = light.toward(points)
     to_light /= np.maximum(np.linalg.norm(to_light, axis=1, keepdims=True), 1e-300)
-    diffuse = (np.clip(np.einsum("ij,ij->i", normal, to_light), 0, 1) * light.cone_factor(points)
-               * (truth.classes.reshape(-1) == LIT))
+    lit = (truth.classes.reshape(-1) == LIT) * light.cone_factor(points)
+    diffuse = np.clip(np.einsum("ij,ij->i", normal, to_light), 0, 1)
+    view = camera.eye - points
+    view /= np.maximum(np.linalg.norm(view, axis=1, keepdims=True), 1e-300)
+    half = to_light + view
+    half /= np.maximum(np.linalg.norm(half, axis=1, keepdims=True), 1e-300)
+    specular = np.where(diffuse > 0, np.clip(np.einsum("ij,ij->i", normal, half), 0, 1) ** 48, 0.0)
     albedo = PALETTE[np.asarray(bake.object_ids)[safe] % len(PALETTE)]
-    colour = albedo * (np.array(AMBIENT) + 0.8 * diffuse[:, None])
+    colour = albedo * np.array(AMBIENT) + lit[:, None] * np.array(light_color(0, 1)) * (
+        albedo * diffuse[:, None] + 0.3 * specular[:, None])
     colour = np.where(hit[:, None], colour, np.array(BACKGROUND))
     return (np.clip(colour, 0, 1) * 255 + 0.5).astype(np.uint8).reshape(camera.height, camera.width, 3)
 
@@ -166,11 +177,13 @@ def contact_sheet(report: dict, columns: int = 4):
     labels = ["reference"] + [row["label"] for row in report["rows"]]
     by_label = {row["label"]: row for row in report["rows"]}
     h, w = report["images"]["reference"][0].shape[:2]
-    text_h, pad = 28, 6
+    size = max(13, min(22, w // 32))  # legible on 640-px tiles
+    font, small = ImageFont.truetype(str(FONT), size), ImageFont.truetype(str(FONT), size - 2)
+    text_h, pad = 2 * size + 10, 6
     columns = max(1, min(columns, len(labels)))
     rows = -(-len(labels) // columns)
     tile_w, tile_h = w + pad, 2 * h + text_h + pad
-    sheet = Image.new("RGB", (columns * tile_w + pad, rows * tile_h + pad + 18), (12, 12, 14))
+    sheet = Image.new("RGB", (columns * tile_w + pad, rows * tile_h + pad + size + 8), (12, 12, 14))
     draw = ImageDraw.Draw(sheet)
     for k, label in enumerate(labels):
         x, y = pad + (k % columns) * tile_w, pad + (k // columns) * tile_h
@@ -180,11 +193,11 @@ def contact_sheet(report: dict, columns: int = 4):
         row = by_label.get(label)
         caption = label if row is None else (f"{label}: {row['wrong_outside_band']} wrong "
                                              f"(+{row['wrong_in_band']} in band), {row['frame_ms']:.1f} ms")
-        draw.text((x, y + 2), caption[:w // 6], fill=(230, 230, 230))
+        draw.text((x, y + 2), caption, fill=(230, 230, 230), font=font)
         if row is None:
-            draw.text((x, y + 14), "ray cast; error map = its classes", fill=(160, 160, 160))
-    draw.text((pad, sheet.height - 16), "error maps: red = wrongly shadowed, blue = wrongly lit "
-              "(pale: inside the 1-px boundary band)", fill=(200, 200, 200))
+            draw.text((x, y + size + 5), "ray cast; error map = its classes", fill=(160, 160, 160), font=small)
+    draw.text((pad, sheet.height - size - 6), "error maps: red = wrongly shadowed, blue = wrongly lit "
+              "(pale: inside the 1-px boundary band)", fill=(200, 200, 200), font=small)
     return sheet
 
 
