@@ -1,6 +1,7 @@
 """``svkit render`` / ``svkit verify-render``: outputs, conventions and every error path (one line, exit 2)."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -94,3 +95,26 @@ def test_zfail_on_a_capsless_bake_is_refused(scene):
     bake.save(scene / "nocaps.svb")
     result = run("render", scene / "nocaps.svb", "--size", "32x24", "--method", "zfail", "-o", scene / "x.png")
     assert result.exit_code == 2 and "caps" in result.output
+
+
+def test_label_writes_a_caption_band_only(tmp_path):
+    """--label draws text in a band along the top; the rest of the image is the unlabelled render."""
+    import numpy as np
+    from click.testing import CliRunner
+    from PIL import Image
+
+    from svcli.main import cli
+
+    meshes = Path(__file__).resolve().parents[1] / "data" / "meshes"
+    bake = tmp_path / "b.svb"
+    runner = CliRunner()
+    assert runner.invoke(cli, ["bake", str(meshes / "spot.obj"), str(meshes / "floor.ply"), "--light", "1.6,2.4,1.2,1",
+                               "-o", str(bake)]).exit_code == 0
+    plain, labelled = tmp_path / "plain.png", tmp_path / "label.png"
+    assert runner.invoke(cli, ["render", str(bake), "--size", "320x180", "-o", str(plain), "--quiet"]).exit_code == 0
+    result = runner.invoke(cli, ["render", str(bake), "--size", "320x180", "-o", str(labelled), "--quiet",
+                                 "--label", "auto"])
+    assert result.exit_code == 0, result.output
+    a, b = np.asarray(Image.open(plain)), np.asarray(Image.open(labelled))
+    differs = np.any(a != b, axis=2)
+    assert differs[:20].any() and not differs[20:].any()

@@ -105,23 +105,34 @@ def technique_options(technique: str, values: dict) -> dict:
 
 
 def render_files(bake, camera, image=None, mask=None, counts=None, stats=None, lights=None,
-                 technique="volumes", options=None, mirror=None, mirror_opacity=None, depth="auto"):
+                 technique="volumes", options=None, mirror=None, mirror_opacity=None, depth="auto", label=None):
     """Render and write whichever outputs are named (atomically); returns the RenderResult.
 
     ``technique``: a name in ``svrender.TECHNIQUES`` with its ``options`` (e.g. method and backend for
     volumes, size/bias/slope_bias/pcf for shadowmap, plane for planar); ``mirror``: a plane (4,) for a
     planar reflection on any technique."""
     from svrender import Renderer
-    from svrender.compare import render_technique
+    from svrender.compare import labelled, render_technique
 
     with Renderer(bake, depth) as renderer:
         result = render_technique(renderer, camera, technique, lights=lights, mirror=mirror,
                                   mirror_opacity=mirror_opacity, **(options or {}))
-    outputs = {image: lambda: _png_bytes(result.image), mask: lambda: _npy_bytes(result.mask),
+    picture = result.image if label is None else labelled(result.image, frame_label(result.stats, technique)
+                                                             if label == "auto" else label)
+    outputs = {image: lambda: _png_bytes(picture), mask: lambda: _npy_bytes(result.mask),
                counts: lambda: _npy_bytes(result.counts),
                stats: lambda: json.dumps(result.stats, indent=2, default=float).encode()}
     write_all_atomic({path: encode() for path, encode in outputs.items() if path})
     return result
+
+
+def frame_label(stats, technique: str) -> str:
+    """``--label auto``: what the frame shows — technique, counting method or map, lights, size."""
+    lights = stats["lights"]
+    how = ", ".join(sorted({light.get("method") or light.get("kind") or "planar" for light in lights}))
+    width, height = stats["size"]
+    return (f"svkit {technique} ({how}) · {len(lights)} light{'s' if len(lights) != 1 else ''} · "
+            f"{width}×{height}")
 
 
 def stats_table(stats) -> str:
@@ -258,9 +269,11 @@ def baked_scene(scene_file):
               help="A perspective camera of the bake's glTF inputs, by name or index (instead of --eye).")
 @click.option("--quiet", is_flag=True, help="Print nothing.")
 @click.option("--json", "as_json", is_flag=True, help="Print the render statistics as JSON (instead of the table).")
+@click.option("--label", metavar="TEXT|auto",
+              help="Write TEXT along the image's top (auto: technique, method, lights and size).")
 def render(bake_file, eye, target, up, fov, size, near, mesh_dir, method, backend, lights, depth, scene_file, output,
            mask, counts, stats, technique, shadowmap_size, bias, slope_bias, pcf, plane, mirror, mirror_opacity,
-           scene_camera, quiet, as_json):
+           scene_camera, quiet, as_json, label):
     """Render FILE.svb (or a --scene) headless (stencil shadow volumes by default); write IMAGE.png (and mask,
     counts, stats).
 
@@ -286,7 +299,7 @@ def render(bake_file, eye, target, up, fov, size, near, mesh_dir, method, backen
         options["plane"] = parse_plane(options["plane"], "plane")
     result = render_files(bake, camera, output, mask, counts, stats, list(lights) or None, technique=technique,
                           options=options, mirror=None if mirror is None else parse_plane(mirror, "mirror"),
-                          mirror_opacity=mirror_opacity, depth=depth)
+                          mirror_opacity=mirror_opacity, depth=depth, label=label)
     if as_json:
         click.echo(json.dumps(result.stats, indent=2, default=float))
     elif not quiet:

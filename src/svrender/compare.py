@@ -201,6 +201,17 @@ def contact_sheet(report: dict, columns: int = 4):
     return sheet
 
 
+def labelled(image: np.ndarray, text: str) -> np.ndarray:
+    """``image`` with ``text`` in a dark band along its top (``svkit render --label``)."""
+    picture = Image.fromarray(image)
+    size = max(11, min(24, picture.width // 40))
+    font = ImageFont.truetype(str(FONT), size)
+    draw = ImageDraw.Draw(picture, "RGBA")
+    draw.rectangle((0, 0, picture.width, size + 8), fill=(0, 0, 0, 150))
+    draw.text((6, 3), text, fill=(235, 235, 235), font=font)
+    return np.asarray(picture)
+
+
 def sheet_png(report: dict) -> bytes:
     buffer = io.BytesIO()
     contact_sheet(report).save(buffer, format="PNG")
