@@ -55,19 +55,28 @@ def sample_points(vertices, faces, light: Light, count: int, rng, boxes=None) ->
 
 
 def points_in_boxes(boxes: np.ndarray, light: Light, count: int, rng, rounds: int = 20) -> np.ndarray:
-    """``count`` points uniform in random ``boxes``; for a spot, redrawn (``rounds`` times at most) until they
-    lie in its cone, so that the shadow check has points to compare where the spot lights a receiver."""
+    """``count`` points uniform in random ``boxes``; for a spot, points of its cone that fall in a box (drawn
+    ``rounds`` times at most, topped up from the boxes), so that the shadow check has points to compare
+    where the spot lights a receiver — however little of each box the cone covers."""
     def draw(size):
         box = boxes[rng.integers(0, len(boxes), size)]
         return box[:, 0] + rng.random((size, 3)) * (box[:, 1] - box[:, 0])
 
-    points = draw(count)
-    for _ in range(rounds if light.is_spot else 0):
-        outside = np.flatnonzero(~light.in_cone(points))
-        if not len(outside):
+    if not light.is_spot:
+        return draw(count)
+    reach = float(np.linalg.norm(boxes.reshape(-1, 3) - light.position, axis=1).max())
+    found, total = [], 0
+    for _ in range(rounds):
+        candidates = points_in_cone(light, reach, 8 * count, rng)
+        inside = np.zeros(len(candidates), bool)
+        for low, high in boxes:
+            inside |= np.all((candidates >= low) & (candidates <= high), axis=1)
+        found.append(candidates[inside])
+        total += int(inside.sum())
+        if total >= count:
             break
-        points[outside] = draw(len(outside))
-    return points
+    points = np.concatenate(found)[:count]
+    return np.concatenate([points, draw(count - len(points))]) if len(points) < count else points
 
 
 def points_in_cone(light: Light, reach: float, count: int, rng) -> np.ndarray:
