@@ -340,7 +340,8 @@ def verify_render_cmd(bake_file, eye, target, up, fov, size, near, mesh_dir, met
                        "boundary band")
         else:
             click.echo("FAIL: no pixel to compare for some light (is the eye inside a mesh, the near plane "
-                       "beyond the scene, or the light on a surface, so that every shadow ray grazes it?)")
+                       "beyond the scene, the light on a surface, so that every shadow ray grazes it, or a spot's "
+                       "cone outside the view?)")
     if not report["ok"]:
         click.get_current_context().exit(1)
 
