@@ -10,6 +10,8 @@ compiled kernels on every core). Start-up is reported apart: the worker pool's s
 scene's transfer are inside the ``--jobs`` time (they are what a user waits for; ``start s`` is a 2-light
 bake's), the clusters' own start is not (a cluster is started once for many bakes). The Dask overhead per task is
 measured with 200 trivial tasks. Every configuration's volumes must equal the serial ones byte for byte.
+A diagnosis follows: a light's time measured inside a Dask worker, and two plain processes each baking
+half the lights side by side against one alone (does the machine itself scale?).
 
 Run: ``.venv/bin/python bench/batch.py`` (``--repeats N``). Prints a table, writes
 ``bench/results/batch.json``. This machine is shared and noisy: medians.
@@ -33,7 +35,7 @@ from distributed import Client, LocalCluster
 from svgeom.bake import bake_of
 from svgeom.bakefile import _encode
 from svgeom.options import BakeOptions
-from svgeom.parallel import available_cores, bake_lights
+from svgeom.parallel import available_cores, bake_light_parts, bake_lights
 from svgeom.prepared import prepare
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -77,10 +79,51 @@ def task_overhead(client, count: int = 200) -> float:
     return (time.perf_counter() - started) / count
 
 
+def half_in_this_process(first: int) -> None:
+    """``--half K``: bake lights K, K+2, K+4, ... (32 of the 64) with one kernel thread, print seconds:
+    two of these side by side show whether two lone processes scale on this machine."""
+    prepared = prepare([ROOT / "data/meshes/zdm2.obj"], BakeOptions())
+    lights = grid_lights(prepared.scene.vertices)[first::2]
+    numba.set_num_threads(1)
+    bake_light_parts(prepared, lights[0])
+    time.sleep(2.0)  # let the other process finish preparing too
+    started = time.perf_counter()
+    for light in lights:
+        bake_light_parts(prepared, light)
+    print(f"{time.perf_counter() - started:.3f}")
+
+
+def side_by_side() -> dict:
+    """Two plain processes (``--half 0`` and ``--half 1``) at once, and one alone."""
+    command = [sys.executable, __file__, "--half"]
+    alone = float(subprocess.run(command + ["0"], capture_output=True, text=True, check=True).stdout)
+    both = [subprocess.Popen(command + [str(k)], stdout=subprocess.PIPE, text=True) for k in (0, 1)]
+    together = [float(p.communicate()[0]) for p in both]
+    return {"alone_s": alone, "together_s": together}
+
+
+def timed_light(prepared, light):
+    started = time.perf_counter()
+    bake_light_parts(prepared, light, 1)
+    return time.perf_counter() - started
+
+
+def in_worker_times(cluster, prepared, lights) -> list[float]:
+    """Seconds each light took inside a Dask worker (measured in the task, transfers excluded)."""
+    with Client(cluster) as client:
+        shared = client.scatter(prepared, broadcast=True, hash=False)
+        client.gather([client.submit(timed_light, shared, light, pure=False) for light in lights[:4]])  # warm
+        return client.gather([client.submit(timed_light, shared, light, pure=False) for light in lights])
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--half", type=int, default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.half is not None:
+        half_in_this_process(args.half)
+        return
     started = time.perf_counter()
     prepared = prepare([ROOT / "data/meshes/zdm2.obj"], BakeOptions())
     prepare_s = time.perf_counter() - started
@@ -108,9 +151,11 @@ def main():
         overhead = task_overhead(client)
         local_s, local_times, volumes = timed(
             lambda: bake_lights(prepared, lights, scheduler=cluster.scheduler_address), args.repeats)
+    worker_light_s = in_worker_times(cluster, prepared, lights)
     cluster.close()
     results["local_cluster"] = {"median_s": local_s, "times_s": local_times, "start_s": local_start,
                                 "task_overhead_ms": overhead * 1e3,
+                                "in_worker_light_ms_median": statistics.median(worker_light_s) * 1e3,
                                 "identical": file_bytes(prepared, volumes) == expected}
 
     address = f"tcp://127.0.0.1:{free_port()}"
@@ -150,6 +195,12 @@ def main():
               f"{entry['median_s'] / len(lights) * 1e3:14.1f}"
               f"{entry.get('task_overhead_ms', float('nan')):9.2f}{entry.get('start_s', float('nan')):9.2f}"
               f"{str(entry['identical']):>11s}")
+    pair = side_by_side()
+    in_worker = results["local_cluster"]["in_worker_light_ms_median"]
+    print(f"diagnosis: a light inside a LocalCluster worker {in_worker:.1f} ms (median, in the task); "
+          f"32 lights in one lone process {pair['alone_s']:.2f} s, two such processes "
+          f"side by side {pair['together_s'][0]:.2f} s and {pair['together_s'][1]:.2f} s")
+    results["side_by_side"] = pair
     out = ROOT / "bench/results/batch.json"
     out.write_text(json.dumps({"machine": {"cores": available_cores(), "python": platform.python_version()},
                                "scene": "zdm2.obj", "triangles": int(len(prepared.scene.faces)),
