@@ -21,6 +21,7 @@ from . import compiled
 from .bake import bake_light
 from .errors import BadInput
 from .lights import Light
+from .memory import keep_freed_memory
 from .prepared import PreparedScene
 from .volumes import Volume
 
@@ -56,6 +57,7 @@ def bake_light_parts(prepared: PreparedScene, light, threads: int | None = None)
     """``bake_light``, returning only the light's own parts (what crosses a process boundary). ``threads``:
     the compiled kernels' thread count for this call (a worker among several on one machine gets its share
     of the cores: more threads than cores make OpenMP's spinning threads slow every worker down)."""
+    keep_freed_memory()  # once per process: every light after the first reuses the memory it freed
     if threads is not None and compiled.wanted(len(prepared.scene.faces)):
         import numba  # noqa: PLC0415  (already loaded wherever the kernels run)
 
@@ -110,6 +112,10 @@ def bake_lights(prepared: PreparedScene, lights: Sequence, jobs: int | None = No
 
 def _in_processes(prepared, lights, jobs, report) -> list[dict]:
     context = multiprocessing.get_context("forkserver")
+    # the fork server imports svkit (and numba, without running a kernel, so no OpenMP thread exists yet)
+    # once; every worker forks from it with the modules loaded instead of importing them itself
+    context.set_forkserver_preload(["svgeom.parallel", *(["svgeom.kernels"] if compiled.wanted(
+        len(prepared.scene.faces)) else [])])
     threads = max(1, available_cores() // jobs)
     parts = [None] * len(lights)
     with ProcessPoolExecutor(jobs, mp_context=context, initializer=_install,
