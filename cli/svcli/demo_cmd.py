@@ -39,7 +39,8 @@ def demo(scene_path, out_dir):
     click.echo(bake_table(result))
     click.echo(f"\nwrote {out_dir / 'demo.svb'}")
     rendered = render_files(result, camera, image=out_dir / "demo.png", stats=out_dir / "demo-stats.json",
-                            options={"method": settings.method, "backend": settings.backend}, depth=settings.depth)
+                            options={"method": settings.method, "backend": settings.backend}, depth=settings.depth,
+                            progress=Progress())
     click.echo("\n" + stats_table(rendered.stats))
     click.echo(f"wrote {out_dir / 'demo.png'} and {out_dir / 'demo-stats.json'}")
 

@@ -20,7 +20,7 @@ from svrender import BACKENDS, METHODS
 from svrender.renderer import DEPTH_MODES
 from svrender.techniques import REQUIRED, TECHNIQUES, owner_of
 
-from .output import bake_inputs, check_outputs
+from .output import Progress, bake_inputs, check_outputs
 
 #: The CLI flag of each technique option (``svrender.techniques``); method and backend have defaults of
 #: their own, so they only go to the techniques that take them.
@@ -105,7 +105,8 @@ def technique_options(technique: str, values: dict) -> dict:
 
 
 def render_files(bake, camera, image=None, mask=None, counts=None, stats=None, lights=None,
-                 technique="volumes", options=None, mirror=None, mirror_opacity=None, depth="auto", label=None):
+                 technique="volumes", options=None, mirror=None, mirror_opacity=None, depth="auto", label=None,
+                 progress=None):
     """Render and write whichever outputs are named (atomically); returns the RenderResult.
 
     ``technique``: a name in ``svrender.TECHNIQUES`` with its ``options`` (e.g. method and backend for
@@ -114,7 +115,7 @@ def render_files(bake, camera, image=None, mask=None, counts=None, stats=None, l
     from svrender import Renderer
     from svrender.compare import labelled, render_technique
 
-    with Renderer(bake, depth) as renderer:
+    with Renderer(bake, depth, progress) as renderer:
         result = render_technique(renderer, camera, technique, lights=lights, mirror=mirror,
                                   mirror_opacity=mirror_opacity, **(options or {}))
     picture = result.image if label is None else labelled(result.image, frame_label(result.stats, technique)
@@ -299,7 +300,8 @@ def render(bake_file, eye, target, up, fov, size, near, mesh_dir, method, backen
         options["plane"] = parse_plane(options["plane"], "plane")
     result = render_files(bake, camera, output, mask, counts, stats, list(lights) or None, technique=technique,
                           options=options, mirror=None if mirror is None else parse_plane(mirror, "mirror"),
-                          mirror_opacity=mirror_opacity, depth=depth, label=label)
+                          mirror_opacity=mirror_opacity, depth=depth, label=label,
+                          progress=None if quiet or as_json else Progress())
     if as_json:
         click.echo(json.dumps(result.stats, indent=2, default=float))
     elif not quiet:
@@ -319,7 +321,7 @@ def verify_render_cmd(bake_file, eye, target, up, fov, size, near, mesh_dir, met
 
     bake = load_checked(bake_file, mesh_dir)
     camera = make_camera(bake, eye, target, up, fov, size, near)
-    report = verify_render(bake, camera, method, backend, list(lights) or None, depth)
+    report = verify_render(bake, camera, method, backend, list(lights) or None, depth, progress=Progress())
     if as_json:
         click.echo(json.dumps(report, indent=2, default=float))
     else:

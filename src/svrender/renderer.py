@@ -70,10 +70,12 @@ class Renderer:
     ``depth`` (``DEPTH_MODES``) picks the pipeline of the shadow-volume passes; the other techniques always
     use the standard one."""
 
-    def __init__(self, bake, depth: str = "auto"):
+    def __init__(self, bake, depth: str = "auto", progress=None):
+        """``progress(stage, done, total)``: told of each light drawn (for a terminal's progress bar)."""
         if not len(bake.faces):
             raise BadInput("bake has no scene triangles to render")
         self.bake = bake
+        self.progress = progress or (lambda stage, done, total: None)
         self.ctx = get_context()
         self.programs = _programs(self.ctx, False)
         self.volume_programs = _programs(self.ctx, True) if snapped_depth_wanted(depth) else self.programs
@@ -186,6 +188,7 @@ class Renderer:
         stats["passes"].append(passes.depth_ambient(frame, self.scene))
         counts = None
         for order, index in enumerate(lights):
+            self.progress("drawing", order, len(lights))
             keep = self.casters_in_view(index, camera) if receiver_cull else None
             source, volume = self.volume(index, keep)
             dl = volume.drawlist
@@ -235,6 +238,7 @@ class Renderer:
             lit["light"] = index
             stats["passes"].append(lit)
             stats["lights"].append(entry)
+        self.progress("drawing", len(lights), len(lights))
         image, coverage = passes.read_image(frame)
         mask = make_mask(counts, coverage)
         counts = np.zeros(coverage.shape, np.int32) if counts is None else counts

@@ -173,17 +173,19 @@ def negative_counts(result, backend: str) -> np.ndarray:
 
 
 def verify_render(bake, camera: Camera | None = None, method: str = "auto", backend: str = "stencil",
-                  lights=None, depth: str = "auto") -> dict:
+                  lights=None, depth: str = "auto", progress=None) -> dict:
     """Render each light alone and compare its mask with ray-cast ground truth; ``ok`` is False on any
     mismatch or negative count outside the boundary band, on a spot's light outside its cone, and for a
     light with no pixel to compare (nothing was checked). ``depth``: the renderer's depth mode
-    (``renderer.DEPTH_MODES``)."""
+    (``renderer.DEPTH_MODES``). ``progress(stage, done, total)`` is told of each light checked."""
+    report_progress = progress or (lambda stage, done, total: None)
     camera = camera or default_camera(bake)
     indices = list(range(len(bake.volumes))) if lights is None else [int(i) for i in lights]
     report = {"method": method, "backend": backend, "size": [camera.width, camera.height], "lights": []}
     with Renderer(bake, depth) as renderer:
         ambient = None
-        for index in indices:
+        for done, index in enumerate(indices):
+            report_progress("checking", done, len(indices))
             result = renderer.render(camera, method, backend, lights=[index], wrap_check=True)
             truth = ground_truth(bake, camera, index)
             entry = compare(result.mask, truth)
@@ -200,6 +202,7 @@ def verify_render(bake, camera: Camera | None = None, method: str = "auto", back
                          negative_outside_band=int((negative & ~truth.band).sum()))
             report["lights"].append(entry)
         report["depth"] = renderer.depth
+    report_progress("checking", len(indices), len(indices))
     report["mismatches"] = sum(e["mismatches"] for e in report["lights"])
     report["negative_outside_band"] = sum(e["negative_outside_band"] for e in report["lights"])
     report["compared"] = sum(e["compared"] for e in report["lights"])
