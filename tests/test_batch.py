@@ -197,3 +197,17 @@ def test_a_worker_killed_mid_batch_is_survived(cluster, tmp_path):
     assert batch.returncode == 0, stdout + stderr
     for scene in read_manifest(manifest):
         assert (out / f"{scene.name}.svb").read_bytes() == serial_bytes(scene, out / f"{scene.name}.svb"), scene.name
+
+
+def test_the_default_stays_serial_for_small_work(monkeypatch):
+    """jobs=None starts a pool only when the lights hold enough work to pay for it."""
+    from svgeom import parallel
+
+    started = []
+    monkeypatch.setattr(parallel, "_in_processes", lambda *args: started.append(args) or [])
+    prepared = svgeom.prepare([DATA / "bunny.ply"])
+    parallel.bake_lights(prepared, LIGHTS[:2], jobs=None)
+    assert not started  # 16k triangles x 2 lights: serial
+    monkeypatch.setattr(parallel, "PARALLEL_MIN_WORK", 1)
+    parallel.bake_lights(prepared, LIGHTS[:2], jobs=None)
+    assert started

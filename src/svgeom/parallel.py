@@ -30,6 +30,10 @@ from .volumes import Volume
 PLAIN_PARTS = ("light", "has_caps", "stats", "clamp_planes", "near_planes", "reach")
 
 Progress = Callable[[str, int, int], None]
+#: ``jobs=None`` uses worker processes only when the lights hold at least this much work (triangles ×
+#: lights): below it a pool's start (~0.8 s: fork server, imports, the prepared scene, the kernel cache)
+#: costs more than it saves — the bunny's two lights bake in 1.3 s serially, 2.9 s in two workers.
+PARALLEL_MIN_WORK = 2_000_000
 
 
 def volume_parts(volume: Volume) -> dict:
@@ -88,14 +92,17 @@ def _bake_installed(index: int, light: Light) -> tuple[int, dict]:
 
 def bake_lights(prepared: PreparedScene, lights: Sequence, jobs: int | None = None, scheduler: str | None = None,
                 progress: Progress | None = None) -> list[Volume]:
-    """Every light's volume, in order: serially for ``jobs=1`` (or one light), in ``jobs`` worker processes
-    (default: every core), or on the Dask cluster at ``scheduler`` (``tcp://HOST:PORT``)."""
+    """Every light's volume, in order: serially for ``jobs=1`` (or one light), in ``jobs`` worker processes,
+    or on the Dask cluster at ``scheduler`` (``tcp://HOST:PORT``). ``jobs=None``: every core when the
+    lights hold enough work to pay for the pool (``PARALLEL_MIN_WORK``), else serially."""
     report = progress or (lambda stage, done, total: None)
     lights = [Light.parse(light) for light in lights]
     if scheduler is not None:
         parts = _on_dask(prepared, lights, scheduler, report)
     else:
-        jobs = available_cores() if jobs is None else jobs
+        if jobs is None:
+            worth_it = len(prepared.scene.faces) * len(lights) >= PARALLEL_MIN_WORK
+            jobs = available_cores() if worth_it else 1
         if jobs < 1:
             raise BadInput(f"--jobs {jobs}: must be at least 1")
         jobs = min(jobs, len(lights))
