@@ -156,6 +156,8 @@ def default_camera(bake, light_index: int = 0, size=DEFAULT_SIZE, fov: float = D
 
     The eye looks at the bounding-box centre from the light's direction turned by about 30° (seen exactly
     from the light, a scene shows no shadow), far enough that the bounding sphere fits the narrower field.
+    A lone mesh (one object) has no ground to catch its shadow, only itself: it is seen turned about 50°
+    from the light, so that its terminator and the shadows it casts on itself are in view.
     """
     centre, radius = scene_bounds(np.asarray(bake.vertices, np.float64))
     radius = max(radius, 1e-9)
@@ -165,7 +167,8 @@ def default_camera(bake, light_index: int = 0, size=DEFAULT_SIZE, fov: float = D
     up = np.array([0.0, 1.0, 0.0]) if abs(toward[1]) < 0.95 else np.array([0.0, 0.0, 1.0])
     side = np.cross(toward, up)
     side /= np.linalg.norm(side)
-    direction = toward + 0.6 * side + 0.3 * up
+    turn = 1.2 if len(getattr(bake, "object_names", ())) == 1 else 0.6
+    direction = toward + turn * side + 0.3 * up
     direction /= np.linalg.norm(direction)
     width, height = size
     half = np.radians(fov) / 2
