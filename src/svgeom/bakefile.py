@@ -98,8 +98,24 @@ def without_timings(statistics: dict) -> dict:
             if key != "timings" and not key.startswith("time_")}
 
 
-def _packed(mask: np.ndarray) -> np.ndarray:
+def pack_bits(mask: np.ndarray) -> np.ndarray:
+    """A bool array as the file's bitsets: little bit order, ⌈n/8⌉ bytes."""
     return np.packbits(mask.astype(bool), bitorder="little")
+
+
+def unpack_bits(bits: np.ndarray, count: int) -> np.ndarray:
+    return np.unpackbits(bits, count=count, bitorder="little").astype(bool)
+
+
+def multiplicity_runs(multiplicity: np.ndarray) -> list[list[int]]:
+    """Sorted multiplicities as the file's ``side_runs``: ``[value, count]`` pairs."""
+    values, counts = np.unique(multiplicity, return_counts=True)
+    return [[int(v), int(c)] for v, c in zip(values, counts)]
+
+
+def runs_multiplicity(runs) -> np.ndarray:
+    """The inverse of ``multiplicity_runs``: (S,) int64."""
+    return np.concatenate([np.full(count, value, np.int64) for value, count in runs] or [np.zeros(0, np.int64)])
 
 
 def _recorded_inputs(bake: Bake, where) -> list[dict]:
@@ -129,19 +145,18 @@ def _encode(bake: Bake, where=None) -> list:
     lights = []
     for i, volume in enumerate(bake.volumes):
         arrays[f"light{i}.side_edges"] = volume.side_edges.astype("<u4")
-        arrays[f"light{i}.casting"] = _packed(volume.casting)
-        arrays[f"light{i}.flipped"] = _packed(volume.flipped)
+        arrays[f"light{i}.casting"] = pack_bits(volume.casting)
+        arrays[f"light{i}.flipped"] = pack_bits(volume.flipped)
         if volume.clamp_planes is not None:
             arrays[f"light{i}.clamp_planes"] = volume.clamp_planes.astype("<f8")
         if volume.near_planes is not None:
             arrays[f"light{i}.near_planes"] = volume.near_planes.astype("<f8")
         if volume.reach is not None:
-            arrays[f"light{i}.reach"] = _packed(volume.reach.reshape(-1))
-        values, counts = np.unique(volume.side_multiplicity, return_counts=True)
+            arrays[f"light{i}.reach"] = pack_bits(volume.reach.reshape(-1))
         lights.append({
             **volume.light.as_record(),
             "has_caps": volume.has_caps,
-            "side_runs": [[int(v), int(c)] for v, c in zip(values, counts)],
+            "side_runs": multiplicity_runs(volume.side_multiplicity),
             "groups": [list(map(int, g)) for g in volume.groups],
             "statistics": without_timings(volume.stats),
         })
@@ -370,22 +385,20 @@ def load_bake(path) -> Bake:
         vertex_objects = bake.vertex_objects
         for i, entry in enumerate(header["lights"]):
             edges = arrays[f"light{i}.side_edges"].astype(np.int64)
-            multiplicity = np.concatenate(
-                [np.full(count, value, np.int64) for value, count in entry["side_runs"]] or [np.zeros(0, np.int64)])
+            multiplicity = runs_multiplicity(entry["side_runs"])
             if len(multiplicity) != len(edges) or (edges.size and edges.max() >= n):
                 raise BadFile(f"{path}: corrupt (light {i} side edges do not match their runs)")
             packed = [arrays[f"light{i}.casting"], arrays[f"light{i}.flipped"]]
             if any(bits.size != (f + 7) // 8 for bits in packed):
                 raise BadFile(f"{path}: corrupt (light {i} bitsets do not match the triangles)")
-            casting, flipped = (np.unpackbits(bits, count=f, bitorder="little").astype(bool) for bits in packed)
+            casting, flipped = (unpack_bits(bits, f) for bits in packed)
             planes = arrays.get(f"light{i}.clamp_planes")
             near = arrays.get(f"light{i}.near_planes")
             reach = arrays.get(f"light{i}.reach")
             if any(p is not None and p.shape != (objects, 4) for p in (planes, near)):
                 raise BadFile(f"{path}: corrupt (light {i} clamp planes do not match the objects)")
             if reach is not None:
-                reach = np.unpackbits(reach, count=objects * objects, bitorder="little").astype(bool)
-                reach = reach.reshape(objects, objects)
+                reach = unpack_bits(reach, objects * objects).reshape(objects, objects)
             try:
                 light = Light.from_record(entry)
             except (BadInput, KeyError, TypeError, ValueError) as error:

@@ -12,13 +12,14 @@ started here, does not survive a fork.
 
 import multiprocessing
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
 
 from . import compiled
-from .bake import bake_light
+from .bake import Progress, bake_light
+from .bakefile import multiplicity_runs, pack_bits, runs_multiplicity, unpack_bits
 from .errors import BadInput
 from .lights import Light
 from .memory import keep_freed_memory
@@ -29,7 +30,6 @@ from .volumes import Volume
 #: below, everything but the scene's arrays it shares.
 PLAIN_PARTS = ("light", "has_caps", "stats", "clamp_planes", "near_planes", "reach")
 
-Progress = Callable[[str, int, int], None]
 #: ``jobs=None`` uses worker processes only when the lights hold at least this much work (triangles ×
 #: lights): below it a pool's start (~0.8 s: fork server, imports, the prepared scene, the kernel cache)
 #: costs more than it saves — the bunny's two lights bake in 1.3 s serially, 2.9 s in two workers.
@@ -39,21 +39,19 @@ PARALLEL_MIN_WORK = 2_000_000
 def volume_parts(volume: Volume) -> dict:
     """What crosses a process boundary for one light, packed as the file packs it (edges as u4,
     multiplicities as runs, bitsets as bits): a few hundred kilobytes for a 70k-triangle level."""
-    values, counts = np.unique(volume.side_multiplicity, return_counts=True)
     return {**{name: getattr(volume, name) for name in PLAIN_PARTS},
-            "side_edges": volume.side_edges.astype(np.uint32), "side_runs": (values, counts),
-            "casting": np.packbits(volume.casting), "flipped": np.packbits(volume.flipped)}
+            "side_edges": volume.side_edges.astype(np.uint32),
+            "side_runs": multiplicity_runs(volume.side_multiplicity),
+            "casting": pack_bits(volume.casting), "flipped": pack_bits(volume.flipped)}
 
 
 def volume_from_parts(parts: dict, prepared: PreparedScene) -> Volume:
     scene = prepared.scene
     count = len(scene.faces)
-    values, counts = parts["side_runs"]
     return Volume(vertices=scene.vertices, faces=scene.faces, vertex_objects=prepared.geometry.vertex_objects,
                   side_edges=parts["side_edges"].astype(np.int64),
-                  side_multiplicity=np.repeat(values, counts).astype(np.int64),
-                  casting=np.unpackbits(parts["casting"], count=count).astype(bool),
-                  flipped=np.unpackbits(parts["flipped"], count=count).astype(bool),
+                  side_multiplicity=runs_multiplicity(parts["side_runs"]),
+                  casting=unpack_bits(parts["casting"], count), flipped=unpack_bits(parts["flipped"], count),
                   **{name: parts[name] for name in PLAIN_PARTS})
 
 
