@@ -54,6 +54,14 @@ def sample_points(vertices, faces, light: Light, count: int, rng, boxes=None) ->
     return np.concatenate(blocks)
 
 
+def in_any_box(points: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """(P,) bool: the point lies in (or on) at least one of the (B, 2, 3) boxes."""
+    inside = np.zeros(len(points), bool)
+    for low, high in boxes:
+        inside |= np.all((points >= low) & (points <= high), axis=1)
+    return inside
+
+
 def points_in_boxes(boxes: np.ndarray, light: Light, count: int, rng, rounds: int = 20) -> np.ndarray:
     """``count`` points uniform in random ``boxes``; for a spot, points of its cone that fall in a box (drawn
     ``rounds`` times at most, topped up from the boxes), so that the shadow check has points to compare
@@ -68,9 +76,7 @@ def points_in_boxes(boxes: np.ndarray, light: Light, count: int, rng, rounds: in
     found, total = [], 0
     for _ in range(rounds):
         candidates = points_in_cone(light, reach, 8 * count, rng)
-        inside = np.zeros(len(candidates), bool)
-        for low, high in boxes:
-            inside |= np.all((candidates >= low) & (candidates <= high), axis=1)
+        inside = in_any_box(candidates, boxes)
         found.append(candidates[inside])
         total += int(inside.sum())
         if total >= count:
@@ -168,9 +174,7 @@ def verify_bake(bake, scene: SceneMesh, points: int = 500, seed: int = 0) -> lis
         if not open_edges:  # an open surface has no integral winding number: nothing more to check
             samples, crossed, expected, winding, resampled, decided = decided_samples(scene, volume, points, rng,
                                                                                        receiver_boxes)
-            in_boxes = np.zeros(len(samples), bool)
-            for low, high in receiver_boxes:
-                in_boxes |= np.all((samples >= low) & (samples <= high), axis=1)
+            in_boxes = in_any_box(samples, receiver_boxes)
             checked = (in_boxes if reduced else np.ones(len(samples), bool)) & volume.light.in_cone(samples)
             report.update({
                 "resampled": resampled,
