@@ -5,7 +5,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import click
-from click.core import ParameterSource
 
 import svgeom
 from svgeom.errors import BadInput
@@ -16,7 +15,7 @@ from svgeom.lights import Light
 from svgeom.scene import SCENE_ROLE, read_scene
 from svgeom.verify import all_agree, enough_compared, verify_bake
 
-from .output import Progress, bake_inputs, check_output, emit_json, table
+from .output import Progress, bake_inputs, check_output, emit_json, table, typed
 
 
 def bake_table(bake) -> str:
@@ -150,9 +149,7 @@ def bake(meshes, casters, receivers, lights, spots, output, no_caps, general, cu
         check_output(output, [mesh.path for mesh in scene.meshes] + [scene_file])
         flags = {"caps": "no_caps", "general": "general", "cull": "cull", "clamp": "clamp", "weld_tol": "weld_tol",
                  "max_triangles": "max_triangles"}
-        context = click.get_current_context()
-        options = replace(scene.options, **{name: given[name] for name, flag in flags.items()
-                                            if context.get_parameter_source(flag) == ParameterSource.COMMANDLINE})
+        options = replace(scene.options, **{name: given[name] for name, flag in flags.items() if typed(flag)})
         inputs, roles = replace(scene, options=options).load(), None
         every_light = scene.lights + extra
     if not every_light:

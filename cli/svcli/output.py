@@ -20,6 +20,12 @@ def table(rows: list[tuple], title: str | None = None) -> str:
     return "\n".join(lines)
 
 
+def typed(name: str) -> bool:
+    """Whether the running command's parameter ``name`` was given on the command line (not click's
+    default): what lets a flag override a scene file's setting only when the user asked for it."""
+    return click.get_current_context().get_parameter_source(name) == click.core.ParameterSource.COMMANDLINE
+
+
 def emit_json(data) -> None:
     click.echo(json.dumps(data, indent=2, sort_keys=False, default=float))
 

@@ -20,7 +20,7 @@ from svrender import BACKENDS, METHODS
 from svrender.renderer import DEPTH_MODES
 from svrender.techniques import REQUIRED, TECHNIQUES, owner_of
 
-from .output import Progress, bake_inputs, check_outputs
+from .output import Progress, bake_inputs, check_outputs, typed
 
 #: The CLI flag of each technique option (``svrender.techniques``); method and backend have defaults of
 #: their own, so they only go to the techniques that take them.
@@ -62,14 +62,14 @@ def make_camera(bake, eye, target, up, fov, size, near, scene_camera=None):
     """The camera from CLI values (``svrender.camera.camera_for`` fills in what is not given); with
     ``scene_camera`` (``--camera NAME|INDEX``) a glTF camera of the bake's inputs gives eye, target, up and
     field of view (``--size`` and ``--near`` still apply)."""
-    from svrender.camera import Camera, camera_for
+    from svrender.camera import camera_for
+    from svrender.scenes import camera_of
 
     if scene_camera is not None:
         if eye is not None or target is not None or up is not None:
             raise BadInput("--camera gives the eye, target and up: drop --eye, --target and --up")
         chosen = find_camera([source.path for source in bake.sources], scene_camera)
-        return Camera(chosen.eye, chosen.target, chosen.up, chosen.fov, *parse_size(size),
-                      chosen.near if near is None else near)
+        return camera_of(chosen, parse_size(size), near)
     if not 0 < fov < 180:  # also catches NaN
         raise BadInput(f"--fov {fov}: must be in (0, 180) degrees")
     return camera_for(bake, parse_vector(eye, "eye"), parse_vector(target, "target"), parse_vector(up, "up"),
@@ -215,18 +215,12 @@ def scene_settings(scene_file, bake, camera_values: dict, render_values: dict, s
 
     scene = read_scene(scene_file)
     settings = checked_settings(scene)
-    context = click.get_current_context()
-
-    def given(name):
-        return context.get_parameter_source(name) == click.core.ParameterSource.COMMANDLINE
-
-    chosen = {name: value if given(name) else getattr(settings, name) for name, value in render_values.items()}
-    size = parse_size(camera_values["size"]) if given("size") else None
-    if any(given(name) for name in ("eye", "target", "up", "fov")):
+    chosen = {name: value if typed(name) else getattr(settings, name) for name, value in render_values.items()}
+    size = parse_size(camera_values["size"]) if typed("size") else None
+    if any(typed(name) for name in ("eye", "target", "up", "fov")):
         if scene_camera is not None:
             raise BadInput("--camera gives the eye, target and up: drop --eye, --target, --up and --fov")
-        values = dict(camera_values, size=camera_values["size"] if given("size") else "x".join(map(str,
-                                                                                                  settings.size)))
+        values = dict(camera_values, size=camera_values["size"] if typed("size") else "x".join(map(str, settings.size)))
         camera = make_camera(bake, **values)
     else:
         camera = scene_view(scene, bake, scene_camera, size, camera_values["near"])

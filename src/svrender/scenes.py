@@ -31,5 +31,10 @@ def scene_view(scene, bake, which: str | None = None, size=None, near=None) -> C
         camera = default_camera(bake, size=(width, height))
         return camera if near is None else Camera(camera.eye, camera.target, camera.up, camera.fov, width, height,
                                                   near)
-    return Camera(chosen.eye, chosen.target, chosen.up, chosen.fov, width, height,
-                  chosen.near if near is None else near)
+    return camera_of(chosen, (width, height), near)
+
+
+def camera_of(chosen, size, near=None) -> Camera:
+    """A ``Camera`` of ``size`` from a scene's or a glTF file's camera (``svgeom.gltf_scene.SceneCamera``);
+    ``near`` overrides its own near plane."""
+    return Camera(chosen.eye, chosen.target, chosen.up, chosen.fov, *size, chosen.near if near is None else near)
