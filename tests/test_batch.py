@@ -12,10 +12,9 @@ import time
 from pathlib import Path
 
 import pytest
-from click.testing import CliRunner
 
 import svgeom
-from svcli.main import cli
+from conftest import run_cli as run
 from svgeom.bakefile import _encode
 from svgeom.batch import read_manifest
 
@@ -24,8 +23,6 @@ DASK = Path(sys.executable).with_name("dask")
 LIGHTS = ["0.3,0.5,0.4,1", "0.2,1,0.1,0", "-0.3,0.5,0.2,1", "0,0.6,-0.3,1", "0.4,0.3,-0.2,1"]
 
 
-def run(*args):
-    return CliRunner().invoke(cli, [str(a) for a in args])
 
 
 def free_port() -> int:

@@ -7,19 +7,15 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
 import svgeom
-from conftest import MESHES
-from svcli.main import cli
+from conftest import MESHES, assert_one_line_error
+from conftest import run_cli as run
 
 SPOT = str(MESHES / "spot.obj")
 PLANE = str(MESHES / "plane.ply")
 
 
-def run(*args):
-    result = CliRunner().invoke(cli, [str(a) for a in args])
-    return result
 
 
 @pytest.fixture(scope="module")
@@ -30,12 +26,6 @@ def spot_bake(tmp_path_factory):
     return out
 
 
-def assert_one_line_error(result, *fragments):
-    assert result.exit_code == 2, result.output
-    lines = [line for line in result.output.splitlines() if line.strip()]
-    assert len(lines) == 1 and lines[0].startswith("svkit: error: "), result.output
-    for fragment in fragments:
-        assert fragment in lines[0]
 
 
 def test_bake_prints_the_table(spot_bake):

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
-from click.testing import CliRunner
 
 import svgeom
-from svcli.main import cli
+from conftest import assert_one_line_error
+from conftest import run_cli as run
 from svgeom.errors import BadInput
 from svgeom.scene import read_scene, write_scene
 
@@ -84,16 +84,8 @@ def scene_dir(tmp_path):
     return tmp_path
 
 
-def run(*args):
-    return CliRunner().invoke(cli, [str(a) for a in args])
 
 
-def assert_one_line_error(result, *fragments):
-    assert result.exit_code == 2, result.output
-    lines = [line for line in result.output.splitlines() if line.strip()]
-    assert len(lines) == 1 and lines[0].startswith("svkit: error: "), result.output
-    for fragment in fragments:
-        assert fragment in lines[0], lines[0]
 
 
 def test_everything_is_read(scene_dir):

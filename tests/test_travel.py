@@ -4,16 +4,12 @@ paths relative to it); one moved alone finds them with --mesh-dir; the SHA-256 c
 import shutil
 from pathlib import Path
 
-from click.testing import CliRunner
-
 import svgeom
-from svcli.main import cli
+from conftest import run_cli as run
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "meshes"
 
 
-def run(*args):
-    return CliRunner().invoke(cli, [str(a) for a in args])
 
 
 def make_project(folder: Path) -> Path:
