@@ -43,6 +43,7 @@ class ObjectGeometry:
 
     vertex_objects: np.ndarray  # (N,) object of each vertex (objects never share vertices)
     boxes: np.ndarray  # (O, 2, 3) padded axis-aligned boxes
+    bounds: np.ndarray  # (O, 2, 3) the same boxes unpadded: each object's lowest and highest coordinates
     roles: np.ndarray  # (O,) uint8 role flags
     scale: float  # the scene's diagonal plus its largest coordinate: what LP tolerances are relative to
 
@@ -61,9 +62,10 @@ def object_geometry(vertices, faces, object_ids, roles, box_pad: float = BOX_PAD
     size = diagonal(vertices)
     pad = box_pad * size
     own = np.arange(len(vertices)).reshape(-1, 1)  # each vertex is its own row
-    boxes = group_boxes(vertices, own, objects, len(roles)) + np.array([-pad, pad])[None, :, None]
+    bounds = group_boxes(vertices, own, objects, len(roles))
+    boxes = bounds + np.array([-pad, pad])[None, :, None]
     scale = size + float(np.abs(vertices).max(initial=0.0))
-    return ObjectGeometry(objects, boxes, np.asarray(roles, np.uint8), scale)
+    return ObjectGeometry(objects, boxes, bounds, np.asarray(roles, np.uint8), scale)
 
 
 def box_corners(boxes: np.ndarray) -> np.ndarray:
@@ -85,9 +87,14 @@ class Wedges:
     planes: np.ndarray  # (O, 4, 4)
     usable: np.ndarray  # (O,) bool
     half_angle: np.ndarray  # (O,) widest angle between a vertex's direction from a point light and the axis
+    own: np.ndarray  # (O, 7) per candidate clamp normal n (clamp_normals): the caster's largest n · v
+    steepest: np.ndarray  # (O, 7) per n: the smallest cosine between one of its extrusion rays and n
 
 
-def caster_wedges(vertices, geometry: ObjectGeometry, light: np.ndarray, reference: bool = False) -> Wedges:
+def caster_wedges(vertices, geometry: ObjectGeometry, light: np.ndarray, measured: np.ndarray,
+                  reference: bool = False) -> Wedges:
+    """The wedges, and the clamp extents (``own``, ``steepest``) of the ``measured`` casters, from one pass
+    over the vertices (both read each vertex's ray from the light); (-inf, inf) for the others."""
     count = len(geometry.boxes)
     objects = geometry.vertex_objects
     if light[3] == 0.0:
@@ -105,7 +112,8 @@ def caster_wedges(vertices, geometry: ObjectGeometry, light: np.ndarray, referen
         footprints = wedge_footprints_reference
     else:
         from .kernels import wedge_footprints as footprints  # noqa: PLC0415  (numba loads only when needed)
-    widest, bounds = footprints(vertices, objects, origin, axis, e1, e2, bool(light[3] != 0.0))
+    widest, bounds, own, steepest = footprints(vertices, objects, origin, axis, e1, e2, light, measured,
+                                               geometry.bounds)
     usable = widest > np.cos(np.radians(MAX_CLAMP_ANGLE_DEG)) if light[3] else np.ones(count, bool)
     footprint = [(bounds[:, 0], bounds[:, 1]), (bounds[:, 2], bounds[:, 3])]
     planes = []
@@ -115,19 +123,26 @@ def caster_wedges(vertices, geometry: ObjectGeometry, light: np.ndarray, referen
         else:  # low <= e · (x - L) / axis · (x - L) <= high, i.e. (e - high axis) · (x - L) <= 0, ...
             for g in (e - high[:, None] * axis, low[:, None] * axis - e):
                 planes.append(np.concatenate([g, np.einsum("ij,ij->i", g, origin)[:, None]], axis=1))
-    return Wedges(axis, origin, np.stack(planes, axis=1), usable, np.arccos(np.clip(widest, -1.0, 1.0)))
+    return Wedges(axis, origin, np.stack(planes, axis=1), usable, np.arccos(np.clip(widest, -1.0, 1.0)), own,
+                  steepest)
 
 
-def wedge_footprints_reference(vertices, objects, origin, axis, e1, e2, point_light):
-    """The definition of ``kernels.wedge_footprints``."""
+def wedge_footprints_reference(vertices, objects, origin, axis, e1, e2, light, measured, object_bounds=None):
+    """The definition of ``kernels.wedge_footprints`` (which reads the axis normals' largest n · v off the
+    objects' bounds; here they come from the vertices)."""
     count = len(origin)
     q = vertices - origin[objects]
     depth = np.einsum("ij,ij->i", q, axis[objects])
     widest = np.full(count, 1.0)
     scale = np.ones(len(vertices))
-    if point_light:
-        np.minimum.at(widest, objects, depth / np.maximum(np.linalg.norm(q, axis=1), 1e-300))
+    if light[3]:
+        length = np.maximum(np.linalg.norm(q, axis=1), 1e-300)
+        slant, rays = depth / length, q / length[:, None]
+        np.minimum.at(widest, objects, slant)
         scale = np.where(depth > 0, depth, 1.0)
+    else:
+        rays = np.broadcast_to(-light[:3] / max(np.linalg.norm(light[:3]), 1e-300), vertices.shape)
+        slant = np.einsum("ij,ij->i", rays, axis[objects])
     bounds = np.empty((count, 4))
     for k, e in enumerate((e1, e2)):
         coordinate = np.einsum("ij,ij->i", q, e[objects]) / scale
@@ -135,7 +150,13 @@ def wedge_footprints_reference(vertices, objects, origin, axis, e1, e2, point_li
         np.minimum.at(low, objects, coordinate)
         np.maximum.at(high, objects, coordinate)
         bounds[:, 2 * k], bounds[:, 2 * k + 1] = low, high
-    return widest, bounds
+    keep = measured[objects]
+    position = np.concatenate([np.einsum("ij,ij->i", vertices, axis[objects])[:, None], vertices, -vertices], axis=1)
+    cosine = np.concatenate([slant[:, None], rays, -rays], axis=1)
+    own, steepest = np.full((count, 7), -np.inf), np.full((count, 7), np.inf)
+    np.maximum.at(own, objects[keep], position[keep])
+    np.minimum.at(steepest, objects[keep], cosine[keep])
+    return widest, bounds, own, steepest
 
 
 def _box_planes(boxes: np.ndarray) -> np.ndarray:
@@ -167,8 +188,7 @@ def farthest_extents(wedges: Wedges, boxes: np.ndarray, casters: np.ndarray, rec
     (``kernels.polytope_extents``, Cramer's rule) by default; ``reference=True``: numpy's ``det``/``solve``."""
     planes = np.concatenate([_box_planes(boxes[receivers]), wedges.planes[casters]], axis=1)  # (P, 10, 4)
     planes[:, :, 3] += 1e-9 * scale * np.linalg.norm(planes[:, :, :3], axis=2)  # inflate: stay conservative
-    normals = np.concatenate([wedges.depth_axis[casters][:, None, :],
-                              np.broadcast_to(AXIS_NORMALS, (len(casters), 6, 3))], axis=1)  # (P, 7, 3)
+    normals = clamp_normals(wedges.depth_axis[casters])  # (P, 7, 3)
     if not reference:
         from .kernels import polytope_extents  # noqa: PLC0415  (numba loads only when needed)
 
@@ -187,14 +207,15 @@ def farthest_extents(wedges: Wedges, boxes: np.ndarray, casters: np.ndarray, rec
     return np.stack([largest, smallest], axis=-1)
 
 
-def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, reference: bool = False):
+def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, measured: np.ndarray,
+                      reference: bool = False):
     """(reach (O, O) bool, farthest (O, 7), nearest (O, 7), wedges, rough (O, O) bool): caster i's volume
     may meet receiver j's box (exactly bounded; ``rough``: any box j, by bounding spheres); and per caster,
     over the receiver boxes it may meet, the largest and smallest n · x at which it can for each candidate
-    clamp normal n (``farthest_extents``). Memory stays O(objects) per normal: the pairs are reduced block
-    by block."""
+    clamp normal n (``farthest_extents``); the wedges carry the ``measured`` casters' own clamp extents.
+    Memory stays O(objects) per normal: the pairs are reduced block by block."""
     count = len(geometry.boxes)
-    wedges = caster_wedges(vertices, geometry, light, reference)
+    wedges = caster_wedges(vertices, geometry, light, measured, reference)
     rough = rough_reach(geometry, light, wedges, vertices, reference)
     farthest, nearest = np.full((count, 7), -np.inf), np.full((count, 7), np.inf)
     farthest[~wedges.usable], nearest[~wedges.usable] = np.inf, -np.inf  # no wedge: it may reach anything
@@ -368,6 +389,14 @@ def run_boxes_reference(vertices, faces, order, starts, pad: float):
     return boxes
 
 
+def shaded_by_others(crossed: np.ndarray, order: np.ndarray, alive: np.ndarray, rough: np.ndarray) -> np.ndarray:
+    """(C,) bool: candidate ``order[c]``'s point crosses at least one casting triangle of the other live
+    casters that may reach its box (``crossed`` (C, O): crossings per object)."""
+    others = alive[None, :] & rough[:, order].T
+    others[np.arange(len(order)), order] = False
+    return (crossed * others).sum(axis=1) > 0
+
+
 def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, alive: np.ndarray,
                    rough: np.ndarray, reference: bool = False):
     """Cull the candidate casters whose box lies wholly inside the other remaining casters' volume.
@@ -415,13 +444,15 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
         starts, object_runs = triangle_runs(face_objects[used], len(boxes))
         padded = run_boxes(volume.vertices, volume.faces, used, starts, 1e-6 * geometry.scale)
         signs = np.where(volume.flipped, -1, 1).astype(np.int8) * volume.casting
-        crossed = crossings_by_object(centres, order, light, volume.vertices, volume.faces, signs, used, starts,
-                                      object_runs, padded, alive, rough, boxes)  # (C, O)
+
+        def crossings(points, point_objects):  # (P, O) crossings of each point's segment to the light
+            return crossings_by_object(points, point_objects, light, volume.vertices, volume.faces, signs, used,
+                                       starts, object_runs, padded, alive, rough, boxes)
+
+        crossed = crossings(centres, order)
     # A centre the live casters do not shadow now stays lit as casters are culled: drop those candidates
     # before building the truncated surface, which only the remaining ones need.
-    others = alive[None, :] & rough[:, order].T
-    others[np.arange(tested), order] = False
-    shaded = (crossed * others).sum(axis=1) > 0
+    shaded = shaded_by_others(crossed, order, alive, rough)
     order, crossed = order[shaded], crossed[shaded]
     if not len(order):
         return alive, tested
@@ -453,33 +484,32 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     return alive, tested
 
 
-def _rays_and_positions(vertices, objects, light, normals):
-    """(V, K) cosines between each vertex's extrusion ray and each of its object's candidate normals, and
-    (V, K) the vertex's position along each."""
-    direction = vertices - light[:3] if light[3] else np.broadcast_to(-light[:3], vertices.shape)
-    direction = direction / np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-300)
-    return (np.einsum("vi,vki->vk", direction, normals[objects]),
-            np.einsum("vi,vki->vk", vertices, normals[objects]))
+def clamp_normals(axes: np.ndarray) -> np.ndarray:
+    """(O, 7, 3) the candidate clamp normals of each caster: its own axis, then the six axis directions."""
+    return np.concatenate([axes[:, None, :], np.broadcast_to(AXIS_NORMALS, (len(axes), 6, 3))], axis=1)
 
 
-def clamp_extents_reference(vertices, objects, light, normals):
-    """The definition of ``kernels.clamp_extents``."""
-    slant, position = _rays_and_positions(vertices, objects, light, normals)
-    own = np.full(normals.shape[:2], -np.inf)
-    np.maximum.at(own, objects, position)
-    steepest = np.full(normals.shape[:2], np.inf)
-    np.minimum.at(steepest, objects, slant)
-    return own, steepest
-
-
-def clamp_lengths_reference(vertices, objects, light, normals, far, start):
+def clamp_lengths_reference(vertices, objects, light, axes, far, start, usable):
     """The definition of ``kernels.clamp_lengths``."""
-    slant, position = _rays_and_positions(vertices, objects, light, normals)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        length = (far[objects] - np.maximum(position, start[objects])) / slant  # extruded length per vertex
-    total = np.zeros(normals.shape[:2])
-    np.add.at(total, objects, np.where(np.isfinite(length), length, np.inf))
+    normals = clamp_normals(axes)[objects]  # (V, 7, 3)
+    if light[3]:
+        rays = vertices - light[:3]
+        reach = np.linalg.norm(rays, axis=1)[:, None]
+    else:
+        rays, reach = np.broadcast_to(-light[:3] / max(np.linalg.norm(light[:3]), 1e-300), vertices.shape), 1.0
+    along, position = np.einsum("vi,vki->vk", rays, normals), np.einsum("vi,vki->vk", vertices, normals)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        length = (far[objects] - np.maximum(position, start[objects])) * reach / along  # extruded length
+    total = np.zeros((len(axes), 7))
+    np.add.at(total, objects, np.where(usable[objects], np.where(np.isfinite(length), length, np.inf), 0.0))
     return total
+
+
+def objects_casting_reference(casting, face_objects, count):
+    """The definition of ``kernels.objects_casting``."""
+    found = np.zeros(count, bool)
+    found[face_objects[casting]] = True
+    return found
 
 
 def clamp_planes(vertices, geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, reach: np.ndarray,
@@ -487,25 +517,26 @@ def clamp_planes(vertices, geometry: ObjectGeometry, light: np.ndarray, wedges: 
     """(far (O, 4), near (O, 4)) world planes (n, c): caster o's volume is kept where n · x <= c_far and,
     if its near plane is set, n · x >= c_near; n = 0 where a plane is not used.
 
-    For each candidate normal n (the caster's axis, the six axis directions) the far plane is put beyond the
-    farthest point of every receiver box the volume can meet (``farthest``: exact linear programmes over the
-    caster's wedge and each box) and beyond the caster itself, so inside every receiver box the clamped
-    volume equals the infinite one. A normal is usable if every extrusion ray of the caster meets it at
-    most 80° off; of the usable ones, the one with the shortest mean extrusion is kept. When every receiver
-    box the caster reaches lies wholly beyond the caster along n (the caster does not receive its own
-    shadow), the volume also starts only at the nearest of them: the near plane. The per-vertex passes are
-    compiled kernels (``reference=True``: their numpy definitions).
+    For each candidate normal n (``clamp_normals``: the caster's axis, the six axis directions) the far plane
+    is put beyond the farthest point of every receiver box the volume can meet (``farthest``: exact linear
+    programmes over the caster's wedge and each box) and beyond the caster itself, so inside every receiver
+    box the clamped volume equals the infinite one. A normal is usable if every extrusion ray of the caster
+    meets it at most 80° off; of the usable ones, the one with the shortest mean extrusion is kept. When
+    every receiver box the caster reaches lies wholly beyond the caster along n (the caster does not receive
+    its own shadow), the volume also starts only at the nearest of them: the near plane. Only the casters
+    that stay and reach a receiver are measured; the per-vertex passes are compiled kernels
+    (``reference=True``: their numpy definitions).
     """
     count = len(geometry.boxes)
     objects = geometry.vertex_objects
     reached = reach & geometry.receivers[None, :]
-    normals = np.concatenate([wedges.depth_axis[:, None, :], np.broadcast_to(AXIS_NORMALS, (count, 6, 3))], axis=1)
+    wanted = alive & reached.any(axis=1)
+    normals = clamp_normals(wedges.depth_axis)
     if reference:
-        extents, lengths = clamp_extents_reference, clamp_lengths_reference
+        lengths = clamp_lengths_reference
     else:
-        from .kernels import clamp_extents as extents  # noqa: PLC0415  (numba loads only when a bake needs it)
-        from .kernels import clamp_lengths as lengths  # noqa: PLC0415  (numba loads only when needed)
-    own, steepest = extents(vertices, objects, light, normals)
+        from .kernels import clamp_lengths as lengths  # noqa: PLC0415  (numba loads only when a bake needs it)
+    own, steepest = wedges.own, wedges.steepest  # measured for every casting object, a superset of ``wanted``
     far = np.maximum(farthest, own)
     far = far + 1e-9 * np.abs(far) + 1e-12 * (1 + np.abs(far))  # strictly beyond
     with np.errstate(invalid="ignore"):  # inf - inf where no receiver is reached: discarded below
@@ -513,13 +544,14 @@ def clamp_planes(vertices, geometry: ObjectGeometry, light: np.ndarray, wedges: 
                           -np.inf)
     near = np.where(before > own, before, -np.inf)  # strictly before the receivers, and past the caster
     start = np.where(np.isfinite(near), near, own)
-    mean_length = lengths(vertices, objects, light, normals, far, start)
-    usable = (steepest > np.cos(np.radians(MAX_CLAMP_ANGLE_DEG))) & np.isfinite(far) & np.isfinite(mean_length)
+    usable = wanted[:, None] & (steepest > np.cos(np.radians(MAX_CLAMP_ANGLE_DEG))) & np.isfinite(far)
     usable[:, 0] &= wedges.usable
+    mean_length = lengths(vertices, objects, light, wedges.depth_axis, far, start, usable)
+    usable &= np.isfinite(mean_length)
     mean_length = np.where(usable, mean_length, np.inf)
     best = np.argmin(mean_length, axis=1)
     rows = np.arange(count)
-    clamped = alive & usable[rows, best] & reached.any(axis=1)
+    clamped = usable[rows, best]
     far_planes, near_planes = np.zeros((count, 4)), np.zeros((count, 4))
     far_planes[clamped, :3] = normals[clamped, best[clamped]]
     far_planes[clamped, 3] = far[clamped, best[clamped]]
@@ -529,19 +561,24 @@ def clamp_planes(vertices, geometry: ObjectGeometry, light: np.ndarray, wedges: 
     return far_planes, near_planes
 
 
-def reduce_for_receivers(volume, geometry: ObjectGeometry, cull: bool, clamp: bool, reference: bool = False):
+def reduce_for_receivers(volume, geometry: ObjectGeometry, face_objects: np.ndarray, cull: bool, clamp: bool,
+                         reference: bool = False):
     """Culling and clamping as one step on the plain volume: (the reduced volume, counts).
 
     Reach and extents first, then the casters that stay (``cull``) and the planes their volumes end at
     (``clamp``); the reduced volume is the plain one without the culled objects' sides and caps (objects
-    share no edges, so that is exactly the volume of the casters kept), with its planes. ``reference=True``
-    runs every compiled step's numpy definition instead.
+    share no edges, so that is exactly the volume of the casters kept), with its planes. ``face_objects``:
+    each triangle's object. ``reference=True`` runs every compiled step's numpy definition instead.
     """
     light, vertices = volume.light.homogeneous, volume.vertices
     objects = geometry.vertex_objects
-    reach, farthest, nearest, wedges, rough = reach_and_extents(vertices, geometry, light, reference)
-    casting_objects = np.zeros(len(geometry.roles), bool)
-    casting_objects[objects[volume.faces[volume.casting, 0]]] = True
+    if reference:
+        casting = objects_casting_reference
+    else:
+        from .kernels import objects_casting as casting  # noqa: PLC0415  (numba loads only when needed)
+    casting_objects = casting(volume.casting, face_objects, len(geometry.roles))
+    measured = casting_objects if clamp else np.zeros_like(casting_objects)
+    reach, farthest, nearest, wedges, rough = reach_and_extents(vertices, geometry, light, measured, reference)
     alive = casting_objects.copy()
     counts = {}
     if cull:

@@ -12,8 +12,9 @@
 | ``group_boxes`` | ``intake.group_boxes_reference`` (``np.minimum.at`` / ``np.maximum.at``) |
 | ``grid_weld_labels``, ``first_use_numbering`` | ``intake.weld_reference`` (k-d tree pairs, components) |
 | ``component_closure``, ``counting_order``, ``doubled_areas`` | the numpy paths of ``components`` |
-| ``clamp_extents``, ``clamp_lengths`` | ``cull.clamp_extents_reference``, ``cull.clamp_lengths_reference`` |
-| ``wedge_footprints``, ``parallel_footprints`` | the numpy path of ``cull.caster_wedges`` |
+| ``clamp_lengths`` | ``cull.clamp_lengths_reference`` |
+| ``objects_casting`` | ``cull.objects_casting_reference`` |
+| ``wedge_footprints`` (and clamp extents), ``parallel_footprints`` | their ``cull.*_reference`` |
 | ``polytope_extents`` | the numpy path of ``cull.farthest_extents`` |
 | ``cone_pairs``, ``prism_pairs`` | the numpy path of ``cull.rough_reach`` |
 | ``occlusion_testable``, ``crossings_by_object``, ``occlusion_verdicts`` | ``cull.occlusion_cull(reference=True)`` |
@@ -573,95 +574,160 @@ def occlusion_testable(boxes, light, alive, candidates, rough):
 
 
 @_jit
-def _unit_ray(vertices, v, light):
-    """The unit extrusion direction of vertex v (away from a point light, or -d for a directional one)."""
-    if light[3] != 0.0:
-        x, y, z = vertices[v, 0] - light[0], vertices[v, 1] - light[1], vertices[v, 2] - light[2]
-    else:
-        x, y, z = -light[0], -light[1], -light[2]
+def _unit(x, y, z):
     length = max(np.sqrt(x * x + y * y + z * z), 1e-300)
     return x / length, y / length, z / length
+
+
+@_jit
+def _away(light):
+    """A directional light's unit direction of travel, -d."""
+    return _unit(-light[0], -light[1], -light[2])
 
 
 _CHUNKS = 8  # vertex chunks of the parallel per-object reductions (each with its own partial result)
 
 
-@_parallel
-def clamp_extents(vertices, objects, light, normals):
-    """Per object and candidate normal n (``normals`` (O, K, 3)): (the largest n · v over its vertices, the
-    smallest cosine between an extrusion ray and n) — reference: ``cull.clamp_extents_reference``."""
-    count, candidates = normals.shape[0], normals.shape[1]
-    own = np.full((_CHUNKS, count, candidates), -np.inf)
-    steepest = np.full((_CHUNKS, count, candidates), np.inf)
-    step = (vertices.shape[0] + _CHUNKS - 1) // _CHUNKS
-    for chunk in numba.prange(_CHUNKS):
-        for v in range(chunk * step, min((chunk + 1) * step, vertices.shape[0])):
-            o = objects[v]
-            rx, ry, rz = _unit_ray(vertices, v, light)
-            x, y, z = vertices[v, 0], vertices[v, 1], vertices[v, 2]
-            for k in range(candidates):
-                n0, n1, n2 = normals[o, k, 0], normals[o, k, 1], normals[o, k, 2]
-                own[chunk, o, k] = max(own[chunk, o, k], x * n0 + y * n1 + z * n2)
-                steepest[chunk, o, k] = min(steepest[chunk, o, k], rx * n0 + ry * n1 + rz * n2)
-    largest, smallest = own[0].copy(), steepest[0].copy()
-    for chunk in range(1, _CHUNKS):
-        largest = np.maximum(largest, own[chunk])
-        smallest = np.minimum(smallest, steepest[chunk])
-    return largest, smallest
-
-
-@_parallel
-def clamp_lengths(vertices, objects, light, normals, far, start):
-    """Per object and candidate normal: the summed length of its vertices' extrusions from where the volume
-    starts (``start``, or the vertex if beyond it) to the far plane ``far`` (inf where one is unbounded) —
-    reference: ``cull.clamp_lengths_reference``. Partial sums per vertex chunk, added in chunk order: equal
-    to the reference's ``np.add.at`` to rounding."""
-    count, candidates = normals.shape[0], normals.shape[1]
-    partial = np.zeros((_CHUNKS, count, candidates))
-    step = (vertices.shape[0] + _CHUNKS - 1) // _CHUNKS
-    for chunk in numba.prange(_CHUNKS):
-        for v in range(chunk * step, min((chunk + 1) * step, vertices.shape[0])):
-            o = objects[v]
-            rx, ry, rz = _unit_ray(vertices, v, light)
-            x, y, z = vertices[v, 0], vertices[v, 1], vertices[v, 2]
-            for k in range(candidates):
-                n0, n1, n2 = normals[o, k, 0], normals[o, k, 1], normals[o, k, 2]
-                slant = rx * n0 + ry * n1 + rz * n2
-                length = (far[o, k] - max(x * n0 + y * n1 + z * n2, start[o, k])) / slant if slant != 0.0 else np.inf
-                partial[chunk, o, k] += length if np.isfinite(length) else np.inf
-    total = partial[0].copy()
-    for chunk in range(1, _CHUNKS):
-        total += partial[chunk]
-    return total
-
-
 @_jit
-def wedge_footprints(vertices, objects, origin, axis, e1, e2, point_light):
-    """Per object: (the smallest cosine between a vertex's direction from the light and the object's axis
-    (1 for a directional light), and the low/high of its vertices' footprint coordinates along e1 and e2 —
-    divided by the depth along the axis for a point light) — reference: ``cull.wedge_footprints_reference``."""
+def _extruded_length(far, start, position, along, reach):
+    """How far a vertex at ``position`` along n is extruded from where the volume starts (``start``, or the
+    vertex if beyond it) to the far plane ``far``, its ray advancing ``along`` n per ``reach`` of its
+    length (inf if it never gets there)."""
+    length = (far - max(position, start)) * reach / along if along != 0.0 else np.inf
+    return length if np.isfinite(length) else np.inf
+
+
+@_parallel
+def clamp_lengths(vertices, objects, light, axes, far, start, usable):
+    """Per object and candidate normal (as in ``wedge_footprints``) where ``usable``: the summed length of
+    its vertices' extrusions from where the volume starts to the far plane (``_extruded_length``, with the
+    ray from a point light unnormalised: one square root per vertex, one division per candidate); 0 where
+    not usable — reference: ``cull.clamp_lengths_reference``. Partial sums per vertex chunk, added in chunk
+    order: equal to the reference's ``np.add.at`` to rounding."""
+    count = axes.shape[0]
+    partial = np.zeros((_CHUNKS, count, 7))
+    wanted = np.zeros(count, np.bool_)
+    for o in range(count):
+        for k in range(7):
+            wanted[o] = wanted[o] or usable[o, k]
+    point_light = light[3] != 0.0
+    step = (vertices.shape[0] + _CHUNKS - 1) // _CHUNKS
+    for chunk in numba.prange(_CHUNKS):
+        total = partial[chunk]
+        rx, ry, rz = _away(light)
+        reach = 1.0
+        for v in range(chunk * step, min((chunk + 1) * step, vertices.shape[0])):
+            o = objects[v]
+            if not wanted[o]:
+                continue
+            x, y, z = vertices[v, 0], vertices[v, 1], vertices[v, 2]
+            if point_light:
+                rx, ry, rz = x - light[0], y - light[1], z - light[2]
+                reach = np.sqrt(rx * rx + ry * ry + rz * rz)
+            if usable[o, 0]:
+                a0, a1, a2 = axes[o, 0], axes[o, 1], axes[o, 2]
+                total[o, 0] += _extruded_length(far[o, 0], start[o, 0], x * a0 + y * a1 + z * a2,
+                                                rx * a0 + ry * a1 + rz * a2, reach)
+            if usable[o, 1]:
+                total[o, 1] += _extruded_length(far[o, 1], start[o, 1], x, rx, reach)
+            if usable[o, 2]:
+                total[o, 2] += _extruded_length(far[o, 2], start[o, 2], y, ry, reach)
+            if usable[o, 3]:
+                total[o, 3] += _extruded_length(far[o, 3], start[o, 3], z, rz, reach)
+            if usable[o, 4]:
+                total[o, 4] += _extruded_length(far[o, 4], start[o, 4], -x, -rx, reach)
+            if usable[o, 5]:
+                total[o, 5] += _extruded_length(far[o, 5], start[o, 5], -y, -ry, reach)
+            if usable[o, 6]:
+                total[o, 6] += _extruded_length(far[o, 6], start[o, 6], -z, -rz, reach)
+    result = partial[0].copy()
+    for chunk in range(1, _CHUNKS):
+        result += partial[chunk]
+    return result
+
+
+@_parallel
+def wedge_footprints(vertices, objects, origin, axis, e1, e2, light, measured, object_bounds):
+    """Per object, in one pass over the vertices: (the smallest cosine between a vertex's direction from
+    the light and the object's axis (1 for a directional light); the low/high of its vertices' footprint
+    coordinates along e1 and e2 — divided by the depth along the axis for a point light); and for the
+    ``measured`` objects their clamp extents (O, 7) twice: per candidate normal (``cull.clamp_normals``) the
+    largest n · v and the smallest cosine between an extrusion ray and n, (-inf, inf) where not measured.
+    For the six axis normals the largest n · v is a bound of the object (``object_bounds`` (O, 2, 3): lowest
+    and highest coordinates), read rather than recomputed. Minima and maxima per vertex chunk, then over
+    the chunks: the same values in any order. Reference: ``cull.wedge_footprints_reference``."""
     count = origin.shape[0]
-    widest = np.ones(count)
-    bounds = np.empty((count, 4))
-    bounds[:, 0] = np.inf
-    bounds[:, 1] = -np.inf
-    bounds[:, 2] = np.inf
-    bounds[:, 3] = -np.inf
-    for v in range(vertices.shape[0]):
-        o = objects[v]
-        qx, qy, qz = vertices[v, 0] - origin[o, 0], vertices[v, 1] - origin[o, 1], vertices[v, 2] - origin[o, 2]
-        depth = qx * axis[o, 0] + qy * axis[o, 1] + qz * axis[o, 2]
-        scale = 1.0
-        if point_light:
-            widest[o] = min(widest[o], depth / max(np.sqrt(qx * qx + qy * qy + qz * qz), 1e-300))
-            scale = depth if depth > 0 else 1.0
-        first = (qx * e1[o, 0] + qy * e1[o, 1] + qz * e1[o, 2]) / scale
-        second = (qx * e2[o, 0] + qy * e2[o, 1] + qz * e2[o, 2]) / scale
-        bounds[o, 0] = min(bounds[o, 0], first)
-        bounds[o, 1] = max(bounds[o, 1], first)
-        bounds[o, 2] = min(bounds[o, 2], second)
-        bounds[o, 3] = max(bounds[o, 3], second)
-    return widest, bounds
+    point_light = light[3] != 0.0
+    widest = np.ones((_CHUNKS, count))
+    bounds = np.empty((_CHUNKS, count, 4))
+    bounds[:, :, 0] = np.inf
+    bounds[:, :, 1] = -np.inf
+    bounds[:, :, 2] = np.inf
+    bounds[:, :, 3] = -np.inf
+    own = np.full((_CHUNKS, count, 7), -np.inf)
+    steepest = np.full((_CHUNKS, count, 7), np.inf)
+    step = (vertices.shape[0] + _CHUNKS - 1) // _CHUNKS
+    for chunk in numba.prange(_CHUNKS):
+        cosines, box, high, low = widest[chunk], bounds[chunk], own[chunk], steepest[chunk]
+        rx, ry, rz = _away(light)  # a directional light's one extrusion direction
+        for v in range(chunk * step, min((chunk + 1) * step, vertices.shape[0])):
+            o = objects[v]
+            x, y, z = vertices[v, 0], vertices[v, 1], vertices[v, 2]
+            qx, qy, qz = x - origin[o, 0], y - origin[o, 1], z - origin[o, 2]
+            a0, a1, a2 = axis[o, 0], axis[o, 1], axis[o, 2]
+            depth = qx * a0 + qy * a1 + qz * a2
+            scale = 1.0
+            slant = 0.0
+            if point_light:
+                length = max(np.sqrt(qx * qx + qy * qy + qz * qz), 1e-300)
+                slant = depth / length
+                cosines[o] = min(cosines[o], slant)
+                scale = depth if depth > 0 else 1.0
+                rx, ry, rz = qx / length, qy / length, qz / length
+            first = (qx * e1[o, 0] + qy * e1[o, 1] + qz * e1[o, 2]) / scale
+            second = (qx * e2[o, 0] + qy * e2[o, 1] + qz * e2[o, 2]) / scale
+            box[o, 0] = min(box[o, 0], first)
+            box[o, 1] = max(box[o, 1], first)
+            box[o, 2] = min(box[o, 2], second)
+            box[o, 3] = max(box[o, 3], second)
+            if not measured[o]:
+                continue
+            if not point_light:
+                slant = rx * a0 + ry * a1 + rz * a2
+            high[o, 0] = max(high[o, 0], x * a0 + y * a1 + z * a2)
+            low[o, 0] = min(low[o, 0], slant)
+            low[o, 1], low[o, 2], low[o, 3] = min(low[o, 1], rx), min(low[o, 2], ry), min(low[o, 3], rz)
+            low[o, 4], low[o, 5], low[o, 6] = min(low[o, 4], -rx), min(low[o, 5], -ry), min(low[o, 6], -rz)
+    smallest, extent, largest, steepest_ray = widest[0].copy(), bounds[0].copy(), own[0].copy(), steepest[0].copy()
+    for chunk in range(1, _CHUNKS):
+        smallest = np.minimum(smallest, widest[chunk])
+        extent[:, 0] = np.minimum(extent[:, 0], bounds[chunk, :, 0])
+        extent[:, 1] = np.maximum(extent[:, 1], bounds[chunk, :, 1])
+        extent[:, 2] = np.minimum(extent[:, 2], bounds[chunk, :, 2])
+        extent[:, 3] = np.maximum(extent[:, 3], bounds[chunk, :, 3])
+        largest = np.maximum(largest, own[chunk])
+        steepest_ray = np.minimum(steepest_ray, steepest[chunk])
+    for o in range(count):
+        if measured[o]:
+            for k in range(3):
+                largest[o, 1 + k], largest[o, 4 + k] = object_bounds[o, 1, k], -object_bounds[o, 0, k]
+    return smallest, extent, largest, steepest_ray
+
+
+@_parallel
+def objects_casting(casting, face_objects, count):
+    """(count,) bool: the objects with at least one casting triangle (``casting`` (F,) bool) — reference:
+    ``cull.objects_casting_reference``."""
+    found = np.zeros((_CHUNKS, count), np.bool_)
+    step = (casting.shape[0] + _CHUNKS - 1) // _CHUNKS
+    for chunk in numba.prange(_CHUNKS):
+        for t in range(chunk * step, min((chunk + 1) * step, casting.shape[0])):
+            if casting[t]:
+                found[chunk, face_objects[t]] = True
+    result = found[0].copy()
+    for chunk in range(1, _CHUNKS):
+        result |= found[chunk]
+    return result
 
 
 @_jit
