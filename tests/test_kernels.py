@@ -105,6 +105,19 @@ def test_intake_kernels_match_their_references(shipped):
         assert np.array_equal(getattr(fast, name), getattr(slow, name)), name
 
 
+def test_edge_table_kernel_on_a_hub_and_shuffled_indices():
+    """A vertex at the hub of a 3,000-triangle fan (its bucket sorted by merge sort, not insertion), fins
+    on one of its edges, and a mesh whose vertex and triangle order are shuffled: the reference's table."""
+    fan = np.array([[0, i, i + 1] for i in range(1, 3000)] + [[0, 5, 9]] * 3 + [[5, 0, 6]])
+    rng = np.random.default_rng(3)
+    sphere = np.asarray(trimesh.creation.icosphere(4).faces)
+    shuffled = rng.permutation(sphere.max() + 1)[sphere][rng.permutation(len(sphere))]
+    for faces in (fan, shuffled):
+        table, reference = build_edge_table(faces), build_edge_table_reference(faces)
+        for name in TABLE_FIELDS:
+            assert np.array_equal(getattr(table, name), getattr(reference, name)), name
+
+
 @pytest.mark.parametrize("path", SHIPPED_MESHES, ids=lambda p: p.name)
 def test_grid_weld_matches_the_kd_tree_weld(path):
     for obj in load_objects(path):
@@ -191,8 +204,8 @@ def test_occlusion_pieces_match_their_references(light):
     volume, geometry = bake_light(prepared, light), prepared.geometry
     count = len(geometry.boxes)
     objects = np.arange(count) % 3 != 0
-    fast = truncated_surface(volume, geometry.vertex_objects, 40.0, objects)
-    slow = truncated_surface(volume, geometry.vertex_objects, 40.0, objects, reference=True)
+    fast = truncated_surface(volume, geometry, 40.0, objects)
+    slow = truncated_surface(volume, geometry, 40.0, objects, reference=True)
     assert len(slow[0]) > 1000
     for a, b in zip(fast, slow):
         assert np.allclose(a, b, rtol=1e-12, atol=1e-12) if a.dtype.kind == "f" else np.array_equal(a, b)

@@ -81,8 +81,7 @@ def bake_light(prepared: PreparedScene, light, *, reference: bool = False) -> Vo
                  "clamped_casters": 0, "near_clamped_casters": 0,
                  "volume_triangles_plain": volume.with_caps().triangle_count}
     if options.cull or options.clamp:
-        volume, counts = reduce_for_receivers(volume, geometry, scene.object_ids, options.cull, options.clamp,
-                                                reference)
+        volume, counts = reduce_for_receivers(volume, geometry, options.cull, options.clamp, reference)
         reduction.update(counts)
     reduction["volume_triangles"] = volume.with_caps().triangle_count  # caps counted, as the certificate sees them
     built = time.perf_counter()

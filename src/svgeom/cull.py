@@ -27,6 +27,7 @@ import scipy.sparse
 
 from .intake import CASTER, RECEIVER, diagonal, group_boxes, vertex_objects
 from .reference import segment_crossings
+from .spatial import SphereTree, object_spheres, sphere_tree
 from .volumes import plane_is_set
 
 #: Receiver and caster boxes are padded by this fraction of the scene diagonal, so that flat receivers
@@ -42,8 +43,10 @@ class ObjectGeometry:
     """Per-object boxes and the vertex → object map, computed once per bake."""
 
     vertex_objects: np.ndarray  # (N,) object of each vertex (objects never share vertices)
+    face_objects: np.ndarray  # (F,) object of each triangle
     boxes: np.ndarray  # (O, 2, 3) padded axis-aligned boxes
     bounds: np.ndarray  # (O, 2, 3) the same boxes unpadded: each object's lowest and highest coordinates
+    tree: SphereTree  # the spatial index over the padded boxes' spheres
     roles: np.ndarray  # (O,) uint8 role flags
     scale: float  # the scene's diagonal plus its largest coordinate: what LP tolerances are relative to
 
@@ -65,7 +68,8 @@ def object_geometry(vertices, faces, object_ids, roles, box_pad: float = BOX_PAD
     bounds = group_boxes(vertices, own, objects, len(roles))
     boxes = bounds + np.array([-pad, pad])[None, :, None]
     scale = size + float(np.abs(vertices).max(initial=0.0))
-    return ObjectGeometry(objects, boxes, bounds, np.asarray(roles, np.uint8), scale)
+    return ObjectGeometry(objects, np.asarray(object_ids), boxes, bounds, sphere_tree(boxes),
+                          np.asarray(roles, np.uint8), scale)
 
 
 def box_corners(boxes: np.ndarray) -> np.ndarray:
@@ -220,7 +224,12 @@ def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, mea
     farthest, nearest = np.full((count, 7), -np.inf), np.full((count, 7), np.inf)
     farthest[~wedges.usable], nearest[~wedges.usable] = np.inf, -np.inf  # no wedge: it may reach anything
     reach = rough & ~wedges.usable[:, None]
-    pairs = np.argwhere(rough & wedges.usable[:, None] & geometry.receivers[None, :])
+    if reference:
+        pairs = np.argwhere(rough & wedges.usable[:, None] & geometry.receivers[None, :])
+    else:
+        from .kernels import pairs_of  # noqa: PLC0415  (numba loads only when needed)
+
+        pairs = pairs_of(rough, wedges.usable, geometry.receivers)
     scale = geometry.scale
     for start in range(0, len(pairs), 2048):  # bounded memory: 120 vertices per pair
         block = pairs[start:start + 2048]
@@ -228,8 +237,11 @@ def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, mea
         meets = extents[:, 0, 0] > -np.inf
         block, extents = block[meets], extents[meets]
         reach[block[:, 0], block[:, 1]] = True
-        np.maximum.at(farthest, block[:, 0], extents[:, :, 0])
-        np.minimum.at(nearest, block[:, 0], extents[:, :, 1])
+        if len(block):  # the pairs come caster by caster: one reduction per run of one caster's pairs
+            runs = np.flatnonzero(np.r_[True, block[1:, 0] != block[:-1, 0]])
+            rows = block[runs, 0]
+            farthest[rows] = np.maximum(farthest[rows], np.maximum.reduceat(extents[:, :, 0], runs, axis=0))
+            nearest[rows] = np.minimum(nearest[rows], np.minimum.reduceat(extents[:, :, 1], runs, axis=0))
     return reach, farthest, nearest, wedges, rough
 
 
@@ -237,19 +249,21 @@ def rough_reach(geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, ver
                 reference: bool = False) -> np.ndarray:
     """(O, O) bool: caster i's volume may meet box j, by bounding spheres (conservative). A point light uses
     the wedges' half-angles; a directional light needs each caster's parallel footprint (``vertices``).
-    The pair tests are compiled (``kernels.cone_pairs``, ``kernels.prism_pairs``); ``reference=True`` runs
-    their numpy definitions below."""
+    Compiled, the pairs come from the sphere tree (``kernels.tree_reach``: caster by caster, only the
+    nodes its wedge may meet); ``reference=True`` runs the all-pairs numpy definitions below."""
     if not reference:
-        from .kernels import cone_pairs, parallel_footprints, prism_pairs  # noqa: PLC0415  (numba loads only when needed)
+        from .kernels import parallel_footprints, tree_reach  # noqa: PLC0415  (numba loads only when needed)
     boxes = geometry.boxes
-    centres = boxes.mean(axis=1)
-    radii = np.linalg.norm(boxes[:, 1] - boxes[:, 0], axis=1) / 2
+    centres, radii = object_spheres(boxes)
+    tree = geometry.tree
+    none = np.zeros(len(boxes))
     if light[3] == 0.0:
         u = -light[:3] / np.linalg.norm(light[:3])  # away from the light
         footprints = parallel_footprints_reference if reference else parallel_footprints
         footprint, nearest = footprints(vertices, geometry.vertex_objects, centres, u)
         if not reference:
-            return prism_pairs(centres, u, footprint, nearest, radii)
+            return tree_reach(tree.centres, tree.radii, tree.child, tree.start, tree.stop, tree.order, centres, radii,
+                              light, u, none.astype(bool), wedges.depth_axis, none, none, footprint, nearest)
         gap = centres[None, :, :] - centres[:, None, :]  # caster i -> receiver j
         axis_distance = np.linalg.norm(gap - (gap @ u)[..., None] * u, axis=2)
         beside = axis_distance > footprint[:, None] + radii[None, :]
@@ -260,15 +274,15 @@ def rough_reach(geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, ver
     half_angle = wedges.half_angle
     inside_own_box = np.all((boxes[:, 0] <= position) & (position <= boxes[:, 1]), axis=1)
     box_distance = np.linalg.norm(np.maximum(np.maximum(boxes[:, 0] - position, position - boxes[:, 1]), 0), axis=1)
+    unsure = inside_own_box | (half_angle >= np.pi / 2)
+    if not reference:
+        return tree_reach(tree.centres, tree.radii, tree.child, tree.start, tree.stop, tree.order, centres, radii,
+                          light, np.zeros(3), unsure, axis, half_angle, box_distance, none, none)
     to_receiver = centres - position
     receiver_distance = np.linalg.norm(to_receiver, axis=1)
     light_in_sphere = receiver_distance <= radii
     angular_radius = np.arcsin(np.clip(radii / np.where(light_in_sphere, 1.0, receiver_distance), 0, 1))
     direction = to_receiver / np.where(receiver_distance > 0, receiver_distance, 1.0)[:, None]
-    unsure = inside_own_box | (half_angle >= np.pi / 2)
-    if not reference:
-        return cone_pairs(axis, half_angle, unsure, box_distance, direction, angular_radius, light_in_sphere,
-                          receiver_distance, radii)
     between = np.arccos(np.clip(axis @ direction.T, -1.0, 1.0))  # (caster, receiver)
     outside_cone = between > half_angle[:, None] + angular_radius[None, :]
     in_front = (receiver_distance + radii)[None, :] < box_distance[:, None]
@@ -313,7 +327,7 @@ def any_triangle_meets_box(triangles: np.ndarray, low: np.ndarray, high: np.ndar
                for start in range(0, len(triangles), chunk))
 
 
-def truncated_surface(volume, object_of_vertex, reach_distance: float, objects: np.ndarray,
+def truncated_surface(volume, geometry: ObjectGeometry, reach_distance: float, objects: np.ndarray,
                       reference: bool = False):
     """The finite part of the volume's surface of ``objects`` (O,) bool that can come within
     ``reach_distance`` of the light (point light) or before the plane ``x · u = reach_distance``
@@ -321,8 +335,9 @@ def truncated_surface(volume, object_of_vertex, reach_distance: float, objects: 
     through the light), and the triangles' lowest and highest coordinates (T, 3) each. This numpy code is
     the reference of ``kernels.truncated_surface``, which runs unless ``reference``."""
     light = volume.light.homogeneous
+    object_of_vertex = geometry.vertex_objects
     side_edges = volume.side_edges[objects[object_of_vertex[volume.side_edges[:, 0]]]]
-    cap_faces = volume.faces[volume.casting & objects[object_of_vertex[volume.faces[:, 0]]]]
+    cap_faces = volume.faces[volume.casting & objects[geometry.face_objects]]
     if not reference:
         from .kernels import truncated_surface as compiled_surface  # noqa: PLC0415  (numba loads only when needed)
 
@@ -424,7 +439,9 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     light = volume.light.homogeneous
     boxes = geometry.boxes
     if not reference:
-        candidates = candidates & occlusion_testable(boxes, light, alive, candidates, rough)
+        tree = geometry.tree
+        candidates = candidates & occlusion_testable(boxes, light, alive, candidates, rough, tree.centres, tree.radii,
+                                                     tree.child, tree.start, tree.stop, tree.order)
     if not candidates.any():
         return alive, 0
     order = np.flatnonzero(candidates)
@@ -432,7 +449,7 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     tested = len(order)
     # Crossings of every candidate's box centre with each shadowing object's casting triangles, in one pass.
     shadowing = alive & rough[:, candidates].any(axis=1)
-    face_objects = geometry.vertex_objects[volume.faces[:, 0]]
+    face_objects = geometry.face_objects
     used = np.flatnonzero(volume.casting & shadowing[face_objects])
     centres = boxes[order].mean(axis=1)
     if reference:
@@ -440,8 +457,11 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
             (np.ones(len(used)), (np.arange(len(used)), face_objects[used])), shape=(len(used), len(boxes)))
         crossed = segment_crossings(centres, light, volume.vertices, volume.faces[used], weights=per_object)
     else:
-        used = used[np.argsort(face_objects[used], kind="stable")]
-        starts, object_runs = triangle_runs(face_objects[used], len(boxes))
+        used_objects = face_objects[used]
+        if np.any(used_objects[1:] < used_objects[:-1]):  # mesh files list an object's triangles together
+            used = used[np.argsort(used_objects, kind="stable")]
+            used_objects = face_objects[used]
+        starts, object_runs = triangle_runs(used_objects, len(boxes))
         padded = run_boxes(volume.vertices, volume.faces, used, starts, 1e-6 * geometry.scale)
         signs = np.where(volume.flipped, -1, 1).astype(np.int8) * volume.casting
 
@@ -462,7 +482,7 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     else:
         reach_distance = float(np.linalg.norm(corners - light[:3], axis=1).max())
     shadowing = alive & rough[:, order].any(axis=1)
-    triangles, objects, unbounded, low, high = truncated_surface(volume, geometry.vertex_objects, reach_distance,
+    triangles, objects, unbounded, low, high = truncated_surface(volume, geometry, reach_distance,
                                                                  shadowing, reference)
     by_object = np.argsort(objects, kind="stable")
     offsets = np.concatenate([[0], np.cumsum(np.bincount(objects, minlength=len(boxes)))])
@@ -561,14 +581,13 @@ def clamp_planes(vertices, geometry: ObjectGeometry, light: np.ndarray, wedges: 
     return far_planes, near_planes
 
 
-def reduce_for_receivers(volume, geometry: ObjectGeometry, face_objects: np.ndarray, cull: bool, clamp: bool,
-                         reference: bool = False):
+def reduce_for_receivers(volume, geometry: ObjectGeometry, cull: bool, clamp: bool, reference: bool = False):
     """Culling and clamping as one step on the plain volume: (the reduced volume, counts).
 
     Reach and extents first, then the casters that stay (``cull``) and the planes their volumes end at
     (``clamp``); the reduced volume is the plain one without the culled objects' sides and caps (objects
-    share no edges, so that is exactly the volume of the casters kept), with its planes. ``face_objects``:
-    each triangle's object. ``reference=True`` runs every compiled step's numpy definition instead.
+    share no edges, so that is exactly the volume of the casters kept), with its planes. ``reference=True``
+    runs every compiled step's numpy definition instead.
     """
     light, vertices = volume.light.homogeneous, volume.vertices
     objects = geometry.vertex_objects
@@ -576,7 +595,7 @@ def reduce_for_receivers(volume, geometry: ObjectGeometry, face_objects: np.ndar
         casting = objects_casting_reference
     else:
         from .kernels import objects_casting as casting  # noqa: PLC0415  (numba loads only when needed)
-    casting_objects = casting(volume.casting, face_objects, len(geometry.roles))
+    casting_objects = casting(volume.casting, geometry.face_objects, len(geometry.roles))
     measured = casting_objects if clamp else np.zeros_like(casting_objects)
     reach, farthest, nearest, wedges, rough = reach_and_extents(vertices, geometry, light, measured, reference)
     alive = casting_objects.copy()

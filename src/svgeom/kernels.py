@@ -16,7 +16,7 @@
 | ``objects_casting`` | ``cull.objects_casting_reference`` |
 | ``wedge_footprints`` (and clamp extents), ``parallel_footprints`` | their ``cull.*_reference`` |
 | ``polytope_extents`` | the numpy path of ``cull.farthest_extents`` |
-| ``cone_pairs``, ``prism_pairs`` | the numpy path of ``cull.rough_reach`` |
+| ``tree_reach``, ``pairs_of`` | the numpy path of ``cull.rough_reach``, ``np.argwhere`` |
 | ``occlusion_testable``, ``crossings_by_object``, ``occlusion_verdicts`` | ``cull.occlusion_cull(reference=True)`` |
 | ``truncated_surface``, ``run_boxes`` | ``cull.truncated_surface(reference=True)``, ``cull.run_boxes_reference`` |
 
@@ -129,17 +129,10 @@ def cap_balance(halfedge_edge, halfedge_direction, casting, flipped, side_ids, s
 
 
 @_jit
-def edge_table_arrays(faces, vertex_count):
-    """The edge table without a sort of pairs: half-edges bucketed by their lower vertex (a counting sort),
-    partners found with a scratch array per bucket, each bucket's edges ordered by their upper vertex — the
-    same order as the reference's ``np.unique`` of packed keys, so edge ids are identical.
-
-    Returns (edges (E, 2), halfedge_edge (3F,), halfedge_direction (3F,), valence (E,),
-    edge_offsets (E+1,), edge_faces (3F,), edge_directions (3F,)): the last three list each edge's
-    half-edges (triangle, direction) contiguously for edge-major passes. Fresh memory is what costs here,
-    so intermediates are int32 and ``edges`` is a view of an over-allocated buffer whose unused tail is
-    never touched.
-    """
+def _halfedge_buckets(faces, vertex_count):
+    """Half-edges bucketed by their lower vertex (a counting sort, stable in half-edge order): (bucket
+    offsets (V+1,), each slot's half-edge (3F,) int32 and upper vertex (3F,) int32, directions (3F,) int8:
+    +1 where the triangle runs low -> high). Both passes read the triangles in order."""
     halfedges = faces.shape[0] * 3
     bucket = np.zeros(vertex_count + 1, np.int64)
     direction = np.empty(halfedges, np.int8)
@@ -151,66 +144,84 @@ def edge_table_arrays(faces, vertex_count):
     for v in range(vertex_count):
         bucket[v + 1] += bucket[v]
     fill = bucket[:-1].copy()
-    by_low = np.empty(halfedges, np.int32)
-    for h in range(halfedges):
-        t, k = h // 3, h % 3
-        low = min(faces[t, k], faces[t, (k + 1) % 3])
-        by_low[fill[low]] = h
-        fill[low] += 1
-    halfedge_edge = np.empty(halfedges, np.int32)
-    pairs = np.empty((halfedges, 2), np.int64)
-    local = np.full(vertex_count, -1, np.int32)
-    partners = np.empty(64, np.int64)
-    edges = 0
-    for v in range(vertex_count):
-        begin, end = bucket[v], bucket[v + 1]
-        distinct = 0
-        for i in range(begin, end):
-            h = by_low[i]
-            t, k = h // 3, h % 3
-            u = max(faces[t, k], faces[t, (k + 1) % 3])
-            if local[u] < 0:
-                local[u] = 0
-                if distinct == partners.shape[0]:
-                    grown = np.empty(2 * distinct, np.int64)
-                    grown[:distinct] = partners
-                    partners = grown
-                partners[distinct] = u
-                distinct += 1
-        for j in range(1, distinct):  # insertion sort: a vertex has a handful of partners
-            u = partners[j]
+    slot_halfedge = np.empty(halfedges, np.int32)
+    slot_upper = np.empty(halfedges, np.int32)
+    for t in range(faces.shape[0]):
+        for k in range(3):
+            s, e = faces[t, k], faces[t, (k + 1) % 3]
+            low = min(s, e)
+            slot_halfedge[fill[low]] = 3 * t + k
+            slot_upper[fill[low]] = max(s, e)
+            fill[low] += 1
+    return bucket, slot_halfedge, slot_upper, direction
+
+
+@_jit
+def _sort_bucket(upper, halfedge, begin, end):
+    """Order one bucket's slots by upper vertex, stably (half-edge order among equals): an insertion sort
+    for the handful of partners a vertex has, a merge sort for a vertex at the hub of a large fan."""
+    if end - begin <= 32:
+        for j in range(begin + 1, end):
+            u, h = upper[j], halfedge[j]
             i = j - 1
-            while i >= 0 and partners[i] > u:
-                partners[i + 1] = partners[i]
+            while i >= begin and upper[i] > u:
+                upper[i + 1], halfedge[i + 1] = upper[i], halfedge[i]
                 i -= 1
-            partners[i + 1] = u
-        for j in range(distinct):
-            local[partners[j]] = edges + j
-            pairs[edges + j, 0] = v
-            pairs[edges + j, 1] = partners[j]
+            upper[i + 1], halfedge[i + 1] = u, h
+        return
+    order = np.argsort(upper[begin:end], kind="mergesort")
+    upper[begin:end] = upper[begin:end][order]
+    halfedge[begin:end] = halfedge[begin:end][order]
+
+
+@_parallel
+def edge_table_arrays(faces, vertex_count):
+    """The edge table without a sort of pairs: half-edges bucketed by their lower vertex (a counting sort),
+    each bucket ordered by upper vertex (``_sort_bucket``) — the order of the reference's ``np.unique`` of
+    packed keys, so edge ids are identical. A sorted bucket is already its edges' stretch of the edge-major
+    lists: its runs of one upper vertex are its edges, in id order, their half-edges in half-edge order.
+    The buckets are sorted and numbered in parallel.
+
+    Returns (edges (E, 2), halfedge_edge (3F,), halfedge_direction (3F,), valence (E,),
+    edge_offsets (E+1,), edge_faces (3F,), edge_directions (3F,)): the last three list each edge's
+    half-edges (triangle, direction) contiguously for edge-major passes. Fresh memory is what costs here,
+    so intermediates are int32.
+    """
+    halfedges = faces.shape[0] * 3
+    bucket, slot_halfedge, slot_upper, direction = _halfedge_buckets(faces, vertex_count)
+    distinct = np.zeros(vertex_count + 1, np.int64)
+    for v in numba.prange(vertex_count):
+        begin, end = bucket[v], bucket[v + 1]
+        _sort_bucket(slot_upper, slot_halfedge, begin, end)
+        runs = 0
         for i in range(begin, end):
-            h = by_low[i]
-            t, k = h // 3, h % 3
-            halfedge_edge[h] = local[max(faces[t, k], faces[t, (k + 1) % 3])]
-        for j in range(distinct):
-            local[partners[j]] = -1
-        edges += distinct
-    edge_offsets = np.zeros(edges + 1, np.int32)
-    for h in range(halfedges):
-        edge_offsets[halfedge_edge[h] + 1] += 1
+            if i == begin or slot_upper[i] != slot_upper[i - 1]:
+                runs += 1
+        distinct[v + 1] = runs
+    first_edge = np.cumsum(distinct)
+    edges = first_edge[vertex_count]
+    pairs = np.empty((edges, 2), np.int64)
     valence = np.empty(edges, np.int32)
-    for e in range(edges):
-        valence[e] = edge_offsets[e + 1]
-        edge_offsets[e + 1] += edge_offsets[e]
-    fill = edge_offsets[:-1].copy()
+    edge_offsets = np.empty(edges + 1, np.int32)
+    edge_offsets[edges] = halfedges
+    halfedge_edge = np.empty(halfedges, np.int32)
     edge_faces = np.empty(halfedges, np.int32)
     edge_directions = np.empty(halfedges, np.int8)
-    for h in range(halfedges):
-        e = halfedge_edge[h]
-        edge_faces[fill[e]] = h // 3
-        edge_directions[fill[e]] = direction[h]
-        fill[e] += 1
-    return pairs[:edges], halfedge_edge, direction, valence, edge_offsets, edge_faces, edge_directions
+    for v in numba.prange(vertex_count):
+        begin, end = bucket[v], bucket[v + 1]
+        e = first_edge[v] - 1
+        for i in range(begin, end):
+            if i == begin or slot_upper[i] != slot_upper[i - 1]:
+                e += 1
+                pairs[e, 0], pairs[e, 1] = v, slot_upper[i]
+                edge_offsets[e] = i
+                valence[e] = 0
+            valence[e] += 1
+            h = slot_halfedge[i]
+            halfedge_edge[h] = e
+            edge_faces[i] = h // 3
+            edge_directions[i] = direction[h]
+    return pairs, halfedge_edge, direction, valence, edge_offsets, edge_faces, edge_directions
 
 
 @_jit
@@ -541,31 +552,73 @@ def _segment_meets_box(point, light, low, high):
 
 
 @_jit
-def occlusion_testable(boxes, light, alive, candidates, rough):
+def _expand(stack, top, node, tree_child):
+    """One step of a depth-first walk of the sphere tree at ``node``: an inner node's two children go on
+    ``stack``; returns the new top, or -1 for a leaf (whose objects the caller tests)."""
+    if tree_child[node] < 0:
+        return -1
+    stack[top], stack[top + 1] = tree_child[node], tree_child[node] + 1
+    return top + 2
+
+
+@_jit
+def _segment_meets_sphere(point, light, centre, radius):
+    """Whether the segment from ``point`` to a point light (the ray toward a directional light) comes
+    within ``radius`` of ``centre``, a hair inclusive."""
+    if light[3] != 0.0:
+        dx, dy, dz = light[0] - point[0], light[1] - point[1], light[2] - point[2]
+    else:
+        dx, dy, dz = light[0], light[1], light[2]
+    cx, cy, cz = centre[0] - point[0], centre[1] - point[1], centre[2] - point[2]
+    squared = dx * dx + dy * dy + dz * dz
+    t = (cx * dx + cy * dy + cz * dz) / squared if squared > 0 else 0.0
+    t = max(t, 0.0) if light[3] == 0.0 else min(max(t, 0.0), 1.0)
+    ex, ey, ez = cx - t * dx, cy - t * dy, cz - t * dz
+    return np.sqrt(ex * ex + ey * ey + ez * ez) <= radius * (1 + 1e-9) + 1e-12
+
+
+@_parallel
+def occlusion_testable(boxes, light, alive, candidates, rough, tree_centres, tree_radii, tree_child, tree_start,
+                       tree_stop, tree_order):
     """(O,) bool: the candidate's box may lie wholly in the others' shadow.
 
     A point is in the shadow of caster j only if its segment to the light meets j's box, so a box can be
     wholly in the others' shadow only if each of its 8 corners sees some other live caster's box on its
     way to the light. Candidates failing this are lit somewhere and need no exact test; this is a
     conservative filter in front of the exact one, never a substitute for it. Only casters j whose volume
-    may meet the box at all (``rough[j, o]``) are looked at.
+    may meet the box at all (``rough[j, o]``) are looked at, found through the sphere tree
+    (``spatial.SphereTree``: a node whose sphere the segment misses holds no box it meets).
     """
     count = boxes.shape[0]
     testable = np.zeros(count, np.bool_)
-    corner = np.empty(3)
-    for o in range(count):
+    for o in numba.prange(count):
         if not candidates[o]:
             continue
+        corner = np.empty(3)
+        stack = np.empty(128, np.int64)
         every_corner = True
         for index in range(8):
             corner[0] = boxes[o, (index >> 2) & 1, 0]
             corner[1] = boxes[o, (index >> 1) & 1, 1]
             corner[2] = boxes[o, index & 1, 2]
             covered = False
-            for j in range(count):
-                if j != o and alive[j] and rough[j, o] and _segment_meets_box(corner, light, boxes[j, 0], boxes[j, 1]):
-                    covered = True
-                    break
+            stack[0] = 0
+            top = 1 if tree_child.shape[0] > 0 else 0
+            while top > 0 and not covered:
+                top -= 1
+                n = stack[top]
+                if not _segment_meets_sphere(corner, light, tree_centres[n], tree_radii[n]):
+                    continue
+                pushed = _expand(stack, top, n, tree_child)
+                if pushed >= 0:
+                    top = pushed
+                    continue
+                for k in range(tree_start[n], tree_stop[n]):
+                    j = tree_order[k]
+                    if j != o and alive[j] and rough[j, o] and _segment_meets_box(corner, light, boxes[j, 0],
+                                                                                 boxes[j, 1]):
+                        covered = True
+                        break
             if not covered:
                 every_corner = False
                 break
@@ -789,47 +842,105 @@ def polytope_extents(planes, normals, triples, feasibility_slack):
     return result
 
 
-@_parallel
-def cone_pairs(axis, half_angle, unsure, box_distance, direction, angular_radius, light_in_sphere,
-               receiver_distance, radii):
-    """(O, O) bool for a point light: caster i's cone (``axis``, ``half_angle``, beyond ``box_distance``)
-    may meet box j's bounding sphere (seen at ``direction``, ``angular_radius``) — the pair test of
-    ``cull.rough_reach``, whose numpy form is the reference."""
-    count = axis.shape[0]
-    result = np.empty((count, count), np.bool_)
-    cos_half, sin_half = np.cos(half_angle), np.sin(half_angle)
-    cos_radius, sin_radius = np.cos(angular_radius), np.sin(angular_radius)
-    for i in numba.prange(count):
-        for j in range(count):
-            if unsure[i] or light_in_sphere[j]:
-                result[i, j] = True
-                continue
-            # angle > half + radius, compared as cosines (both angles in [0, pi]); a hair inclusive, so the
-            # test never rejects a pair the reference's arccos form keeps
-            cosine = axis[i, 0] * direction[j, 0] + axis[i, 1] * direction[j, 1] + axis[i, 2] * direction[j, 2]
-            outside_cone = (half_angle[i] + angular_radius[j] < np.pi and cosine < (
-                cos_half[i] * cos_radius[j] - sin_half[i] * sin_radius[j]) - 1e-12)
-            in_front = receiver_distance[j] + radii[j] < box_distance[i]
-            result[i, j] = not (outside_cone or in_front)
-    return result
+@_jit
+def _cone_may_meet(i, centre, radius, axis, half_angle, box_distance, position, margin):
+    """Whether caster i's cone from the point light at ``position`` (``axis``, ``half_angle``, beyond
+    ``box_distance``) may meet the sphere (``centre``, ``radius``): not wholly in front of the caster, nor
+    outside the cone — the angle to the axis above half-angle + the sphere's angular radius, compared as
+    cosines with ``margin`` (a hair inclusive, so that the test never rejects a pair the reference's
+    arccos form keeps). A sphere around the light meets everything."""
+    gx, gy, gz = centre[0] - position[0], centre[1] - position[1], centre[2] - position[2]
+    distance = np.sqrt(gx * gx + gy * gy + gz * gz)
+    if distance <= radius:
+        return True
+    if distance + radius < box_distance[i]:
+        return False
+    angular_radius = np.arcsin(min(radius / distance, 1.0))
+    if half_angle[i] + angular_radius >= np.pi:
+        return True
+    cosine = (axis[i, 0] * gx + axis[i, 1] * gy + axis[i, 2] * gz) / distance
+    return not cosine < np.cos(half_angle[i] + angular_radius) - margin
+
+
+@_jit
+def _prism_may_meet(i, centre, radius, centres, away, footprint, nearest):
+    """Whether caster i's prism under a directional light (``footprint`` around its centre's line along
+    ``away``, beyond ``nearest``) may meet the sphere (``centre``, ``radius``)."""
+    gx, gy, gz = centre[0] - centres[i, 0], centre[1] - centres[i, 1], centre[2] - centres[i, 2]
+    along = gx * away[0] + gy * away[1] + gz * away[2]
+    px, py, pz = gx - along * away[0], gy - along * away[1], gz - along * away[2]
+    if np.sqrt(px * px + py * py + pz * pz) > footprint[i] + radius:
+        return False
+    return not centre[0] * away[0] + centre[1] * away[1] + centre[2] * away[2] + radius < nearest[i]
 
 
 @_parallel
-def prism_pairs(centres, away, footprint, nearest, radii):
-    """(O, O) bool for a directional light (``away`` from it): caster i's prism (``footprint`` around its
-    centre's line, beyond ``nearest``) may meet box j's bounding sphere — ``cull.rough_reach``'s test."""
+def tree_reach(tree_centres, tree_radii, tree_child, tree_start, tree_stop, tree_order, centres, radii, light,
+               away, unsure, axis, half_angle, box_distance, footprint, nearest):
+    """(O, O) bool: caster i's volume may meet object j's bounding sphere (``centres``, ``radii``) — the
+    pair test of ``cull.rough_reach`` (its numpy form is the reference), asked of the sphere tree
+    (``spatial.SphereTree``) caster by caster. A point light's casters are cones (``axis``, ``half_angle``,
+    beyond ``box_distance``; ``unsure`` ones may meet anything), a directional light's prisms (``footprint``
+    around the line along ``away``, beyond ``nearest``). A node whose sphere the caster misses, tested with
+    a wider margin, holds no object it meets; the leaves test each object as the all-pairs form does."""
     count = centres.shape[0]
-    result = np.empty((count, count), np.bool_)
+    result = np.zeros((count, count), np.bool_)
+    point_light = light[3] != 0.0
+    position = light[:3].copy()
     for i in numba.prange(count):
-        for j in range(count):
-            gx, gy, gz = centres[j, 0] - centres[i, 0], centres[j, 1] - centres[i, 1], centres[j, 2] - centres[i, 2]
-            along = gx * away[0] + gy * away[1] + gz * away[2]
-            px, py, pz = gx - along * away[0], gy - along * away[1], gz - along * away[2]
-            beside = np.sqrt(px * px + py * py + pz * pz) > footprint[i] + radii[j]
-            depth = centres[j, 0] * away[0] + centres[j, 1] * away[1] + centres[j, 2] * away[2]
-            in_front = depth + radii[j] < nearest[i]
-            result[i, j] = not (beside or in_front)
+        if point_light and unsure[i]:
+            result[i, :] = True
+            continue
+        stack = np.empty(128, np.int64)  # depth-first: at most one pending sibling per level
+        stack[0] = 0
+        top = 1 if tree_child.shape[0] > 0 else 0
+        while top > 0:
+            top -= 1
+            n = stack[top]
+            if point_light:
+                meets = _cone_may_meet(i, tree_centres[n], tree_radii[n], axis, half_angle, box_distance, position,
+                                       1e-9)
+            else:
+                meets = _prism_may_meet(i, tree_centres[n], tree_radii[n], centres, away, footprint, nearest)
+            if not meets:
+                continue
+            pushed = _expand(stack, top, n, tree_child)
+            if pushed >= 0:
+                top = pushed
+                continue
+            for k in range(tree_start[n], tree_stop[n]):
+                j = tree_order[k]
+                if point_light:
+                    result[i, j] = _cone_may_meet(i, centres[j], radii[j], axis, half_angle, box_distance, position,
+                                                  1e-12)
+                else:
+                    result[i, j] = _prism_may_meet(i, centres[j], radii[j], centres, away, footprint, nearest)
     return result
+
+
+@_parallel
+def pairs_of(matrix, rows, columns):
+    """(P, 2) int64 the (i, j) where ``matrix[i, j]`` and ``rows[i]`` and ``columns[j]``, row by row: what
+    ``np.argwhere(matrix & rows[:, None] & columns[None, :])`` gives, without the three (O, O) passes."""
+    count = matrix.shape[0]
+    per_row = np.zeros(count + 1, np.int64)
+    for i in numba.prange(count):
+        if rows[i]:
+            total = 0
+            for j in range(matrix.shape[1]):
+                if matrix[i, j] and columns[j]:
+                    total += 1
+            per_row[i + 1] = total
+    offsets = np.cumsum(per_row)
+    pairs = np.empty((offsets[count], 2), np.int64)
+    for i in numba.prange(count):
+        if rows[i]:
+            at = offsets[i]
+            for j in range(matrix.shape[1]):
+                if matrix[i, j] and columns[j]:
+                    pairs[at, 0], pairs[at, 1] = i, j
+                    at += 1
+    return pairs
 
 
 @_parallel

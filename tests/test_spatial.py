@@ -1,0 +1,90 @@
+"""The sphere tree and the queries that use it: each node's sphere holds its objects' spheres, the leaves
+list every object once, and the compiled reach and occlusion filter asked through the tree keep every pair
+the all-pairs definitions keep."""
+
+import numpy as np
+import pytest
+
+from svgeom import compiled
+from svgeom.cull import caster_wedges, object_geometry, rough_reach
+from svgeom.spatial import object_spheres, sphere_tree
+
+
+@pytest.fixture(autouse=True, scope="module")
+def kernels_always():
+    compiled.policy = "always"
+    yield
+    compiled.policy = "auto"
+
+
+def random_boxes(rng, count, spread=20.0):
+    low = rng.uniform(-spread, spread, (count, 3))
+    size = rng.exponential(1.0, (count, 3)) * rng.choice([0.1, 1, 5], (count, 1))
+    return np.stack([low, low + size], axis=1)
+
+
+@pytest.mark.parametrize("count", [1, 3, 4, 5, 37, 300])
+def test_every_node_sphere_holds_its_objects(count):
+    boxes = random_boxes(np.random.default_rng(count), count)
+    tree = sphere_tree(boxes)
+    centres, radii = object_spheres(boxes)
+    leaves = tree.child < 0
+    assert sorted(np.concatenate([tree.order[a:b] for a, b in zip(tree.start[leaves], tree.stop[leaves])])) == \
+        list(range(count))
+    for n in range(len(tree.radii)):
+        members = tree.order[tree.start[n]:tree.stop[n]]
+        reach = np.linalg.norm(centres[members] - tree.centres[n], axis=1) + radii[members]
+        assert np.all(reach <= tree.radii[n])
+        if tree.child[n] >= 0:
+            first, second = tree.child[n], tree.child[n] + 1
+            assert tree.start[first] == tree.start[n] and tree.stop[second] == tree.stop[n]
+            assert tree.stop[first] == tree.start[second]
+
+
+def boxes_scene(rng, count):
+    """A triangle soup of ``count`` small random boxes (12 triangles each), one object per box."""
+    cube = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
+    faces = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6],
+                      [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    boxes = random_boxes(rng, count, spread=10.0)
+    vertices = (boxes[:, :1] + cube[None] * (boxes[:, 1:] - boxes[:, :1])).reshape(-1, 3)
+    all_faces = (faces[None] + 8 * np.arange(count)[:, None, None]).reshape(-1, 3)
+    return vertices, all_faces, np.repeat(np.arange(count), 12)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_reach_through_the_tree_keeps_every_pair_of_the_all_pairs_form(seed):
+    rng = np.random.default_rng(seed)
+    vertices, faces, object_ids = boxes_scene(rng, 120)
+    geometry = object_geometry(vertices, faces, object_ids, np.full(120, 3, np.uint8))
+    lights = [np.array([*rng.uniform(-12, 12, 3), 1.0]), np.array([*rng.normal(size=3), 0.0])]
+    for light in lights:
+        measured = np.zeros(120, bool)
+        wedges = caster_wedges(vertices, geometry, light, measured, reference=True)
+        slow = rough_reach(geometry, light, wedges, vertices, reference=True)
+        fast = rough_reach(geometry, light, wedges, vertices)
+        assert np.all(fast[slow]), "the tree dropped a pair the definition keeps"
+        assert slow.sum() > 120 and (fast & ~slow).sum() <= 0.01 * slow.sum()  # and adds next to none
+
+
+def test_occlusion_filter_through_the_tree_matches_the_all_pairs_loop():
+    """``kernels.occlusion_testable`` asks the tree which boxes a corner's segment meets; the plain loop
+    over every caster, written here, must find the same candidates testable."""
+    from svgeom.kernels import _segment_meets_box, occlusion_testable
+
+    rng = np.random.default_rng(7)
+    vertices, faces, object_ids = boxes_scene(rng, 150)
+    geometry = object_geometry(vertices, faces, object_ids, np.full(150, 3, np.uint8))
+    boxes, tree = geometry.boxes, geometry.tree
+    for light in (np.array([0.5, 0.2, 14.0, 1.0]), np.array([0.1, 0.3, 1.0, 0.0])):
+        alive = rng.random(150) < 0.8
+        rough = rng.random((150, 150)) < 0.7
+        fast = occlusion_testable(boxes, light, alive, alive, rough, tree.centres, tree.radii, tree.child,
+                                  tree.start, tree.stop, tree.order)
+        slow = np.zeros(150, bool)
+        for o in np.flatnonzero(alive):
+            corners = [np.array([boxes[o, i, 0], boxes[o, j, 1], boxes[o, k, 2]]) for i in (0, 1) for j in (0, 1)
+                       for k in (0, 1)]
+            slow[o] = all(any(j != o and alive[j] and rough[j, o] and _segment_meets_box(c, light, *boxes[j])
+                              for j in range(150)) for c in corners)
+        assert np.array_equal(fast, slow) and 0 < slow.sum()
