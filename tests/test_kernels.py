@@ -40,7 +40,7 @@ def kernels_always():
 
 
 TABLE_FIELDS = ("edges", "halfedge_edge", "halfedge_direction", "valence", "edge_offsets", "edge_faces",
-                "edge_directions")
+                "edge_directions", "vertex_edges")  # valence: derived from the offsets, compared all the same
 
 
 def lights_for(vertices):
@@ -95,9 +95,8 @@ def test_intake_kernels_match_their_references(shipped):
     reference = build_edge_table_reference(shipped.faces)
     for name in TABLE_FIELDS:
         assert np.array_equal(getattr(table, name), getattr(reference, name)), name
-    normals, lengths = triangle_normals(shipped.vertices, shipped.faces)
-    reference_normals, reference_lengths = triangle_normals_reference(shipped.vertices, shipped.faces)
-    assert np.array_equal(normals, reference_normals) and np.array_equal(lengths, reference_lengths)
+    assert np.array_equal(triangle_normals(shipped.vertices, shipped.faces),
+                          triangle_normals_reference(shipped.vertices, shipped.faces))
     assert count_duplicate_triangles(shipped.faces) == count_duplicate_triangles_reference(shipped.faces)
     fast = classify_components(shipped.vertices, shipped.faces, table, 0.01)
     slow = classify_components_reference(shipped.vertices, shipped.faces, table, 0.01)
@@ -116,6 +115,19 @@ def test_edge_table_kernel_on_a_hub_and_shuffled_indices():
         table, reference = build_edge_table(faces), build_edge_table_reference(faces)
         for name in TABLE_FIELDS:
             assert np.array_equal(getattr(table, name), getattr(reference, name)), name
+
+
+@pytest.mark.parametrize("builder", [build_edge_table, build_edge_table_reference], ids=["kernel", "reference"])
+def test_edge_ids_of_vertex_pairs(builder):
+    """``EdgeTable.ids_of`` (a binary search in each lower vertex's row) against a dictionary of the edges:
+    edges given either way round, pairs that are no edge, indices out of range, no pairs at all."""
+    table = builder(np.asarray(trimesh.creation.icosphere(3).faces))
+    rng = np.random.default_rng(0)
+    pairs = np.concatenate([table.edges[rng.integers(0, len(table.edges), 500)][:, ::-1],
+                            rng.integers(-2, 700, (500, 2)), [[0, 0], [641, 642], [5, 10**9]]])
+    ids = {(a, b): i for i, (a, b) in enumerate(table.edges.tolist())}
+    assert table.ids_of(pairs).tolist() == [ids.get((min(a, b), max(a, b)), -1) for a, b in pairs.tolist()]
+    assert (table.ids_of(pairs) >= 0).sum() >= 500 and table.ids_of(np.zeros((0, 2), int)).tolist() == []
 
 
 @pytest.mark.parametrize("path", SHIPPED_MESHES, ids=lambda p: p.name)

@@ -49,9 +49,7 @@ def light_weights(prepared: PreparedScene, light: Light, modes: np.ndarray, obje
     from .kernels import NO_CAST, cast_weights  # noqa: PLC0415  (numba loads only when a bake needs it)
 
     modes = np.where(object_casts[prepared.component_objects], modes, NO_CAST).astype(np.int8)
-    return cast_weights(scene.vertices, prepared.first_corners, prepared.normals, prepared.normal_lengths,
-                        light.homogeneous,
-                        labels, modes)
+    return cast_weights(scene.vertices, prepared.first_corners, prepared.normals, light.homogeneous, labels, modes)
 
 
 def light_counters(prepared: PreparedScene, weights: np.ndarray, reference: bool) -> np.ndarray:

@@ -23,7 +23,6 @@ All tests are conservative in exact geometry, at one resolution — no depth map
 from dataclasses import dataclass, replace
 
 import numpy as np
-import scipy.sparse
 
 from .intake import CASTER, RECEIVER, diagonal, group_boxes, vertex_objects
 from .reference import segment_crossings
@@ -453,6 +452,8 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     used = np.flatnonzero(volume.casting & shadowing[face_objects])
     centres = boxes[order].mean(axis=1)
     if reference:
+        import scipy.sparse  # noqa: PLC0415  (scipy costs ~0.2 s to import; only the reference needs it)
+
         per_object = scipy.sparse.csr_matrix(
             (np.ones(len(used)), (np.arange(len(used)), face_objects[used])), shape=(len(used), len(boxes)))
         crossed = segment_crossings(centres, light, volume.vertices, volume.faces[used], weights=per_object)

@@ -7,11 +7,8 @@ pass over the half-edges (a ``bincount`` in the reference, an edge-major gather 
 """
 
 from dataclasses import dataclass
-from functools import cached_property
 
 import numpy as np
-import scipy.sparse
-import scipy.sparse.csgraph
 
 from . import compiled
 
@@ -19,8 +16,11 @@ from . import compiled
 def pair_keys(starts: np.ndarray, ends: np.ndarray, width: int) -> np.ndarray:
     """One int64 key per unordered vertex pair, ``min * width + max`` (``width`` above every index): the
     one way edges are hashed (the edge table, its id lookups, the certificate's definition)."""
-    starts, ends = np.asarray(starts, np.int64), np.asarray(ends, np.int64)
-    return np.minimum(starts, ends) * width + np.maximum(starts, ends)
+    starts, ends = np.asarray(starts), np.asarray(ends)
+    keys = np.minimum(starts, ends).astype(np.int64)  # in place from here: an edge table's keys are large
+    keys *= width
+    keys += np.maximum(starts, ends)
+    return keys
 
 
 def triangle_classes(triangles: np.ndarray) -> np.ndarray:
@@ -35,30 +35,39 @@ def triangle_classes(triangles: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class EdgeTable:
-    edges: np.ndarray  # (E, 2) int64, edges[:, 0] < edges[:, 1]
+    edges: np.ndarray  # (E, 2) int32 (int64 in the reference), edges[:, 0] < edges[:, 1]
     halfedge_edge: np.ndarray  # (3F,) int32 (int64 in the reference): edge of half-edge 3t+k
     halfedge_direction: np.ndarray  # (3F,) int8: +1 if triangle t traverses its edge min -> max
-    valence: np.ndarray  # (E,) int32 (int64 in the reference): incident triangles per edge
     # The same half-edges grouped by edge, for edge-major passes (the per-light c_e gather):
     edge_offsets: np.ndarray  # (E+1,) int32: edge e's half-edges are edge_faces[edge_offsets[e]:edge_offsets[e+1]]
     edge_faces: np.ndarray  # (3F,) int32: the triangle of each half-edge, grouped by edge
     edge_directions: np.ndarray  # (3F,) int8: its direction, grouped by edge
+    # And the edges grouped by their lower vertex (they are sorted by it):
+    vertex_edges: np.ndarray  # (V+1,) int32: the edges whose lower vertex is v are vertex_edges[v]:vertex_edges[v+1]
 
-    @cached_property
-    def _packed(self) -> tuple[int, np.ndarray]:
-        """(width, keys): ``low * width + high`` per edge, ascending because edges are sorted by (low, high)."""
-        width = int(self.edges.max(initial=0)) + 1
-        return width, pair_keys(self.edges[:, 0], self.edges[:, 1], width)
+    @property
+    def valence(self) -> np.ndarray:
+        """(E,) incident triangles per edge: the lengths of the edge-major lists (not stored twice)."""
+        return np.diff(self.edge_offsets)
 
     def ids_of(self, pairs: np.ndarray) -> np.ndarray:
-        """Edge id of each (unordered) vertex pair by binary search; -1 for a pair that is no edge."""
-        width, keys = self._packed
-        high = np.maximum(pairs[:, 0], pairs[:, 1])
-        if not len(keys):
-            return np.full(len(pairs), -1, np.int64)
-        wanted = pair_keys(pairs[:, 0], pairs[:, 1], width)
-        found = np.minimum(np.searchsorted(keys, wanted), len(keys) - 1)
-        return np.where((high < width) & (keys[found] == wanted), found, -1)
+        """Edge id of each (unordered) vertex pair, -1 for a pair that is no edge: a binary search, all pairs
+        at once, among the edges of the pair's lower vertex (``vertex_edges``), sorted by upper vertex."""
+        pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+        low, high = pairs.min(axis=1), pairs.max(axis=1)
+        begin, end = np.zeros(len(pairs), np.int64), np.zeros(len(pairs), np.int64)
+        known = (low >= 0) & (low < len(self.vertex_edges) - 1)
+        begin[known], end[known] = self.vertex_edges[low[known]], self.vertex_edges[low[known] + 1]
+        stop, uppers = end.copy(), self.edges[:, 1]
+        while (searching := begin < end).any():  # narrow to the first edge whose upper vertex is >= high
+            middle = (begin + end) // 2
+            below = np.zeros(len(pairs), bool)
+            below[searching] = uppers[middle[searching]] < high[searching]
+            begin = np.where(searching & below, middle + 1, begin)
+            end = np.where(searching & ~below, middle, end)
+        hit = begin < stop
+        hit[hit] = uppers[begin[hit]] == high[hit]
+        return np.where(hit, begin, -1)
 
     @property
     def triangle_count(self) -> int:
@@ -104,12 +113,15 @@ def build_edge_table_reference(faces: np.ndarray) -> EdgeTable:
     valence = np.bincount(inverse, minlength=len(unique_keys))
     grouped = np.argsort(inverse, kind="stable")
     offsets = np.concatenate([[0], np.cumsum(valence)]).astype(np.int64)
-    return EdgeTable(edges, inverse.astype(np.int64), direction, valence, offsets,
-                     (grouped // 3).astype(np.int32), direction[grouped])
+    vertex_edges = np.searchsorted(edges[:, 0], np.arange(int(faces.max(initial=-1)) + 2)).astype(np.int32)
+    return EdgeTable(edges, inverse.astype(np.int64), direction, offsets,
+                     (grouped // 3).astype(np.int32), direction[grouped], vertex_edges)
 
 
 def edge_connected_components(table: EdgeTable) -> np.ndarray:
     """Label per triangle: triangles sharing any edge (fins included) are in one component."""
+    import scipy.sparse.csgraph  # noqa: PLC0415  (scipy costs ~0.2 s to import; only the reference needs it)
+
     triangles = np.arange(len(table.halfedge_edge)) // 3
     n_tri, n_edge = table.triangle_count, len(table.edges)
     incidence = scipy.sparse.coo_matrix(

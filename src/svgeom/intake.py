@@ -13,14 +13,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import scipy.sparse
-import scipy.sparse.csgraph
-from scipy.spatial import cKDTree
 
 from . import compiled
 from .edges import triangle_classes
 from .errors import BadInput
 from .lights import MAX_COORDINATE
+from .readers import READERS
 
 #: Smallest scene (bounding-box diagonal) svkit bakes: fourth powers of its size must stay normal floats.
 MIN_SCENE_SIZE = 1e-50
@@ -44,7 +42,7 @@ def diagonal(vertices: np.ndarray) -> float:
 
 def vertex_objects(faces: np.ndarray, object_ids: np.ndarray, vertex_count: int) -> np.ndarray:
     """(N,) object of each vertex: objects never share vertices (welding stays inside an object)."""
-    objects = np.zeros(vertex_count, np.int64)
+    objects = np.zeros(vertex_count, np.int32)
     objects[faces.reshape(-1)] = np.repeat(object_ids, 3)
     return objects
 
@@ -247,8 +245,6 @@ def polygon_is_convex(points: np.ndarray) -> bool:
 def load_objects(path, max_triangles: int = MAX_TRIANGLES) -> list[RawObject]:
     """Read any format trimesh reads; a scene is flattened with its node transforms, one object per node.
     A scene that would expand past ``max_triangles`` (instancing) is refused before it is expanded."""
-    import trimesh  # noqa: PLC0415  (trimesh costs ~0.3 s to import; reading a bake file needs none of it)
-
     path = Path(path)
     if not path.is_file():
         raise BadInput(f"{path}: no such file")
@@ -256,19 +252,9 @@ def load_objects(path, max_triangles: int = MAX_TRIANGLES) -> list[RawObject]:
         check_binary_stl(path)
     if path.suffix.lower() == ".gltf":
         check_gltf_buffers(path)
-    try:
-        with warnings.catch_warnings(), np.errstate(all="ignore"):
-            warnings.simplefilter("ignore")  # trimesh's warnings are noise here: problems are reported below
-            loaded = trimesh.load(str(path), process=False)
-    except Exception as exc:  # trimesh raises many kinds; all mean "cannot read"
-        message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise BadInput(f"{path}: cannot read mesh ({message})") from None
-    objects = []
-    if isinstance(loaded, trimesh.Scene):
-        objects = scene_objects(loaded, path, path.name, max_triangles)
-    elif isinstance(loaded, trimesh.Trimesh):
-        if len(loaded.faces):
-            objects.append(RawObject(path.name, np.asarray(loaded.vertices, np.float64), np.asarray(loaded.faces)))
+    reader = READERS.get(path.suffix.lower())
+    read = reader(path) if reader else None
+    objects = [RawObject(*parts) for parts in read] if read is not None else trimesh_objects(path, max_triangles)
     if not objects:
         raise BadInput(f"{path}: contains no triangles")
     for obj in objects:
@@ -276,6 +262,24 @@ def load_objects(path, max_triangles: int = MAX_TRIANGLES) -> list[RawObject]:
         if obj.faces.size and (obj.faces.min() < 0 or obj.faces.max() >= len(obj.vertices)):
             raise BadInput(f"{path}: triangle indices out of range ({obj.name})")
     return objects
+
+
+def trimesh_objects(path: Path, max_triangles: int) -> list[RawObject]:
+    """The objects of any file trimesh reads (what ``readers`` leaves to it)."""
+    import trimesh  # noqa: PLC0415  (trimesh costs ~0.3 s to import; reading a bake file needs none of it)
+
+    try:
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore")  # trimesh's warnings are noise here: problems are reported below
+            loaded = trimesh.load(str(path), process=False)
+    except Exception as exc:  # trimesh raises many kinds; all mean "cannot read"
+        message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise BadInput(f"{path}: cannot read mesh ({message})") from None
+    if isinstance(loaded, trimesh.Scene):
+        return scene_objects(loaded, path, path.name, max_triangles)
+    if isinstance(loaded, trimesh.Trimesh) and len(loaded.faces):
+        return [RawObject(path.name, np.asarray(loaded.vertices, np.float64), np.asarray(loaded.faces))]
+    return []
 
 
 #: Past this many grid cells across the scene the cells' integer coordinates would lose precision, and the
@@ -324,6 +328,9 @@ def weld_reference(vertices: np.ndarray, faces: np.ndarray, tolerance: float) ->
     exact_inverse = exact_inverse.reshape(-1)
     labels = np.arange(len(exact))
     if tolerance > 0 and len(exact) > 1:
+        import scipy.sparse.csgraph  # noqa: PLC0415  (scipy costs ~0.2 s to import; only the reference needs it)
+        from scipy.spatial import cKDTree  # noqa: PLC0415  (as above)
+
         pairs = cKDTree(exact).query_pairs(r=tolerance, output_type="ndarray")
         if len(pairs):
             graph = scipy.sparse.coo_matrix(

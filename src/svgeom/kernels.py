@@ -6,7 +6,7 @@
 | ``edge_counters`` | ``counters.edge_counters`` (one ``bincount`` over half-edges) |
 | ``cap_balance`` | ``certificate.open_edge_count`` on the expanded triangles |
 | ``edge_table_arrays`` | ``edges.build_edge_table_reference`` (``np.unique`` over packed pairs) |
-| ``triangle_normals`` | ``prepared.triangle_normals_reference`` (``np.cross``, ``np.linalg.norm``) |
+| ``triangle_normals`` | ``prepared.triangle_normals_reference`` (``np.cross``) |
 | ``duplicate_triangle_count`` | ``intake.count_duplicate_triangles_reference`` |
 | ``triangle_components`` | ``edges.edge_connected_components`` (scipy connected components) |
 | ``group_boxes`` | ``intake.group_boxes_reference`` (``np.minimum.at`` / ``np.maximum.at``) |
@@ -42,7 +42,7 @@ NO_CAST = 2
 
 
 @_parallel
-def cast_weights(vertices, first_corners, normals, normal_lengths, light, face_components, component_modes):
+def cast_weights(vertices, first_corners, normals, light, face_components, component_modes):
     """(F,) int8: each triangle's orientation toward the light (±1) where it casts, 0 where it does not.
 
     ``component_modes`` (C,) int8 is 0 for a component baked with the general scheme (every triangle casts,
@@ -61,10 +61,11 @@ def cast_weights(vertices, first_corners, normals, normal_lengths, light, face_c
         tx = lx - vertices[a, 0] * lw
         ty = ly - vertices[a, 1] * lw
         tz = lz - vertices[a, 2] * lw
-        scale = normal_lengths[t] * np.sqrt(tx * tx + ty * ty + tz * tz)
+        nx, ny, nz = normals[t, 0], normals[t, 1], normals[t, 2]
+        scale = np.sqrt(nx * nx + ny * ny + nz * nz) * np.sqrt(tx * tx + ty * ty + tz * tz)
         if not scale > 0:
             continue
-        value = (normals[t, 0] * tx + normals[t, 1] * ty + normals[t, 2] * tz) / scale
+        value = (nx * tx + ny * ty + nz * tz) / scale
         if abs(value) <= EDGE_ON_COSINE:
             continue  # edge-on: casts nothing
         sign = 1 if value > 0 else -1
@@ -182,10 +183,11 @@ def edge_table_arrays(faces, vertex_count):
     lists: its runs of one upper vertex are its edges, in id order, their half-edges in half-edge order.
     The buckets are sorted and numbered in parallel.
 
-    Returns (edges (E, 2), halfedge_edge (3F,), halfedge_direction (3F,), valence (E,),
-    edge_offsets (E+1,), edge_faces (3F,), edge_directions (3F,)): the last three list each edge's
-    half-edges (triangle, direction) contiguously for edge-major passes. Fresh memory is what costs here,
-    so intermediates are int32.
+    Returns (edges (E, 2), halfedge_edge (3F,), halfedge_direction (3F,), edge_offsets (E+1,),
+    edge_faces (3F,), edge_directions (3F,), vertex_edges (V+1,)): offsets and the next two list each edge's
+    half-edges (triangle, direction) contiguously for edge-major passes; the last is each vertex's first
+    edge as the lower vertex. Fresh memory is what costs here,
+    so the intermediates and the edges are int32.
     """
     halfedges = faces.shape[0] * 3
     bucket, slot_halfedge, slot_upper, direction = _halfedge_buckets(faces, vertex_count)
@@ -200,8 +202,7 @@ def edge_table_arrays(faces, vertex_count):
         distinct[v + 1] = runs
     first_edge = np.cumsum(distinct)
     edges = first_edge[vertex_count]
-    pairs = np.empty((edges, 2), np.int64)
-    valence = np.empty(edges, np.int32)
+    pairs = np.empty((edges, 2), np.int32)
     edge_offsets = np.empty(edges + 1, np.int32)
     edge_offsets[edges] = halfedges
     halfedge_edge = np.empty(halfedges, np.int32)
@@ -215,13 +216,11 @@ def edge_table_arrays(faces, vertex_count):
                 e += 1
                 pairs[e, 0], pairs[e, 1] = v, slot_upper[i]
                 edge_offsets[e] = i
-                valence[e] = 0
-            valence[e] += 1
             h = slot_halfedge[i]
             halfedge_edge[h] = e
             edge_faces[i] = h // 3
             edge_directions[i] = direction[h]
-    return pairs, halfedge_edge, direction, valence, edge_offsets, edge_faces, edge_directions
+    return pairs, halfedge_edge, direction, edge_offsets, edge_faces, edge_directions, first_edge.astype(np.int32)
 
 
 @_jit
@@ -404,16 +403,13 @@ def _normal(vertices, faces, t):
 
 @_parallel
 def triangle_normals(vertices, faces):
-    """((F, 3) (b - a) × (c - a), (F,) their lengths): the same arithmetic, in the same order, as
-    ``np.cross`` and ``np.linalg.norm`` (reference: ``prepared.triangle_normals_reference``)."""
+    """(F, 3) (b - a) × (c - a) per triangle: the same arithmetic, in the same order, as ``np.cross``
+    (reference: ``prepared.triangle_normals_reference``)."""
     count = faces.shape[0]
     normals = np.empty((count, 3))
-    lengths = np.empty(count)
     for t in numba.prange(count):
-        nx, ny, nz = _normal(vertices, faces, t)
-        normals[t, 0], normals[t, 1], normals[t, 2] = nx, ny, nz
-        lengths[t] = np.sqrt(nx * nx + ny * ny + nz * nz)
-    return normals, lengths
+        normals[t, 0], normals[t, 1], normals[t, 2] = _normal(vertices, faces, t)
+    return normals
 
 
 @_jit
@@ -945,7 +941,8 @@ def pairs_of(matrix, rows, columns):
 
 @_parallel
 def doubled_areas(vertices, faces):
-    """(F,) |(b - a) × (c - a)|, as ``triangle_normals`` computes it, without keeping the normals."""
+    """(F,) |(b - a) × (c - a)|, as ``cast_weights`` takes it (``np.linalg.norm``'s order), without keeping
+    the normals."""
     count = faces.shape[0]
     lengths = np.empty(count)
     for t in numba.prange(count):

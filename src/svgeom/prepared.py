@@ -25,8 +25,7 @@ class PreparedScene(OfScene):
     scene: SceneMesh
     options: BakeOptions
     table: EdgeTable
-    normals: np.ndarray  # (F, 3) (b - a) × (c - a) of each triangle
-    normal_lengths: np.ndarray  # (F,) their lengths
+    normals: np.ndarray  # (F, 3) (b - a) × (c - a) of each triangle (lengths are taken where needed)
     components: Components
     geometry: ObjectGeometry
     first_corners: np.ndarray  # (F,) int32 first vertex of each triangle: the point the facing test uses
@@ -34,12 +33,11 @@ class PreparedScene(OfScene):
     timings: dict = field(default_factory=dict)  # seconds per stage: intake, edge table, components
 
 
-def triangle_normals_reference(vertices: np.ndarray, faces: np.ndarray):
-    """((F, 3) unnormalised normals, (F,) lengths) as ``counters.facing`` computes them: the definition
+def triangle_normals_reference(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(F, 3) unnormalised normals as ``counters.facing`` computes them: the definition
     ``kernels.triangle_normals`` reproduces bit for bit."""
     a, b, c = (vertices[faces[:, k]] for k in range(3))
-    normals = np.cross(b - a, c - a)
-    return normals, np.linalg.norm(normals, axis=1)
+    return np.cross(b - a, c - a)
 
 
 def prepare(meshes: Sequence | SceneMesh, options: BakeOptions | None = None, roles=None,
@@ -64,9 +62,9 @@ def prepare(meshes: Sequence | SceneMesh, options: BakeOptions | None = None, ro
     if compiled.wanted(len(scene.faces)):
         from .kernels import triangle_normals  # noqa: PLC0415  (numba loads only for large scenes)
 
-        normals, normal_lengths = triangle_normals(scene.vertices, scene.faces)
+        normals = triangle_normals(scene.vertices, scene.faces)
     else:
-        normals, normal_lengths = triangle_normals_reference(scene.vertices, scene.faces)
+        normals = triangle_normals_reference(scene.vertices, scene.faces)
     pad = BOX_PAD * diagonal(scene.vertices)
     components = classify_components(scene.vertices, scene.faces, table, pad)
     geometry = object_geometry(scene.vertices, scene.faces, scene.object_ids, scene.object_roles)
@@ -74,5 +72,5 @@ def prepare(meshes: Sequence | SceneMesh, options: BakeOptions | None = None, ro
     component_objects[components.labels] = scene.object_ids
     timings["components_s"] = time.perf_counter() - started
     report("components", 1, 1)
-    return PreparedScene(scene, options, table, normals, normal_lengths, components, geometry,
+    return PreparedScene(scene, options, table, normals, components, geometry,
                          scene.faces[:, 0].astype(np.int32), component_objects, timings)

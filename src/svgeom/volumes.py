@@ -227,7 +227,7 @@ def silhouette(edges: np.ndarray, counters: np.ndarray):
     """
     kept = np.flatnonzero(counters)
     c = counters[kept].astype(np.int64)
-    chosen = edges[kept]
+    chosen = edges[kept].astype(np.int64)
     oriented = np.where((c > 0)[:, None], chosen, chosen[:, ::-1])
     multiplicity = np.abs(c)
     if len(multiplicity) and multiplicity.max() > 1:

@@ -1,0 +1,63 @@
+"""The numpy PLY reader against trimesh, which it stands in front of: identical vertices and triangles on
+every shipped PLY and on each encoding, and the files it must leave to trimesh (polygons) left to it."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from conftest import MESHES
+from svgeom.errors import BadInput
+from svgeom.intake import load_objects
+from svgeom.readers import read_ply
+
+
+def trimesh_arrays(path):
+    mesh = trimesh.load(str(path), process=False)
+    return np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces)
+
+
+@pytest.mark.parametrize("name", ["bunny.ply", "cycloidal.ply", "floor.ply"])
+def test_shipped_ply_files_read_as_trimesh_reads_them(name):
+    [(label, vertices, faces)] = read_ply(MESHES / name)
+    expected_vertices, expected_faces = trimesh_arrays(MESHES / name)
+    assert label == name and vertices.dtype == np.float64 and faces.dtype == np.int64
+    assert np.array_equal(vertices, expected_vertices) and np.array_equal(faces, expected_faces)
+
+
+@pytest.mark.parametrize("encoding", ["binary", "ascii"])
+def test_every_encoding_reads_as_trimesh_reads_it(tmp_path, encoding):
+    mesh = trimesh.creation.icosphere(3)
+    mesh.vertices += np.random.default_rng(1).normal(0, 1e-3, mesh.vertices.shape)
+    path = tmp_path / f"sphere-{encoding}.ply"
+    path.write_bytes(trimesh.exchange.ply.export_ply(mesh, encoding=encoding))
+    [(_, vertices, faces)] = read_ply(path)
+    expected_vertices, expected_faces = trimesh_arrays(path)
+    assert np.array_equal(vertices, expected_vertices) and np.array_equal(faces, expected_faces)
+
+
+def test_big_endian_with_extra_properties(tmp_path):
+    header = (b"ply\nformat binary_big_endian 1.0\nelement vertex 3\nproperty double x\nproperty double y\n"
+              b"property double z\nproperty uchar red\nelement face 1\nproperty list uchar uint vertex_indices\n"
+              b"property float quality\nend_header\n")
+    vertex = np.array([(0, 0, 0, 1), (1, 0, 0, 2), (0, 1, 0.5, 3)],
+                      dtype=[("x", ">f8"), ("y", ">f8"), ("z", ">f8"), ("red", "u1")])
+    face = np.array([(3, (0, 1, 2), 0.5)], dtype=[("n", "u1"), ("i", ">u4", (3,)), ("q", ">f4")])
+    path = tmp_path / "big.ply"
+    path.write_bytes(header + vertex.tobytes() + face.tobytes())
+    [(_, vertices, faces)] = read_ply(path)
+    assert np.array_equal(vertices, [[0, 0, 0], [1, 0, 0], [0, 1, 0.5]]) and faces.tolist() == [[0, 1, 2]]
+    assert np.array_equal(vertices, trimesh_arrays(path)[0])
+
+
+def test_polygons_are_left_to_trimesh():
+    """plane.ply is one quad: trimesh triangulates it and intake counts it; the reader declines."""
+    assert read_ply(MESHES / "plane.ply") is None
+    [obj] = load_objects(MESHES / "plane.ply")
+    assert len(obj.faces) == 2
+
+
+def test_a_truncated_binary_file_is_one_clear_error(tmp_path):
+    path = tmp_path / "cut.ply"
+    path.write_bytes((MESHES / "cycloidal.ply").read_bytes()[:5000])
+    with pytest.raises(BadInput, match=r"cut\.ply: cannot read mesh \(the file ends inside its vertex element\)"):
+        load_objects(path)
