@@ -92,6 +92,7 @@ class Wedges:
     half_angle: np.ndarray  # (O,) widest angle between a vertex's direction from a point light and the axis
     own: np.ndarray  # (O, 7) per candidate clamp normal n (clamp_normals): the caster's largest n · v
     steepest: np.ndarray  # (O, 7) per n: the smallest cosine between one of its extrusion rays and n
+    inverse_cosines: np.ndarray  # (O, 7) per n: the sum of 1 / those cosines, its extrusions' length per depth
 
 
 def caster_wedges(vertices, geometry: ObjectGeometry, light: np.ndarray, measured: np.ndarray,
@@ -115,8 +116,8 @@ def caster_wedges(vertices, geometry: ObjectGeometry, light: np.ndarray, measure
         footprints = wedge_footprints_reference
     else:
         from .kernels import wedge_footprints as footprints  # noqa: PLC0415  (numba loads only when needed)
-    widest, bounds, own, steepest = footprints(vertices, objects, origin, axis, e1, e2, light, measured,
-                                               geometry.bounds)
+    widest, bounds, own, steepest, inverse_cosines = footprints(vertices, objects, origin, axis, e1, e2, light,
+                                                                measured, geometry.bounds)
     usable = widest > np.cos(np.radians(MAX_CLAMP_ANGLE_DEG)) if light[3] else np.ones(count, bool)
     footprint = [(bounds[:, 0], bounds[:, 1]), (bounds[:, 2], bounds[:, 3])]
     planes = []
@@ -127,7 +128,7 @@ def caster_wedges(vertices, geometry: ObjectGeometry, light: np.ndarray, measure
             for g in (e - high[:, None] * axis, low[:, None] * axis - e):
                 planes.append(np.concatenate([g, np.einsum("ij,ij->i", g, origin)[:, None]], axis=1))
     return Wedges(axis, origin, np.stack(planes, axis=1), usable, np.arccos(np.clip(widest, -1.0, 1.0)), own,
-                  steepest)
+                  steepest, inverse_cosines)
 
 
 def wedge_footprints_reference(vertices, objects, origin, axis, e1, e2, light, measured, object_bounds=None):
@@ -156,10 +157,12 @@ def wedge_footprints_reference(vertices, objects, origin, axis, e1, e2, light, m
     keep = measured[objects]
     position = np.concatenate([np.einsum("ij,ij->i", vertices, axis[objects])[:, None], vertices, -vertices], axis=1)
     cosine = np.concatenate([slant[:, None], rays, -rays], axis=1)
-    own, steepest = np.full((count, 7), -np.inf), np.full((count, 7), np.inf)
+    own, steepest, inverse = np.full((count, 7), -np.inf), np.full((count, 7), np.inf), np.zeros((count, 7))
     np.maximum.at(own, objects[keep], position[keep])
     np.minimum.at(steepest, objects[keep], cosine[keep])
-    return widest, bounds, own, steepest
+    with np.errstate(divide="ignore"):
+        np.add.at(inverse, objects[keep], 1.0 / cosine[keep])
+    return widest, bounds, own, steepest, inverse
 
 
 def _box_planes(boxes: np.ndarray) -> np.ndarray:
@@ -510,22 +513,6 @@ def clamp_normals(axes: np.ndarray) -> np.ndarray:
     return np.concatenate([axes[:, None, :], np.broadcast_to(AXIS_NORMALS, (len(axes), 6, 3))], axis=1)
 
 
-def clamp_lengths_reference(vertices, objects, light, axes, far, start, usable):
-    """The definition of ``kernels.clamp_lengths``."""
-    normals = clamp_normals(axes)[objects]  # (V, 7, 3)
-    if light[3]:
-        rays = vertices - light[:3]
-        reach = np.linalg.norm(rays, axis=1)[:, None]
-    else:
-        rays, reach = np.broadcast_to(-light[:3] / max(np.linalg.norm(light[:3]), 1e-300), vertices.shape), 1.0
-    along, position = np.einsum("vi,vki->vk", rays, normals), np.einsum("vi,vki->vk", vertices, normals)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        length = (far[objects] - np.maximum(position, start[objects])) * reach / along  # extruded length
-    total = np.zeros((len(axes), 7))
-    np.add.at(total, objects, np.where(usable[objects], np.where(np.isfinite(length), length, np.inf), 0.0))
-    return total
-
-
 def objects_casting_reference(casting, face_objects, count):
     """The definition of ``kernels.objects_casting``."""
     found = np.zeros(count, bool)
@@ -533,8 +520,8 @@ def objects_casting_reference(casting, face_objects, count):
     return found
 
 
-def clamp_planes(vertices, geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, reach: np.ndarray,
-                 farthest: np.ndarray, nearest: np.ndarray, alive: np.ndarray, reference: bool = False):
+def clamp_planes(geometry: ObjectGeometry, wedges: Wedges, reach: np.ndarray, farthest: np.ndarray,
+                 nearest: np.ndarray, alive: np.ndarray):
     """(far (O, 4), near (O, 4)) world planes (n, c): caster o's volume is kept where n · x <= c_far and,
     if its near plane is set, n · x >= c_near; n = 0 where a plane is not used.
 
@@ -542,21 +529,16 @@ def clamp_planes(vertices, geometry: ObjectGeometry, light: np.ndarray, wedges: 
     is put beyond the farthest point of every receiver box the volume can meet (``farthest``: exact linear
     programmes over the caster's wedge and each box) and beyond the caster itself, so inside every receiver
     box the clamped volume equals the infinite one. A normal is usable if every extrusion ray of the caster
-    meets it at most 80° off; of the usable ones, the one with the shortest mean extrusion is kept. When
+    meets it at most 80° off; of the usable ones, the one with the shortest total extrusion is kept. When
     every receiver box the caster reaches lies wholly beyond the caster along n (the caster does not receive
     its own shadow), the volume also starts only at the nearest of them: the near plane. Only the casters
-    that stay and reach a receiver are measured; the per-vertex passes are compiled kernels
-    (``reference=True``: their numpy definitions).
+    that stay and reach a receiver get planes; what they need of their vertices (extents, steepest rays,
+    total extrusion per depth) came with the wedges, from the one vertex pass of ``caster_wedges``.
     """
     count = len(geometry.boxes)
-    objects = geometry.vertex_objects
     reached = reach & geometry.receivers[None, :]
     wanted = alive & reached.any(axis=1)
     normals = clamp_normals(wedges.depth_axis)
-    if reference:
-        lengths = clamp_lengths_reference
-    else:
-        from .kernels import clamp_lengths as lengths  # noqa: PLC0415  (numba loads only when a bake needs it)
     own, steepest = wedges.own, wedges.steepest  # measured for every casting object, a superset of ``wanted``
     far = np.maximum(farthest, own)
     far = far + 1e-9 * np.abs(far) + 1e-12 * (1 + np.abs(far))  # strictly beyond
@@ -567,10 +549,13 @@ def clamp_planes(vertices, geometry: ObjectGeometry, light: np.ndarray, wedges: 
     start = np.where(np.isfinite(near), near, own)
     usable = wanted[:, None] & (steepest > np.cos(np.radians(MAX_CLAMP_ANGLE_DEG))) & np.isfinite(far)
     usable[:, 0] &= wedges.usable
-    mean_length = lengths(vertices, objects, light, wedges.depth_axis, far, start, usable)
-    usable &= np.isfinite(mean_length)
-    mean_length = np.where(usable, mean_length, np.inf)
-    best = np.argmin(mean_length, axis=1)
+    # Every vertex lies at or before ``start`` along n (``start`` is the caster's own extent or a near plane
+    # past it), so each extrusion runs (far - start) / cosine: the total is (far - start) × Σ 1 / cosine.
+    with np.errstate(invalid="ignore"):
+        total_length = (far - start) * wedges.inverse_cosines
+    usable &= np.isfinite(total_length)
+    total_length = np.where(usable, total_length, np.inf)
+    best = np.argmin(total_length, axis=1)
     rows = np.arange(count)
     clamped = usable[rows, best]
     far_planes, near_planes = np.zeros((count, 4)), np.zeros((count, 4))
@@ -607,8 +592,7 @@ def reduce_for_receivers(volume, geometry: ObjectGeometry, cull: bool, clamp: bo
         before = alive.sum()
         alive, counts["occlusion_tests"] = occlusion_cull(volume, geometry, alive, alive, rough, reference)
         counts["culled_by_occlusion"] = int(before - alive.sum())
-    planes, near = (clamp_planes(vertices, geometry, light, wedges, reach, farthest, nearest, alive, reference)
-                    if clamp else (None, None))
+    planes, near = clamp_planes(geometry, wedges, reach, farthest, nearest, alive) if clamp else (None, None)
     if not volume.has_caps:
         near = None  # a near plane's caps float in space: a z-pass-only bake has no caps to draw there
     counts["clamped_casters"] = 0 if planes is None else int(plane_is_set(planes).sum())

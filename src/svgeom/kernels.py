@@ -12,7 +12,6 @@
 | ``group_boxes`` | ``intake.group_boxes_reference`` (``np.minimum.at`` / ``np.maximum.at``) |
 | ``grid_weld_labels``, ``first_use_numbering`` | ``intake.weld_reference`` (k-d tree pairs, components) |
 | ``component_closure``, ``counting_order``, ``doubled_areas`` | the numpy paths of ``components`` |
-| ``clamp_lengths`` | ``cull.clamp_lengths_reference`` |
 | ``objects_casting`` | ``cull.objects_casting_reference`` |
 | ``wedge_footprints`` (and clamp extents), ``parallel_footprints`` | their ``cull.*_reference`` |
 | ``polytope_extents`` | the numpy path of ``cull.farthest_extents`` |
@@ -637,71 +636,15 @@ def _away(light):
 _CHUNKS = 8  # vertex chunks of the parallel per-object reductions (each with its own partial result)
 
 
-@_jit
-def _extruded_length(far, start, position, along, reach):
-    """How far a vertex at ``position`` along n is extruded from where the volume starts (``start``, or the
-    vertex if beyond it) to the far plane ``far``, its ray advancing ``along`` n per ``reach`` of its
-    length (inf if it never gets there)."""
-    length = (far - max(position, start)) * reach / along if along != 0.0 else np.inf
-    return length if np.isfinite(length) else np.inf
-
-
-@_parallel
-def clamp_lengths(vertices, objects, light, axes, far, start, usable):
-    """Per object and candidate normal (as in ``wedge_footprints``) where ``usable``: the summed length of
-    its vertices' extrusions from where the volume starts to the far plane (``_extruded_length``, with the
-    ray from a point light unnormalised: one square root per vertex, one division per candidate); 0 where
-    not usable — reference: ``cull.clamp_lengths_reference``. Partial sums per vertex chunk, added in chunk
-    order: equal to the reference's ``np.add.at`` to rounding."""
-    count = axes.shape[0]
-    partial = np.zeros((_CHUNKS, count, 7))
-    wanted = np.zeros(count, np.bool_)
-    for o in range(count):
-        for k in range(7):
-            wanted[o] = wanted[o] or usable[o, k]
-    point_light = light[3] != 0.0
-    step = (vertices.shape[0] + _CHUNKS - 1) // _CHUNKS
-    for chunk in numba.prange(_CHUNKS):
-        total = partial[chunk]
-        rx, ry, rz = _away(light)
-        reach = 1.0
-        for v in range(chunk * step, min((chunk + 1) * step, vertices.shape[0])):
-            o = objects[v]
-            if not wanted[o]:
-                continue
-            x, y, z = vertices[v, 0], vertices[v, 1], vertices[v, 2]
-            if point_light:
-                rx, ry, rz = x - light[0], y - light[1], z - light[2]
-                reach = np.sqrt(rx * rx + ry * ry + rz * rz)
-            if usable[o, 0]:
-                a0, a1, a2 = axes[o, 0], axes[o, 1], axes[o, 2]
-                total[o, 0] += _extruded_length(far[o, 0], start[o, 0], x * a0 + y * a1 + z * a2,
-                                                rx * a0 + ry * a1 + rz * a2, reach)
-            if usable[o, 1]:
-                total[o, 1] += _extruded_length(far[o, 1], start[o, 1], x, rx, reach)
-            if usable[o, 2]:
-                total[o, 2] += _extruded_length(far[o, 2], start[o, 2], y, ry, reach)
-            if usable[o, 3]:
-                total[o, 3] += _extruded_length(far[o, 3], start[o, 3], z, rz, reach)
-            if usable[o, 4]:
-                total[o, 4] += _extruded_length(far[o, 4], start[o, 4], -x, -rx, reach)
-            if usable[o, 5]:
-                total[o, 5] += _extruded_length(far[o, 5], start[o, 5], -y, -ry, reach)
-            if usable[o, 6]:
-                total[o, 6] += _extruded_length(far[o, 6], start[o, 6], -z, -rz, reach)
-    result = partial[0].copy()
-    for chunk in range(1, _CHUNKS):
-        result += partial[chunk]
-    return result
-
-
 @_parallel
 def wedge_footprints(vertices, objects, origin, axis, e1, e2, light, measured, object_bounds):
     """Per object, in one pass over the vertices: (the smallest cosine between a vertex's direction from
     the light and the object's axis (1 for a directional light); the low/high of its vertices' footprint
     coordinates along e1 and e2 — divided by the depth along the axis for a point light); and for the
-    ``measured`` objects their clamp extents (O, 7) twice: per candidate normal (``cull.clamp_normals``) the
-    largest n · v and the smallest cosine between an extrusion ray and n, (-inf, inf) where not measured.
+    ``measured`` objects their clamp extents (O, 7) three times: per candidate normal (``cull.clamp_normals``)
+    the largest n · v, the smallest cosine between an extrusion ray and n, and the sum of 1 / that cosine
+    over the vertices; (-inf, inf, 0) where not measured. The sums for -x, -y, -z are those for +x, +y, +z
+    negated.
     For the six axis normals the largest n · v is a bound of the object (``object_bounds`` (O, 2, 3): lowest
     and highest coordinates), read rather than recomputed. Minima and maxima per vertex chunk, then over
     the chunks: the same values in any order. Reference: ``cull.wedge_footprints_reference``."""
@@ -715,9 +658,10 @@ def wedge_footprints(vertices, objects, origin, axis, e1, e2, light, measured, o
     bounds[:, :, 3] = -np.inf
     own = np.full((_CHUNKS, count, 7), -np.inf)
     steepest = np.full((_CHUNKS, count, 7), np.inf)
+    inverse = np.zeros((_CHUNKS, count, 4))
     step = (vertices.shape[0] + _CHUNKS - 1) // _CHUNKS
     for chunk in numba.prange(_CHUNKS):
-        cosines, box, high, low = widest[chunk], bounds[chunk], own[chunk], steepest[chunk]
+        cosines, box, high, low, sums = widest[chunk], bounds[chunk], own[chunk], steepest[chunk], inverse[chunk]
         rx, ry, rz = _away(light)  # a directional light's one extrusion direction
         for v in range(chunk * step, min((chunk + 1) * step, vertices.shape[0])):
             o = objects[v]
@@ -747,6 +691,10 @@ def wedge_footprints(vertices, objects, origin, axis, e1, e2, light, measured, o
             low[o, 0] = min(low[o, 0], slant)
             low[o, 1], low[o, 2], low[o, 3] = min(low[o, 1], rx), min(low[o, 2], ry), min(low[o, 3], rz)
             low[o, 4], low[o, 5], low[o, 6] = min(low[o, 4], -rx), min(low[o, 5], -ry), min(low[o, 6], -rz)
+            sums[o, 0] += 1.0 / slant
+            sums[o, 1] += 1.0 / rx
+            sums[o, 2] += 1.0 / ry
+            sums[o, 3] += 1.0 / rz
     smallest, extent, largest, steepest_ray = widest[0].copy(), bounds[0].copy(), own[0].copy(), steepest[0].copy()
     for chunk in range(1, _CHUNKS):
         smallest = np.minimum(smallest, widest[chunk])
@@ -756,11 +704,19 @@ def wedge_footprints(vertices, objects, origin, axis, e1, e2, light, measured, o
         extent[:, 3] = np.maximum(extent[:, 3], bounds[chunk, :, 3])
         largest = np.maximum(largest, own[chunk])
         steepest_ray = np.minimum(steepest_ray, steepest[chunk])
+    summed = inverse[0].copy()
+    for chunk in range(1, _CHUNKS):
+        summed += inverse[chunk]
+    inverse_cosines = np.empty((count, 7))
+    for o in range(count):
+        inverse_cosines[o, 0] = summed[o, 0]
+        for k in range(3):
+            inverse_cosines[o, 1 + k], inverse_cosines[o, 4 + k] = summed[o, 1 + k], -summed[o, 1 + k]
     for o in range(count):
         if measured[o]:
             for k in range(3):
                 largest[o, 1 + k], largest[o, 4 + k] = object_bounds[o, 1, k], -object_bounds[o, 0, k]
-    return smallest, extent, largest, steepest_ray
+    return smallest, extent, largest, steepest_ray, inverse_cosines
 
 
 @_parallel
