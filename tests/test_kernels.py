@@ -208,7 +208,7 @@ def test_occlusion_pieces_match_their_references(light):
     """The truncated volume surface, the run boxes and the centre crossings that occlusion culling is built
     from, on a many-object mesh: the kernels give the numpy definitions' values."""
     from conftest import MESHES
-    from svgeom.cull import run_boxes_reference, triangle_runs, truncated_surface
+    from svgeom.cull import crossings_by_object_reference, run_boxes_reference, triangle_runs, truncated_surface
     from svgeom.kernels import crossings_by_object, run_boxes
     from svgeom.reference import segment_crossings
 
@@ -243,6 +243,12 @@ def test_occlusion_pieces_match_their_references(light):
     grazing = ties | decided
     assert expected[~grazing].sum() > 0 and (~grazing).sum() >= count // 2
     assert np.array_equal(crossed[~grazing], expected[~grazing])
+    # and the numpy definition the compiled count replaces (its sums in numpy's order: the grazing centres
+    # may go either way here too)
+    definition = crossings_by_object_reference(centres, np.asarray(light, float), volume.vertices,
+                                               volume.faces[used], signs[used], face_objects[used], count)
+    definition[np.arange(count), np.arange(count)] = 0
+    assert np.array_equal(crossed[~grazing], definition[~grazing])
 
 
 def broken_copies(volume: Volume):

@@ -25,7 +25,6 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .intake import CASTER, RECEIVER, diagonal, group_boxes, vertex_objects
-from .reference import segment_crossings
 from .spatial import SphereTree, object_spheres, sphere_tree
 from .volumes import plane_is_set
 
@@ -406,6 +405,32 @@ def run_boxes_reference(vertices, faces, order, starts, pad: float):
     return boxes
 
 
+def edge_plane_values(p, q, opposite, light, x) -> np.ndarray:
+    """(T,) value at x of the plane through each triangle edge p-q and the light, oriented positive toward
+    the triangle's ``opposite`` corner (0 where degenerate): the definition of ``kernels._edge_plane_value``."""
+    u = q - p
+    v = np.broadcast_to(light[:3], p.shape) if light[3] == 0.0 else light[:3] - p
+    m = np.cross(u, v)
+    side, value = np.einsum("ij,ij->i", m, opposite - p), np.einsum("ij,ij->i", m, x - p)
+    return np.where(side > 0, value, np.where(side < 0, -value, 0.0))
+
+
+def crossings_by_object_reference(points, light, vertices, faces, signs, face_objects, count: int) -> np.ndarray:
+    """(P, count): per point, how many of the triangles ``faces`` (oriented toward the light by ``signs``; 0:
+    edge-on, never crossed) of each object its segment to the light crosses — strictly beyond the
+    triangle's plane and inside its light cone. The numpy definition of ``kernels.crossings_by_object``
+    (which also skips the objects that cannot matter); the ray-cast ground truth,
+    ``reference.segment_crossings``, is a separate implementation the tests hold it to."""
+    a, b, c = (vertices[faces[:, k]] for k in range(3))
+    normal = np.cross(b - a, c - a)
+    result = np.zeros((len(points), count), np.int64)
+    for row, x in enumerate(points):
+        crossed = ((-signs * np.einsum("ij,ij->i", normal, x - a) > 0) & (edge_plane_values(a, b, c, light, x) > 0)
+                   & (edge_plane_values(b, c, a, light, x) > 0) & (edge_plane_values(c, a, b, light, x) > 0))
+        result[row] = np.bincount(face_objects[crossed], minlength=count)
+    return result
+
+
 def shaded_by_others(crossed: np.ndarray, order: np.ndarray, alive: np.ndarray, rough: np.ndarray) -> np.ndarray:
     """(C,) bool: candidate ``order[c]``'s point crosses at least one casting triangle of the other live
     casters that may reach its box (``crossed`` (C, O): crossings per object)."""
@@ -426,7 +451,7 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     nor cross its centre, so leaving them out changes no verdict. The centre crossings and the verdicts are
     compiled (``kernels.crossings_by_object``, ``kernels.occlusion_verdicts``). ``reference=True`` skips the
     filter — every candidate gets the exact test, which must reach the same verdicts — and counts crossings
-    with ``reference.segment_crossings``.
+    with ``crossings_by_object_reference``.
     """
     if not reference:
         from .kernels import (  # noqa: PLC0415  (numba loads only when needed)
@@ -454,12 +479,10 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     face_objects = geometry.face_objects
     used = np.flatnonzero(volume.casting & shadowing[face_objects])
     centres = boxes[order].mean(axis=1)
+    signs = np.where(volume.flipped, -1, 1).astype(np.int8) * volume.casting
     if reference:
-        import scipy.sparse  # noqa: PLC0415  (scipy costs ~0.2 s to import; only the reference needs it)
-
-        per_object = scipy.sparse.csr_matrix(
-            (np.ones(len(used)), (np.arange(len(used)), face_objects[used])), shape=(len(used), len(boxes)))
-        crossed = segment_crossings(centres, light, volume.vertices, volume.faces[used], weights=per_object)
+        crossed = crossings_by_object_reference(centres, light, volume.vertices, volume.faces[used], signs[used],
+                                                face_objects[used], len(boxes))
     else:
         used_objects = face_objects[used]
         if np.any(used_objects[1:] < used_objects[:-1]):  # mesh files list an object's triangles together
@@ -467,7 +490,6 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
             used_objects = face_objects[used]
         starts, object_runs = triangle_runs(used_objects, len(boxes))
         padded = run_boxes(volume.vertices, volume.faces, used, starts, 1e-6 * geometry.scale)
-        signs = np.where(volume.flipped, -1, 1).astype(np.int8) * volume.casting
 
         def crossings(points, point_objects):  # (P, O) crossings of each point's segment to the light
             return crossings_by_object(points, point_objects, light, volume.vertices, volume.faces, signs, used,

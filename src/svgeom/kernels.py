@@ -910,7 +910,7 @@ def doubled_areas(vertices, faces):
 @_jit
 def _edge_plane_value(p, q, opposite, light, x):
     """Value at x of the plane through the edge p-q and the light, oriented positive toward ``opposite``
-    (``reference._plane_through`` and its orientation, taken at the edge; 0 where degenerate)."""
+    (0 where degenerate) — reference: ``cull.edge_plane_values``."""
     ux, uy, uz = q[0] - p[0], q[1] - p[1], q[2] - p[2]
     if light[3] == 0.0:
         vx, vy, vz = light[0], light[1], light[2]
@@ -932,7 +932,7 @@ def crossings_by_object(points, point_objects, light, vertices, faces, signs, fa
     ``face_order[chunk_starts[k]:chunk_starts[k + 1]]``, object j owns runs ``object_chunks[j]`` to
     ``object_chunks[j + 1]``, and ``chunk_boxes[k]`` (2, 3) is a padded box around run k's triangles.
     Crossed where the point is strictly beyond the triangle's plane and inside its light cone: the four
-    plane tests of ``reference.segment_crossings``, the reference. An object's box, then a run's box, that
+    plane tests of ``cull.crossings_by_object_reference``, the reference. An object's box, then a run's box, that
     the segment misses holds no crossed triangle, so its triangles are never looked at."""
     objects = alive.shape[0]
     result = np.zeros((points.shape[0], objects), np.int64)
