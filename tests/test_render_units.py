@@ -191,3 +191,15 @@ def test_missing_gl_is_a_clear_error(monkeypatch):
     with pytest.raises(context.GLUnavailable, match="libegl1 libegl-mesa0 libgl1-mesa-dri"):
         context.get_context()
     assert issubclass(context.GLUnavailable, svgeom.errors.SvkitError)
+
+
+@pytest.mark.parametrize("measure", [True, False])
+def test_progress_moves_pass_by_pass(measure):
+    """A render tells its progress callback of every pass (depth, then per light fill, count and lit, then
+    the read-back), so a terminal's bar moves within one light's frame, and ends at its total."""
+    bake = svgeom.bake([trimesh.creation.icosphere(1)], [(3, 5, 2, 1), (0.3, 1, 0.2, 0)])
+    calls = []
+    with Renderer(bake, progress=lambda stage, done, total: calls.append((stage, done, total))) as renderer:
+        renderer.render(default_camera(bake, size=(32, 24)), measure=measure)
+    total = 2 + 2 * (3 if measure else 2)
+    assert calls == [("drawing", done, total) for done in range(total + 1)]

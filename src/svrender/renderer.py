@@ -71,7 +71,8 @@ class Renderer:
     use the standard one."""
 
     def __init__(self, bake, depth: str = "auto", progress=None):
-        """``progress(stage, done, total)``: told of each light drawn (for a terminal's progress bar)."""
+        """``progress(stage, done, total)``: told of each pass drawn — depth, then per light fill, count and
+        lit, then the read-back (a terminal's progress bar moves within one light's frame too)."""
         if not len(bake.faces):
             raise BadInput("bake has no scene triangles to render")
         self.bake = bake
@@ -185,10 +186,17 @@ class Renderer:
         stats = {"size": [camera.width, camera.height], "backend": backend, "method_requested": method,
                  "depth": self.depth,
                  "gl": gl_info(), "lights": [], "passes": [], "warnings": []}
+        total, drawn = 2 + len(lights) * (3 if measure else 2), [0]
+
+        def advance():  # one more pass drawn
+            drawn[0] += 1
+            self.progress("drawing", drawn[0], total)
+
+        self.progress("drawing", 0, total)
         stats["passes"].append(passes.depth_ambient(frame, self.scene))
+        advance()
         counts = None
         for order, index in enumerate(lights):
-            self.progress("drawing", order, len(lights))
             keep = self.casters_in_view(index, camera) if receiver_cull else None
             source, volume = self.volume(index, keep)
             dl = volume.drawlist
@@ -207,6 +215,8 @@ class Renderer:
                      "receiver_culling": {"casters_skipped": 0 if keep is None
                                           else int((~keep & self.casting[index]).sum())}}
             fill_info, per_pixel = (passes.fill(frame, volume, chosen, backend) if measure else (None, None))
+            if measure:
+                advance()
             light_backend = backend
             if backend == "stencil" and per_pixel is not None and wrap_fallback:
                 risk = self._wrap_risk(passes.read_coverage(frame), per_pixel, offset)
@@ -222,6 +232,7 @@ class Renderer:
                 count_pass = passes.stencil_count(frame, volume, chosen, offset)
             else:
                 count_pass = passes.counter_count(frame, volume, chosen, offset)
+            advance()
             count_pass["light"] = index
             count_pass["fill"] = _fill_figures(fill_info, count_pass, light_backend, chosen)
             if order == 0:
@@ -236,10 +247,11 @@ class Renderer:
                                                           order == 0 and wrap_check, stats)
             lit = passes.lit(frame, self.scene, dl.light, light_backend, light_color(order, len(lights)))
             lit["light"] = index
+            advance()
             stats["passes"].append(lit)
             stats["lights"].append(entry)
-        self.progress("drawing", len(lights), len(lights))
         image, coverage = passes.read_image(frame)
+        advance()
         mask = make_mask(counts, coverage)
         counts = np.zeros(coverage.shape, np.int32) if counts is None else counts
         frame_passes = [p for p in stats["passes"] if p["pass"] != "fill"]
