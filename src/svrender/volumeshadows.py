@@ -1,11 +1,29 @@
-"""Stencil shadow volumes from a bake as a technique beside shadow maps and planar shadows.
+"""Stencil shadow volumes from a bake: one technique beside shadow maps and planar shadows.
 
-The passes themselves are ``Renderer.render`` (the method per light, fill, count, lit); this is the
-technique's face towards the registry: its options (counting method, backend, whether to run the fill
-measurement) and the ``render(camera, lights, clip)`` / ``release()`` every technique has.
+Per frame: depth + ambient; then per light: pick the counting method (``methods``), optionally measure
+fill, count (the 8-bit stencil, or the counter where the stencil could wrap), add that light's diffuse and
+specular where its count is 0. Light 0's counts are read back for the mask; the stats record every pass's
+draw calls, GPU time (time-elapsed query), wall time and fill. The technique owns what only it needs, kept
+across frames: each light's volume on the GPU (restricted to the casters whose volumes can reach a
+receiver in view) and the method chosen per view; the ``Renderer`` it is built on owns what every
+technique shares.
 """
 
-from .renderer import Renderer, RenderResult
+import time
+
+import numpy as np
+
+from svgeom.cull import BOX_PAD, object_geometry
+from svgeom.errors import BadInput
+from svgeom.volumes import plane_is_set
+
+from . import passes
+from .camera import Camera, boxes_in_view
+from .context import gl_info
+from .counting import COUNTING
+from .drawlist import build_drawlist
+from .methods import METHODS, choose_method
+from .renderer import BACKENDS, STENCIL_RANGE, Renderer, RenderResult, light_color, make_mask
 from .techniques import register
 
 
@@ -14,11 +32,208 @@ from .techniques import register
 class VolumeShadows:
     def __init__(self, renderer: Renderer, method: str = "auto", backend: str = "stencil", measure: bool = True):
         self.renderer, self.method, self.backend, self.measure = renderer, method, backend, bool(measure)
+        bake = renderer.bake
+        self.drawlists = [build_drawlist(v, bake.faces) for v in bake.volumes]
+        geometry = object_geometry(bake.vertices, bake.faces, bake.object_ids, bake.object_roles,
+                                   bake.parameters.get("box_pad", BOX_PAD))  # the boxes the bake culled with
+        self.receiver_boxes, self.receivers = geometry.boxes, geometry.receivers
+        self.casting = [np.bincount(bake.object_ids, weights=v.casting, minlength=len(bake.object_names)) > 0
+                        for v in bake.volumes]
+        self._volumes = {}
+        self._choices = {}
 
-    def render(self, camera, lights=None, clip=None) -> RenderResult:
-        result = self.renderer.render(camera, self.method, self.backend, lights, measure=self.measure, clip=clip)
-        result.stats.setdefault("technique", "volumes")
-        return result
+    def volume(self, index: int, keep_objects: np.ndarray | None = None):
+        """(Volume, GpuVolume) of light ``index``, restricted to the casters in ``keep_objects`` (None: all)."""
+        key = (index, None if keep_objects is None else keep_objects.tobytes())
+        if key not in self._volumes:
+            volume = self.renderer.bake.volumes[index]
+            drawlist = self.drawlists[index]
+            if keep_objects is not None:
+                volume = volume.restricted(keep_objects[self.renderer.bake.vertex_objects])
+                drawlist = build_drawlist(volume, self.renderer.bake.faces)
+            self._volumes[key] = volume, passes.GpuVolume(self.renderer.ctx, self.renderer.scene, drawlist,
+                                                          moved_positions(volume))
+        return self._volumes[key]
+
+    def casters_in_view(self, index: int, camera: Camera):
+        """Receiver culling: the casters whose volume can reach a receiver box inside the view frustum
+        (None when the bake has no reach information, i.e. was baked without culling or clamping)."""
+        reach = self.renderer.bake.volumes[index].reach
+        if reach is None:
+            return None
+        visible = boxes_in_view(camera, self.receiver_boxes) & self.receivers
+        keep = (reach & visible[None, :]).any(axis=1)
+        return None if keep.all() else keep
+
+    def render(self, camera: Camera | None = None, lights=None, clip=None, *, method: str | None = None,
+               backend: str | None = None, measure: bool | None = None, wrap_check: bool = True,
+               receiver_cull: bool = True, wrap_fallback: bool = True) -> RenderResult:
+        """Render one frame. ``lights``: indices into ``bake.volumes`` (default all). ``method``, ``backend``,
+        ``measure``: this frame's, in place of the technique's own (None: those). ``measure``: run the fill
+        pass (fill figures and the stencil wrap bound). ``wrap_fallback`` (default): a light whose volume layers
+        could reach 256 at some visible pixel (the fill bound) is counted with the counter backend instead
+        of the 8-bit stencil, and the stats say so: a mask known to be at risk is never produced. With
+        ``wrap_fallback=False`` the stencil count is kept and, with ``wrap_check``, light 0 is also counted by
+        the counter and the pixels that wrapped reported (for studying the wrap itself).
+        ``clip``: a world plane (4,); scene surfaces where it is negative are not drawn (volumes are drawn
+        whole) — the mirror's clip plane for a reflected frame (svrender.reflection). ``receiver_cull``: skip
+        the volumes of casters that can reach no receiver box in view (bakes with culling or clamping record
+        which receivers each caster reaches); no receiver pixel changes."""
+        method = self.method if method is None else method
+        backend = self.backend if backend is None else backend
+        measure = self.measure if measure is None else bool(measure)
+        if method not in METHODS:
+            raise BadInput(f"method {method!r}: expected one of {', '.join(METHODS)}")
+        if backend not in BACKENDS:
+            raise BadInput(f"backend {backend!r}: expected one of {', '.join(BACKENDS)}")
+        bake, renderer = self.renderer.bake, self.renderer
+        camera, lights, frame = renderer.begin_frame(camera, lights, clip, renderer.volume_programs)
+        stats = {"size": [camera.width, camera.height], "backend": backend, "method_requested": method,
+                 "depth": renderer.depth, "technique": "volumes",
+                 "gl": gl_info(), "lights": [], "passes": [], "warnings": []}
+        total, drawn = 2 + len(lights) * (3 if measure else 2), [0]
+
+        def advance():  # one more pass drawn
+            drawn[0] += 1
+            renderer.progress("drawing", drawn[0], total)
+
+        renderer.progress("drawing", 0, total)
+        stats["passes"].append(passes.depth_ambient(frame, renderer.scene))
+        advance()
+        counts = None
+        for order, index in enumerate(lights):
+            keep = self.casters_in_view(index, camera) if receiver_cull else None
+            source, volume = self.volume(index, keep)
+            dl = volume.drawlist
+            started = time.perf_counter()
+            key = (index, method, tuple(camera.eye), camera.near, camera.fov, camera.width, camera.height,
+                   None if keep is None else keep.tobytes())
+            if key not in self._choices:  # the eye query and the near-ball test depend only on these
+                self._choices[key] = choose_method(method, source, dl, bake.vertices, camera)
+            choice = self._choices[key]
+            choose_ms = (time.perf_counter() - started) * 1e3
+            chosen = choice["method"]
+            offset = int(choice["eye_count"] or 0) if COUNTING[chosen].from_eye else 0
+            entry = {"light": index, "vector": [float(x) for x in dl.light.homogeneous], "kind": dl.light.kind,
+                     "method": chosen, "why": choice["why"],
+                     "eye_count": choice["eye_count"], "choose_ms": choose_ms, "drawlist": dl.stats,
+                     "receiver_culling": {"casters_skipped": 0 if keep is None
+                                          else int((~keep & self.casting[index]).sum())}}
+            fill_info, per_pixel = (passes.fill(frame, volume, chosen, backend) if measure else (None, None))
+            if measure:
+                advance()
+            light_backend = backend
+            if backend == "stencil" and per_pixel is not None and wrap_fallback:
+                risk = self._wrap_risk(passes.read_coverage(frame), per_pixel, offset)
+                entry["stencil_wrap"] = risk
+                if risk["pixels_at_risk"]:
+                    light_backend = "counter"  # the 8-bit stencil could wrap: count this light exactly instead
+                    risk["fallback"] = "counter"
+                    stats["warnings"].append(
+                        f"light {index}: the 8-bit stencil may wrap at {risk['pixels_at_risk']} pixels (up to "
+                        f"{risk['max_bound']} volume layers there); counted with the counter backend instead")
+            entry["backend"] = light_backend
+            if light_backend == "stencil":
+                count_pass = passes.stencil_count(frame, volume, chosen, offset)
+            else:
+                count_pass = passes.counter_count(frame, volume, chosen, offset)
+            advance()
+            count_pass["light"] = index
+            count_pass["fill"] = _fill_figures(fill_info, count_pass, light_backend, chosen)
+            if order == 0:
+                counts = (passes.read_stencil_counts(frame).astype(np.int32) if light_backend == "stencil"
+                          else passes.read_counter_counts(frame))
+            if fill_info is not None:
+                fill_info["light"] = index
+                stats["passes"].append(fill_info)
+            stats["passes"].append(count_pass)
+            if backend == "stencil" and per_pixel is not None and not wrap_fallback:
+                entry["stencil_wrap"] = self._wrap_report(frame, index, volume, chosen, offset, per_pixel, counts,
+                                                          order == 0 and wrap_check, stats)
+            lit = passes.lit(frame, renderer.scene, dl.light, light_backend, light_color(order, len(lights)))
+            lit["light"] = index
+            advance()
+            stats["passes"].append(lit)
+            stats["lights"].append(entry)
+        image, coverage = passes.read_image(frame)
+        advance()
+        mask = make_mask(counts, coverage)
+        counts = np.zeros(coverage.shape, np.int32) if counts is None else counts
+        frame_passes = [p for p in stats["passes"] if p["pass"] != "fill"]
+        stats["frame"] = {
+            "gpu_ms": sum(p["gpu_ms"] for p in frame_passes),
+            "wall_ms": sum(p["wall_ms"] for p in frame_passes),
+            "draw_calls": sum(p["draw_calls"] for p in frame_passes),
+            "choose_ms": sum(light["choose_ms"] for light in stats["lights"]),
+        }
+        stats["pixels"] = {"covered": int(coverage.sum()), "shadowed_light0": int((mask == 1).sum())}
+        return RenderResult(image, mask, counts, coverage, stats)
+
+    @staticmethod
+    def _wrap_risk(covered, per_pixel, offset) -> dict:
+        """The 8-bit stencil counts modulo 256: a visible pixel (``covered``) can wrap only where the fill
+        bound (volume layers drawn there, weighted by multiplicity, plus the eye offset) is ≥ 256."""
+        bound = np.where(covered, per_pixel[::-1] + abs(offset), 0)
+        return {"max_bound": int(bound.max(initial=0)), "pixels_at_risk": int((bound >= STENCIL_RANGE).sum()),
+                "checked": False}
+
+    def _wrap_report(self, frame, index, volume, method, offset, per_pixel, counts, check, stats) -> dict:
+        """``_wrap_risk``, and with ``check`` light 0 also counted by the counter and the pixels that wrapped
+        to 0 reported."""
+        covered = passes.read_coverage(frame)
+        report = self._wrap_risk(covered, per_pixel, offset)
+        at_risk = report["pixels_at_risk"]
+        if at_risk:
+            stats["warnings"].append(
+                f"light {index}: the 8-bit stencil may wrap at {at_risk} pixels "
+                f"(up to {report['max_bound']} volume layers there); --backend counter counts exactly")
+        if at_risk and check and counts is not None:
+            passes.counter_count(frame, volume, method, offset)
+            exact = passes.read_counter_counts(frame)
+            wrapped = covered & (exact != 0) & (counts == 0)
+            report.update(checked=True, wrapped_pixels=int(wrapped.sum()),
+                          mismatched_mod256=int((covered & ((exact % STENCIL_RANGE) != counts)).sum()))
+            if wrapped.any():
+                stats["warnings"].append(f"stencil wrapped to 0 at {int(wrapped.sum())} shadowed pixels "
+                                         "(counts that are non-zero multiples of 256)")
+        return report
+
 
     def release(self) -> None:
-        """Nothing of its own: the volumes' GPU buffers belong to the renderer, which reuses them."""
+        """The volumes' GPU buffers."""
+        for _, volume in self._volumes.values():
+            volume.release()
+        self._volumes.clear()
+
+
+def moved_positions(volume) -> np.ndarray | None:
+    """(2N, 4) float32 for the vertex shader's ``in_moved``: the extended buffer's copies that a near or clamp
+    plane moves, computed here in float64 (xyz, and w = 2 as the flag), and 0 for the copies the shader
+    extrudes itself.
+    In float32 on the GPU the ray-plane intersection cancels catastrophically for a far light (its
+    coordinates 10⁵ times the scene's), so the planes never reach the shader; None: nothing is moved."""
+    if volume.vertex_clamp is None and volume.vertex_near is None:
+        return None
+    n = len(volume.vertices)
+    moved = np.zeros(2 * n, bool)
+    if volume.vertex_near is not None:
+        moved[:n] = plane_is_set(volume.vertex_near)
+    if volume.vertex_clamp is not None:
+        moved[n:] = plane_is_set(volume.vertex_clamp)
+    positions = np.zeros((2 * n, 4), np.float32)
+    positions[moved, :3] = volume.extended_vertices()[moved, :3]
+    positions[moved, 3] = 2.0
+    return positions
+
+
+def _fill_figures(fill_info, count_pass, backend, method):
+    samples = count_pass.pop("samples")
+    if fill_info is None:
+        return {"volume_fragments": None, "count_updates": COUNTING[method].count_updates(samples, None),
+                "depth_test_passed": samples}
+    total = fill_info["volume_fragments_weighted" if backend == "stencil" else "volume_fragments_unweighted"]
+    if backend == "counter":
+        updates = samples  # the counter's depth test already selects the updating fragments
+    else:
+        updates = COUNTING[method].count_updates(samples, total)
+    return {"volume_fragments": total, "count_updates": updates, "depth_test_passed": samples}
