@@ -80,6 +80,18 @@ def test_bake_light_matches_the_reference_on_every_shipped_mesh(shipped, options
         assert_same_volume(bake_light(prepared, light), bake_light(prepared, light, reference=True))
 
 
+def test_rays_square_to_an_axis_divide_by_nothing():
+    """Box faces in the coordinate planes through the light: extrusion rays with a zero component, square to
+    an axis normal, which makes that normal unusable; the kernels' 1 / cosine is inf there, as numpy's, and
+    the volumes and planes agree with the reference's."""
+    boxes = [trimesh.creation.box((1, 1, 1)), trimesh.creation.box((4, 4, 0.2))]
+    boxes[0].apply_translation([0.5, 0.5, 1.0])
+    boxes[1].apply_translation([0, 0, -0.1])
+    prepared = prepare(boxes, BakeOptions())
+    for light in [(0.0, 2.0, 0.0, 1.0), (1.0, 3.0, 1.5, 1.0), (0.0, 1.0, 0.0, 0.0)]:
+        assert_same_volume(bake_light(prepared, light), bake_light(prepared, light, reference=True))
+
+
 def test_groups_and_counts_describe_the_index_buffer(shipped):
     """``groups`` and ``triangle_count`` are known without building ``indices``; they must describe it."""
     prepared = prepare(shipped)

@@ -159,7 +159,7 @@ def wedge_footprints_reference(vertices, objects, origin, axis, e1, e2, light, m
     own, steepest, inverse = np.full((count, 7), -np.inf), np.full((count, 7), np.inf), np.zeros((count, 7))
     np.maximum.at(own, objects[keep], position[keep])
     np.minimum.at(steepest, objects[keep], cosine[keep])
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore"):  # a zero cosine: that normal is unusable anyway
         np.add.at(inverse, objects[keep], 1.0 / cosine[keep])
     return widest, bounds, own, steepest, inverse
 

@@ -622,6 +622,13 @@ def occlusion_testable(boxes, light, alive, candidates, rough, tree_centres, tre
 
 
 @_jit
+def _inverse(cosine):
+    """1 / cosine, inf for 0 (a ray square to the normal, which makes that normal unusable anyway), as
+    numpy gives it: said here, since numba's error model outside a parallel loop would raise instead."""
+    return 1.0 / cosine if cosine != 0.0 else np.inf
+
+
+@_jit
 def _unit(x, y, z):
     length = max(np.sqrt(x * x + y * y + z * z), 1e-300)
     return x / length, y / length, z / length
@@ -691,10 +698,10 @@ def wedge_footprints(vertices, objects, origin, axis, e1, e2, light, measured, o
             low[o, 0] = min(low[o, 0], slant)
             low[o, 1], low[o, 2], low[o, 3] = min(low[o, 1], rx), min(low[o, 2], ry), min(low[o, 3], rz)
             low[o, 4], low[o, 5], low[o, 6] = min(low[o, 4], -rx), min(low[o, 5], -ry), min(low[o, 6], -rz)
-            sums[o, 0] += 1.0 / slant
-            sums[o, 1] += 1.0 / rx
-            sums[o, 2] += 1.0 / ry
-            sums[o, 3] += 1.0 / rz
+            sums[o, 0] += _inverse(slant)
+            sums[o, 1] += _inverse(rx)
+            sums[o, 2] += _inverse(ry)
+            sums[o, 3] += _inverse(rz)
     smallest, extent, largest, steepest_ray = widest[0].copy(), bounds[0].copy(), own[0].copy(), steepest[0].copy()
     for chunk in range(1, _CHUNKS):
         smallest = np.minimum(smallest, widest[chunk])
