@@ -138,8 +138,10 @@ def test_edge_ids_of_vertex_pairs(builder):
     pairs = np.concatenate([table.edges[rng.integers(0, len(table.edges), 500)][:, ::-1],
                             rng.integers(-2, 700, (500, 2)), [[0, 0], [641, 642], [5, 10**9]]])
     ids = {(a, b): i for i, (a, b) in enumerate(table.edges.tolist())}
-    assert table.ids_of(pairs).tolist() == [ids.get((min(a, b), max(a, b)), -1) for a, b in pairs.tolist()]
-    assert (table.ids_of(pairs) >= 0).sum() >= 500 and table.ids_of(np.zeros((0, 2), int)).tolist() == []
+    expected = [ids.get((min(a, b), max(a, b)), -1) for a, b in pairs.tolist()]
+    for lookup in (table.ids_of, table.ids_of_reference):  # the kernel (policy "always" here), its definition
+        assert lookup(pairs).tolist() == expected
+        assert (lookup(pairs) >= 0).sum() >= 500 and lookup(np.zeros((0, 2), int)).tolist() == []
 
 
 @pytest.mark.parametrize("path", SHIPPED_MESHES, ids=lambda p: p.name)

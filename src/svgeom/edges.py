@@ -51,8 +51,18 @@ class EdgeTable:
         return np.diff(self.edge_offsets)
 
     def ids_of(self, pairs: np.ndarray) -> np.ndarray:
-        """Edge id of each (unordered) vertex pair, -1 for a pair that is no edge: a binary search, all pairs
-        at once, among the edges of the pair's lower vertex (``vertex_edges``), sorted by upper vertex."""
+        """Edge id of each (unordered) vertex pair, -1 for a pair that is no edge, looked up among the edges
+        of the pair's lower vertex (``vertex_edges``), sorted by upper vertex: compiled (``kernels.edge_ids``)
+        for many pairs, else ``ids_of_reference``."""
+        pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+        if not compiled.wanted(self.triangle_count):
+            return self.ids_of_reference(pairs)
+        from .kernels import edge_ids  # noqa: PLC0415  (numba loads only when a bake needs it)
+
+        return edge_ids(self.edges, self.vertex_edges, pairs)
+
+    def ids_of_reference(self, pairs: np.ndarray) -> np.ndarray:
+        """The definition of ``kernels.edge_ids``: a binary search, all pairs at once, in each row."""
         pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
         low, high = pairs.min(axis=1), pairs.max(axis=1)
         begin, end = np.zeros(len(pairs), np.int64), np.zeros(len(pairs), np.int64)

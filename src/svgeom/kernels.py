@@ -6,6 +6,7 @@
 | ``edge_counters`` | ``counters.edge_counters`` (one ``bincount`` over half-edges) |
 | ``cap_balance`` | ``certificate.open_edge_count`` on the expanded triangles |
 | ``edge_table_arrays`` | ``edges.build_edge_table_reference`` (``np.unique`` over packed pairs) |
+| ``edge_ids`` | ``edges.EdgeTable.ids_of_reference`` |
 | ``triangle_normals`` | ``prepared.triangle_normals_reference`` (``np.cross``) |
 | ``duplicate_triangle_count`` | ``intake.count_duplicate_triangles_reference`` |
 | ``triangle_components`` | ``edges.edge_connected_components`` (scipy connected components) |
@@ -126,6 +127,25 @@ def cap_balance(halfedge_edge, halfedge_direction, casting, flipped, side_ids, s
         if extrusion[v] != 0:
             unbalanced += 1
     return unbalanced
+
+
+@_parallel
+def edge_ids(edges, vertex_edges, pairs):
+    """(P,) the edge id of each vertex pair (either order), -1 where it is no edge: a scan of the lower
+    vertex's row of edges (``vertex_edges``; a handful, sorted by upper vertex) — reference:
+    ``edges.EdgeTable.ids_of_reference``."""
+    rows = vertex_edges.shape[0] - 1
+    ids = np.full(pairs.shape[0], -1, np.int64)
+    for i in numba.prange(pairs.shape[0]):
+        low, high = min(pairs[i, 0], pairs[i, 1]), max(pairs[i, 0], pairs[i, 1])
+        if low < 0 or low >= rows:
+            continue
+        for e in range(vertex_edges[low], vertex_edges[low + 1]):
+            if edges[e, 1] >= high:
+                if edges[e, 1] == high:
+                    ids[i] = e
+                break
+    return ids
 
 
 @_jit
