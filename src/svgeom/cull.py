@@ -174,7 +174,10 @@ def _box_planes(boxes: np.ndarray) -> np.ndarray:
     return np.stack(planes, axis=1)
 
 
-_TRIPLES = np.array([(i, j, k) for i in range(10) for j in range(i + 1, 10) for k in range(j + 1, 10)])
+#: The triples of the 10 half-spaces (6 of the box, 4 of the wedge) whose planes may meet in one point: not
+#: those holding a box plane and its opposite (k and k + 3), which are parallel — 96 of the 120.
+_TRIPLES = np.array([(i, j, k) for i in range(10) for j in range(i + 1, 10) for k in range(j + 1, 10)
+                     if not any(a < 3 and a + 3 in (i, j, k) for a in (i, j, k))])
 
 
 #: Clamp-plane normals tried besides each caster's own axis: the six axis directions, so that a volume
@@ -198,12 +201,12 @@ def farthest_extents(wedges: Wedges, boxes: np.ndarray, casters: np.ndarray, rec
         from .kernels import polytope_extents  # noqa: PLC0415  (numba loads only when needed)
 
         return polytope_extents(planes, np.ascontiguousarray(normals), _TRIPLES, 2e-9 * scale)
-    chosen = planes[:, _TRIPLES]  # (P, 120, 3, 4)
+    chosen = planes[:, _TRIPLES]  # (P, 96, 3, 4)
     matrix, rhs = chosen[..., :3], chosen[..., 3]
     determinant = np.linalg.det(matrix)
     regular = np.abs(determinant) > 1e-12 * np.abs(matrix).max(axis=(2, 3)) ** 3
     safe = np.where(regular[..., None, None], matrix, np.eye(3))
-    corners = np.linalg.solve(safe, np.where(regular[..., None], rhs, 0.0)[..., None])[..., 0]  # (P, 120, 3)
+    corners = np.linalg.solve(safe, np.where(regular[..., None], rhs, 0.0)[..., None])[..., 0]  # (P, 96, 3)
     slack = np.einsum("pvi,pci->pvc", corners, planes[:, :, :3]) - planes[:, None, :, 3]
     feasible = regular & np.all(slack <= 2e-9 * scale, axis=2)
     values = np.einsum("pvi,pki->pkv", corners, normals)
@@ -232,7 +235,7 @@ def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, mea
 
         pairs = pairs_of(rough, wedges.usable, geometry.receivers)
     scale = geometry.scale
-    for start in range(0, len(pairs), 2048):  # bounded memory: 120 vertices per pair
+    for start in range(0, len(pairs), 2048):  # bounded memory: 96 candidate vertices per pair
         block = pairs[start:start + 2048]
         extents = farthest_extents(wedges, geometry.boxes, block[:, 0], block[:, 1], scale, reference)  # (P, 7, 2)
         meets = extents[:, 0, 0] > -np.inf
