@@ -104,29 +104,36 @@ def level_lights(objects: int) -> list[tuple]:
             (-0.2, 0.4, 1.0, 0.0)]
 
 
-def per_light(prepared, lights, repeats: int) -> dict:
-    """Median and all per-light times (after one warm-up light), and the last volume's reduction counts."""
-    bake_light(prepared, lights[0])
-    times = []
+def per_light(prepared_by_label: dict, lights, repeats: int) -> dict:
+    """Per configuration (plain, default): the median and all per-light times, and the last volume's
+    reduction counts. The configurations take turns light by light (after one warm-up light each), so that
+    the machine's slow spells — it is shared — fall on both alike and their ratio stays fair."""
+    for prepared in prepared_by_label.values():
+        bake_light(prepared, lights[0])
+    times = {label: [] for label in prepared_by_label}
+    last = {}
     for _ in range(repeats):
         for light in lights:
-            started = time.perf_counter()
-            volume = bake_light(prepared, light)
-            times.append(time.perf_counter() - started)
-    return {"median_s": float(np.median(times)), "min_s": float(np.min(times)), "times_s": times,
-            "reduction": volume.stats["reduction"], "silhouette_edges": volume.stats["silhouette_edges"]}
+            for label, prepared in prepared_by_label.items():
+                started = time.perf_counter()
+                last[label] = bake_light(prepared, light)
+                times[label].append(time.perf_counter() - started)
+    return {label: {"median_s": float(np.median(values)), "min_s": float(np.min(values)), "times_s": values,
+                    "reduction": last[label].stats["reduction"],
+                    "silhouette_edges": last[label].stats["silhouette_edges"]} for label, values in times.items()}
 
 
 def measure(name, meshes, lights, repeats):
     row = {"scene": name}
+    prepared = {}
     for label, options in (("plain", PLAIN), ("default", DEFAULT)):
         started = time.perf_counter()
-        prepared = prepare(meshes, options)
+        prepared[label] = prepare(meshes, options)
         row["prepare_s"] = time.perf_counter() - started
-        row["prepare_timings"] = prepared.timings
-        row["triangles"] = int(len(prepared.faces))
-        row["objects"] = int(len(prepared.scene.object_names))
-        row[label] = per_light(prepared, lights, repeats)
+        row["prepare_timings"] = prepared[label].timings
+    row["triangles"] = int(len(prepared["plain"].faces))
+    row["objects"] = int(len(prepared["plain"].scene.object_names))
+    row.update(per_light(prepared, lights, repeats))
     row["default_over_plain"] = row["default"]["median_s"] / row["plain"]["median_s"]
     row["plain_mtri_per_s"] = row["triangles"] / row["plain"]["median_s"] / 1e6
     print(f"{name:24s} {row['triangles']:9d} {row['objects']:6d} {1e3 * row['plain']['median_s']:9.1f} "
@@ -219,7 +226,7 @@ def cold_start() -> dict:
     return result
 
 
-def ogre(subdivisions, runs: int = 3) -> dict:
+def ogre(subdivisions, runs: int = 5) -> dict:
     """OGRE's per-frame shadow cost per icosphere: ``ogre_perlight.py`` (stencil frame minus plain frame)
     under a private Xvfb, ``runs`` times; the median per size, since one difference of two frame times
     is noisy on a shared machine."""
