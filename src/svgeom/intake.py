@@ -282,9 +282,10 @@ def trimesh_objects(path: Path, max_triangles: int) -> list[RawObject]:
     return []
 
 
-#: Past this many grid cells across the scene the cells' integer coordinates would lose precision, and the
-#: reference weld (a k-d tree) is used instead.
-GRID_WELD_MAX_CELLS = 2.0 ** 50
+#: Past this many grid cells across the scene the cells' keys (21 bits per axis) would overflow, and the
+#: reference weld (a k-d tree) is used instead. Cells are at least extent / sqrt(points) wide, so this
+#: takes over a trillion points.
+GRID_WELD_MAX_CELLS = 2.0 ** 20
 
 
 def used_vertices(faces: np.ndarray, vertex_count: int) -> np.ndarray:

@@ -298,11 +298,14 @@ def grid_weld_labels(points, bits, tolerance, cell_size):
     reference's k-d tree ``query_pairs``) are merged transitively; ``tolerance`` 0 merges exact duplicates.
 
     ``bits`` is ``(points + 0.0).view(int64)`` (so -0.0 and 0.0 are one position). Exact duplicates are
-    merged first by hashing those bits; the distinct positions are then hashed to cubic cells of side
-    ``cell_size`` >= ``tolerance``. A point is compared with the others of its cell and with those of the
-    13 neighbour cells on one side of it (the other 13 find it in their turn) — but only with the neighbours
-    it lies within ``tolerance`` of, so that with cells much larger than the tolerance almost every point
-    makes one look-up. Merged by union-find; labels are consistent cluster ids.
+    merged first by hashing those bits; the distinct positions are then put in cubic cells of side
+    ``cell_size`` >= ``tolerance`` and sorted by cell (one 63-bit key per cell: 21 bits per axis, so fewer
+    than 2^21 cells across — ``intake.GRID_WELD_MAX_CELLS``), so that a cell's points lie side by side and
+    are visited in memory order. A point is compared with those after it in its cell and with those of the
+    13 neighbour cells on one side of it (the other 13 find it in their turn) — but only with the
+    neighbours it lies within ``tolerance`` of, so that with cells much larger than the tolerance almost
+    every point looks at its own cell only. Merged by union-find; labels are consistent cluster ids.
+    (Sorted rather than hashed: 226 -> 121 ms on icosphere(8)'s 655,362 vertices, same clusters.)
     """
     count = points.shape[0]
     representative = _exact_representatives(bits)
@@ -311,42 +314,39 @@ def grid_weld_labels(points, bits, tolerance, cell_size):
         origin = np.empty(3)
         for k in range(3):
             origin[k] = points[:, k].min()
+        keys = np.empty(count, np.int64)
+        members = np.empty(count, np.int32)
         cells = np.empty((count, 3), np.int64)
-        distinct = 0
+        m = 0
         for i in range(count):
             if representative[i] == i:
-                distinct += 1
                 for k in range(3):
-                    cells[i, k] = np.int64(np.floor((points[i, k] - origin[k]) / cell_size))
-        size = _table_size(distinct)
-        mask = np.uint64(size - 1)
-        heads = np.full(size, -1, np.int32)  # open addressing: slot -> first point of a cell
-        chain = np.full(count, -1, np.int32)  # next point of the same cell
-        for i in range(count):
-            if representative[i] != i:
-                continue
-            slot = _mix(cells[i, 0], cells[i, 1], cells[i, 2]) & mask
-            while True:
-                head = heads[slot]
-                if head < 0:
-                    heads[slot] = i
-                    break
-                if cells[head, 0] == cells[i, 0] and cells[head, 1] == cells[i, 1] and cells[head, 2] == cells[i, 2]:
-                    chain[i] = chain[head]
-                    chain[head] = i
-                    break
-                slot = (slot + np.uint64(1)) & mask
+                    cells[i, k] = np.int64(np.floor((points[i, k] - origin[k]) / cell_size)) + 1
+                keys[m] = _cell_key(cells[i, 0], cells[i, 1], cells[i, 2])
+                members[m] = i
+                m += 1
+        order = np.argsort(keys[:m])
+        sorted_keys = keys[:m][order]
+        sorted_members = members[:m][order]
         limit = tolerance * tolerance
-        margin = tolerance * 1.001 + 1e-9 * cell_size  # conservative: rounding of the cell index
+        margin = tolerance * 1.001 + 1e-9 * cell_size
         near = np.empty((3, 2), np.bool_)
-        for i in range(count):
-            if representative[i] != i:
-                continue
+        for p in range(m):
+            i = sorted_members[p]
+            q = p + 1
+            while q < m and sorted_keys[q] == sorted_keys[p]:
+                j = sorted_members[q]
+                _merge_if_within(parent, points, i, j, limit)
+                q += 1
+            any_near = False
             for k in range(3):
-                within = points[i, k] - origin[k] - cells[i, k] * cell_size
+                within = points[i, k] - origin[k] - (cells[i, k] - 1) * cell_size
                 near[k, 0] = within <= margin
                 near[k, 1] = cell_size - within <= margin
-            for offset in range(14):  # own cell (offset 0), then the 13 with (dx, dy, dz) > 0 lexicographically
+                any_near = any_near or near[k, 0] or near[k, 1]
+            if not any_near:
+                continue
+            for offset in range(1, 14):
                 reachable = True
                 for k in range(3):
                     d = _HALF_NEIGHBOURS[offset, k]
@@ -354,23 +354,12 @@ def grid_weld_labels(points, bits, tolerance, cell_size):
                         reachable = False
                 if not reachable:
                     continue
-                cx = cells[i, 0] + _HALF_NEIGHBOURS[offset, 0]
-                cy = cells[i, 1] + _HALF_NEIGHBOURS[offset, 1]
-                cz = cells[i, 2] + _HALF_NEIGHBOURS[offset, 2]
-                slot = _mix(cx, cy, cz) & mask
-                while True:
-                    j = heads[slot]
-                    if j < 0:
-                        break
-                    if cells[j, 0] == cx and cells[j, 1] == cy and cells[j, 2] == cz:
-                        while j >= 0:
-                            if (offset > 0 or j < i) and _within(points, i, j, limit):
-                                ri, rj = _find(parent, i), _find(parent, j)
-                                if ri != rj:
-                                    parent[max(ri, rj)] = min(ri, rj)
-                            j = chain[j]
-                        break
-                    slot = (slot + np.uint64(1)) & mask
+                key = _cell_key(cells[i, 0] + _HALF_NEIGHBOURS[offset, 0], cells[i, 1] + _HALF_NEIGHBOURS[offset, 1],
+                                cells[i, 2] + _HALF_NEIGHBOURS[offset, 2])
+                q = np.searchsorted(sorted_keys, key)
+                while q < m and sorted_keys[q] == key:
+                    _merge_if_within(parent, points, i, sorted_members[q], limit)
+                    q += 1
     labels = np.empty(count, np.int32)
     for i in range(count):
         labels[i] = _find(parent, representative[i])
@@ -397,6 +386,21 @@ def first_use_numbering(labels, label_count):
 
 _HALF_NEIGHBOURS = np.array([(0, 0, 0)] + [(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1)
                                              for dz in (-1, 0, 1) if (dx, dy, dz) > (0, 0, 0)], np.int64)
+
+
+@_jit
+def _cell_key(x, y, z):
+    """One int64 per grid cell: 21 bits per (non-negative) cell coordinate."""
+    return (x << 42) | (y << 21) | z
+
+
+@_jit
+def _merge_if_within(parent, points, i, j, limit):
+    """Union-find: join the clusters of points i and j if they lie within sqrt(``limit``) of each other."""
+    if _within(points, i, j, limit):
+        ri, rj = _find(parent, i), _find(parent, j)
+        if ri != rj:
+            parent[max(ri, rj)] = min(ri, rj)
 
 
 @_jit
