@@ -758,8 +758,8 @@ def objects_casting(casting, face_objects, count):
     step = (casting.shape[0] + _CHUNKS - 1) // _CHUNKS
     for chunk in numba.prange(_CHUNKS):
         for t in range(chunk * step, min((chunk + 1) * step, casting.shape[0])):
-            if casting[t]:
-                found[chunk, face_objects[t]] = True
+            if casting[t] and not found[chunk, face_objects[t]]:  # written once: the chunks' flags share a
+                found[chunk, face_objects[t]] = True  # cache line, which every write would take from the others
     result = found[0].copy()
     for chunk in range(1, _CHUNKS):
         result |= found[chunk]
