@@ -162,7 +162,7 @@ uniform vec4 u_clip;           // world plane kept where >= 0; (0, 0, 0, 1) keep
 uniform vec2 u_viewport;       // width, height in pixels
 uniform float u_w_min;         // clip-space w below which nothing is drawn (just in front of the eye)
 flat out vec3 g_anchor;        // the emitted triangle's depth plane: a snapped corner (x, y, depth)
-flat out dvec2 g_slope;        // and d depth / d x, d depth / d y
+flat out vec4 g_slope;         // and d depth / d x, d depth / d y, each as a float pair (hi, lo): see emit
 
 const int MAX_CORNERS = 9;
 const int PLANES = 6;
@@ -195,7 +195,10 @@ vec3 window_corner(vec4 c) {    // snapped window x, y (exact in float: 8 fracti
 
 // The corners as a strip (0, 1, n-1, 2, n-2, ...): each vertex from the third on closes one triangle and,
 // as its provoking (last) vertex, carries that triangle's depth plane. The plane's slopes come from exact
-// edge functions of the snapped corners (float64 holds their products exactly).
+// edge functions of the snapped corners (float64 holds their products exactly). They travel to the
+// fragment shader as float pairs, high + low (48 bits): llvmpipe passes double outputs far more slowly
+// (the count pass on zdm2's view: 155 -> 135 ms), and a slope off by 2^-48 of itself moves a depth by
+// under 1e-9 across a 480-pixel view even at 700 per pixel, far below float32's 6e-8 near 1.
 void emit(int count) {
     vec3 strip[MAX_CORNERS];
     for (int i = 0, low = 1, high = count - 1; i < count; i++) {
@@ -209,7 +212,9 @@ void emit(int count) {
             precise double dx = ((b.z - a.z) * (c.y - a.y) - (c.z - a.z) * (b.y - a.y)) / area;
             precise double dy = ((b.x - a.x) * (c.z - a.z) - (c.x - a.x) * (b.z - a.z)) / area;
             g_anchor = strip[i - 2];
-            g_slope = area != 0.0 ? dvec2(dx, dy) : dvec2(0.0);   // no area: no pixel is covered
+            dvec2 slope = area != 0.0 ? dvec2(dx, dy) : dvec2(0.0);   // no area: no pixel is covered
+            vec2 high = vec2(slope);
+            g_slope = vec4(high, vec2(slope - dvec2(high)));
         }
         gl_Position = vec4(strip[i].xy / u_viewport * 2.0 - 1.0, 0.0, 1.0);
         gl_PrimitiveID = gl_PrimitiveIDIn;
@@ -264,7 +269,7 @@ void main() {
 _SNAPPED_FRAGMENT = """
 #define SNAPPED 1
 flat in vec3 g_anchor;
-flat in dvec2 g_slope;
+flat in vec4 g_slope;          // (hi.x, hi.y, lo.x, lo.y): the float64 slopes, 48 bits each
 uniform int u_depth_clamp;     // 1: clamp depth to [0, 1] (GL_DEPTH_CLAMP); 0: drop what is before the near plane
 uniform dmat4 u_inverse_mvp_d;
 uniform vec2 u_viewport;
@@ -273,7 +278,8 @@ void snapped_depth() {
     vec2 offset = gl_FragCoord.xy - g_anchor.xy;   // exact: both on a 1/256 grid, under 2^13 px
     // float64: on a sliver the two slope terms are large and cancel; float32 here leaves impossible
     // (negative) counts where a volume side meets the surface it starts on
-    precise double exact = double(g_anchor.z) + g_slope.x * double(offset.x) + g_slope.y * double(offset.y);
+    dvec2 slope = dvec2(g_slope.xy) + dvec2(g_slope.zw);
+    precise double exact = double(g_anchor.z) + slope.x * double(offset.x) + slope.y * double(offset.y);
     float depth = float(exact);
     if (u_depth_clamp != 0) {
         depth = clamp(depth, 0.0, 1.0);
