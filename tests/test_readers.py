@@ -4,6 +4,8 @@ every shipped PLY and on each encoding, and the files it must leave to trimesh (
 import numpy as np
 import pytest
 import trimesh
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from conftest import MESHES
 from svgeom.errors import BadInput
@@ -61,3 +63,41 @@ def test_a_truncated_binary_file_is_one_clear_error(tmp_path):
     path.write_bytes((MESHES / "cycloidal.ply").read_bytes()[:5000])
     with pytest.raises(BadInput, match=r"cut\.ply: cannot read mesh \(the file ends inside its vertex element\)"):
         load_objects(path)
+
+
+def handmade_ply(path, vertices, faces, encoding: str, extras: int, face_extras: int):
+    """A PLY file written here, not by trimesh: float vertices with ``extras`` float properties after x, y,
+    z, and triangles with ``face_extras`` uchar properties after their index list."""
+    header = ["ply", f"format {encoding} 1.0", f"element vertex {len(vertices)}", "property float x",
+              "property float y", "property float z", *[f"property float extra{k}" for k in range(extras)],
+              f"element face {len(faces)}", "property list uchar int vertex_indices",
+              *[f"property uchar flag{k}" for k in range(face_extras)], "end_header"]
+    vertex = np.zeros(len(vertices), [(n, "<f4") for n in ("x", "y", "z", *[f"e{k}" for k in range(extras)])])
+    vertex["x"], vertex["y"], vertex["z"] = vertices.T
+    face = np.zeros(len(faces), [("n", "u1"), ("i", "<i4", (3,)), *[(f"f{k}", "u1") for k in range(face_extras)]])
+    face["n"], face["i"] = 3, faces
+    if encoding == "ascii":
+        rows = [" ".join(repr(float(v)) for v in row) for row in vertex.tolist()]
+        rows += [" ".join(str(int(v)) for v in (3, *row["i"], *[row[f"f{k}"] for k in range(face_extras)]))
+                 for row in face]
+        body = ("\n".join(rows) + "\n").encode()
+    else:
+        body = vertex.tobytes() + face.tobytes()
+    path.write_bytes(("\n".join(header) + "\n").encode() + body)
+    return path
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2**31), encoding=st.sampled_from(["binary_little_endian", "ascii"]),
+       extras=st.integers(0, 2), face_extras=st.integers(0, 2))
+def test_random_triangle_soups_read_as_trimesh_reads_them(tmp_path, seed, encoding, extras, face_extras):
+    """Random vertices (any sign and magnitude) and triangles, with extra vertex and face properties, in
+    either encoding: the numpy reader's arrays are trimesh's."""
+    rng = np.random.default_rng(seed)
+    vertices = rng.normal(0, 10.0 ** rng.integers(-3, 4), (int(rng.integers(3, 60)), 3)).astype(np.float32)
+    faces = rng.integers(0, len(vertices), (int(rng.integers(1, 80)), 3))
+    path = handmade_ply(tmp_path / f"soup-{seed}-{encoding}.ply", vertices, faces, encoding, extras, face_extras)
+    [(_, read_vertices, read_faces)] = read_ply(path)
+    expected_vertices, expected_faces = trimesh_arrays(path)
+    assert np.array_equal(read_vertices, expected_vertices) and np.array_equal(read_faces, expected_faces)
+    assert np.array_equal(read_vertices, vertices.astype(np.float64)) and np.array_equal(read_faces, faces)
