@@ -252,13 +252,18 @@ def apply_scene_clip(program, frame: Frame) -> None:
         rawgl.near_slab_clip(True)
 
 
+#: ``gl_pass``'s blend modes: source and destination factors.
+BLENDS = {"add": (moderngl.ONE, moderngl.ONE), "over": (moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA)}
+
+
 @contextmanager
 def gl_pass(frame: Frame, target, program, light, *, color: bool = True, depth_write: bool = False,
-            depth_test: str | None = "<", blend: bool = False, scene: bool = False):
+            depth_test: str | None = "<", blend: str | None = None, scene: bool = False):
     """One pass's GL state, from a clean slate, and the program's per-frame uniforms.
 
     Binds ``target`` with the colour and depth write masks asked for, sets the depth test (``None``: off)
-    and additive blending (ONE, ONE) or none, never face culling, and prepares ``program`` for ``light``.
+    and the blending (``BLENDS``: "add" for light passes adding up, "over" for a layer drawn over by its
+    alpha; ``None``: none), never face culling, and prepares ``program`` for ``light``.
     A ``scene`` pass is clipped like the depth pass (``apply_scene_clip``), so that a pass testing depth
     ``==`` rasterises exactly what the depth pass did — by construction, not by remembering. On exit the
     raw state is reset (stencil, clip distance, depth clamp, front face), blending off, the depth test back
@@ -278,9 +283,9 @@ def gl_pass(frame: Frame, target, program, light, *, color: bool = True, depth_w
     else:
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.depth_func = depth_test
-    if blend:
+    if blend is not None:
         ctx.enable(moderngl.BLEND)
-        ctx.blend_func = moderngl.ONE, moderngl.ONE
+        ctx.blend_func = BLENDS[blend]
         ctx.blend_equation = moderngl.FUNC_ADD
     prepare_program(program, frame, light)
     if scene:
@@ -329,7 +334,7 @@ def _draw_counter(frame: Frame, volume: GpuVolume, method: str, name: str, absol
 def fill(frame: Frame, volume: GpuVolume, method: str, backend: str) -> tuple[dict, np.ndarray]:
     """Fill measurement (depth test off): fragments rasterised, with and without multiplicity, per pixel."""
     fbo = frame.targets.fill
-    with gl_pass(frame, fbo, frame.programs.counter, volume.drawlist.light, depth_test=None, blend=True):
+    with gl_pass(frame, fbo, frame.programs.counter, volume.drawlist.light, depth_test=None, blend="add"):
         fbo.clear(0.0, 0.0, 0.0, 0.0)
         draws, timed = _draw_counter(frame, volume, method, "fill", absolute=True, sign=1.0)
     per_pixel = np.frombuffer(frame.targets.fill_tex.read(), np.float32).reshape(fbo.height, fbo.width)
@@ -376,7 +381,7 @@ def counter_count(frame: Frame, volume: GpuVolume, method: str, offset: int) -> 
     fbo = frame.targets.count
     counting = COUNTING[method]
     with gl_pass(frame, fbo, frame.programs.counter, volume.drawlist.light, depth_test=counting.counter_depth_test,
-                 blend=True):
+                 blend="add"):
         fbo.clear(float(offset), 0.0, 0.0, 0.0)
         draws, timed = _draw_counter(frame, volume, method, "count", absolute=False, sign=counting.counter_sign)
     return {"pass": "count", "backend": "counter", "method": method, "draw_calls": draws, **timed.result}
@@ -390,7 +395,7 @@ def read_counter_counts(frame: Frame) -> np.ndarray:
 
 
 def lit(frame: Frame, scene: GpuScene, light, backend: str, light_color=(1.0, 1.0, 1.0)) -> dict:
-    with gl_pass(frame, frame.targets.color, frame.programs.lit, light, depth_test="==", blend=True,
+    with gl_pass(frame, frame.targets.color, frame.programs.lit, light, depth_test="==", blend="add",
                  scene=True) as program:
         set_uniform(program, "u_eye", tuple(float(x) for x in frame.eye))
         set_uniform(program, "u_light_color", tuple(float(x) for x in light_color))

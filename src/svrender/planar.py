@@ -137,42 +137,39 @@ class PlanarShadows:
             self._casters[index] = (ibo, vao, info)
         return self._casters[index]
 
-    def _draw_receivers(self, frame, program, op: str) -> None:
-        rawgl.stencil_op("front_and_back", "keep", "keep", op)
-        passes.set_uniform(program, "u_mvp", frame.mvp)
-        passes.set_uniform(program, "u_clip", passes.KEEP_ALL)
-        passes.apply_scene_clip(program, frame)
-        self.receiver_vao.render(moderngl.TRIANGLES)
-        rawgl.near_slab_clip(False)
+    def _count_receivers(self, frame, op: str) -> None:
+        """One pass over the receivers as the depth pass drew them (depth ``==``, its clip): the stencil
+        ``op`` ("incr_wrap", "decr_wrap") where they are visible."""
+        with passes.gl_pass(frame, frame.targets.color, self.renderer.programs.stencil, (0.0, 0.0, 0.0, 1.0),
+                            color=False, depth_test="==", scene=True):
+            rawgl.stencil_test(True)
+            rawgl.stencil_func("always", 0, 0xFF)
+            rawgl.stencil_op("front_and_back", "keep", "keep", op)
+            self.receiver_vao.render(moderngl.TRIANGLES)
 
     def shadow_stencil(self, frame, index: int) -> dict:
-        """Steps 1–3 of the module docstring: stencil 1 exactly on the visible receiver pixels in shadow."""
-        ctx = self.ctx
+        """Steps 1–3 of the module docstring: stencil 1 exactly on the visible receiver pixels in shadow.
+        Three passes, each with its own state (``passes.gl_pass``); the stencil they share outlives them."""
         light = self.renderer.bake.volumes[index].light.homogeneous
         plane = self.oriented_plane(light)
         _, vao, info = self.casters(index)
-        with passes.gl_pass(frame, frame.targets.color, self.renderer.programs.stencil, (0.0, 0.0, 0.0, 1.0),
-                            color=False, depth_test="==") as program:
+        with passes.Timed(frame, f"planar{index}") as timed:
+            frame.targets.color.use()
             rawgl.clear_stencil(0)
-            rawgl.stencil_test(True)
-            with passes.Timed(frame, f"planar{index}") as timed:
-                rawgl.stencil_func("always", 0, 0xFF)
-                self._draw_receivers(frame, program, "incr_wrap")
-                draws = 1
-                if vao is not None:
-                    ctx.disable(moderngl.DEPTH_TEST)
+            self._count_receivers(frame, "incr_wrap")
+            draws = 1
+            if vao is not None:
+                with passes.gl_pass(frame, frame.targets.color, self.renderer.programs.stencil,
+                                    (0.0, 0.0, 0.0, 1.0), color=False, depth_test=None) as program:
+                    rawgl.stencil_test(True)
                     rawgl.stencil_func("equal", 1, 0xFF)
                     rawgl.stencil_op("front_and_back", "keep", "keep", "incr_wrap")
                     passes.set_uniform(program, "u_mvp", frame.mvp @ projection_matrix(plane, light))
                     passes.set_uniform(program, "u_clip", tuple(float(x) for x in plane))
                     rawgl.near_slab_clip(True)  # keep only the casters' parts above the plane
                     vao.render(moderngl.TRIANGLES)
-                    rawgl.near_slab_clip(False)
-                    ctx.enable(moderngl.DEPTH_TEST)
-                    ctx.depth_func = "=="
-                    rawgl.stencil_func("always", 0, 0xFF)
-                    self._draw_receivers(frame, program, "decr_wrap")
-                    draws += 2
+                self._count_receivers(frame, "decr_wrap")
+                draws += 2
         return {"pass": "planar-stencil", "light": index, "draw_calls": draws, **timed.result, **info}
 
     def render(self, camera: Camera | None = None, lights=None, clip=None) -> RenderResult:

@@ -135,42 +135,26 @@ class Mirror:
 
     def composite(self, frame: passes.Frame, opacity: float) -> dict:
         """Stencil 1 on the visible mirror pixels; there, blend the (column-flipped) reflection under the
-        real frame's mirror surface."""
-        ctx, fbo = self.ctx, frame.targets.color
+        real frame's mirror surface. Two passes: the stencil they share outlives the first's state."""
+        fbo = frame.targets.color
         program = frame.programs.stencil  # the pipeline that drew the frame's depth, for the "==" test
-        rawgl.reset_state()
-        # moderngl applies a framebuffer's masks when it is bound (use), not when they are set
-        fbo.color_mask = (False, False, False, False)
-        fbo.depth_mask = False
-        fbo.use()
         with passes.Timed(frame, "mirror") as timed:
-            rawgl.clear_stencil(0)
-            ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
-            ctx.enable(moderngl.DEPTH_TEST)
-            ctx.depth_func = "=="
-            rawgl.stencil_test(True)
-            rawgl.stencil_func("always", 0, 0xFF)
-            rawgl.stencil_op("front_and_back", "keep", "keep", "incr_wrap")
-            passes.prepare_program(program, frame, (0.0, 0.0, 0.0, 1.0))
-            self.arrays(program).render(moderngl.TRIANGLES)
-            fbo.color_mask = (True, True, True, True)
-            fbo.use()
-            ctx.disable(moderngl.DEPTH_TEST)
-            rawgl.stencil_func("equal", 1, 0xFF)
-            rawgl.stencil_op("front_and_back", "keep", "keep", "keep")
-            ctx.enable(moderngl.BLEND)
-            ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
-            ctx.blend_equation = moderngl.FUNC_ADD
-            self.texture.use(location=0)
-            passes.set_uniform(self.quad_program, "u_reflection", 0)
-            passes.set_uniform(self.quad_program, "u_opacity", float(opacity))
-            self.quad.render(moderngl.TRIANGLE_STRIP)
+            with passes.gl_pass(frame, fbo, program, (0.0, 0.0, 0.0, 1.0), color=False, depth_test="=="):
+                rawgl.clear_stencil(0)
+                rawgl.stencil_test(True)
+                rawgl.stencil_func("always", 0, 0xFF)
+                rawgl.stencil_op("front_and_back", "keep", "keep", "incr_wrap")
+                self.arrays(program).render(moderngl.TRIANGLES)
+            with passes.gl_pass(frame, fbo, self.quad_program, (0.0, 0.0, 0.0, 1.0), depth_test=None,
+                                blend="over"):
+                rawgl.stencil_test(True)
+                rawgl.stencil_func("equal", 1, 0xFF)
+                rawgl.stencil_op("front_and_back", "keep", "keep", "keep")
+                self.texture.use(location=0)
+                passes.set_uniform(self.quad_program, "u_reflection", 0)
+                passes.set_uniform(self.quad_program, "u_opacity", float(opacity))
+                self.quad.render(moderngl.TRIANGLE_STRIP)
         mirror_pixels = passes.read_stencil_counts(frame) == 1
-        rawgl.reset_state()
-        ctx.disable(moderngl.BLEND)
-        ctx.enable(moderngl.DEPTH_TEST)
-        ctx.depth_func = "<"
-        fbo.depth_mask = True
         return {"pass": "mirror", "draw_calls": 2, **timed.result}, mirror_pixels
 
 

@@ -267,7 +267,7 @@ class ShadowMapper:
         texture, _ = self._map(index)
         fbo = frame.targets.count if write_fraction else frame.targets.color
         light = self.renderer.bake.volumes[index].light
-        with passes.gl_pass(frame, fbo, self.program, light, depth_test="==", blend=not write_fraction,
+        with passes.gl_pass(frame, fbo, self.program, light, depth_test="==", blend=None if write_fraction else "add",
                             scene=True) as program:
             if write_fraction:
                 fbo.clear(0.0, 0.0, 0.0, 0.0)
