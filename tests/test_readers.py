@@ -101,3 +101,38 @@ def test_random_triangle_soups_read_as_trimesh_reads_them(tmp_path, seed, encodi
     expected_vertices, expected_faces = trimesh_arrays(path)
     assert np.array_equal(read_vertices, expected_vertices) and np.array_equal(read_faces, expected_faces)
     assert np.array_equal(read_vertices, vertices.astype(np.float64)) and np.array_equal(read_faces, faces)
+
+
+@pytest.mark.parametrize("case", ["cut ascii", "two-corner ascii face", "comment naming end_header",
+                                  "duplicate property", "scalar named count", "empty element"])
+def test_layouts_the_reader_declines_go_to_trimesh(tmp_path, case):
+    """Files the numpy reader must not misread (found in review): it declines them (None) or, for a comment
+    that names end_header, reads past it correctly — never a crash."""
+    head = "ply\nformat ascii 1.0\n"
+    vertex = "element vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+    face = "element face 1\nproperty list uchar int vertex_indices\n"
+    body = "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"
+    text = {
+        "cut ascii": head + vertex + face + "end_header\n0 0 0\n1 0 0\n0 1",
+        "two-corner ascii face": head + vertex + face + "end_header\n0 0 0\n1 0 0\n0 1 0\n2 0 1\n",
+        "comment naming end_header": "ply\nformat ascii 1.0\ncomment the end_header line follows\n" + vertex + face
+                                     + "end_header\n" + body,
+        "duplicate property": head + vertex + "property float x\n" + face + "end_header\n" + body,
+        "scalar named count": head + vertex + face + "property uchar count\nend_header\n"
+                              + "0 0 0\n1 0 0\n0 1 0\n3 0 1 2 7\n",
+    }.get(case)
+    path = tmp_path / "case.ply"
+    if case == "empty element":  # binary: a record of no bytes
+        path.write_bytes(("ply\nformat binary_little_endian 1.0\n" + vertex + "element nothing 2\n" + face
+                          + "end_header\n").encode() + np.array([0, 0, 0, 1, 0, 0, 0, 1, 0], "<f4").tobytes()
+                         + bytes([3]) + np.array([0, 1, 2], "<i4").tobytes())
+    else:
+        path.write_text(text)
+    read = read_ply(path)
+    if case == "empty element":
+        assert read is None or [r.tolist() for r in read[0][1:]] == [[[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]]]
+    elif case == "comment naming end_header":
+        [(_, vertices, faces)] = read
+        assert vertices.tolist() == [[0, 0, 0], [1, 0, 0], [0, 1, 0]] and faces.tolist() == [[0, 1, 2]]
+    else:
+        assert read is None

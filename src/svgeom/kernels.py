@@ -647,9 +647,9 @@ def occlusion_testable(boxes, light, alive, candidates, rough, tree_centres, tre
 
 @_jit
 def _inverse(cosine):
-    """1 / cosine, inf for 0 (a ray square to the normal, which makes that normal unusable anyway), as
+    """1 / cosine, ±inf for ±0 (a ray square to the normal, which makes that normal unusable anyway), as
     numpy gives it: said here, since numba's error model outside a parallel loop would raise instead."""
-    return 1.0 / cosine if cosine != 0.0 else np.inf
+    return 1.0 / cosine if cosine != 0.0 else np.copysign(np.inf, cosine)
 
 
 @_jit

@@ -27,12 +27,17 @@ class Unhandled(Exception):
 
 def ply_header(data: bytes):
     """(encoding, [(element, count, [(property, dtype or (count dtype, item dtype))])], body offset)."""
-    end = data.find(b"end_header")
-    if not data.startswith(b"ply") or end < 0:
+    if not data.startswith(b"ply"):
         raise Unhandled
-    lines = data[:end].decode("ascii", "replace").splitlines()
-    newline = data.find(b"\n", end)
-    offset = newline + 1 if newline >= 0 else len(data)
+    lines, offset = [], 0
+    while True:  # line by line to the one that is end_header (the words may also appear in a comment)
+        newline = data.find(b"\n", offset)
+        if newline < 0:
+            raise Unhandled
+        line, offset = data[offset:newline].strip(), newline + 1
+        if line == b"end_header":
+            break
+        lines.append(line.decode("ascii", "replace"))
     encoding, elements = None, []
     for line in lines[1:]:
         words = line.split()
@@ -74,27 +79,8 @@ def read_ply(path: Path):
     when it is not the common triangle form (trimesh reads it instead)."""
     data = path.read_bytes()
     try:
-        encoding, elements, offset = ply_header(data)
-        names = [element[0] for element in elements]
-        if "vertex" not in names:
-            raise Unhandled
-        order = PLY_ORDER[encoding]
-        columns = {}
-        if encoding == "ascii":
-            columns = ascii_columns(data[offset:], elements)
-        else:
-            for name, count, properties in elements:
-                if name == "face":
-                    record = triangle_record(properties, order)
-                elif any(isinstance(kind, tuple) for _, kind in properties):
-                    raise Unhandled  # a list in another element: its records have no fixed size
-                else:
-                    record = np.dtype([(prop, order + kind) for prop, kind in properties])
-                if offset + count * record.itemsize > len(data):
-                    raise BadInput(f"{path}: cannot read mesh (the file ends inside its {name} element)")
-                columns[name] = np.frombuffer(data, record, count, offset)
-                offset += count * record.itemsize
-    except Unhandled:
+        columns = ply_columns(path, data)
+    except (Unhandled, ValueError, TypeError):  # ValueError, TypeError: record layouts numpy refuses
         return None
     vertex = columns["vertex"]
     if not {"x", "y", "z"} <= set(vertex.dtype.names or ()):
@@ -106,6 +92,31 @@ def read_ply(path: Path):
     if np.any(face["count"] != 3):
         return None  # polygons: trimesh triangulates them (and intake counts them)
     return [(path.name, vertices, face["corners"].astype(np.int64))]
+
+
+def ply_columns(path: Path, data: bytes) -> dict:
+    """Each element of a PLY file as a record array (the faces as triangles); ``Unhandled`` for a layout
+    this reader leaves to trimesh, ``BadInput`` for a binary file cut short inside a fixed-size element."""
+    encoding, elements, offset = ply_header(data)
+    if "vertex" not in [element[0] for element in elements]:
+        raise Unhandled
+    if encoding == "ascii":
+        return ascii_columns(data[offset:], elements)
+    order, columns = PLY_ORDER[encoding], {}
+    for name, count, properties in elements:
+        if name == "face":
+            record = triangle_record(properties, order)
+        elif any(isinstance(kind, tuple) for _, kind in properties):
+            raise Unhandled  # a list in another element: its records have no fixed size
+        else:
+            record = np.dtype([(prop, order + kind) for prop, kind in properties])
+        if offset + count * record.itemsize > len(data):
+            if name == "face":
+                raise Unhandled  # polygons of other sizes, or a cut: trimesh tells which
+            raise BadInput(f"{path}: cannot read mesh (the file ends inside its {name} element)")
+        columns[name] = np.frombuffer(data, record, count, offset)
+        offset += count * record.itemsize
+    return columns
 
 
 def ascii_columns(body: bytes, elements) -> dict:
@@ -125,9 +136,9 @@ def ascii_columns(body: bytes, elements) -> dict:
         else:
             record = np.dtype([(prop, "<" + kind) for prop, kind in properties])
             width = len(properties)
-        rows = tokens[at:at + count * width].reshape(-1, width) if width else np.zeros((count, 0))
-        if len(rows) != count:
-            raise Unhandled
+        if len(tokens) - at < count * width:
+            raise Unhandled  # fewer values than the header promises: polygons, or a cut file
+        rows = tokens[at:at + count * width].reshape(count, width)
         values = np.empty(count, record)
         column = 0
         for field in record.names:
