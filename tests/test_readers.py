@@ -63,6 +63,10 @@ def test_a_truncated_binary_file_is_one_clear_error(tmp_path):
     path.write_bytes((MESHES / "cycloidal.ply").read_bytes()[:5000])
     with pytest.raises(BadInput, match=r"cut\.ply: cannot read mesh \(the file ends inside its vertex element\)"):
         load_objects(path)
+    ascii_path = tmp_path / "cut-ascii.ply"  # an ASCII body cut among the vertices says so too
+    ascii_path.write_bytes((MESHES / "bunny.ply").read_bytes()[:3000])
+    with pytest.raises(BadInput, match=r"cut-ascii\.ply: cannot read mesh \(the file ends inside its vertex element\)"):
+        load_objects(ascii_path)
 
 
 def handmade_ply(path, vertices, faces, encoding: str, extras: int, face_extras: int):
@@ -113,7 +117,7 @@ def test_layouts_the_reader_declines_go_to_trimesh(tmp_path, case):
     face = "element face 1\nproperty list uchar int vertex_indices\n"
     body = "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"
     text = {
-        "cut ascii": head + vertex + face + "end_header\n0 0 0\n1 0 0\n0 1",
+        "cut ascii": head + vertex + face + "end_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1",
         "two-corner ascii face": head + vertex + face + "end_header\n0 0 0\n1 0 0\n0 1 0\n2 0 1\n",
         "comment naming end_header": "ply\nformat ascii 1.0\ncomment the end_header line follows\n" + vertex + face
                                      + "end_header\n" + body,

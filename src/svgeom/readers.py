@@ -101,7 +101,7 @@ def ply_columns(path: Path, data: bytes) -> dict:
     if "vertex" not in [element[0] for element in elements]:
         raise Unhandled
     if encoding == "ascii":
-        return ascii_columns(data[offset:], elements)
+        return ascii_columns(path, data[offset:], elements)
     order, columns = PLY_ORDER[encoding], {}
     for name, count, properties in elements:
         if name == "face":
@@ -119,9 +119,10 @@ def ply_columns(path: Path, data: bytes) -> dict:
     return columns
 
 
-def ascii_columns(body: bytes, elements) -> dict:
+def ascii_columns(path: Path, body: bytes, elements) -> dict:
     """The elements of an ASCII body whose faces are all triangles, as record arrays of the declared types;
-    ``Unhandled`` for anything else (the token count then disagrees with the header)."""
+    ``Unhandled`` for anything else (the token count then disagrees with the header), ``BadInput`` for a
+    body cut short inside an element of fixed width (one before any list: nothing else can explain it)."""
     try:
         tokens = np.array(body.split(), dtype=np.float64)
     except ValueError:
@@ -137,7 +138,9 @@ def ascii_columns(body: bytes, elements) -> dict:
             record = np.dtype([(prop, "<" + kind) for prop, kind in properties])
             width = len(properties)
         if len(tokens) - at < count * width:
-            raise Unhandled  # fewer values than the header promises: polygons, or a cut file
+            if name != "face" and "face" not in [element[0] for element in elements[:len(columns)]]:
+                raise BadInput(f"{path}: cannot read mesh (the file ends inside its {name} element)")
+            raise Unhandled  # fewer values than the header promises after the faces: polygons, or a cut
         rows = tokens[at:at + count * width].reshape(count, width)
         values = np.empty(count, record)
         column = 0
