@@ -56,7 +56,7 @@ def boxes_scene(rng, count):
 def test_reach_through_the_tree_keeps_every_pair_of_the_all_pairs_form(seed):
     rng = np.random.default_rng(seed)
     vertices, faces, object_ids = boxes_scene(rng, 120)
-    geometry = object_geometry(vertices, faces, object_ids, np.full(120, 3, np.uint8))
+    geometry = object_geometry(vertices, faces, object_ids, np.full(120, 3, np.uint8), indexed=True)
     lights = [np.array([*rng.uniform(-12, 12, 3), 1.0]), np.array([*rng.normal(size=3), 0.0])]
     for light in lights:
         measured = np.zeros(120, bool)
@@ -74,7 +74,7 @@ def test_occlusion_filter_through_the_tree_matches_the_all_pairs_loop():
 
     rng = np.random.default_rng(7)
     vertices, faces, object_ids = boxes_scene(rng, 150)
-    geometry = object_geometry(vertices, faces, object_ids, np.full(150, 3, np.uint8))
+    geometry = object_geometry(vertices, faces, object_ids, np.full(150, 3, np.uint8), indexed=True)
     boxes, tree = geometry.boxes, geometry.tree
     for light in (np.array([0.5, 0.2, 14.0, 1.0]), np.array([0.1, 0.3, 1.0, 0.0])):
         alive = rng.random(150) < 0.8

@@ -44,7 +44,7 @@ class ObjectGeometry:
     face_objects: np.ndarray  # (F,) object of each triangle
     boxes: np.ndarray  # (O, 2, 3) padded axis-aligned boxes
     bounds: np.ndarray  # (O, 2, 3) the same boxes unpadded: each object's lowest and highest coordinates
-    tree: SphereTree  # the spatial index over the padded boxes' spheres
+    tree: SphereTree | None  # the spatial index over the padded boxes' spheres (built for a bake: ``indexed``)
     roles: np.ndarray  # (O,) uint8 role flags
     scale: float  # the scene's diagonal plus its largest coordinate: what LP tolerances are relative to
 
@@ -57,8 +57,11 @@ class ObjectGeometry:
         return (self.roles & RECEIVER) != 0
 
 
-def object_geometry(vertices, faces, object_ids, roles, box_pad: float = BOX_PAD) -> ObjectGeometry:
-    """Boxes padded by ``box_pad`` of the scene diagonal (a bake's recorded pad, to redo its tests)."""
+def object_geometry(vertices, faces, object_ids, roles, box_pad: float = BOX_PAD,
+                    indexed: bool = False) -> ObjectGeometry:
+    """Boxes padded by ``box_pad`` of the scene diagonal (a bake's recorded pad, to redo its tests), and with
+    ``indexed`` the sphere tree over them that culling's compiled queries walk (``prepare`` builds it; the
+    renderer and ``verify``, which only read boxes, need not: 32 ms for 2,000 objects)."""
     objects = vertex_objects(faces, object_ids, len(vertices))
     size = diagonal(vertices)
     pad = box_pad * size
@@ -66,7 +69,7 @@ def object_geometry(vertices, faces, object_ids, roles, box_pad: float = BOX_PAD
     bounds = group_boxes(vertices, own, objects, len(roles))
     boxes = bounds + np.array([-pad, pad])[None, :, None]
     scale = size + float(np.abs(vertices).max(initial=0.0))
-    return ObjectGeometry(objects, np.asarray(object_ids), boxes, bounds, sphere_tree(boxes),
+    return ObjectGeometry(objects, np.asarray(object_ids), boxes, bounds, sphere_tree(boxes) if indexed else None,
                           np.asarray(roles, np.uint8), scale)
 
 
@@ -96,8 +99,9 @@ class Wedges:
 
 def caster_wedges(vertices, geometry: ObjectGeometry, light: np.ndarray, measured: np.ndarray,
                   reference: bool = False) -> Wedges:
-    """The wedges, and the clamp extents (``own``, ``steepest``) of the ``measured`` casters, from one pass
-    over the vertices (both read each vertex's ray from the light); (-inf, inf) for the others."""
+    """The wedges, and the clamp extents (``own``, ``steepest``, ``inverse_cosines``) of the ``measured``
+    casters, from one pass over the vertices (both read each vertex's ray from the light); (-inf, inf, 0)
+    for the others."""
     count = len(geometry.boxes)
     objects = geometry.vertex_objects
     if light[3] == 0.0:
@@ -493,12 +497,8 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
             used_objects = face_objects[used]
         starts, object_runs = triangle_runs(used_objects, len(boxes))
         padded = run_boxes(volume.vertices, volume.faces, used, starts, 1e-6 * geometry.scale)
-
-        def crossings(points, point_objects):  # (P, O) crossings of each point's segment to the light
-            return crossings_by_object(points, point_objects, light, volume.vertices, volume.faces, signs, used,
-                                       starts, object_runs, padded, alive, rough, boxes)
-
-        crossed = crossings(centres, order)
+        crossed = crossings_by_object(centres, order, light, volume.vertices, volume.faces, signs, used, starts,
+                                      object_runs, padded, alive, rough, boxes)  # (C, O)
     # A centre the live casters do not shadow now stays lit as casters are culled: drop those candidates
     # before building the truncated surface, which only the remaining ones need.
     shaded = shaded_by_others(crossed, order, alive, rough)

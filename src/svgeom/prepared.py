@@ -67,7 +67,7 @@ def prepare(meshes: Sequence | SceneMesh, options: BakeOptions | None = None, ro
         normals = triangle_normals_reference(scene.vertices, scene.faces)
     pad = BOX_PAD * diagonal(scene.vertices)
     components = classify_components(scene.vertices, scene.faces, table, pad)
-    geometry = object_geometry(scene.vertices, scene.faces, scene.object_ids, scene.object_roles)
+    geometry = object_geometry(scene.vertices, scene.faces, scene.object_ids, scene.object_roles, indexed=True)
     component_objects = np.zeros(components.count, np.int64)
     component_objects[components.labels] = scene.object_ids
     timings["components_s"] = time.perf_counter() - started
