@@ -195,9 +195,21 @@ def test_kernels_match_the_reference_on_soups(case):
             assert_same_volume(bake_light(prepared, light), bake_light(prepared, light, reference=True))
 
 
-def test_culling_filters_agree_with_exact_tests_on_a_level():
-    """A small level with hidden casters: the corner filter in front of the occlusion test and the
-    compiled reach and clamp steps give the reference's volume."""
+def test_culling_filters_agree_with_exact_tests_on_a_level(monkeypatch):
+    """A small level with hidden casters: the corner filter in front of the occlusion test, the verdicts
+    from light caps alone and the compiled reach and clamp steps give the reference's volume, with
+    candidates decided by the caps and others that the truncated sides must decide."""
+    import svgeom.kernels
+
+    decided = []  # per occlusion test: (candidates decided by the caps, candidates)
+    decided_by_caps = svgeom.kernels.decided_by_caps
+
+    def recording(order, *arguments):
+        first = decided_by_caps(order, *arguments)
+        decided.append((first, len(order)))
+        return first
+
+    monkeypatch.setattr(svgeom.kernels, "decided_by_caps", recording)
     rng = np.random.default_rng(3)
     meshes = [trimesh.creation.box([20, 20, 0.2])]
     for _ in range(25):
@@ -215,6 +227,8 @@ def test_culling_filters_agree_with_exact_tests_on_a_level():
         assert_same_volume(fast, bake_light(prepared, light, reference=True))
         culled += fast.stats["reduction"]["culled_by_occlusion"]
     assert culled >= 1  # the box behind the wall is culled: the comparison is not vacuous
+    assert any(first > 0 for first, _ in decided)  # the caps decided some candidates
+    assert any(first < count for first, count in decided)  # and the sides had to decide others
 
 
 @pytest.mark.parametrize("light", [(0.6, 1.2, 0.9, 1.0), (0.3, 1.0, 0.2, 0.0)], ids=["point", "directional"])

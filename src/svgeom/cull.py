@@ -456,13 +456,16 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     light are lit there and skipped before any exact test (``kernels.occlusion_testable``). Each exact
     test looks only at the casters whose volumes may meet the tested box: the others can neither cover it
     nor cross its centre, so leaving them out changes no verdict. The centre crossings and the verdicts are
-    compiled (``kernels.crossings_by_object``, ``kernels.occlusion_verdicts``). ``reference=True`` skips the
+    compiled (``kernels.crossings_by_object``, ``kernels.decided_by_caps``, ``kernels.occlusion_verdicts``): a
+    candidate whose box meets one of the others' casting triangles is decided without building their
+    truncated sides, which are built only if some candidate gets past that. ``reference=True`` skips the
     filter — every candidate gets the exact test, which must reach the same verdicts — and counts crossings
     with ``crossings_by_object_reference``.
     """
     if not reference:
         from .kernels import (  # noqa: PLC0415  (numba loads only when needed)
             crossings_by_object,
+            decided_by_caps,
             occlusion_testable,
             occlusion_verdicts,
             run_boxes,
@@ -499,6 +502,12 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
         padded = run_boxes(volume.vertices, volume.faces, used, starts, 1e-6 * geometry.scale)
         crossed = crossings_by_object(centres, order, light, volume.vertices, volume.faces, signs, used, starts,
                                       object_runs, padded, alive, rough, boxes)  # (C, O)
+        # Most candidates keep their volume because a light cap of the others (one of their casting
+        # triangles) meets the box: that is decided from the triangles themselves, in the same order, before
+        # any side is built; only the candidates from the first one that no cap decides on go further.
+        first = decided_by_caps(order, crossed, alive, rough, boxes, volume.vertices, volume.faces, used, starts,
+                                object_runs, padded)
+        order, crossed = order[first:], crossed[first:]
     # A centre the live casters do not shadow now stays lit as casters are culled: drop those candidates
     # before building the truncated surface, which only the remaining ones need.
     shaded = shaded_by_others(crossed, order, alive, rough)

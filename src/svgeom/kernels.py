@@ -17,7 +17,8 @@
 | ``wedge_footprints`` (and clamp extents), ``parallel_footprints`` | their ``cull.*_reference`` |
 | ``polytope_extents`` | the numpy path of ``cull.farthest_extents`` |
 | ``tree_reach``, ``pairs_of`` | the numpy path of ``cull.rough_reach``, ``np.argwhere`` |
-| ``occlusion_testable``, ``crossings_by_object``, ``occlusion_verdicts`` | ``cull.occlusion_cull(reference=True)`` |
+| ``occlusion_testable``, ``crossings_by_object`` | ``cull.occlusion_cull(reference=True)`` |
+| ``decided_by_caps``, ``occlusion_verdicts`` | the same: its loop of exact tests |
 | ``truncated_surface``, ``run_boxes`` | ``cull.truncated_surface(reference=True)``, ``cull.run_boxes_reference`` |
 
 numba compiles them on first use and caches the machine code beside this file (``cache=True``), so only the
@@ -994,44 +995,81 @@ def crossings_by_object(points, point_objects, light, vertices, faces, signs, fa
 
 
 @_jit
-def _triangle_meets_box(triangle, centre, half):
-    """Whether a triangle (3, 3) overlaps the closed box (centre, half sizes): Akenine-Möller's 13-axis
-    separating-axis test, as ``cull.triangles_meet_box`` (the reference) computes it."""
-    v = np.empty((3, 3))
-    for i in range(3):
-        for k in range(3):
-            v[i, k] = triangle[i, k] - centre[k]
-    for k in range(3):
-        if min(v[0, k], v[1, k], v[2, k]) > half[k] or max(v[0, k], v[1, k], v[2, k]) < -half[k]:
-            return False
-    edges = np.empty((3, 3))
-    for k in range(3):
-        edges[0, k] = v[1, k] - v[0, k]
-        edges[1, k] = v[2, k] - v[1, k]
-        edges[2, k] = v[0, k] - v[2, k]
-    nx = edges[0, 1] * edges[1, 2] - edges[0, 2] * edges[1, 1]
-    ny = edges[0, 2] * edges[1, 0] - edges[0, 0] * edges[1, 2]
-    nz = edges[0, 0] * edges[1, 1] - edges[0, 1] * edges[1, 0]
-    radius = abs(nx) * half[0] + abs(ny) * half[1] + abs(nz) * half[2]
-    if abs(nx * v[0, 0] + ny * v[0, 1] + nz * v[0, 2]) > radius:
+def _triangle_meets_box(p, q, r, centre, half):
+    """Whether the triangle p, q, r overlaps the closed box (centre, half sizes): Akenine-Möller's 13-axis
+    separating-axis test, as ``cull.triangles_meet_box`` (the reference) computes it (in scalars: no array
+    is allocated per call)."""
+    ax, ay, az = p[0] - centre[0], p[1] - centre[1], p[2] - centre[2]
+    bx, by, bz = q[0] - centre[0], q[1] - centre[1], q[2] - centre[2]
+    cx, cy, cz = r[0] - centre[0], r[1] - centre[1], r[2] - centre[2]
+    hx, hy, hz = half[0], half[1], half[2]
+    if (min(ax, bx, cx) > hx or max(ax, bx, cx) < -hx or min(ay, by, cy) > hy or max(ay, by, cy) < -hy
+            or min(az, bz, cz) > hz or max(az, bz, cz) < -hz):
+        return False
+    e0x, e0y, e0z = bx - ax, by - ay, bz - az
+    e1x, e1y, e1z = cx - bx, cy - by, cz - bz
+    e2x, e2y, e2z = ax - cx, ay - cy, az - cz
+    nx = e0y * e1z - e0z * e1y
+    ny = e0z * e1x - e0x * e1z
+    nz = e0x * e1y - e0y * e1x
+    if abs(nx * ax + ny * ay + nz * az) > abs(nx) * hx + abs(ny) * hy + abs(nz) * hz:
         return False
     for e in range(3):
-        ex, ey, ez = edges[e, 0], edges[e, 1], edges[e, 2]
+        if e == 0:
+            ex, ey, ez = e0x, e0y, e0z
+        elif e == 1:
+            ex, ey, ez = e1x, e1y, e1z
+        else:
+            ex, ey, ez = e2x, e2y, e2z
         for axis in range(3):
-            # a = e × basis[axis]
+            # the axis e × basis[axis]
             if axis == 0:
-                ax, ay, az = 0.0, ez, -ey
+                ux, uy, uz = 0.0, ez, -ey
             elif axis == 1:
-                ax, ay, az = -ez, 0.0, ex
+                ux, uy, uz = -ez, 0.0, ex
             else:
-                ax, ay, az = ey, -ex, 0.0
-            p0 = v[0, 0] * ax + v[0, 1] * ay + v[0, 2] * az
-            p1 = v[1, 0] * ax + v[1, 1] * ay + v[1, 2] * az
-            p2 = v[2, 0] * ax + v[2, 1] * ay + v[2, 2] * az
-            radius = abs(ax) * half[0] + abs(ay) * half[1] + abs(az) * half[2]
+                ux, uy, uz = ey, -ex, 0.0
+            p0 = ax * ux + ay * uy + az * uz
+            p1 = bx * ux + by * uy + bz * uz
+            p2 = cx * ux + cy * uy + cz * uz
+            radius = abs(ux) * hx + abs(uy) * hy + abs(uz) * hz
             if min(p0, p1, p2) > radius or max(p0, p1, p2) < -radius:
                 return False
     return True
+
+
+@_jit
+def _lit_by_others(crossings, o, alive, rough):
+    """Whether the centre of candidate o's box, with ``crossings`` (O,) per object, is crossed by none of
+    the live casters other than o that may reach the box: then it is lit, and o is not in their shadow."""
+    total = 0
+    for j in range(alive.shape[0]):
+        if alive[j] and rough[j, o] and j != o:
+            total += crossings[j]
+    return total <= 0
+
+
+@_jit
+def _apart(low, high, box):
+    """Whether the box ``low``–``high`` and ``box`` (2, 3) are disjoint along one of the axes."""
+    return (low[0] > box[1, 0] or high[0] < box[0, 0] or low[1] > box[1, 1] or high[1] < box[0, 1]
+            or low[2] > box[1, 2] or high[2] < box[0, 2])
+
+
+@_jit
+def _surface_meets(o, box, alive, rough, triangles, low, high, unbounded, by_object, offsets):
+    """Whether a truncated surface triangle of a live caster other than o that may reach o's ``box`` meets
+    it (or cannot be bounded)."""
+    centre, half = (box[0] + box[1]) / 2, (box[1] - box[0]) / 2
+    for j in range(alive.shape[0]):
+        if alive[j] and rough[j, o] and j != o:
+            for r in range(offsets[j], offsets[j + 1]):
+                t = by_object[r]
+                if not _apart(low[t], high[t], box) and (
+                        unbounded[t] or _triangle_meets_box(triangles[t, 0], triangles[t, 1], triangles[t, 2],
+                                                            centre, half)):
+                    return True
+    return False
 
 
 @_jit
@@ -1043,34 +1081,43 @@ def occlusion_verdicts(order, crossed, alive, rough, boxes, triangles, low, high
     alive = alive.copy()
     for c in range(order.shape[0]):
         o = order[c]
-        crossings = 0
-        for j in range(alive.shape[0]):
-            if alive[j] and rough[j, o] and j != o:
-                crossings += crossed[c, j]
-        if crossings <= 0:
-            continue  # the box's centre is lit by the others
-        centre = (boxes[o, 0] + boxes[o, 1]) / 2
-        half = (boxes[o, 1] - boxes[o, 0]) / 2
-        covered = True
-        for j in range(alive.shape[0]):
-            if not (alive[j] and rough[j, o] and j != o):
-                continue
-            for r in range(offsets[j], offsets[j + 1]):
-                t = by_object[r]
-                outside = False
-                for k in range(3):
-                    if low[t, k] > boxes[o, 1, k] or high[t, k] < boxes[o, 0, k]:
-                        outside = True
-                if outside:
-                    continue
-                if unbounded[t] or _triangle_meets_box(triangles[t], centre, half):
-                    covered = False
-                    break
-            if not covered:
-                break
-        if covered:
+        if not _lit_by_others(crossed[c], o, alive, rough) and not _surface_meets(
+                o, boxes[o], alive, rough, triangles, low, high, unbounded, by_object, offsets):
             alive[o] = False
     return alive
+
+
+@_jit
+def _cap_meets(o, box, alive, rough, vertices, faces, face_order, chunk_starts, object_chunks, chunk_boxes):
+    """Whether a casting triangle of a live caster other than o that may reach o's ``box`` meets it; the
+    runs of ``crossings_by_object`` whose boxes miss it are skipped whole."""
+    centre, half = (box[0] + box[1]) / 2, (box[1] - box[0]) / 2
+    for j in range(alive.shape[0]):
+        if alive[j] and rough[j, o] and j != o:
+            for k in range(object_chunks[j], object_chunks[j + 1]):
+                if not _apart(chunk_boxes[k, 0], chunk_boxes[k, 1], box):
+                    for r in range(chunk_starts[k], chunk_starts[k + 1]):
+                        f = face_order[r]
+                        if _triangle_meets_box(vertices[faces[f, 0]], vertices[faces[f, 1]], vertices[faces[f, 2]],
+                                               centre, half):
+                            return True
+    return False
+
+
+@_jit
+def decided_by_caps(order, crossed, alive, rough, boxes, vertices, faces, face_order, chunk_starts, object_chunks,
+                    chunk_boxes):
+    """The first, cheap half of ``occlusion_verdicts``: how many of the candidates ``order``, from the first,
+    keep their volume because their centre is lit or their box meets a casting triangle of the others (part
+    of the others' volume surface: its light cap) — decided without the truncated sides, and since none of
+    them is culled, ``alive`` stays as it is for the candidates after them. The casting triangles come in the
+    runs of ``crossings_by_object``."""
+    for c in range(order.shape[0]):
+        o = order[c]
+        if not _lit_by_others(crossed[c], o, alive, rough) and not _cap_meets(
+                o, boxes[o], alive, rough, vertices, faces, face_order, chunk_starts, object_chunks, chunk_boxes):
+            return c
+    return order.shape[0]
 
 
 @_parallel
