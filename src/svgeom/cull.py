@@ -190,21 +190,17 @@ AXIS_NORMALS = np.concatenate([np.eye(3), -np.eye(3)])
 
 
 def farthest_extents(wedges: Wedges, boxes: np.ndarray, casters: np.ndarray, receivers: np.ndarray,
-                     scale: float, reference: bool = False) -> np.ndarray:
+                     scale: float) -> np.ndarray:
     """(P, 7, 2): for each (caster, receiver) pair the largest and the smallest value of n · x over (the
     caster's wedge ∩ the receiver's box) for n = the caster's axis and the six axis normals; (-inf, inf)
     where they do not meet.
 
     A linear programme over 10 half-spaces, solved exactly by enumerating the vertices (every 3 of the
-    planes) of the bounded polytope; the vertices serve every objective at once. The compiled kernel
-    (``kernels.polytope_extents``, Cramer's rule) by default; ``reference=True``: numpy's ``det``/``solve``."""
+    planes) of the bounded polytope; the vertices serve every objective at once. numpy's ``det``/``solve``:
+    the definition of the compiled ``kernels.reach_extents`` (Cramer's rule, reduced per caster in place)."""
     planes = np.concatenate([_box_planes(boxes[receivers]), wedges.planes[casters]], axis=1)  # (P, 10, 4)
     planes[:, :, 3] += 1e-9 * scale * np.linalg.norm(planes[:, :, :3], axis=2)  # inflate: stay conservative
     normals = clamp_normals(wedges.depth_axis[casters])  # (P, 7, 3)
-    if not reference:
-        from .kernels import polytope_extents  # noqa: PLC0415  (numba loads only when needed)
-
-        return polytope_extents(planes, np.ascontiguousarray(normals), _TRIPLES, 2e-9 * scale)
     chosen = planes[:, _TRIPLES]  # (P, 96, 3, 4)
     matrix, rhs = chosen[..., :3], chosen[..., 3]
     determinant = np.linalg.det(matrix)
@@ -225,31 +221,34 @@ def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, mea
     may meet receiver j's box (exactly bounded; ``rough``: any box j, by bounding spheres); and per caster,
     over the receiver boxes it may meet, the largest and smallest n · x at which it can for each candidate
     clamp normal n (``farthest_extents``); the wedges carry the ``measured`` casters' own clamp extents.
-    Memory stays O(objects) per normal: the pairs are reduced block by block."""
+    Compiled, the pairs' programmes are solved and reduced per caster in one pass (``kernels.pairs_of``,
+    ``kernels.reach_extents``); ``reference=True`` reduces ``farthest_extents`` block by block (its memory
+    stays O(objects) per normal)."""
     count = len(geometry.boxes)
     wedges = caster_wedges(vertices, geometry, light, measured, reference)
     rough = rough_reach(geometry, light, wedges, vertices, reference)
-    farthest, nearest = np.full((count, 7), -np.inf), np.full((count, 7), np.inf)
-    farthest[~wedges.usable], nearest[~wedges.usable] = np.inf, -np.inf  # no wedge: it may reach anything
     reach = rough & ~wedges.usable[:, None]
+    scale = geometry.scale
     if reference:
         pairs = np.argwhere(rough & wedges.usable[:, None] & geometry.receivers[None, :])
+        farthest, nearest = np.full((count, 7), -np.inf), np.full((count, 7), np.inf)
+        for start in range(0, len(pairs), 2048):  # bounded memory: 96 candidate vertices per pair
+            block = pairs[start:start + 2048]
+            extents = farthest_extents(wedges, geometry.boxes, block[:, 0], block[:, 1], scale)  # (P, 7, 2)
+            block, extents = block[extents[:, 0, 0] > -np.inf], extents[extents[:, 0, 0] > -np.inf]
+            reach[block[:, 0], block[:, 1]] = True
+            np.maximum.at(farthest, block[:, 0], extents[:, :, 0])
+            np.minimum.at(nearest, block[:, 0], extents[:, :, 1])
     else:
-        from .kernels import pairs_of  # noqa: PLC0415  (numba loads only when needed)
+        from .kernels import pairs_of, reach_extents  # noqa: PLC0415  (numba loads only when needed)
 
-        pairs = pairs_of(rough, wedges.usable, geometry.receivers)
-    scale = geometry.scale
-    for start in range(0, len(pairs), 2048):  # bounded memory: 96 candidate vertices per pair
-        block = pairs[start:start + 2048]
-        extents = farthest_extents(wedges, geometry.boxes, block[:, 0], block[:, 1], scale, reference)  # (P, 7, 2)
-        meets = extents[:, 0, 0] > -np.inf
-        block, extents = block[meets], extents[meets]
-        reach[block[:, 0], block[:, 1]] = True
-        if len(block):  # the pairs come caster by caster: one reduction per run of one caster's pairs
-            runs = np.flatnonzero(np.r_[True, block[1:, 0] != block[:-1, 0]])
-            rows = block[runs, 0]
-            farthest[rows] = np.maximum(farthest[rows], np.maximum.reduceat(extents[:, :, 0], runs, axis=0))
-            nearest[rows] = np.minimum(nearest[rows], np.minimum.reduceat(extents[:, :, 1], runs, axis=0))
+        pairs = pairs_of(rough, wedges.usable, geometry.receivers)  # caster by caster
+        runs = np.append(np.flatnonzero(np.r_[True, pairs[1:, 0] != pairs[:-1, 0]]), len(pairs)) if len(pairs) \
+            else np.zeros(1, np.int64)
+        meets, farthest, nearest = reach_extents(pairs, runs, geometry.boxes, wedges.planes,
+                                                 clamp_normals(wedges.depth_axis), _TRIPLES, scale)
+        reach[pairs[meets, 0], pairs[meets, 1]] = True
+    farthest[~wedges.usable], nearest[~wedges.usable] = np.inf, -np.inf  # no wedge: it may reach anything
     return reach, farthest, nearest, wedges, rough
 
 

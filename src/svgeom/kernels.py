@@ -15,7 +15,7 @@
 | ``component_closure``, ``counting_order``, ``doubled_areas`` | the numpy paths of ``components`` |
 | ``objects_casting`` | ``cull.objects_casting_reference`` |
 | ``wedge_footprints`` (and clamp extents), ``parallel_footprints`` | their ``cull.*_reference`` |
-| ``polytope_extents`` | the numpy path of ``cull.farthest_extents`` |
+| ``reach_extents`` | ``cull.reach_and_extents(reference=True)`` (``farthest_extents``' numpy path) |
 | ``tree_reach``, ``pairs_of`` | the numpy path of ``cull.rough_reach``, ``np.argwhere`` |
 | ``occlusion_testable``, ``crossings_by_object`` | ``cull.occlusion_cull(reference=True)`` |
 | ``decided_by_caps``, ``occlusion_verdicts`` | the same: its loop of exact tests |
@@ -785,45 +785,81 @@ def parallel_footprints(vertices, objects, centres, away):
     return footprint, nearest
 
 
-@_parallel
-def polytope_extents(planes, normals, triples, feasibility_slack):
-    """(P, K, 2): per pair, the largest and smallest n · x over the polytope of its half-spaces
-    ``planes`` (P, H, 4) (g · x <= h) for each of its ``normals`` (P, K, 3); (-inf, inf) where it is empty.
-    The polytope's vertices are enumerated — every 3 of the planes (``triples``), solved by Cramer's rule,
-    kept where regular and within ``feasibility_slack`` of every half-space — and serve every objective at
-    once. Reference: ``cull.farthest_extents_reference`` (numpy's ``det`` and ``solve``)."""
-    pairs, halfspaces, objectives = planes.shape[0], planes.shape[1], normals.shape[1]
-    result = np.empty((pairs, objectives, 2))
-    for p in numba.prange(pairs):
+@_jit
+def _polytope_extents(planes, normals, triples, feasibility_slack, result):
+    """Into ``result`` (K, 2): the largest and smallest n · x over the polytope of the half-spaces
+    ``planes`` (H, 4) (g · x <= h) for each of the ``normals`` (K, 3); (-inf, inf) where it is empty. The
+    polytope's vertices are enumerated — every 3 of the planes (``triples``), solved by Cramer's rule, kept
+    where regular and within ``feasibility_slack`` of every half-space — and serve every objective at once.
+    Reference: the numpy path of ``cull.farthest_extents`` (numpy's ``det`` and ``solve``)."""
+    halfspaces, objectives = planes.shape[0], normals.shape[0]
+    for k in range(objectives):
+        result[k, 0], result[k, 1] = -np.inf, np.inf
+    for r in range(triples.shape[0]):
+        i, j, m = triples[r, 0], triples[r, 1], triples[r, 2]
+        a0, a1, a2, b0 = planes[i, 0], planes[i, 1], planes[i, 2], planes[i, 3]
+        c0, c1, c2, b1 = planes[j, 0], planes[j, 1], planes[j, 2], planes[j, 3]
+        e0, e1, e2, b2 = planes[m, 0], planes[m, 1], planes[m, 2], planes[m, 3]
+        largest = max(abs(a0), abs(a1), abs(a2), abs(c0), abs(c1), abs(c2), abs(e0), abs(e1), abs(e2))
+        m0, m1, m2 = c1 * e2 - c2 * e1, c2 * e0 - c0 * e2, c0 * e1 - c1 * e0
+        determinant = a0 * m0 + a1 * m1 + a2 * m2
+        if not abs(determinant) > 1e-12 * largest ** 3:
+            continue
+        # Cramer's rule: x = (b0 (c × e) + b1 (e × a) + b2 (a × c)) / det
+        x = (b0 * m0 + b1 * (e1 * a2 - e2 * a1) + b2 * (a1 * c2 - a2 * c1)) / determinant
+        y = (b0 * m1 + b1 * (e2 * a0 - e0 * a2) + b2 * (a2 * c0 - a0 * c2)) / determinant
+        z = (b0 * m2 + b1 * (e0 * a1 - e1 * a0) + b2 * (a0 * c1 - a1 * c0)) / determinant
+        feasible = True
+        for h in range(halfspaces):
+            if planes[h, 0] * x + planes[h, 1] * y + planes[h, 2] * z - planes[h, 3] > feasibility_slack:
+                feasible = False
+                break
+        if not feasible:
+            continue
         for k in range(objectives):
-            result[p, k, 0], result[p, k, 1] = -np.inf, np.inf
-        for r in range(triples.shape[0]):
-            i, j, m = triples[r, 0], triples[r, 1], triples[r, 2]
-            a0, a1, a2, b0 = planes[p, i, 0], planes[p, i, 1], planes[p, i, 2], planes[p, i, 3]
-            c0, c1, c2, b1 = planes[p, j, 0], planes[p, j, 1], planes[p, j, 2], planes[p, j, 3]
-            e0, e1, e2, b2 = planes[p, m, 0], planes[p, m, 1], planes[p, m, 2], planes[p, m, 3]
-            largest = max(abs(a0), abs(a1), abs(a2), abs(c0), abs(c1), abs(c2), abs(e0), abs(e1), abs(e2))
-            m0, m1, m2 = c1 * e2 - c2 * e1, c2 * e0 - c0 * e2, c0 * e1 - c1 * e0
-            determinant = a0 * m0 + a1 * m1 + a2 * m2
-            if not abs(determinant) > 1e-12 * largest ** 3:
-                continue
-            # Cramer's rule: x = (b0 (c × e) + b1 (e × a) + b2 (a × c)) / det
-            x = (b0 * m0 + b1 * (e1 * a2 - e2 * a1) + b2 * (a1 * c2 - a2 * c1)) / determinant
-            y = (b0 * m1 + b1 * (e2 * a0 - e0 * a2) + b2 * (a2 * c0 - a0 * c2)) / determinant
-            z = (b0 * m2 + b1 * (e0 * a1 - e1 * a0) + b2 * (a0 * c1 - a1 * c0)) / determinant
-            feasible = True
-            for h in range(halfspaces):
-                value = planes[p, h, 0] * x + planes[p, h, 1] * y + planes[p, h, 2] * z - planes[p, h, 3]
-                if value > feasibility_slack:
-                    feasible = False
-                    break
-            if not feasible:
-                continue
-            for k in range(objectives):
-                value = normals[p, k, 0] * x + normals[p, k, 1] * y + normals[p, k, 2] * z
-                result[p, k, 0] = max(result[p, k, 0], value)
-                result[p, k, 1] = min(result[p, k, 1], value)
-    return result
+            value = normals[k, 0] * x + normals[k, 1] * y + normals[k, 2] * z
+            result[k, 0] = max(result[k, 0], value)
+            result[k, 1] = min(result[k, 1], value)
+
+
+@_parallel
+def reach_extents(pairs, runs, boxes, wedge_planes, normals, triples, scale):
+    """The compiled ``cull.reach_and_extents`` after its pairs: for each (caster, receiver) pair, whether
+    the caster's wedge meets the receiver's box, and per caster the largest and smallest n · x over
+    (wedge ∩ box) of its pairs' boxes for each of its ``normals`` (O, K, 3): (meets (P,), farthest (O, K),
+    nearest (O, K)), -inf / inf for a caster without such a pair. The 10 half-spaces of a pair are those of
+    ``cull.farthest_extents`` (the box's six, the wedge's four, each pushed out by 1e-9 ``scale``); the
+    pairs come caster by caster, ``runs`` (R + 1,) cutting them into one run per caster, each reduced by
+    one thread."""
+    casters, objectives = normals.shape[0], normals.shape[1]
+    meets = np.zeros(pairs.shape[0], np.bool_)
+    farthest = np.full((casters, objectives), -np.inf)
+    nearest = np.full((casters, objectives), np.inf)
+    inflate, slack = 1e-9 * scale, 2e-9 * scale
+    for run in numba.prange(runs.shape[0] - 1):
+        planes = np.empty((10, 4))
+        extents = np.empty((objectives, 2))
+        i = pairs[runs[run], 0]
+        for h in range(4):
+            g = wedge_planes[i, h]
+            planes[6 + h, :3] = g[:3]
+            planes[6 + h, 3] = g[3] + inflate * np.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
+        for p in range(runs[run], runs[run + 1]):
+            box = boxes[pairs[p, 1]]
+            for k in range(3):
+                planes[k, :3] = 0.0
+                planes[k, k] = 1.0
+                planes[k, 3] = box[1, k] + inflate
+                planes[3 + k, :3] = 0.0
+                planes[3 + k, k] = -1.0
+                planes[3 + k, 3] = -box[0, k] + inflate
+            _polytope_extents(planes, normals[i], triples, slack, extents)
+            if extents[0, 0] > -np.inf:
+                meets[p] = True
+                for k in range(objectives):
+                    farthest[i, k] = max(farthest[i, k], extents[k, 0])
+                    nearest[i, k] = min(nearest[i, k], extents[k, 1])
+    return meets, farthest, nearest
 
 
 @_jit
