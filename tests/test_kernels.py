@@ -232,6 +232,26 @@ def test_culling_filters_agree_with_exact_tests_on_a_level(monkeypatch):
 
 
 @pytest.mark.parametrize("light", [(0.6, 1.2, 0.9, 1.0), (0.3, 1.0, 0.2, 0.0)], ids=["point", "directional"])
+def test_reach_and_extents_match_the_programmes_solved_in_full(light):
+    """``kernels.reach_extents`` skips the programmes of pairs that are separated by a wedge plane or cannot
+    move their caster's extents; on a many-object mesh it still finds exactly the reference's reach (with
+    pairs that miss: the separation is exercised) and its extents to rounding."""
+    from conftest import MESHES
+    from svgeom.cull import reach_and_extents
+
+    prepared = prepare([MESHES / "zdm2.obj"])
+    geometry, light = prepared.geometry, np.asarray(light, float)
+    measured = np.ones(len(geometry.roles), bool)
+    fast = reach_and_extents(prepared.vertices, geometry, light, measured)
+    slow = reach_and_extents(prepared.vertices, geometry, light, measured, reference=True)
+    assert np.array_equal(fast[0], slow[0]) and np.array_equal(fast[4], slow[4])
+    assert (slow[4] & ~slow[0] & geometry.receivers[None, :]).sum() > 100  # rough pairs whose wedge misses
+    for a, b in zip(fast[1:3], slow[1:3]):
+        assert np.array_equal(np.isfinite(a), np.isfinite(b))
+        assert np.allclose(a[np.isfinite(b)], b[np.isfinite(b)], rtol=0, atol=1e-9 * geometry.scale)
+
+
+@pytest.mark.parametrize("light", [(0.6, 1.2, 0.9, 1.0), (0.3, 1.0, 0.2, 0.0)], ids=["point", "directional"])
 def test_occlusion_pieces_match_their_references(light):
     """The truncated volume surface, the run boxes and the centre crossings that occlusion culling is built
     from, on a many-object mesh: the kernels give the numpy definitions' values."""

@@ -179,9 +179,11 @@ def _box_planes(boxes: np.ndarray) -> np.ndarray:
 
 
 #: The triples of the 10 half-spaces (6 of the box, 4 of the wedge) whose planes may meet in one point: not
-#: those holding a box plane and its opposite (k and k + 3), which are parallel — 96 of the 120.
-_TRIPLES = np.array([(i, j, k) for i in range(10) for j in range(i + 1, 10) for k in range(j + 1, 10)
-                     if not any(a < 3 and a + 3 in (i, j, k) for a in (i, j, k))])
+#: those holding a box plane and its opposite (k and k + 3), which are parallel — 96 of the 120; the box's
+#: 8 corners first, where a search for any vertex most often ends.
+_TRIPLES = np.array(sorted([(i, j, k) for i in range(10) for j in range(i + 1, 10) for k in range(j + 1, 10)
+                            if not any(a < 3 and a + 3 in (i, j, k) for a in (i, j, k))],
+                           key=lambda triple: sum(h >= 6 for h in triple)))
 
 
 #: Clamp-plane normals tried besides each caster's own axis: the six axis directions, so that a volume

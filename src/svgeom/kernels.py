@@ -786,40 +786,68 @@ def parallel_footprints(vertices, objects, centres, away):
 
 
 @_jit
+def _polytope_vertex(planes, triple, feasibility_slack):
+    """(found, x, y, z): the point where the three ``planes`` (H, 4) of ``triple`` meet, solved by Cramer's
+    rule, found where they are regular and it lies within ``feasibility_slack`` of every half-space."""
+    i, j, m = triple[0], triple[1], triple[2]
+    a0, a1, a2, b0 = planes[i, 0], planes[i, 1], planes[i, 2], planes[i, 3]
+    c0, c1, c2, b1 = planes[j, 0], planes[j, 1], planes[j, 2], planes[j, 3]
+    e0, e1, e2, b2 = planes[m, 0], planes[m, 1], planes[m, 2], planes[m, 3]
+    largest = max(abs(a0), abs(a1), abs(a2), abs(c0), abs(c1), abs(c2), abs(e0), abs(e1), abs(e2))
+    m0, m1, m2 = c1 * e2 - c2 * e1, c2 * e0 - c0 * e2, c0 * e1 - c1 * e0
+    determinant = a0 * m0 + a1 * m1 + a2 * m2
+    if not abs(determinant) > 1e-12 * largest ** 3:
+        return False, 0.0, 0.0, 0.0
+    # Cramer's rule: x = (b0 (c × e) + b1 (e × a) + b2 (a × c)) / det
+    x = (b0 * m0 + b1 * (e1 * a2 - e2 * a1) + b2 * (a1 * c2 - a2 * c1)) / determinant
+    y = (b0 * m1 + b1 * (e2 * a0 - e0 * a2) + b2 * (a2 * c0 - a0 * c2)) / determinant
+    z = (b0 * m2 + b1 * (e0 * a1 - e1 * a0) + b2 * (a0 * c1 - a1 * c0)) / determinant
+    for h in range(planes.shape[0]):
+        if planes[h, 0] * x + planes[h, 1] * y + planes[h, 2] * z - planes[h, 3] > feasibility_slack:
+            return False, x, y, z
+    return True, x, y, z
+
+
+@_jit
 def _polytope_extents(planes, normals, triples, feasibility_slack, result):
     """Into ``result`` (K, 2): the largest and smallest n · x over the polytope of the half-spaces
     ``planes`` (H, 4) (g · x <= h) for each of the ``normals`` (K, 3); (-inf, inf) where it is empty. The
-    polytope's vertices are enumerated — every 3 of the planes (``triples``), solved by Cramer's rule, kept
-    where regular and within ``feasibility_slack`` of every half-space — and serve every objective at once.
-    Reference: the numpy path of ``cull.farthest_extents`` (numpy's ``det`` and ``solve``)."""
-    halfspaces, objectives = planes.shape[0], normals.shape[0]
-    for k in range(objectives):
+    polytope's vertices are enumerated — every 3 of the planes (``triples``, ``_polytope_vertex``) — and
+    serve every objective at once. Reference: the numpy path of ``cull.farthest_extents`` (numpy's ``det``
+    and ``solve``)."""
+    for k in range(normals.shape[0]):
         result[k, 0], result[k, 1] = -np.inf, np.inf
     for r in range(triples.shape[0]):
-        i, j, m = triples[r, 0], triples[r, 1], triples[r, 2]
-        a0, a1, a2, b0 = planes[i, 0], planes[i, 1], planes[i, 2], planes[i, 3]
-        c0, c1, c2, b1 = planes[j, 0], planes[j, 1], planes[j, 2], planes[j, 3]
-        e0, e1, e2, b2 = planes[m, 0], planes[m, 1], planes[m, 2], planes[m, 3]
-        largest = max(abs(a0), abs(a1), abs(a2), abs(c0), abs(c1), abs(c2), abs(e0), abs(e1), abs(e2))
-        m0, m1, m2 = c1 * e2 - c2 * e1, c2 * e0 - c0 * e2, c0 * e1 - c1 * e0
-        determinant = a0 * m0 + a1 * m1 + a2 * m2
-        if not abs(determinant) > 1e-12 * largest ** 3:
-            continue
-        # Cramer's rule: x = (b0 (c × e) + b1 (e × a) + b2 (a × c)) / det
-        x = (b0 * m0 + b1 * (e1 * a2 - e2 * a1) + b2 * (a1 * c2 - a2 * c1)) / determinant
-        y = (b0 * m1 + b1 * (e2 * a0 - e0 * a2) + b2 * (a2 * c0 - a0 * c2)) / determinant
-        z = (b0 * m2 + b1 * (e0 * a1 - e1 * a0) + b2 * (a0 * c1 - a1 * c0)) / determinant
-        feasible = True
-        for h in range(halfspaces):
-            if planes[h, 0] * x + planes[h, 1] * y + planes[h, 2] * z - planes[h, 3] > feasibility_slack:
-                feasible = False
-                break
-        if not feasible:
-            continue
-        for k in range(objectives):
-            value = normals[k, 0] * x + normals[k, 1] * y + normals[k, 2] * z
-            result[k, 0] = max(result[k, 0], value)
-            result[k, 1] = min(result[k, 1], value)
+        found, x, y, z = _polytope_vertex(planes, triples[r], feasibility_slack)
+        if found:
+            for k in range(normals.shape[0]):
+                value = normals[k, 0] * x + normals[k, 1] * y + normals[k, 2] * z
+                result[k, 0] = max(result[k, 0], value)
+                result[k, 1] = min(result[k, 1], value)
+
+
+@_jit
+def _has_vertex(planes, triples, feasibility_slack):
+    """Whether the polytope of ``_polytope_extents`` is not empty: the same enumeration, ended by the first
+    vertex found (``triples`` list the box's corners first)."""
+    for r in range(triples.shape[0]):
+        if _polytope_vertex(planes, triples[r], feasibility_slack)[0]:
+            return True
+    return False
+
+
+@_jit
+def _box_support(n, low, high):
+    """(largest, smallest) of n · x over the box ``low``–``high``."""
+    largest = smallest = 0.0
+    for k in range(3):
+        if n[k] > 0:
+            largest += n[k] * high[k]
+            smallest += n[k] * low[k]
+        else:
+            largest += n[k] * low[k]
+            smallest += n[k] * high[k]
+    return largest, smallest
 
 
 @_parallel
@@ -830,15 +858,24 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, triples, scale):
     nearest (O, K)), -inf / inf for a caster without such a pair. The 10 half-spaces of a pair are those of
     ``cull.farthest_extents`` (the box's six, the wedge's four, each pushed out by 1e-9 ``scale``); the
     pairs come caster by caster, ``runs`` (R + 1,) cutting them into one run per caster, each reduced by
-    one thread."""
+    one thread.
+
+    Two shortcuts give the same answers as solving every programme. Every vertex the enumeration can accept
+    lies in the box widened by ``margin`` (its push plus the feasibility slack, and a hair more for
+    rounding), so a pair whose widened box lies beyond one wedge plane (by more than the slack) meets
+    nothing; and a pair whose widened box cannot move its caster's extents past the values already found
+    needs only whether it meets, which the first vertex found answers. On the generated 2,000-object level
+    with a point light, a quarter of the pairs are separated and an eighth bounded."""
     casters, objectives = normals.shape[0], normals.shape[1]
     meets = np.zeros(pairs.shape[0], np.bool_)
     farthest = np.full((casters, objectives), -np.inf)
     nearest = np.full((casters, objectives), np.inf)
     inflate, slack = 1e-9 * scale, 2e-9 * scale
+    margin = inflate + slack + 1e-9 * scale
     for run in numba.prange(runs.shape[0] - 1):
         planes = np.empty((10, 4))
         extents = np.empty((objectives, 2))
+        low, high = np.empty(3), np.empty(3)
         i = pairs[runs[run], 0]
         for h in range(4):
             g = wedge_planes[i, h]
@@ -847,12 +884,29 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, triples, scale):
         for p in range(runs[run], runs[run + 1]):
             box = boxes[pairs[p, 1]]
             for k in range(3):
+                low[k], high[k] = box[0, k] - margin, box[1, k] + margin
+            separated = False
+            for h in range(6, 10):
+                if _box_support(planes[h, :3], low, high)[1] - planes[h, 3] > 2 * slack:
+                    separated = True
+            if separated:
+                continue
+            bounded = True
+            for k in range(objectives):
+                largest, smallest = _box_support(normals[i, k], low, high)
+                if largest > farthest[i, k] or smallest < nearest[i, k]:
+                    bounded = False
+                    break
+            for k in range(3):
                 planes[k, :3] = 0.0
                 planes[k, k] = 1.0
                 planes[k, 3] = box[1, k] + inflate
                 planes[3 + k, :3] = 0.0
                 planes[3 + k, k] = -1.0
                 planes[3 + k, 3] = -box[0, k] + inflate
+            if bounded:
+                meets[p] = _has_vertex(planes, triples, slack)
+                continue
             _polytope_extents(planes, normals[i], triples, slack, extents)
             if extents[0, 0] > -np.inf:
                 meets[p] = True
