@@ -44,7 +44,7 @@ DEPTHS = ("rasterised", "snapped")
 
 
 def count_pass_ms(result) -> float:
-    return sum(p["wall_ms"] for p in result.stats["passes"] if p["pass"] == "count")
+    return sum(p.wall_ms for p in result.stats.passes_named("count"))
 
 
 def measure(name: str, bake, cameras) -> dict:

@@ -152,7 +152,7 @@ def views(centre, radius, count, size, inside: bool):
 
 
 def count_fill(stats) -> int:
-    return sum(p["fill"]["volume_fragments"] for p in stats["passes"] if p["pass"] == "count")
+    return sum(p.fill.volume_fragments for p in stats.passes_named("count"))
 
 
 def measure(name, size, count):
@@ -183,8 +183,8 @@ def measure(name, size, count):
                     "differing_pixels_in_boundary_band": int((differ & truth.band).sum()),
                     "plain_wrong_vs_ray_casting": int((outside & (a.mask != expected)).sum()),
                     "reduced_wrong_vs_ray_casting": int((outside & (b.mask != expected)).sum()),
-                    "frame_ms_plain": a.stats["frame"]["wall_ms"], "frame_ms_reduced": b.stats["frame"]["wall_ms"],
-                    "casters_skipped_in_view": b.stats["lights"][0]["receiver_culling"]["casters_skipped"],
+                    "frame_ms_plain": a.stats.frame.wall_ms, "frame_ms_reduced": b.stats.frame.wall_ms,
+                    "casters_skipped_in_view": b.stats.lights[0].casters_skipped,
                 })
     ratios = np.array([r["fill_plain"] / max(r["fill_reduced"], 1) for r in rows])
     return {

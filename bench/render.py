@@ -73,23 +73,23 @@ def main(argv=None):
                 for method in METHODS:
                     for backend in BACKENDS:
                         measured = renderer.render(camera, method, backend, measure=True, wrap_check=False)
-                        count = next(p for p in measured.stats["passes"] if p["pass"] == "count")
-                        fill = next(p for p in measured.stats["passes"] if p["pass"] == "fill")
-                        frames = [renderer.render(camera, method, backend, measure=False).stats["frame"]
+                        count = measured.stats.passes_named("count")[0]
+                        fill = measured.stats.passes_named("fill")[0]
+                        frames = [renderer.render(camera, method, backend, measure=False).stats.frame
                                   for _ in range(args.repeats)]
-                        wall = [f["wall_ms"] for f in frames]
+                        wall = [f.wall_ms for f in frames]
                         row = {
                             "triangles": triangles, "volume_triangles": volume_triangles, "method": method,
-                            "chosen": measured.stats["lights"][0]["method"], "backend": backend,
+                            "chosen": measured.stats.lights[0].method, "backend": backend,
                             "frame_ms_median": float(np.median(wall)), "frame_ms_min": float(np.min(wall)),
-                            "count_ms": count["wall_ms"], "choose_ms": measured.stats["frame"]["choose_ms"],
-                            "gpu_query_ms": float(np.median([f["gpu_ms"] for f in frames])),
-                            "draw_calls": frames[0]["draw_calls"],
-                            "volume_fragments": count["fill"]["volume_fragments"],
-                            "volume_fragments_unweighted": fill["volume_fragments_unweighted"],
-                            "count_updates": count["fill"]["count_updates"],
-                            "max_depth_complexity": fill["max_depth_complexity"],
-                            "shadowed_pixels": measured.stats["pixels"]["shadowed_light0"],
+                            "count_ms": count.wall_ms, "choose_ms": measured.stats.frame.cpu_ms,
+                            "gpu_query_ms": float(np.median([f.gpu_ms for f in frames])),
+                            "draw_calls": frames[0].draw_calls,
+                            "volume_fragments": count.fill.volume_fragments,
+                            "volume_fragments_unweighted": fill.figures["volume_fragments_unweighted"],
+                            "count_updates": count.fill.count_updates,
+                            "max_depth_complexity": fill.figures["max_depth_complexity"],
+                            "shadowed_pixels": measured.stats.shadowed_light0,
                             "bake_s": bake_s,
                         }
                         rows.append(row)

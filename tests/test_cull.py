@@ -119,9 +119,9 @@ def test_rendered_masks_identical_on_receiver_pixels(scene_files, light, view):
             fills[method, backend] = (before.stats, after.stats)
     if view == "eye in clamped volume":
         stats = render(reduced, camera, "auto").stats
-        assert stats["lights"][0]["eye_count"] > 0 and stats["lights"][0]["method"] == "zfail"
-    fill = [p["fill"]["volume_fragments"] for p in fills["zfail", "stencil"][0]["passes"] if p["pass"] == "count"]
-    fill_after = [p["fill"]["volume_fragments"] for p in fills["zfail", "stencil"][1]["passes"] if p["pass"] == "count"]
+        assert stats.lights[0].eye_count > 0 and stats.lights[0].method == "zfail"
+    fill = [p.fill.volume_fragments for p in fills["zfail", "stencil"][0].passes_named("count")]
+    fill_after = [p.fill.volume_fragments for p in fills["zfail", "stencil"][1].passes_named("count")]
     assert fill_after[0] < fill[0]  # culling and clamping always save fill here
 
 
@@ -142,8 +142,8 @@ def test_caster_only_volume_starts_at_the_receivers(tmp_path, light):
     for method in ("zfail", "zpass-offset", "auto", "zpass"):
         before, after = render(plain, camera, method), render(reduced, camera, method)
         assert np.array_equal(before.mask[receivers & ~truth.band], after.mask[receivers & ~truth.band]), method
-        fill = [p["fill"]["volume_fragments"] for p in before.stats["passes"] if p["pass"] == "count"][0]
-        fill_after = [p["fill"]["volume_fragments"] for p in after.stats["passes"] if p["pass"] == "count"][0]
+        fill = before.stats.passes_named("count")[0].fill.volume_fragments
+        fill_after = after.stats.passes_named("count")[0].fill.volume_fragments
         assert fill_after < fill / 2, method
 
 

@@ -58,10 +58,10 @@ def test_the_crowd_sparkle_is_gone(crowd):
     with Renderer(bake, "snapped") as renderer:
         snapped = [renderer.render(camera, method, backend, measure=False)
                    for method in ("auto", "zfail", "zpass-offset") for backend in ("stencil", "counter")]
-    if "llvmpipe" in rasterised.stats["gl"]["GL_RENDERER"].lower():
+    if "llvmpipe" in rasterised.stats.gl["GL_RENDERER"].lower():
         assert rasterised.counts[111, 140] == 1  # the reproduction still reproduces: the test has teeth
     for result in snapped:
-        assert result.stats["depth"] == "snapped"
+        assert result.stats.settings["depth"] == "snapped"
         assert result.counts[111, 140] == 0
         assert wrong_outside_band(result, truth) == 0
 

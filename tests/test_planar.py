@@ -61,7 +61,7 @@ def test_planar_equals_ray_cast_shadow_on_the_plane(baked, kind):
     # overlapping projections darken once: every shadowed floor pixel has the one ambient colour
     shadowed = result.image[on_plane & (result.mask == 1)].astype(int)
     assert (shadowed.max(axis=0) - shadowed.min(axis=0)).max() <= 1
-    assert result.stats["lights"][0]["casters"] > 0
+    assert result.stats.lights[0].casters > 0
 
 
 def test_parse_plane_and_missing_receiver(baked):

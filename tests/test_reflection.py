@@ -77,7 +77,7 @@ def test_mirror_opacity_blends_the_surface(bakes):
     inside = half.mirror_pixels
     blend = 0.5 * clear.image[inside].astype(float) + 0.5 * plain.image[inside].astype(float)
     assert np.abs(half.image[inside] - blend).max() <= 1.0
-    assert half.stats["mirror"]["pixels"] == int(inside.sum())
+    assert half.stats.mirror.pixels == int(inside.sum())
 
 
 def test_shadowmap_with_mirror_runs(bakes):
@@ -85,4 +85,4 @@ def test_shadowmap_with_mirror_runs(bakes):
     with Renderer(with_mirror) as renderer:
         result = render_technique(renderer, CAMERA, "shadowmap", size=512, mirror=MIRROR)
     assert result.mirror_pixels.sum() > 3000
-    assert result.stats["frame"]["draw_calls"] > 0
+    assert result.stats.frame.draw_calls > 0

@@ -173,26 +173,26 @@ def test_auto_picks_zpass_exactly_when_safe(name, case_dir):
     _, truths, results, _ = _case(name, case_dir)
     expected = "zpass" if CASES[name][3] else "zfail"
     for i in range(len(truths)):
-        light = results[i, "auto", "stencil"].stats["lights"][0]
-        assert light["method"] == expected, light
-        assert light["why"]
+        light = results[i, "auto", "stencil"].stats.lights[0]
+        assert light.method == expected, light
+        assert light.why
 
 
 def test_camera_inside_volume_offset_is_the_eye_count(case_dir):
     _, _, results, _ = _case("eye_inside_volume", case_dir)
-    light = results[0, "zpass-offset", "counter"].stats["lights"][0]
-    assert light["eye_count"] >= 1
+    light = results[0, "zpass-offset", "counter"].stats.lights[0]
+    assert light.eye_count >= 1
     zpass = results[0, "zpass", "counter"].counts
     offset = results[0, "zpass-offset", "counter"].counts
     covered = results[0, "zpass", "counter"].coverage
-    assert np.array_equal((offset - zpass)[covered], np.full(covered.sum(), light["eye_count"]))
+    assert np.array_equal((offset - zpass)[covered], np.full(covered.sum(), light.eye_count))
 
 
 def test_two_lights_each_counted_and_added(case_dir):
     _, truths, results, together = _case("two_lights", case_dir)
     for backend in BACKENDS:
         both = together[backend]
-        assert [entry["light"] for entry in both.stats["lights"]] == [0, 1]
+        assert [entry.light for entry in both.stats.lights] == [0, 1]
         assert np.array_equal(both.mask, results[0, "auto", backend].mask)  # the mask is light 0's
         assert compare(both.mask, truths[0])["mismatches"] == 0
         # light 1's contribution is added: lit-by-1-only pixels are brighter than in light 0's image alone

@@ -108,11 +108,11 @@ def test_multiplicities_count_m_times_and_wrap_only_in_the_stencil(backend):
         assert (left, right) == (44, 254)
         exact = render(bake, camera, "zpass", backend)  # by default a light at risk of wrapping is counted exactly
         assert (exact.counts[20, 12], exact.counts[20, 28]) == (300, -2)
-        assert exact.stats["lights"][0]["backend"] == "counter"
-        assert result.stats["passes"][2]["draw_calls"] == 2  # one instanced draw per multiplicity range
+        assert exact.stats.lights[0].backend == "counter"
+        assert result.stats.passes_named("count")[0].draw_calls == 2  # one instanced draw per multiplicity range
     else:
         assert (left, right) == (300, -2)
-        assert result.stats["passes"][2]["draw_calls"] == 1  # one draw, multiplicities from the buffer
+        assert result.stats.passes_named("count")[0].draw_calls == 1  # one draw, multiplicities from the buffer
     assert result.mask[20, 12] == 1 and result.mask[20, 28] == 1
     assert result.counts[2, 20] == 0  # the floor outside both quads
 
@@ -162,8 +162,8 @@ def test_capsless_bake_refuses_zfail_and_auto_uses_the_eye_count(tmp_path):
     with Renderer(bake) as renderer:
         for backend in ("stencil", "counter"):
             result = renderer.render(camera, "auto", backend)
-            light = result.stats["lights"][0]
-            assert light["method"] == "zpass-offset" and light["eye_count"] >= 1, light
+            light = result.stats.lights[0]
+            assert light.method == "zpass-offset" and light.eye_count >= 1, light
             assert compare(result.mask, truth)["mismatches"] == 0
 
 

@@ -53,10 +53,10 @@ def test_stencil_at_risk_falls_back_to_the_counter(stack, method):
     stencil, counter = results[method, "stencil"], results[method, "counter"]
     assert np.array_equal(stencil.mask, counter.mask) and np.array_equal(stencil.counts, counter.counts)
     assert compare(stencil.mask, truth)["mismatches"] == 0
-    entry = stencil.stats["lights"][0]
-    assert entry["backend"] == "counter" and entry["stencil_wrap"]["fallback"] == "counter"
-    assert entry["stencil_wrap"]["pixels_at_risk"] >= int((counter.counts == LAYERS).sum())
-    assert any("counted with the counter backend instead" in w for w in stencil.stats["warnings"])
+    entry = stencil.stats.lights[0]
+    assert entry.backend == "counter" and entry.stencil_wrap["fallback"] == "counter"
+    assert entry.stencil_wrap["pixels_at_risk"] >= int((counter.counts == LAYERS).sum())
+    assert any("counted with the counter backend instead" in w for w in stencil.stats.warnings)
 
 
 @pytest.mark.parametrize("method", ["zpass", "zfail"])
@@ -69,11 +69,11 @@ def test_raw_stencil_wraps_and_says_so(stack, method):
     assert np.array_equal(stencil.counts, counter.counts % 256)  # exact modulo 256 everywhere
     report = compare(stencil.mask, truth)
     assert report["false_light"] > 0  # the wrapped pixels read as lit: the failure is real ...
-    wrap = stencil.stats["lights"][0]["stencil_wrap"]
+    wrap = stencil.stats.lights[0].stencil_wrap
     assert wrap["pixels_at_risk"] >= full.sum()  # ... and it is reported, with the exact damage
     assert wrap["checked"] and wrap["wrapped_pixels"] == int((full & counter.coverage).sum())
     assert (truth.classes[full & counter.coverage] != -1).all()
-    assert any("wrap" in w for w in stencil.stats["warnings"])
+    assert any("wrap" in w for w in stencil.stats.warnings)
 
 
 def test_no_wrap_warning_for_shallow_scenes(tmp_path):
@@ -83,6 +83,6 @@ def test_no_wrap_warning_for_shallow_scenes(tmp_path):
     bake = svgeom.bake([str(tmp_path / "box.ply")], [(1, 4, 1, 1)])
     with Renderer(bake) as renderer:
         result = renderer.render(Camera((3, 3, 3), (0, 0.5, 0), (0, 1, 0), 45, 64, 48), "zfail", "stencil")
-    assert result.stats["lights"][0]["stencil_wrap"]["pixels_at_risk"] == 0
-    assert result.stats["lights"][0]["backend"] == "stencil"
-    assert not result.stats["warnings"]
+    assert result.stats.lights[0].stencil_wrap["pixels_at_risk"] == 0
+    assert result.stats.lights[0].backend == "stencil"
+    assert not result.stats.warnings

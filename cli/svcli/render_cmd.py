@@ -122,16 +122,16 @@ def render_files(bake, camera, image=None, mask=None, counts=None, stats=None, l
                                                              if label == "auto" else label)
     outputs = {image: lambda: _png_bytes(picture), mask: lambda: _npy_bytes(result.mask),
                counts: lambda: _npy_bytes(result.counts),
-               stats: lambda: json.dumps(result.stats, indent=2, default=float).encode()}
+               stats: lambda: json.dumps(result.stats.to_dict(), indent=2, default=float).encode()}
     write_all_atomic({path: encode() for path, encode in outputs.items() if path})
     return result
 
 
 def frame_label(stats, technique: str) -> str:
     """``--label auto``: what the frame shows — technique, counting method or map, lights, size."""
-    lights = stats["lights"]
-    how = ", ".join(sorted({light.get("method") or light.get("kind") or "planar" for light in lights}))
-    width, height = stats["size"]
+    lights = stats.lights
+    how = ", ".join(sorted({light.shows for light in lights}))
+    width, height = stats.size
     return (f"svkit {technique} ({how}) · {len(lights)} light{'s' if len(lights) != 1 else ''} · "
             f"{width}×{height}")
 
@@ -139,32 +139,24 @@ def frame_label(stats, technique: str) -> str:
 def stats_table(stats) -> str:
     lines = [f"{'pass':<14}{'light':>6}{'method':>14}{'draws':>7}{'gpu ms':>10}{'wall ms':>10}"
              f"{'vol frags':>12}{'updates':>12}"]
-    for p in stats["passes"]:
-        fill = p.get("fill") or {}
-        frags = fill.get("volume_fragments", p.get("volume_fragments_weighted", ""))
-        lines.append(f"{p['pass']:<14}{p.get('light', ''):>6}{p.get('method', ''):>14}{p['draw_calls']:>7}"
-                     f"{p['gpu_ms']:>10.2f}{p['wall_ms']:>10.2f}{'' if frags is None else frags:>12}"
-                     f"{'' if fill.get('count_updates') is None else fill.get('count_updates', ''):>12}")
-    frame = stats["frame"]
-    depth = f", {stats['depth']} depth" if "depth" in stats else ""
-    lines.append(f"frame: {frame['draw_calls']} draw calls, {frame['gpu_ms']:.2f} ms GPU, "
-                 f"{frame['wall_ms']:.2f} ms wall ({stats['gl']['GL_RENDERER']}{depth})")
-    for light in stats["lights"]:
-        if "method" in light:
-            lines.append(f"light {light['light']}: {light['method']} — {light['why']}")
-        elif "kind" in light:
-            sm = stats.get("shadowmap", {})
-            lines.append(f"light {light['light']}: {light['kind']} shadow map {sm.get('size')}², PCF "
-                         f"{sm.get('pcf')}×{sm.get('pcf')}, bias {sm.get('bias')}, slope bias {sm.get('slope_bias')}")
-        else:
-            lines.append(f"light {light['light']}: planar shadow, {light.get('casters')} caster triangles onto "
-                         f"{light.get('receivers')} receiver triangles")
-    if "mirror" in stats:
-        m = stats["mirror"]
-        lines.append(f"mirror: {m['triangles']} triangles, {m['pixels']} pixels, opacity {m['opacity']}")
-    for warning in stats["warnings"]:
-        lines.append(f"warning: {warning}")
+    for p in stats.passes:
+        updates = None if p.fill is None else p.fill.count_updates
+        lines.append(f"{p.name:<14}{_cell(p.light):>6}{_cell(p.method):>14}{p.draw_calls:>7}"
+                     f"{p.gpu_ms:>10.2f}{p.wall_ms:>10.2f}{_cell(p.fragments):>12}{_cell(updates):>12}")
+    frame = stats.frame
+    depth = f", {stats.settings['depth']} depth" if "depth" in stats.settings else ""
+    lines.append(f"frame: {frame.draw_calls} draw calls, {frame.gpu_ms:.2f} ms GPU, "
+                 f"{frame.wall_ms:.2f} ms wall ({stats.gl['GL_RENDERER']}{depth})")
+    lines += [light.summary(stats.settings) for light in stats.lights]
+    if stats.mirror is not None:
+        m = stats.mirror
+        lines.append(f"mirror: {m.triangles} triangles, {m.pixels} pixels, opacity {m.opacity}")
+    lines += [f"warning: {warning}" for warning in stats.warnings]
     return "\n".join(lines)
+
+
+def _cell(value) -> str:
+    return "" if value is None else str(value)
 
 
 VIEW_OPTIONS = [
@@ -297,7 +289,7 @@ def render(bake_file, eye, target, up, fov, size, near, mesh_dir, method, backen
                           mirror_opacity=mirror_opacity, depth=depth, label=label,
                           progress=None if quiet or as_json else Progress())
     if as_json:
-        click.echo(json.dumps(result.stats, indent=2, default=float))
+        click.echo(json.dumps(result.stats.to_dict(), indent=2, default=float))
     elif not quiet:
         click.echo(stats_table(result.stats))
         click.echo(f"wrote {output}")

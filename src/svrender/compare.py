@@ -118,7 +118,7 @@ def _timed_frames(run, repeats: int):
     times = []
     for _ in range(max(1, repeats)):
         result = run()
-        times.append(result.stats["frame"]["wall_ms"])
+        times.append(result.stats.frame.wall_ms)
     return result, float(np.median(times))
 
 
@@ -155,18 +155,18 @@ def run_compare(bake, camera: Camera, sizes=DEFAULT_SIZES, pcf=DEFAULT_PCF, bias
     with Renderer(bake, depth) as renderer:
         result, ms = _timed_frames(lambda: renderer.render(camera, method, backend, [light], measure=False,
                                                            wrap_check=False), repeats)
-        record("volumes", "volumes", result, ms, {"method": result.stats["lights"][0]["method"]})
+        record("volumes", "volumes", result, ms, {"method": result.stats.lights[0].method})
         for size in sizes:
             for kernel in pcf:
                 with sm.ShadowMapper(renderer, size, pcf=kernel, **settings) as mapper:
                     result, ms = _timed_frames(lambda: mapper.render(camera, [light]), repeats)
                 record(f"shadowmap {size}² pcf {kernel}×{kernel}", "shadowmap", result, ms,
-                       {"size": int(size), "pcf": int(kernel), "kind": result.stats["lights"][0]["kind"],
+                       {"size": int(size), "pcf": int(kernel), "kind": result.stats.lights[0].kind,
                         **settings})
     return {"camera": {"eye": camera.eye.tolist(), "target": camera.target.tolist(), "up": camera.up.tolist(),
                        "fov": camera.fov, "size": [camera.width, camera.height], "near": camera.near},
             "light": light, "light_vector": [float(x) for x in bake.volumes[light].light.homogeneous],
-            "ground_truth_s": truth_s, "gl": result.stats["gl"],
+            "ground_truth_s": truth_s, "gl": result.stats.gl,
             "classes": {"lit": int((truth.classes == LIT).sum()), "shadowed": int((truth.classes == SHADOWED).sum()),
                         "away": int((truth.classes == AWAY).sum()), "band": int(truth.band.sum())},
             "rows": rows, "images": images}

@@ -33,6 +33,7 @@ from svgeom.lights import Light
 from . import rawgl, shaders
 from .counting import COUNTING
 from .drawlist import DrawList
+from .stats import PassStats
 
 AMBIENT = (0.22, 0.22, 0.25)
 BACKGROUND = (0.10, 0.11, 0.13)
@@ -169,8 +170,9 @@ class Timed:
 
     def __init__(self, frame: Frame, name: str, samples: bool = False):
         self.frame, self.query = frame, frame.query(name, samples)
-        self.samples = samples
-        self.result = {}
+        self.counts_samples = samples
+        self.wall_ms = self.gpu_ms = 0.0
+        self.samples = None
 
     def __enter__(self):
         self.frame.ctx.finish()
@@ -181,11 +183,15 @@ class Timed:
     def __exit__(self, *exc):
         self.query.__exit__(*exc)
         self.frame.ctx.finish()
-        self.result["wall_ms"] = (time.perf_counter() - self.started) * 1e3
-        self.result["gpu_ms"] = self.query.elapsed / 1e6
-        if self.samples:
-            self.result["samples"] = int(self.query.samples)
+        self.wall_ms = (time.perf_counter() - self.started) * 1e3
+        self.gpu_ms = self.query.elapsed / 1e6
+        if self.counts_samples:
+            self.samples = int(self.query.samples)
         return False
+
+    def stats(self, name: str, draw_calls: int, **known) -> PassStats:
+        """The pass's record: its timings with ``known`` (light, method, figures, ...)."""
+        return PassStats(name, draw_calls, self.wall_ms, self.gpu_ms, **known)
 
 
 KEEP_ALL = (0.0, 0.0, 0.0, 1.0)  # a clip "plane" that every vertex (w = 1 or 0) is on the kept side of
@@ -302,7 +308,7 @@ def gl_pass(frame: Frame, target, program, light, *, color: bool = True, depth_w
         target.depth_mask = masks[1]
 
 
-def depth_ambient(frame: Frame, scene: GpuScene) -> dict:
+def depth_ambient(frame: Frame, scene: GpuScene) -> PassStats:
     fbo = frame.targets.color
     with gl_pass(frame, fbo, frame.programs.ambient, (0, 0, 0, 1), depth_write=True, scene=True) as program:
         fbo.clear(*BACKGROUND, 0.0, depth=1.0)
@@ -311,7 +317,7 @@ def depth_ambient(frame: Frame, scene: GpuScene) -> dict:
         scene.face_ssbo.bind_to_storage_buffer(1)
         with Timed(frame, "depth", samples=True) as timed:
             scene.arrays(program).render(moderngl.TRIANGLES)
-    return {"pass": "depth+ambient", "draw_calls": 1, **timed.result}
+    return timed.stats("depth+ambient", 1, figures={"samples": timed.samples})
 
 
 def _draw_counter(frame: Frame, volume: GpuVolume, method: str, name: str, absolute: bool, sign: float):
@@ -331,7 +337,7 @@ def _draw_counter(frame: Frame, volume: GpuVolume, method: str, name: str, absol
     return draws, timed
 
 
-def fill(frame: Frame, volume: GpuVolume, method: str, backend: str) -> tuple[dict, np.ndarray]:
+def fill(frame: Frame, volume: GpuVolume, method: str, backend: str) -> tuple[PassStats, np.ndarray]:
     """Fill measurement (depth test off): fragments rasterised, with and without multiplicity, per pixel."""
     fbo = frame.targets.fill
     with gl_pass(frame, fbo, frame.programs.counter, volume.drawlist.light, depth_test=None, blend="add"):
@@ -339,14 +345,14 @@ def fill(frame: Frame, volume: GpuVolume, method: str, backend: str) -> tuple[di
         draws, timed = _draw_counter(frame, volume, method, "fill", absolute=True, sign=1.0)
     per_pixel = np.frombuffer(frame.targets.fill_tex.read(), np.float32).reshape(fbo.height, fbo.width)
     weighted = int(np.rint(per_pixel.astype(np.float64).sum()))
-    unweighted = timed.result.pop("samples")
-    result = {"pass": "fill", "draw_calls": draws, **timed.result,
-              "volume_fragments_unweighted": unweighted, "volume_fragments_weighted": weighted,
-              "max_depth_complexity": int(per_pixel.max(initial=0))}
+    result = timed.stats("fill", draws, in_frame=False, figures={
+        "volume_fragments_unweighted": timed.samples, "volume_fragments_weighted": weighted,
+        "max_depth_complexity": int(per_pixel.max(initial=0))})
     return result, per_pixel
 
 
-def stencil_count(frame: Frame, volume: GpuVolume, method: str, offset: int) -> dict:
+def stencil_count(frame: Frame, volume: GpuVolume, method: str, offset: int) -> tuple[PassStats, int]:
+    """The stencil count pass: (its record, the fragments that passed the depth test)."""
     dl = volume.drawlist
     with gl_pass(frame, frame.targets.color, frame.programs.stencil, dl.light, color=False) as program:
         rawgl.clear_stencil(offset)
@@ -362,7 +368,7 @@ def stencil_count(frame: Frame, volume: GpuVolume, method: str, offset: int) -> 
                 volume.arrays(program).render(moderngl.TRIANGLES, vertices=3 * r.count, first=3 * r.start,
                                               instances=r.multiplicity)
                 draws += 1
-    return {"pass": "count", "backend": "stencil", "method": method, "draw_calls": draws, **timed.result}
+    return timed.stats("count", draws, method=method, backend="stencil"), timed.samples
 
 
 def read_coverage(frame: Frame) -> np.ndarray:
@@ -377,14 +383,15 @@ def read_stencil_counts(frame: Frame) -> np.ndarray:
     return rawgl.read_stencil(frame.targets.width, frame.targets.height)[::-1]
 
 
-def counter_count(frame: Frame, volume: GpuVolume, method: str, offset: int) -> dict:
+def counter_count(frame: Frame, volume: GpuVolume, method: str, offset: int) -> tuple[PassStats, int]:
+    """The counter count pass: (its record, the fragments that passed the depth test)."""
     fbo = frame.targets.count
     counting = COUNTING[method]
     with gl_pass(frame, fbo, frame.programs.counter, volume.drawlist.light, depth_test=counting.counter_depth_test,
                  blend="add"):
         fbo.clear(float(offset), 0.0, 0.0, 0.0)
         draws, timed = _draw_counter(frame, volume, method, "count", absolute=False, sign=counting.counter_sign)
-    return {"pass": "count", "backend": "counter", "method": method, "draw_calls": draws, **timed.result}
+    return timed.stats("count", draws, method=method, backend="counter"), timed.samples
 
 
 def read_counter_counts(frame: Frame) -> np.ndarray:
@@ -394,7 +401,9 @@ def read_counter_counts(frame: Frame) -> np.ndarray:
     return np.rint(values).astype(np.int32)
 
 
-def lit(frame: Frame, scene: GpuScene, light, backend: str, light_color=(1.0, 1.0, 1.0)) -> dict:
+def lit(frame: Frame, scene: GpuScene, light, backend: str, light_color=(1.0, 1.0, 1.0), index: int | None = None
+        ) -> PassStats:
+    """Diffuse and specular of ``light`` (light ``index`` of the bake) where its count is 0."""
     with gl_pass(frame, frame.targets.color, frame.programs.lit, light, depth_test="==", blend="add",
                  scene=True) as program:
         set_uniform(program, "u_eye", tuple(float(x) for x in frame.eye))
@@ -411,7 +420,7 @@ def lit(frame: Frame, scene: GpuScene, light, backend: str, light_color=(1.0, 1.
             set_uniform(program, "u_counts", 0)
         with Timed(frame, "lit") as timed:
             scene.arrays(program).render(moderngl.TRIANGLES)
-    return {"pass": "lit", "draw_calls": 1, **timed.result}
+    return timed.stats("lit", 1, light=index)
 
 
 def read_image(frame: Frame):

@@ -26,6 +26,7 @@ Only the plane receives shadows: ``mask`` is 1 on visible receiver pixels in lig
 """
 
 import time
+from dataclasses import dataclass
 
 import moderngl
 import numpy as np
@@ -37,6 +38,7 @@ from . import passes, rawgl
 from .camera import Camera, scene_bounds
 from .context import gl_info, parking_framebuffer
 from .renderer import Renderer, RenderResult, light_color, make_mask
+from .stats import LightStats, PassStats, RenderStats, record_dict
 from .techniques import REQUIRED, register
 
 #: A vertex is on the plane when its distance is below this fraction of the scene's bounding radius.
@@ -147,7 +149,7 @@ class PlanarShadows:
             rawgl.stencil_op("front_and_back", "keep", "keep", op)
             self.receiver_vao.render(moderngl.TRIANGLES)
 
-    def shadow_stencil(self, frame, index: int) -> dict:
+    def shadow_stencil(self, frame, index: int) -> PassStats:
         """Steps 1–3 of the module docstring: stencil 1 exactly on the visible receiver pixels in shadow.
         Three passes, each with its own state (``passes.gl_pass``); the stencil they share outlives them."""
         light = self.renderer.bake.volumes[index].light.homogeneous
@@ -170,38 +172,54 @@ class PlanarShadows:
                     vao.render(moderngl.TRIANGLES)
                 self._count_receivers(frame, "decr_wrap")
                 draws += 2
-        return {"pass": "planar-stencil", "light": index, "draw_calls": draws, **timed.result, **info}
+        return timed.stats("planar-stencil", draws, light=index, figures=dict(info))
 
     def render(self, camera: Camera | None = None, lights=None, clip=None) -> RenderResult:
         """One frame: depth + ambient, then per light the planar shadow stencil and the lit pass."""
         renderer, bake = self.renderer, self.renderer.bake
         camera, lights, frame = renderer.begin_frame(camera, lights, clip)
-        stats = {"technique": "planar", "plane": self.plane.tolist(), "size": [camera.width, camera.height],
-                 "gl": gl_info(), "lights": [], "passes": [], "warnings": []}
-        stats["passes"].append(passes.depth_ambient(frame, renderer.scene))
+        stats = RenderStats("planar", (camera.width, camera.height), gl_info(), {"plane": self.plane.tolist()})
+        stats.passes.append(passes.depth_ambient(frame, renderer.scene))
         counts = None
         for order, index in enumerate(lights):
             started = time.perf_counter()
             _, _, info = self.casters(index)
             prepare_ms = (time.perf_counter() - started) * 1e3
-            stats["passes"].append(self.shadow_stencil(frame, index))
+            stats.passes.append(self.shadow_stencil(frame, index))
             if order == 0:
                 counts = passes.read_stencil_counts(frame).astype(np.int32)
-            lit = passes.lit(frame, renderer.scene, bake.volumes[index].light, "stencil",
-                             light_color(order, len(lights)))
-            lit["light"] = index
-            stats["passes"].append(lit)
-            stats["lights"].append({"light": index, "prepare_ms": prepare_ms, **info})
+            stats.passes.append(passes.lit(frame, renderer.scene, bake.volumes[index].light, "stencil",
+                                           light_color(order, len(lights)), index))
+            stats.lights.append(PlanarLightStats(index, prepare_ms, **info))
             if info["casters_above_light"]:
-                stats["warnings"].append(f"light {index}: {info['casters_above_light']} caster triangles reach "
-                                         "the light's height over the plane and were left out")
+                stats.warnings.append(f"light {index}: {info['casters_above_light']} caster triangles reach "
+                                      "the light's height over the plane and were left out")
         image, coverage = passes.read_image(frame)
         mask = make_mask(counts, coverage)
-        stats["frame"] = {"gpu_ms": sum(p["gpu_ms"] for p in stats["passes"]),
-                          "wall_ms": sum(p["wall_ms"] for p in stats["passes"]),
-                          "draw_calls": sum(p["draw_calls"] for p in stats["passes"])}
-        stats["pixels"] = {"covered": int(coverage.sum()), "shadowed_light0": int((mask == 1).sum())}
+        stats.covered, stats.shadowed_light0 = int(coverage.sum()), int((mask == 1).sum())
         return RenderResult(image, mask, counts, coverage, stats)
+
+
+@dataclass
+class PlanarLightStats(LightStats):
+    """A light drawn as a planar shadow: the caster triangles projected onto the plane, those left out
+    because they reach the light's height over it, and the receiver triangles; ``cpu_ms``: selecting the
+    casters."""
+
+    casters: int
+    casters_above_light: int
+    receivers: int
+
+    @property
+    def shows(self) -> str:
+        return "planar"
+
+    def summary(self, settings: dict) -> str:
+        return (f"light {self.light}: planar shadow, {self.casters} caster triangles onto {self.receivers} "
+                "receiver triangles")
+
+    def to_dict(self) -> dict:
+        return record_dict(self, {"cpu_ms": "prepare_ms"})
 
 
 def render_planar(bake, camera: Camera | None = None, plane=(0.0, 1.0, 0.0, 0.0), lights=None,

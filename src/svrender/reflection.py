@@ -25,6 +25,8 @@ nothing behind it shows, (3) the semi-transparent mirror surface, (4) the scene.
   The mask, counts and coverage are the real frame's.
 """
 
+from dataclasses import replace
+
 import moderngl
 import numpy as np
 
@@ -35,6 +37,7 @@ from .camera import Camera, scene_bounds
 from .context import parking_framebuffer
 from .planar import coplanar_faces, normalize_plane
 from .renderer import RenderResult
+from .stats import MirrorStats, PassStats
 
 #: The clip plane sits this fraction of the scene's bounding radius behind the mirror surface.
 MIRROR_CLIP_OFFSET = 1e-4
@@ -133,7 +136,7 @@ class Mirror:
             self.texture.filter = (moderngl.NEAREST, moderngl.NEAREST)
         self.texture.write(np.ascontiguousarray(image[::-1], np.uint8).tobytes())
 
-    def composite(self, frame: passes.Frame, opacity: float) -> dict:
+    def composite(self, frame: passes.Frame, opacity: float) -> tuple[PassStats, np.ndarray]:
         """Stencil 1 on the visible mirror pixels; there, blend the (column-flipped) reflection under the
         real frame's mirror surface. Two passes: the stencil they share outlives the first's state."""
         fbo = frame.targets.color
@@ -155,7 +158,7 @@ class Mirror:
                 passes.set_uniform(self.quad_program, "u_opacity", float(opacity))
                 self.quad.render(moderngl.TRIANGLE_STRIP)
         mirror_pixels = passes.read_stencil_counts(frame) == 1
-        return {"pass": "mirror", "draw_calls": 2, **timed.result}, mirror_pixels
+        return timed.stats("mirror", 2), mirror_pixels
 
 
 def render_mirrored(renderer, draw, camera: Camera, plane, opacity: float = DEFAULT_OPACITY) -> RenderResult:
@@ -175,16 +178,11 @@ def render_mirrored(renderer, draw, camera: Camera, plane, opacity: float = DEFA
                              camera.near_slab(), camera.near, renderer.queries)
         mirror_pass, mirror_pixels = mirror.composite(frame, opacity)
         image, _ = passes.read_image(frame)
-    stats = dict(result.stats)
-    stats["mirror"] = {"plane": mirror.plane.tolist(), "triangles": mirror.triangles, "opacity": float(opacity),
-                       "pixels": int(mirror_pixels.sum()), "reflected_eye": reflected.eye.tolist(),
-                       "clip": clip.tolist(), "reflection_stats": reflection.stats}
-    stats["passes"] = [{**p, "reflection": True} for p in reflection.stats["passes"]] + list(stats["passes"]) \
-        + [mirror_pass]
-    frame_keys = ("gpu_ms", "wall_ms", "draw_calls")
-    stats["frame"] = {**result.stats["frame"],
-                      **{k: result.stats["frame"][k] + reflection.stats["frame"][k] + mirror_pass[k]
-                         for k in frame_keys}}
+    mirrored = MirrorStats(mirror.plane.tolist(), mirror.triangles, float(opacity), int(mirror_pixels.sum()),
+                           reflected.eye.tolist(), clip.tolist(), reflection.stats)
+    stats = replace(result.stats, mirror=mirrored,
+                    passes=[replace(p, reflection=True) for p in reflection.stats.passes] + result.stats.passes
+                    + [mirror_pass])
     out = RenderResult(image, result.mask, result.counts, result.coverage, stats)
     out.mirror_pixels = mirror_pixels
     out.reflection = reflection

@@ -9,7 +9,7 @@ Mask convention (``--mask``): (H, W) uint8, row 0 at the top; 255 where no scene
 where it is not valid, is also marked shadowed), 0 where it is 0. Stencil counts are the count modulo 256.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -18,6 +18,7 @@ from svgeom.errors import BadInput
 from . import passes
 from .camera import Camera, default_camera
 from .context import Targets, get_context, gl_info
+from .stats import RenderStats
 
 BACKENDS = ("stencil", "counter")
 STENCIL_RANGE = 256
@@ -29,7 +30,7 @@ class RenderResult:
     mask: np.ndarray  # (H, W) uint8: 255 no geometry, 1 shadowed from light 0, 0 lit
     counts: np.ndarray  # (H, W) int32: light 0's count (mod 256 for the stencil backend)
     coverage: np.ndarray  # (H, W) bool: a scene triangle is visible
-    stats: dict = field(default_factory=dict)
+    stats: RenderStats
 
 
 def make_mask(counts: np.ndarray | None, coverage: np.ndarray) -> np.ndarray:

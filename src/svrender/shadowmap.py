@@ -28,6 +28,7 @@ PCF averages N×N taps one texel apart. Why each choice:
 """
 
 import time
+from dataclasses import dataclass
 
 import moderngl
 import numpy as np
@@ -40,6 +41,7 @@ from .camera import Camera, scene_bounds
 from .context import gl_info, parking_framebuffer
 from .methods import point_triangle_distance
 from .renderer import Renderer, RenderResult, light_color, make_mask
+from .stats import LightStats, PassStats, RenderStats, record_dict
 from .techniques import register
 
 #: A point light gets one perspective map when the scene fits in a cone of this half-angle, else a cube map.
@@ -259,10 +261,10 @@ class ShadowMapper:
                     fbo.viewport = (x, y, self.size, self.size)
                     passes.set_uniform(program, "u_mvp", view["mvp"])
                     self.depth_vao.render(moderngl.TRIANGLES)
-        return {"pass": "shadowmap", "light": index, "kind": plan["kind"], "map": list(plan["atlas"]),
-                "draw_calls": len(plan["views"]), **timed.result}
+        return timed.stats("shadowmap", len(plan["views"]), light=index,
+                           figures={"kind": plan["kind"], "map": list(plan["atlas"])})
 
-    def _shade(self, frame: passes.Frame, index: int, light_color, write_fraction: bool) -> dict:
+    def _shade(self, frame: passes.Frame, index: int, light_color, write_fraction: bool) -> PassStats:
         plan = self.plan(index)
         texture, _ = self._map(index)
         fbo = frame.targets.count if write_fraction else frame.targets.color
@@ -274,8 +276,7 @@ class ShadowMapper:
             self._set_lit_uniforms(frame, program, plan, texture, light_color, write_fraction)
             with passes.Timed(frame, "shadowmap-fraction" if write_fraction else "shadowmap-lit") as timed:
                 self.lit_vao.render(moderngl.TRIANGLES)
-        return {"pass": "fraction" if write_fraction else "lit", "light": index, "draw_calls": 1,
-                **timed.result}
+        return timed.stats("fraction" if write_fraction else "lit", 1, light=index, in_frame=not write_fraction)
 
     def _set_lit_uniforms(self, frame, program, plan, texture, light_color, write_fraction: bool) -> None:
         """The lit program's uniforms: the eye, the light's colour, the views of its map and the filter."""
@@ -304,30 +305,46 @@ class ShadowMapper:
         renderer = self.renderer
         camera, lights, frame = renderer.begin_frame(camera, lights, clip)
         targets = frame.targets
-        stats = {"technique": "shadowmap", "size": [camera.width, camera.height], "gl": gl_info(),
-                 "shadowmap": {"size": self.size, "bias": self.bias, "slope_bias": self.slope_bias,
-                               "pcf": self.pcf}, "lights": [], "passes": [], "warnings": []}
-        stats["passes"].append(passes.depth_ambient(frame, renderer.scene))
+        stats = RenderStats("shadowmap", (camera.width, camera.height), gl_info(),
+                            {"shadowmap": {"size": self.size, "bias": self.bias, "slope_bias": self.slope_bias,
+                                           "pcf": self.pcf}})
+        stats.passes.append(passes.depth_ambient(frame, renderer.scene))
         for order, index in enumerate(lights):
             started = time.perf_counter()
             self.plan(index)
             plan_ms = (time.perf_counter() - started) * 1e3
-            stats["passes"].append(self.depth_from_light(frame, index))
-            stats["passes"].append(self._shade(frame, index, light_color(order, len(lights)), False))
-            stats["lights"].append({"light": index, "kind": self.plans[index]["kind"], "plan_ms": plan_ms})
+            stats.passes.append(self.depth_from_light(frame, index))
+            stats.passes.append(self._shade(frame, index, light_color(order, len(lights)), False))
+            stats.lights.append(ShadowMapLightStats(index, plan_ms, self.plans[index]["kind"]))
         targets.color.use()
         image, coverage = passes.read_image(frame)
-        stats["passes"].append(self._shade(frame, lights[0], (1.0, 1.0, 1.0), True))
+        stats.passes.append(self._shade(frame, lights[0], (1.0, 1.0, 1.0), True))
         fraction = np.frombuffer(targets.count_tex.read(), np.float32).reshape(targets.height, targets.width)[::-1]
         taps = self.pcf * self.pcf
         counts = np.rint(fraction * taps).astype(np.int32)
         mask = make_mask((fraction > 0.5).astype(np.int32), coverage)
-        frame_passes = [p for p in stats["passes"] if p["pass"] != "fraction"]
-        stats["frame"] = {"gpu_ms": sum(p["gpu_ms"] for p in frame_passes),
-                          "wall_ms": sum(p["wall_ms"] for p in frame_passes),
-                          "draw_calls": sum(p["draw_calls"] for p in frame_passes)}
-        stats["pixels"] = {"covered": int(coverage.sum()), "shadowed_light0": int((mask == 1).sum())}
+        stats.covered, stats.shadowed_light0 = int(coverage.sum()), int((mask == 1).sum())
         return RenderResult(image, mask, counts, coverage, stats)
+
+
+@dataclass
+class ShadowMapLightStats(LightStats):
+    """A light drawn with a shadow map: its ``kind`` of map (perspective, cube or orthographic views);
+    ``cpu_ms``: planning its views. The map's size and filter are the frame's settings."""
+
+    kind: str
+
+    @property
+    def shows(self) -> str:
+        return self.kind
+
+    def summary(self, settings: dict) -> str:
+        m = settings["shadowmap"]
+        return (f"light {self.light}: {self.kind} shadow map {m['size']}², PCF {m['pcf']}×{m['pcf']}, bias "
+                f"{m['bias']}, slope bias {m['slope_bias']}")
+
+    def to_dict(self) -> dict:
+        return record_dict(self, {"cpu_ms": "plan_ms"})
 
 
 def render_shadowmap(bake, camera: Camera | None = None, size: int = DEFAULT_SIZE, bias: float = DEFAULT_BIAS,

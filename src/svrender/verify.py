@@ -195,9 +195,9 @@ def verify_render(bake, camera: Camera | None = None, method: str = "auto", back
                 outside = (truth.classes == OUTSIDE_CONE) & ~truth.band
                 entry.update(outside_cone=int(outside.sum()),
                              lit_outside_cone=int((outside & np.any(result.image != ambient, axis=2)).sum()))
-            negative = negative_counts(result, result.stats["lights"][0]["backend"])
-            entry.update(light=index, method=result.stats["lights"][0]["method"],
-                         why=result.stats["lights"][0]["why"], warnings=result.stats["warnings"],
+            negative = negative_counts(result, result.stats.lights[0].backend)
+            entry.update(light=index, method=result.stats.lights[0].method,
+                         why=result.stats.lights[0].why, warnings=result.stats.warnings,
                          negative_counts=int(negative.sum()),
                          negative_outside_band=int((negative & ~truth.band).sum()))
             report["lights"].append(entry)

@@ -10,6 +10,7 @@ technique shares.
 """
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -24,6 +25,7 @@ from .counting import COUNTING
 from .drawlist import build_drawlist
 from .methods import METHODS, choose_method
 from .renderer import BACKENDS, STENCIL_RANGE, Renderer, RenderResult, light_color, make_mask
+from .stats import FillFigures, LightStats, PassStats, RenderStats, record_dict
 from .techniques import register
 
 
@@ -88,9 +90,8 @@ class VolumeShadows:
             raise BadInput(f"backend {backend!r}: expected one of {', '.join(BACKENDS)}")
         bake, renderer = self.renderer.bake, self.renderer
         camera, lights, frame = renderer.begin_frame(camera, lights, clip, renderer.volume_programs)
-        stats = {"size": [camera.width, camera.height], "backend": backend, "method_requested": method,
-                 "depth": renderer.depth, "technique": "volumes",
-                 "gl": gl_info(), "lights": [], "passes": [], "warnings": []}
+        stats = RenderStats("volumes", (camera.width, camera.height), gl_info(),
+                            {"backend": backend, "method_requested": method, "depth": renderer.depth})
         total, drawn = 2 + len(lights) * (3 if measure else 2), [0]
 
         def advance():  # one more pass drawn
@@ -98,7 +99,7 @@ class VolumeShadows:
             renderer.progress("drawing", drawn[0], total)
 
         renderer.progress("drawing", 0, total)
-        stats["passes"].append(passes.depth_ambient(frame, renderer.scene))
+        stats.passes.append(passes.depth_ambient(frame, renderer.scene))
         advance()
         counts = None
         for order, index in enumerate(lights):
@@ -111,62 +112,50 @@ class VolumeShadows:
             if key not in self._choices:  # the eye query and the near-ball test depend only on these
                 self._choices[key] = choose_method(method, source, dl, bake.vertices, camera)
             choice = self._choices[key]
-            choose_ms = (time.perf_counter() - started) * 1e3
             chosen = choice["method"]
             offset = int(choice["eye_count"] or 0) if COUNTING[chosen].from_eye else 0
-            entry = {"light": index, "vector": [float(x) for x in dl.light.homogeneous], "kind": dl.light.kind,
-                     "method": chosen, "why": choice["why"],
-                     "eye_count": choice["eye_count"], "choose_ms": choose_ms, "drawlist": dl.stats,
-                     "receiver_culling": {"casters_skipped": 0 if keep is None
-                                          else int((~keep & self.casting[index]).sum())}}
-            fill_info, per_pixel = (passes.fill(frame, volume, chosen, backend) if measure else (None, None))
+            entry = VolumeLightStats(index, (time.perf_counter() - started) * 1e3,
+                                     [float(x) for x in dl.light.homogeneous], dl.light.kind, chosen, choice["why"],
+                                     choice["eye_count"], backend, dl.stats,
+                                     0 if keep is None else int((~keep & self.casting[index]).sum()))
+            fill_pass, per_pixel = (passes.fill(frame, volume, chosen, backend) if measure else (None, None))
             if measure:
+                fill_pass.light = index
                 advance()
-            light_backend = backend
             if backend == "stencil" and per_pixel is not None and wrap_fallback:
                 risk = self._wrap_risk(passes.read_coverage(frame), per_pixel, offset)
-                entry["stencil_wrap"] = risk
+                entry.stencil_wrap = risk
                 if risk["pixels_at_risk"]:
-                    light_backend = "counter"  # the 8-bit stencil could wrap: count this light exactly instead
+                    entry.backend = "counter"  # the 8-bit stencil could wrap: count this light exactly instead
                     risk["fallback"] = "counter"
-                    stats["warnings"].append(
+                    stats.warnings.append(
                         f"light {index}: the 8-bit stencil may wrap at {risk['pixels_at_risk']} pixels (up to "
                         f"{risk['max_bound']} volume layers there); counted with the counter backend instead")
-            entry["backend"] = light_backend
-            if light_backend == "stencil":
-                count_pass = passes.stencil_count(frame, volume, chosen, offset)
+            if entry.backend == "stencil":
+                count_pass, passed = passes.stencil_count(frame, volume, chosen, offset)
             else:
-                count_pass = passes.counter_count(frame, volume, chosen, offset)
+                count_pass, passed = passes.counter_count(frame, volume, chosen, offset)
             advance()
-            count_pass["light"] = index
-            count_pass["fill"] = _fill_figures(fill_info, count_pass, light_backend, chosen)
+            count_pass.light = index
+            count_pass.fill = _fill_figures(fill_pass, passed, entry.backend, chosen)
             if order == 0:
-                counts = (passes.read_stencil_counts(frame).astype(np.int32) if light_backend == "stencil"
+                counts = (passes.read_stencil_counts(frame).astype(np.int32) if entry.backend == "stencil"
                           else passes.read_counter_counts(frame))
-            if fill_info is not None:
-                fill_info["light"] = index
-                stats["passes"].append(fill_info)
-            stats["passes"].append(count_pass)
+            if fill_pass is not None:
+                stats.passes.append(fill_pass)
+            stats.passes.append(count_pass)
             if backend == "stencil" and per_pixel is not None and not wrap_fallback:
-                entry["stencil_wrap"] = self._wrap_report(frame, index, volume, chosen, offset, per_pixel, counts,
-                                                          order == 0 and wrap_check, stats)
-            lit = passes.lit(frame, renderer.scene, dl.light, light_backend, light_color(order, len(lights)))
-            lit["light"] = index
+                entry.stencil_wrap = self._wrap_report(frame, index, volume, chosen, offset, per_pixel, counts,
+                                                       order == 0 and wrap_check, stats)
+            stats.passes.append(passes.lit(frame, renderer.scene, dl.light, entry.backend,
+                                           light_color(order, len(lights)), index))
             advance()
-            stats["passes"].append(lit)
-            stats["lights"].append(entry)
+            stats.lights.append(entry)
         image, coverage = passes.read_image(frame)
         advance()
         mask = make_mask(counts, coverage)
         counts = np.zeros(coverage.shape, np.int32) if counts is None else counts
-        frame_passes = [p for p in stats["passes"] if p["pass"] != "fill"]
-        stats["frame"] = {
-            "gpu_ms": sum(p["gpu_ms"] for p in frame_passes),
-            "wall_ms": sum(p["wall_ms"] for p in frame_passes),
-            "draw_calls": sum(p["draw_calls"] for p in frame_passes),
-            "choose_ms": sum(light["choose_ms"] for light in stats["lights"]),
-        }
-        stats["pixels"] = {"covered": int(coverage.sum()), "shadowed_light0": int((mask == 1).sum())}
+        stats.covered, stats.shadowed_light0 = int(coverage.sum()), int((mask == 1).sum())
         return RenderResult(image, mask, counts, coverage, stats)
 
     @staticmethod
@@ -184,7 +173,7 @@ class VolumeShadows:
         report = self._wrap_risk(covered, per_pixel, offset)
         at_risk = report["pixels_at_risk"]
         if at_risk:
-            stats["warnings"].append(
+            stats.warnings.append(
                 f"light {index}: the 8-bit stencil may wrap at {at_risk} pixels "
                 f"(up to {report['max_bound']} volume layers there); --backend counter counts exactly")
         if at_risk and check and counts is not None:
@@ -194,7 +183,7 @@ class VolumeShadows:
             report.update(checked=True, wrapped_pixels=int(wrapped.sum()),
                           mismatched_mod256=int((covered & ((exact % STENCIL_RANGE) != counts)).sum()))
             if wrapped.any():
-                stats["warnings"].append(f"stencil wrapped to 0 at {int(wrapped.sum())} shadowed pixels "
+                stats.warnings.append(f"stencil wrapped to 0 at {int(wrapped.sum())} shadowed pixels "
                                          "(counts that are non-zero multiples of 256)")
         return report
 
@@ -226,14 +215,45 @@ def moved_positions(volume) -> np.ndarray | None:
     return positions
 
 
-def _fill_figures(fill_info, count_pass, backend, method):
-    samples = count_pass.pop("samples")
-    if fill_info is None:
-        return {"volume_fragments": None, "count_updates": COUNTING[method].count_updates(samples, None),
-                "depth_test_passed": samples}
-    total = fill_info["volume_fragments_weighted" if backend == "stencil" else "volume_fragments_unweighted"]
+def _fill_figures(fill_pass: PassStats | None, passed: int, backend: str, method: str) -> FillFigures:
+    """A count pass's fill: the fragments it rasterised (from the fill pass, if one ran) and those that
+    changed the count, from the ``passed`` depth test samples."""
+    if fill_pass is None:
+        return FillFigures(None, COUNTING[method].count_updates(passed, None), passed)
+    total = fill_pass.figures["volume_fragments_weighted" if backend == "stencil" else "volume_fragments_unweighted"]
     if backend == "counter":
-        updates = samples  # the counter's depth test already selects the updating fragments
+        updates = passed  # the counter's depth test already selects the updating fragments
     else:
-        updates = COUNTING[method].count_updates(samples, total)
-    return {"volume_fragments": total, "count_updates": updates, "depth_test_passed": samples}
+        updates = COUNTING[method].count_updates(passed, total)
+    return FillFigures(total, updates, passed)
+
+
+@dataclass
+class VolumeLightStats(LightStats):
+    """A light drawn with shadow volumes: its homogeneous ``vector`` and ``kind``, the counting ``method``
+    chosen and ``why``, the ``eye_count`` (the camera's own count, for the methods that start from it), the
+    ``backend`` it was counted with, its draw list's figures, the casters whose volumes receiver culling left
+    out, and the stencil wrap check (``_wrap_risk``; None without a fill pass). ``cpu_ms``: the method
+    choice."""
+
+    vector: list
+    kind: str
+    method: str
+    why: str
+    eye_count: int | None
+    backend: str
+    drawlist: dict
+    casters_skipped: int
+    stencil_wrap: dict | None = None
+
+    @property
+    def shows(self) -> str:
+        return self.method
+
+    def summary(self, settings: dict) -> str:
+        return f"light {self.light}: {self.method} — {self.why}"
+
+    def to_dict(self) -> dict:
+        out = record_dict(self, {"cpu_ms": "choose_ms"}, skip=("casters_skipped",))
+        out["receiver_culling"] = {"casters_skipped": self.casters_skipped}
+        return out
