@@ -235,9 +235,11 @@ def test_culling_filters_agree_with_exact_tests_on_a_level(monkeypatch):
 def test_reach_and_extents_match_the_programmes_solved_in_full(light):
     """``kernels.reach_extents`` skips the programmes of pairs that are separated by a wedge plane or cannot
     move their caster's extents; on a many-object mesh it still finds exactly the reference's reach (with
-    pairs that miss: the separation is exercised) and its extents to rounding."""
+    pairs that miss: the separation is exercised) and its extents to rounding; ``kernels.clamp_choice``
+    picks the reference's clamp planes from them."""
     from conftest import MESHES
-    from svgeom.cull import reach_and_extents
+    from svgeom.cull import clamp_planes, reach_and_extents
+    from svgeom.volumes import plane_is_set
 
     prepared = prepare([MESHES / "zdm2.obj"])
     geometry, light = prepared.geometry, np.asarray(light, float)
@@ -249,6 +251,13 @@ def test_reach_and_extents_match_the_programmes_solved_in_full(light):
     for a, b in zip(fast[1:3], slow[1:3]):
         assert np.array_equal(np.isfinite(a), np.isfinite(b))
         assert np.allclose(a[np.isfinite(b)], b[np.isfinite(b)], rtol=0, atol=1e-9 * geometry.scale)
+    # and the clamp planes chosen from them, compiled and in numpy, bit for bit
+    reach, farthest, nearest, wedges, _ = fast
+    alive = np.arange(len(geometry.roles)) % 5 != 0
+    planes = clamp_planes(geometry, wedges, reach, farthest, nearest, alive)
+    assert plane_is_set(planes[0]).sum() > 40
+    for a, b in zip(planes, clamp_planes(geometry, wedges, reach, farthest, nearest, alive, reference=True)):
+        assert np.array_equal(a, b)
 
 
 @pytest.mark.parametrize("light", [(0.6, 1.2, 0.9, 1.0), (0.3, 1.0, 0.2, 0.0)], ids=["point", "directional"])

@@ -556,7 +556,7 @@ def objects_casting_reference(casting, face_objects, count):
 
 
 def clamp_planes(geometry: ObjectGeometry, wedges: Wedges, reach: np.ndarray, farthest: np.ndarray,
-                 nearest: np.ndarray, alive: np.ndarray):
+                 nearest: np.ndarray, alive: np.ndarray, reference: bool = False):
     """(far (O, 4), near (O, 4)) world planes (n, c): caster o's volume is kept where n · x <= c_far and,
     if its near plane is set, n · x >= c_near; n = 0 where a plane is not used.
 
@@ -568,13 +568,19 @@ def clamp_planes(geometry: ObjectGeometry, wedges: Wedges, reach: np.ndarray, fa
     every receiver box the caster reaches lies wholly beyond the caster along n (the caster does not receive
     its own shadow), the volume also starts only at the nearest of them: the near plane. Only the casters
     that stay and reach a receiver get planes; what they need of their vertices (extents, steepest rays,
-    total extrusion per depth) came with the wedges, from the one vertex pass of ``caster_wedges``.
+    total extrusion per depth) came with the wedges, from the one vertex pass of ``caster_wedges``. This
+    numpy code is the definition of ``kernels.clamp_choice``, which runs unless ``reference``.
     """
     count = len(geometry.boxes)
-    reached = reach & geometry.receivers[None, :]
-    wanted = alive & reached.any(axis=1)
     normals = clamp_normals(wedges.depth_axis)
     own, steepest = wedges.own, wedges.steepest  # measured for every casting object, a superset of ``wanted``
+    limit = np.cos(np.radians(MAX_CLAMP_ANGLE_DEG))
+    if not reference:
+        from .kernels import clamp_choice  # noqa: PLC0415  (numba loads only when needed)
+
+        return clamp_choice(alive, reach, geometry.receivers, own, steepest, farthest, nearest,
+                            wedges.inverse_cosines, wedges.usable, normals, limit)
+    wanted = alive & (reach & geometry.receivers[None, :]).any(axis=1)
     far = np.maximum(farthest, own)
     far = far + 1e-9 * np.abs(far) + 1e-12 * (1 + np.abs(far))  # strictly beyond
     with np.errstate(invalid="ignore"):  # inf - inf where no receiver is reached: discarded below
@@ -582,7 +588,7 @@ def clamp_planes(geometry: ObjectGeometry, wedges: Wedges, reach: np.ndarray, fa
                           -np.inf)
     near = np.where(before > own, before, -np.inf)  # strictly before the receivers, and past the caster
     start = np.where(np.isfinite(near), near, own)
-    usable = wanted[:, None] & (steepest > np.cos(np.radians(MAX_CLAMP_ANGLE_DEG))) & np.isfinite(far)
+    usable = wanted[:, None] & (steepest > limit) & np.isfinite(far)
     usable[:, 0] &= wedges.usable
     # Every vertex lies at or before ``start`` along n (``start`` is the caster's own extent or a near plane
     # past it), so each extrusion runs (far - start) / cosine: the total is (far - start) × Σ 1 / cosine.
@@ -627,7 +633,8 @@ def reduce_for_receivers(volume, geometry: ObjectGeometry, cull: bool, clamp: bo
         before = alive.sum()
         alive, counts["occlusion_tests"] = occlusion_cull(volume, geometry, alive, alive, rough, reference)
         counts["culled_by_occlusion"] = int(before - alive.sum())
-    planes, near = clamp_planes(geometry, wedges, reach, farthest, nearest, alive) if clamp else (None, None)
+    planes, near = clamp_planes(geometry, wedges, reach, farthest, nearest, alive, reference) if clamp \
+        else (None, None)
     if not volume.has_caps:
         near = None  # a near plane's caps float in space: a z-pass-only bake has no caps to draw there
     counts["clamped_casters"] = 0 if planes is None else int(plane_is_set(planes).sum())

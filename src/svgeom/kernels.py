@@ -14,6 +14,7 @@
 | ``grid_weld_labels``, ``first_use_numbering`` | ``intake.weld_reference`` (k-d tree pairs, components) |
 | ``component_closure``, ``counting_order``, ``doubled_areas`` | the numpy paths of ``components`` |
 | ``objects_casting`` | ``cull.objects_casting_reference`` |
+| ``clamp_choice`` | ``cull.clamp_planes(reference=True)`` |
 | ``wedge_footprints`` (and clamp extents), ``parallel_footprints`` | their ``cull.*_reference`` |
 | ``reach_extents`` | ``cull.reach_and_extents(reference=True)`` (``farthest_extents``' numpy path) |
 | ``tree_reach``, ``pairs_of`` | the numpy path of ``cull.rough_reach``, ``np.argwhere`` |
@@ -914,6 +915,51 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, triples, scale):
                     farthest[i, k] = max(farthest[i, k], extents[k, 0])
                     nearest[i, k] = min(nearest[i, k], extents[k, 1])
     return meets, farthest, nearest
+
+
+@_parallel
+def clamp_choice(alive, reach, receivers, own, steepest, farthest, nearest, inverse_cosines, wedge_usable, normals,
+                 cos_limit):
+    """``cull.clamp_planes`` (the numpy reference) caster by caster, in its arithmetic: the far and near
+    planes (O, 4) each, of the normal with the shortest total extrusion among the usable ones."""
+    count, candidates = own.shape[0], own.shape[1]
+    far_planes = np.zeros((count, 4))
+    near_planes = np.zeros((count, 4))
+    for o in numba.prange(count):
+        if not alive[o]:
+            continue
+        wanted = False
+        for j in range(count):
+            if reach[o, j] and receivers[j]:
+                wanted = True
+                break
+        if not wanted:
+            continue
+        best, best_length = 0, np.inf
+        best_far = best_near = 0.0
+        clamped = False
+        for k in range(candidates):
+            far = max(farthest[o, k], own[o, k])
+            far = far + 1e-9 * abs(far) + 1e-12 * (1 + abs(far))  # strictly beyond
+            near = -np.inf
+            if np.isfinite(nearest[o, k]):
+                before = nearest[o, k] - (1e-9 * abs(nearest[o, k]) + 1e-12 * (1 + abs(nearest[o, k])))
+                if before > own[o, k]:
+                    near = before  # strictly before the receivers, and past the caster
+            start = near if np.isfinite(near) else own[o, k]
+            usable = steepest[o, k] > cos_limit and np.isfinite(far) and (k > 0 or wedge_usable[o])
+            length = (far - start) * inverse_cosines[o, k]
+            if usable and np.isfinite(length) and length < best_length:
+                best, best_length, best_far, best_near, clamped = k, length, far, near, True
+        if clamped:
+            for axis in range(3):
+                far_planes[o, axis] = normals[o, best, axis]
+            far_planes[o, 3] = best_far
+            if np.isfinite(best_near):
+                for axis in range(3):
+                    near_planes[o, axis] = normals[o, best, axis]
+                near_planes[o, 3] = best_near
+    return far_planes, near_planes
 
 
 @_jit
