@@ -251,6 +251,15 @@ def test_reach_and_extents_match_the_programmes_solved_in_full(light):
     for a, b in zip(fast[1:3], slow[1:3]):
         assert np.array_equal(np.isfinite(a), np.isfinite(b))
         assert np.allclose(a[np.isfinite(b)], b[np.isfinite(b)], rtol=0, atol=1e-9 * geometry.scale)
+    # the wedges' frames (bit for bit) and planes (to rounding: numpy's einsum sums in its own order)
+    from svgeom.cull import wedge_frames_reference, wedge_planes_reference
+    from svgeom.kernels import wedge_frames, wedge_planes
+
+    frames = wedge_frames_reference(geometry.boxes, light)
+    assert all(np.array_equal(a, b) for a, b in zip(wedge_frames(geometry.boxes, light), frames))
+    bounds = np.random.default_rng(0).normal(size=(len(geometry.boxes), 4))
+    assert np.allclose(wedge_planes(*frames, bounds, light), wedge_planes_reference(*frames, bounds, light),
+                       rtol=1e-12, atol=1e-12 * geometry.scale)
     # and the clamp planes chosen from them, compiled and in numpy, bit for bit
     reach, farthest, nearest, wedges, _ = fast
     alive = np.arange(len(geometry.roles)) % 5 != 0

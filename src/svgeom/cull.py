@@ -102,26 +102,44 @@ def caster_wedges(vertices, geometry: ObjectGeometry, light: np.ndarray, measure
     """The wedges, and the clamp extents (``own``, ``steepest``, ``inverse_cosines``) of the ``measured``
     casters, from one pass over the vertices (both read each vertex's ray from the light); (-inf, inf, 0)
     for the others."""
-    count = len(geometry.boxes)
     objects = geometry.vertex_objects
+    if reference:
+        frames, footprints, planes_of = wedge_frames_reference, wedge_footprints_reference, wedge_planes_reference
+    else:
+        from .kernels import wedge_footprints as footprints  # noqa: PLC0415  (numba loads only when needed)
+        from .kernels import wedge_frames as frames  # noqa: PLC0415  (the same)
+        from .kernels import wedge_planes as planes_of  # noqa: PLC0415  (the same)
+    axis, origin, e1, e2 = frames(geometry.boxes, light)
+    widest, bounds, own, steepest, inverse_cosines = footprints(vertices, objects, origin, axis, e1, e2, light,
+                                                                measured, geometry.bounds)
+    usable = widest > np.cos(np.radians(MAX_CLAMP_ANGLE_DEG)) if light[3] else np.ones(len(axis), bool)
+    return Wedges(axis, origin, planes_of(axis, origin, e1, e2, bounds, light), usable,
+                  np.arccos(np.clip(widest, -1.0, 1.0)), own, steepest, inverse_cosines)
+
+
+def wedge_frames_reference(boxes, light):
+    """The definition of ``kernels.wedge_frames``: per caster box, its wedge's (depth axis, origin, e1, e2) —
+    the axis from a point light through the box's centre (or along a directional light), the light (or
+    the world origin) and two unit directions square to the axis."""
+    count = len(boxes)
     if light[3] == 0.0:
         axis = np.broadcast_to(-light[:3] / np.linalg.norm(light[:3]), (count, 3)).copy()
         origin = np.zeros((count, 3))
     else:
         origin = np.broadcast_to(light[:3], (count, 3)).copy()
-        axis = geometry.boxes.mean(axis=1) - light[:3]
+        axis = boxes.mean(axis=1) - light[:3]
         axis /= np.maximum(np.linalg.norm(axis, axis=1, keepdims=True), 1e-300)
     helper = np.where(np.abs(axis[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
     e1 = np.cross(axis, helper)
     e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
     e2 = np.cross(axis, e1)
-    if reference:
-        footprints = wedge_footprints_reference
-    else:
-        from .kernels import wedge_footprints as footprints  # noqa: PLC0415  (numba loads only when needed)
-    widest, bounds, own, steepest, inverse_cosines = footprints(vertices, objects, origin, axis, e1, e2, light,
-                                                                measured, geometry.bounds)
-    usable = widest > np.cos(np.radians(MAX_CLAMP_ANGLE_DEG)) if light[3] else np.ones(count, bool)
+    return axis, origin, e1, e2
+
+
+def wedge_planes_reference(axis, origin, e1, e2, bounds, light):
+    """The definition of ``kernels.wedge_planes``: (O, 4, 4) the half-spaces g · x <= h bounding each
+    caster's footprint ``bounds`` (O, 4: low and high along e1, then e2) — a prism's sides under a
+    directional light, a pyramid's from a point light."""
     footprint = [(bounds[:, 0], bounds[:, 1]), (bounds[:, 2], bounds[:, 3])]
     planes = []
     for e, (low, high) in zip((e1, e2), footprint):
@@ -130,8 +148,7 @@ def caster_wedges(vertices, geometry: ObjectGeometry, light: np.ndarray, measure
         else:  # low <= e · (x - L) / axis · (x - L) <= high, i.e. (e - high axis) · (x - L) <= 0, ...
             for g in (e - high[:, None] * axis, low[:, None] * axis - e):
                 planes.append(np.concatenate([g, np.einsum("ij,ij->i", g, origin)[:, None]], axis=1))
-    return Wedges(axis, origin, np.stack(planes, axis=1), usable, np.arccos(np.clip(widest, -1.0, 1.0)), own,
-                  steepest, inverse_cosines)
+    return np.stack(planes, axis=1)
 
 
 def wedge_footprints_reference(vertices, objects, origin, axis, e1, e2, light, measured, object_bounds=None):

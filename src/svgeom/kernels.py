@@ -15,7 +15,8 @@
 | ``component_closure``, ``counting_order``, ``doubled_areas`` | the numpy paths of ``components`` |
 | ``objects_casting`` | ``cull.objects_casting_reference`` |
 | ``clamp_choice`` | ``cull.clamp_planes(reference=True)`` |
-| ``wedge_footprints`` (and clamp extents), ``parallel_footprints`` | their ``cull.*_reference`` |
+| ``wedge_frames``, ``wedge_footprints`` (+ clamp extents), ``wedge_planes`` | their ``cull.*_reference`` |
+| ``parallel_footprints`` | ``cull.parallel_footprints_reference`` |
 | ``reach_extents`` | ``cull.reach_and_extents(reference=True)`` (``farthest_extents``' numpy path) |
 | ``tree_reach``, ``pairs_of`` | the numpy path of ``cull.rough_reach``, ``np.argwhere`` |
 | ``occlusion_testable``, ``crossings_by_object`` | ``cull.occlusion_cull(reference=True)`` |
@@ -667,6 +668,58 @@ def _away(light):
 
 
 _CHUNKS = 8  # vertex chunks of the parallel per-object reductions (each with its own partial result)
+
+
+@_jit
+def wedge_frames(boxes, light):
+    """``cull.wedge_frames_reference`` (the definition) in its arithmetic: per caster box (axis, origin,
+    e1, e2) of its wedge."""
+    count = boxes.shape[0]
+    axis, origin = np.empty((count, 3)), np.zeros((count, 3))
+    e1, e2 = np.empty((count, 3)), np.empty((count, 3))
+    length = np.sqrt(light[0] * light[0] + light[1] * light[1] + light[2] * light[2])
+    for o in range(count):
+        if light[3] == 0.0:
+            for k in range(3):
+                axis[o, k] = -light[k] / length
+        else:
+            for k in range(3):
+                origin[o, k] = light[k]
+                axis[o, k] = (boxes[o, 0, k] + boxes[o, 1, k]) / 2 - light[k]
+            norm = max(np.sqrt(axis[o, 0] * axis[o, 0] + axis[o, 1] * axis[o, 1] + axis[o, 2] * axis[o, 2]),
+                       1e-300)
+            for k in range(3):
+                axis[o, k] /= norm
+        hx, hy = (1.0, 0.0) if abs(axis[o, 0]) < 0.9 else (0.0, 1.0)
+        ax, ay, az = axis[o, 0], axis[o, 1], axis[o, 2]
+        cx, cy, cz = ay * 0.0 - az * hy, az * hx - ax * 0.0, ax * hy - ay * hx  # axis × (hx, hy, 0)
+        norm = np.sqrt(cx * cx + cy * cy + cz * cz)
+        cx, cy, cz = cx / norm, cy / norm, cz / norm
+        e1[o, 0], e1[o, 1], e1[o, 2] = cx, cy, cz
+        e2[o, 0], e2[o, 1], e2[o, 2] = ay * cz - az * cy, az * cx - ax * cz, ax * cy - ay * cx
+    return axis, origin, e1, e2
+
+
+@_jit
+def wedge_planes(axis, origin, e1, e2, bounds, light):
+    """``cull.wedge_planes_reference`` (the definition) in its arithmetic: (O, 4, 4) half-spaces."""
+    count = axis.shape[0]
+    planes = np.empty((count, 4, 4))
+    for o in range(count):
+        for side in range(2):
+            e = e1[o] if side == 0 else e2[o]
+            low, high = bounds[o, 2 * side], bounds[o, 2 * side + 1]
+            for sign in range(2):
+                row = planes[o, 2 * side + sign]
+                if light[3] == 0.0:
+                    for k in range(3):
+                        row[k] = e[k] if sign == 0 else -e[k]
+                    row[3] = high if sign == 0 else -low
+                else:
+                    for k in range(3):
+                        row[k] = e[k] - high * axis[o, k] if sign == 0 else low * axis[o, k] - e[k]
+                    row[3] = row[0] * origin[o, 0] + row[1] * origin[o, 1] + row[2] * origin[o, 2]
+    return planes
 
 
 @_parallel
