@@ -502,7 +502,7 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     order = np.flatnonzero(candidates)
     order = order[np.argsort(-np.linalg.norm(boxes[order].mean(axis=1) - light[:3] * light[3], axis=1))]
     tested = len(order)
-    # Crossings of every candidate's box centre with each shadowing object's casting triangles, in one pass.
+    # The casting triangles of the objects that may shadow a candidate, and the candidates' box centres.
     shadowing = alive & rough[:, candidates].any(axis=1)
     face_objects = geometry.face_objects
     used = np.flatnonzero(volume.casting & shadowing[face_objects])
@@ -518,14 +518,15 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
             used_objects = face_objects[used]
         starts, object_runs = triangle_runs(used_objects, len(boxes))
         padded = run_boxes(volume.vertices, volume.faces, used, starts, 1e-6 * geometry.scale)
+        # Most candidates keep their volume because a light cap of the others (one of their casting
+        # triangles) meets the box, or because their centre is lit: decided in the same order from the
+        # triangles themselves, before any crossing is counted or any side built; only the candidates from
+        # the first one that neither decides go further.
+        first = decided_by_caps(order, centres, light, alive, rough, boxes, volume.vertices, volume.faces, signs,
+                                used, starts, object_runs, padded)
+        order, centres = order[first:], centres[first:]
         crossed = crossings_by_object(centres, order, light, volume.vertices, volume.faces, signs, used, starts,
                                       object_runs, padded, alive, rough, boxes)  # (C, O)
-        # Most candidates keep their volume because a light cap of the others (one of their casting
-        # triangles) meets the box: that is decided from the triangles themselves, in the same order, before
-        # any side is built; only the candidates from the first one that no cap decides on go further.
-        first = decided_by_caps(order, crossed, alive, rough, boxes, volume.vertices, volume.faces, used, starts,
-                                object_runs, padded)
-        order, crossed = order[first:], crossed[first:]
     # A centre the live casters do not shadow now stays lit as casters are culled: drop those candidates
     # before building the truncated surface, which only the remaining ones need.
     shaded = shaded_by_others(crossed, order, alive, rough)

@@ -1143,6 +1143,39 @@ def _edge_plane_value(p, q, opposite, light, x):
     return value if side > 0 else (-value if side < 0 else 0.0)
 
 
+@_jit
+def _point_crossings(x, o, light, vertices, faces, signs, face_order, chunk_starts, object_chunks, chunk_boxes,
+                     alive, rough, boxes, row, first_only):
+    """``crossings_by_object`` for one point x (the centre of o's box): the crossings per object added
+    into ``row`` (O,); returns their total, or with ``first_only`` stops at the first (1: x is shaded)."""
+    total = 0
+    for j in range(alive.shape[0]):
+        if not (alive[j] and rough[j, o] and j != o):
+            continue
+        if not _segment_meets_box(x, light, boxes[j, 0], boxes[j, 1]):
+            continue
+        for k in range(object_chunks[j], object_chunks[j + 1]):
+            if not _segment_meets_box(x, light, chunk_boxes[k, 0], chunk_boxes[k, 1]):
+                continue
+            for r in range(chunk_starts[k], chunk_starts[k + 1]):
+                f = face_order[r]
+                s = signs[f]
+                if s == 0:
+                    continue
+                a, b, d = vertices[faces[f, 0]], vertices[faces[f, 1]], vertices[faces[f, 2]]
+                nx, ny, nz = _normal(vertices, faces, f)
+                beyond = -s * (nx * (x[0] - a[0]) + ny * (x[1] - a[1]) + nz * (x[2] - a[2]))
+                if not beyond > 0:
+                    continue
+                if (_edge_plane_value(a, b, d, light, x) > 0 and _edge_plane_value(b, d, a, light, x) > 0
+                        and _edge_plane_value(d, a, b, light, x) > 0):
+                    row[j] += 1
+                    total += 1
+                    if first_only:
+                        return total
+    return total
+
+
 @_parallel
 def crossings_by_object(points, point_objects, light, vertices, faces, signs, face_order, chunk_starts,
                         object_chunks, chunk_boxes, alive, rough, boxes):
@@ -1153,33 +1186,12 @@ def crossings_by_object(points, point_objects, light, vertices, faces, signs, fa
     ``face_order[chunk_starts[k]:chunk_starts[k + 1]]``, object j owns runs ``object_chunks[j]`` to
     ``object_chunks[j + 1]``, and ``chunk_boxes[k]`` (2, 3) is a padded box around run k's triangles.
     Crossed where the point is strictly beyond the triangle's plane and inside its light cone: the four
-    plane tests of ``cull.crossings_by_object_reference``, the reference. An object's box, then a run's box, that
-    the segment misses holds no crossed triangle, so its triangles are never looked at."""
-    objects = alive.shape[0]
-    result = np.zeros((points.shape[0], objects), np.int64)
+    plane tests of ``cull.crossings_by_object_reference``, the reference. An object's box, then a run's
+    box, that the segment misses holds no crossed triangle, so its triangles are never looked at."""
+    result = np.zeros((points.shape[0], alive.shape[0]), np.int64)
     for c in numba.prange(points.shape[0]):
-        x, o = points[c], point_objects[c]
-        for j in range(objects):
-            if not (alive[j] and rough[j, o] and j != o):
-                continue
-            if not _segment_meets_box(x, light, boxes[j, 0], boxes[j, 1]):
-                continue
-            for k in range(object_chunks[j], object_chunks[j + 1]):
-                if not _segment_meets_box(x, light, chunk_boxes[k, 0], chunk_boxes[k, 1]):
-                    continue
-                for r in range(chunk_starts[k], chunk_starts[k + 1]):
-                    f = face_order[r]
-                    s = signs[f]
-                    if s == 0:
-                        continue
-                    a, b, d = vertices[faces[f, 0]], vertices[faces[f, 1]], vertices[faces[f, 2]]
-                    nx, ny, nz = _normal(vertices, faces, f)
-                    beyond = -s * (nx * (x[0] - a[0]) + ny * (x[1] - a[1]) + nz * (x[2] - a[2]))
-                    if not beyond > 0:
-                        continue
-                    if (_edge_plane_value(a, b, d, light, x) > 0 and _edge_plane_value(b, d, a, light, x) > 0
-                            and _edge_plane_value(d, a, b, light, x) > 0):
-                        result[c, j] += 1
+        _point_crossings(points[c], point_objects[c], light, vertices, faces, signs, face_order, chunk_starts,
+                         object_chunks, chunk_boxes, alive, rough, boxes, result[c], False)
     return result
 
 
@@ -1294,18 +1306,24 @@ def _cap_meets(o, box, alive, rough, vertices, faces, face_order, chunk_starts, 
 
 
 @_jit
-def decided_by_caps(order, crossed, alive, rough, boxes, vertices, faces, face_order, chunk_starts, object_chunks,
-                    chunk_boxes):
+def decided_by_caps(order, centres, light, alive, rough, boxes, vertices, faces, signs, face_order, chunk_starts,
+                    object_chunks, chunk_boxes):
     """The first, cheap half of ``occlusion_verdicts``: how many of the candidates ``order``, from the first,
-    keep their volume because their centre is lit or their box meets a casting triangle of the others (part
-    of the others' volume surface: its light cap) — decided without the truncated sides, and since none of
-    them is culled, ``alive`` stays as it is for the candidates after them. The casting triangles come in the
-    runs of ``crossings_by_object``."""
+    keep their volume because their box meets a casting triangle of the others (part of the others' volume
+    surface: its light cap) or their box's centre (``centres``) is lit by the others — decided without the
+    truncated sides, and since none of them is culled, ``alive`` stays as it is for the candidates after
+    them. The caps are tested first (only the runs near the box), the centre's segment only then, and only
+    up to its first crossing. The casting triangles come in the runs of ``crossings_by_object``."""
+    row = np.zeros(alive.shape[0], np.int64)  # the crossings found, not needed: only whether there is one
     for c in range(order.shape[0]):
         o = order[c]
-        if not _lit_by_others(crossed[c], o, alive, rough) and not _cap_meets(
-                o, boxes[o], alive, rough, vertices, faces, face_order, chunk_starts, object_chunks, chunk_boxes):
-            return c
+        if _cap_meets(o, boxes[o], alive, rough, vertices, faces, face_order, chunk_starts, object_chunks,
+                      chunk_boxes):
+            continue
+        if _point_crossings(centres[c], o, light, vertices, faces, signs, face_order, chunk_starts, object_chunks,
+                            chunk_boxes, alive, rough, boxes, row, True) == 0:
+            continue  # the box's centre is lit by the others
+        return c
     return order.shape[0]
 
 
