@@ -24,6 +24,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from . import compiled
 from .intake import CASTER, RECEIVER, diagonal, group_boxes, vertex_objects
 from .spatial import SphereTree, object_spheres, sphere_tree
 from .volumes import plane_is_set
@@ -45,6 +46,7 @@ class ObjectGeometry:
     boxes: np.ndarray  # (O, 2, 3) padded axis-aligned boxes
     bounds: np.ndarray  # (O, 2, 3) the same boxes unpadded: each object's lowest and highest coordinates
     tree: SphereTree | None  # the spatial index over the padded boxes' spheres (built for a bake: ``indexed``)
+    runs: "FaceRuns | None"  # the triangles object by object in runs with boxes (built for a bake: ``indexed``)
     roles: np.ndarray  # (O,) uint8 role flags
     scale: float  # the scene's diagonal plus its largest coordinate: what LP tolerances are relative to
 
@@ -60,8 +62,9 @@ class ObjectGeometry:
 def object_geometry(vertices, faces, object_ids, roles, box_pad: float = BOX_PAD,
                     indexed: bool = False) -> ObjectGeometry:
     """Boxes padded by ``box_pad`` of the scene diagonal (a bake's recorded pad, to redo its tests), and with
-    ``indexed`` the sphere tree over them that culling's compiled queries walk (``prepare`` builds it; the
-    renderer and ``verify``, which only read boxes, need not: 32 ms for 2,000 objects)."""
+    ``indexed`` what culling's compiled queries walk: the sphere tree over the boxes and the triangles'
+    runs (``face_runs``; ``prepare`` builds them; the renderer and ``verify``, which only read boxes, need
+    not: 32 ms for the tree of 2,000 objects)."""
     objects = vertex_objects(faces, object_ids, len(vertices))
     size = diagonal(vertices)
     pad = box_pad * size
@@ -69,8 +72,39 @@ def object_geometry(vertices, faces, object_ids, roles, box_pad: float = BOX_PAD
     bounds = group_boxes(vertices, own, objects, len(roles))
     boxes = bounds + np.array([-pad, pad])[None, :, None]
     scale = size + float(np.abs(vertices).max(initial=0.0))
-    return ObjectGeometry(objects, np.asarray(object_ids), boxes, bounds, sphere_tree(boxes) if indexed else None,
+    object_ids = np.asarray(object_ids)
+    runs = face_runs(vertices, faces, object_ids, len(roles), 1e-6 * scale) if indexed else None
+    return ObjectGeometry(objects, object_ids, boxes, bounds, sphere_tree(boxes) if indexed else None, runs,
                           np.asarray(roles, np.uint8), scale)
+
+
+@dataclass(frozen=True, eq=False)
+class FaceRuns:
+    """The triangles listed object by object (``order``) and cut into runs of ``triangle_runs`` (``starts``,
+    each object's first run ``object_runs``) with their boxes padded a hair (``boxes``): what occlusion
+    culling walks for caps and crossings — a segment or a box that misses a run's box skips its triangles.
+    It does not depend on the light, so a bake builds it once; the kernels skip the triangles a light does
+    not make casting."""
+
+    order: np.ndarray  # (F,) int32
+    starts: np.ndarray  # (K + 1,) int64
+    object_runs: np.ndarray  # (O + 1,) int64
+    boxes: np.ndarray  # (K, 2, 3)
+
+
+def face_runs(vertices, faces, face_objects, count: int, pad: float) -> FaceRuns:
+    """``FaceRuns`` of a scene's triangles (mesh files list an object's triangles together, so the order is
+    mostly the identity); the run boxes compiled (``kernels.run_boxes``) where ``compiled`` wants it."""
+    if np.any(face_objects[1:] < face_objects[:-1]):
+        order = np.argsort(face_objects, kind="stable").astype(np.int32)
+    else:
+        order = np.arange(len(faces), dtype=np.int32)
+    starts, object_runs = triangle_runs(face_objects[order], count)
+    if compiled.wanted(len(faces)):
+        from .kernels import run_boxes  # noqa: PLC0415  (numba loads only for large scenes)
+    else:
+        run_boxes = run_boxes_reference
+    return FaceRuns(order, starts, object_runs, run_boxes(vertices, faces, order, starts, pad))
 
 
 def box_corners(boxes: np.ndarray) -> np.ndarray:
@@ -486,7 +520,6 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
             decided_by_caps,
             occlusion_testable,
             occlusion_verdicts,
-            run_boxes,
         )
     alive = alive.copy()
     if not candidates.any() or alive.sum() < 2:
@@ -502,31 +535,24 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     order = np.flatnonzero(candidates)
     order = order[np.argsort(-np.linalg.norm(boxes[order].mean(axis=1) - light[:3] * light[3], axis=1))]
     tested = len(order)
-    # The casting triangles of the objects that may shadow a candidate, and the candidates' box centres.
-    shadowing = alive & rough[:, candidates].any(axis=1)
-    face_objects = geometry.face_objects
-    used = np.flatnonzero(volume.casting & shadowing[face_objects])
     centres = boxes[order].mean(axis=1)
-    signs = np.where(volume.flipped, -1, 1).astype(np.int8) * volume.casting
-    if reference:
+    signs = np.where(volume.flipped, -1, 1).astype(np.int8) * volume.casting  # 0: not casting
+    if reference:  # the casting triangles of the objects that may shadow a candidate
+        face_objects = geometry.face_objects
+        used = np.flatnonzero(volume.casting & (alive & rough[:, candidates].any(axis=1))[face_objects])
         crossed = crossings_by_object_reference(centres, light, volume.vertices, volume.faces[used], signs[used],
                                                 face_objects[used], len(boxes))
     else:
-        used_objects = face_objects[used]
-        if np.any(used_objects[1:] < used_objects[:-1]):  # mesh files list an object's triangles together
-            used = used[np.argsort(used_objects, kind="stable")]
-            used_objects = face_objects[used]
-        starts, object_runs = triangle_runs(used_objects, len(boxes))
-        padded = run_boxes(volume.vertices, volume.faces, used, starts, 1e-6 * geometry.scale)
+        runs = geometry.runs
         # Most candidates keep their volume because a light cap of the others (one of their casting
         # triangles) meets the box, or because their centre is lit: decided in the same order from the
         # triangles themselves, before any crossing is counted or any side built; only the candidates from
         # the first one that neither decides go further.
         first = decided_by_caps(order, centres, light, alive, rough, boxes, volume.vertices, volume.faces, signs,
-                                used, starts, object_runs, padded)
+                                runs.order, runs.starts, runs.object_runs, runs.boxes)
         order, centres = order[first:], centres[first:]
-        crossed = crossings_by_object(centres, order, light, volume.vertices, volume.faces, signs, used, starts,
-                                      object_runs, padded, alive, rough, boxes)  # (C, O)
+        crossed = crossings_by_object(centres, order, light, volume.vertices, volume.faces, signs, runs.order,
+                                      runs.starts, runs.object_runs, runs.boxes, alive, rough, boxes)  # (C, O)
     # A centre the live casters do not shadow now stays lit as casters are culled: drop those candidates
     # before building the truncated surface, which only the remaining ones need.
     shaded = shaded_by_others(crossed, order, alive, rough)

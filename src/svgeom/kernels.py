@@ -1182,7 +1182,7 @@ def crossings_by_object(points, point_objects, light, vertices, faces, signs, fa
     """(P, O) int: for point p (the centre of object ``point_objects[p]``'s box), how many casting
     triangles of each live object j that may reach that box (``rough[j, o]``) its segment to the light
     crosses. ``signs`` (F,) is each triangle's orientation toward the light (0: edge-on, never crossed).
-    ``face_order`` lists the casting triangles object by object, cut into runs: run k is
+    ``face_order`` lists the triangles object by object (those of ``signs`` 0 are skipped), cut into runs: run k is
     ``face_order[chunk_starts[k]:chunk_starts[k + 1]]``, object j owns runs ``object_chunks[j]`` to
     ``object_chunks[j + 1]``, and ``chunk_boxes[k]`` (2, 3) is a padded box around run k's triangles.
     Crossed where the point is strictly beyond the triangle's plane and inside its light cone: the four
@@ -1289,9 +1289,9 @@ def occlusion_verdicts(order, crossed, alive, rough, boxes, triangles, low, high
 
 
 @_jit
-def _cap_meets(o, box, alive, rough, vertices, faces, face_order, chunk_starts, object_chunks, chunk_boxes):
-    """Whether a casting triangle of a live caster other than o that may reach o's ``box`` meets it; the
-    runs of ``crossings_by_object`` whose boxes miss it are skipped whole."""
+def _cap_meets(o, box, alive, rough, vertices, faces, signs, face_order, chunk_starts, object_chunks, chunk_boxes):
+    """Whether a casting triangle (``signs`` ≠ 0) of a live caster other than o that may reach o's ``box``
+    meets it; the runs of ``crossings_by_object`` whose boxes miss it are skipped whole."""
     centre, half = (box[0] + box[1]) / 2, (box[1] - box[0]) / 2
     for j in range(alive.shape[0]):
         if alive[j] and rough[j, o] and j != o:
@@ -1299,8 +1299,8 @@ def _cap_meets(o, box, alive, rough, vertices, faces, face_order, chunk_starts, 
                 if not _apart(chunk_boxes[k, 0], chunk_boxes[k, 1], box):
                     for r in range(chunk_starts[k], chunk_starts[k + 1]):
                         f = face_order[r]
-                        if _triangle_meets_box(vertices[faces[f, 0]], vertices[faces[f, 1]], vertices[faces[f, 2]],
-                                               centre, half):
+                        if signs[f] != 0 and _triangle_meets_box(vertices[faces[f, 0]], vertices[faces[f, 1]],
+                                                                 vertices[faces[f, 2]], centre, half):
                             return True
     return False
 
@@ -1317,7 +1317,7 @@ def decided_by_caps(order, centres, light, alive, rough, boxes, vertices, faces,
     row = np.zeros(alive.shape[0], np.int64)  # the crossings found, not needed: only whether there is one
     for c in range(order.shape[0]):
         o = order[c]
-        if _cap_meets(o, boxes[o], alive, rough, vertices, faces, face_order, chunk_starts, object_chunks,
+        if _cap_meets(o, boxes[o], alive, rough, vertices, faces, signs, face_order, chunk_starts, object_chunks,
                       chunk_boxes):
             continue
         if _point_crossings(centres[c], o, light, vertices, faces, signs, face_order, chunk_starts, object_chunks,
