@@ -230,11 +230,9 @@ def _box_planes(boxes: np.ndarray) -> np.ndarray:
 
 
 #: The triples of the 10 half-spaces (6 of the box, 4 of the wedge) whose planes may meet in one point: not
-#: those holding a box plane and its opposite (k and k + 3), which are parallel — 96 of the 120; the box's
-#: 8 corners first, where a search for any vertex most often ends.
-_TRIPLES = np.array(sorted([(i, j, k) for i in range(10) for j in range(i + 1, 10) for k in range(j + 1, 10)
-                            if not any(a < 3 and a + 3 in (i, j, k) for a in (i, j, k))],
-                           key=lambda triple: sum(h >= 6 for h in triple)))
+#: those holding a box plane and its opposite (k and k + 3), which are parallel — 96 of the 120.
+_TRIPLES = np.array([(i, j, k) for i in range(10) for j in range(i + 1, 10) for k in range(j + 1, 10)
+                     if not any(a < 3 and a + 3 in (i, j, k) for a in (i, j, k))])
 
 
 #: Clamp-plane normals tried besides each caster's own axis: the six axis directions, so that a volume
@@ -299,7 +297,7 @@ def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, mea
         runs = np.append(np.flatnonzero(np.r_[True, pairs[1:, 0] != pairs[:-1, 0]]), len(pairs)) if len(pairs) \
             else np.zeros(1, np.int64)
         meets, farthest, nearest = reach_extents(pairs, runs, geometry.boxes, wedges.planes,
-                                                 clamp_normals(wedges.depth_axis), _TRIPLES, scale)
+                                                 clamp_normals(wedges.depth_axis), scale)
         reach[pairs[meets, 0], pairs[meets, 1]] = True
     farthest[~wedges.usable], nearest[~wedges.usable] = np.inf, -np.inf  # no wedge: it may reach anything
     return reach, farthest, nearest, wedges, rough

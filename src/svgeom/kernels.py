@@ -839,11 +839,14 @@ def parallel_footprints(vertices, objects, centres, away):
     return footprint, nearest
 
 
+#: The triples of wedge planes (rows 6–9) that meet in the wedge's corners.
+_WEDGE_TRIPLES = np.array([[7, 8, 9], [6, 8, 9], [6, 7, 9], [6, 7, 8]])
+
+
 @_jit
-def _polytope_vertex(planes, triple, feasibility_slack):
-    """(found, x, y, z): the point where the three ``planes`` (H, 4) of ``triple`` meet, solved by Cramer's
-    rule, found where they are regular and it lies within ``feasibility_slack`` of every half-space."""
-    i, j, m = triple[0], triple[1], triple[2]
+def _solve3(planes, i, j, m):
+    """(regular, x, y, z): where the planes i, j, m of ``planes`` (H, 4) (g · x = h) meet, by Cramer's rule;
+    regular as the reference has it (|det| > 1e-12 × the largest coefficient cubed)."""
     a0, a1, a2, b0 = planes[i, 0], planes[i, 1], planes[i, 2], planes[i, 3]
     c0, c1, c2, b1 = planes[j, 0], planes[j, 1], planes[j, 2], planes[j, 3]
     e0, e1, e2, b2 = planes[m, 0], planes[m, 1], planes[m, 2], planes[m, 3]
@@ -852,42 +855,107 @@ def _polytope_vertex(planes, triple, feasibility_slack):
     determinant = a0 * m0 + a1 * m1 + a2 * m2
     if not abs(determinant) > 1e-12 * largest ** 3:
         return False, 0.0, 0.0, 0.0
-    # Cramer's rule: x = (b0 (c × e) + b1 (e × a) + b2 (a × c)) / det
+    # x = (b0 (c × e) + b1 (e × a) + b2 (a × c)) / det
     x = (b0 * m0 + b1 * (e1 * a2 - e2 * a1) + b2 * (a1 * c2 - a2 * c1)) / determinant
     y = (b0 * m1 + b1 * (e2 * a0 - e0 * a2) + b2 * (a2 * c0 - a0 * c2)) / determinant
     z = (b0 * m2 + b1 * (e0 * a1 - e1 * a0) + b2 * (a0 * c1 - a1 * c0)) / determinant
-    for h in range(planes.shape[0]):
-        if planes[h, 0] * x + planes[h, 1] * y + planes[h, 2] * z - planes[h, 3] > feasibility_slack:
-            return False, x, y, z
     return True, x, y, z
 
 
 @_jit
-def _polytope_extents(planes, normals, triples, feasibility_slack, result):
-    """Into ``result`` (K, 2): the largest and smallest n · x over the polytope of the half-spaces
-    ``planes`` (H, 4) (g · x <= h) for each of the ``normals`` (K, 3); (-inf, inf) where it is empty. The
-    polytope's vertices are enumerated — every 3 of the planes (``triples``, ``_polytope_vertex``) — and
-    serve every objective at once. Reference: the numpy path of ``cull.farthest_extents`` (numpy's ``det``
-    and ``solve``)."""
-    for k in range(normals.shape[0]):
-        result[k, 0], result[k, 1] = -np.inf, np.inf
-    for r in range(triples.shape[0]):
-        found, x, y, z = _polytope_vertex(planes, triples[r], feasibility_slack)
-        if found:
-            for k in range(normals.shape[0]):
-                value = normals[k, 0] * x + normals[k, 1] * y + normals[k, 2] * z
-                result[k, 0] = max(result[k, 0], value)
-                result[k, 1] = min(result[k, 1], value)
+def _in_wedge(planes, point, slack):
+    """Whether ``point`` is within ``slack`` of the four wedge half-spaces, rows 6–9 of ``planes``."""
+    for h in range(6, 10):
+        if planes[h, 0] * point[0] + planes[h, 1] * point[1] + planes[h, 2] * point[2] - planes[h, 3] > slack:
+            return False
+    return True
 
 
 @_jit
-def _has_vertex(planes, triples, feasibility_slack):
-    """Whether the polytope of ``_polytope_extents`` is not empty: the same enumeration, ended by the first
-    vertex found (``triples`` list the box's corners first)."""
-    for r in range(triples.shape[0]):
-        if _polytope_vertex(planes, triples[r], feasibility_slack)[0]:
-            return True
-    return False
+def _in_box(low, high, point, slack, skip):
+    """Whether ``point`` is within ``slack`` of the box ``low``–``high`` along every axis but ``skip``."""
+    for k in range(3):
+        if k != skip and (point[k] - high[k] > slack or low[k] - point[k] > slack):
+            return False
+    return True
+
+
+@_jit
+def _visit(result, normals, point):
+    """Widen the extents ``result`` (K, 2) over ``normals`` (K, 3) to the polytope vertex ``point``."""
+    for k in range(normals.shape[0]):
+        value = normals[k, 0] * point[0] + normals[k, 1] * point[1] + normals[k, 2] * point[2]
+        result[k, 0] = max(result[k, 0], value)
+        result[k, 1] = min(result[k, 1], value)
+
+
+@_jit
+def _box_wedge_vertices(planes, apexes, apex_found, normals, slack, result, point, any_only):
+    """The vertices of (box ∩ wedge): ``planes`` (10, 4) are the box's six half-spaces (x_k <= high_k, then
+    -x_k <= -low_k) and the wedge's four, all pushed out already. Every vertex where three planes meet —
+    the box's 8 corners, its 12 edges against each wedge plane, its 6 faces against each line of two wedge
+    planes, the wedge's own 4 corners (``apexes``, found once per caster) — kept when regular and within
+    ``slack`` of every half-space: the enumeration of ``cull.farthest_extents`` (the reference), each kind
+    solved in the few operations its unit box rows leave. With ``any_only``, returns at the first vertex;
+    else widens ``result`` (K, 2) over ``normals`` (K, 3) at each. Returns whether there is one."""
+    low = np.empty(3)
+    high = np.empty(3)
+    for k in range(3):
+        low[k], high[k] = -planes[3 + k, 3], planes[k, 3]
+    found = False
+    for corner in range(8):  # three box planes
+        for k in range(3):
+            point[k] = high[k] if (corner >> k) & 1 else low[k]
+        if _in_wedge(planes, point, slack):
+            found = True
+            if any_only:
+                return True
+            _visit(result, normals, point)
+    for a in range(3):  # two box planes (an edge along axis a) and a wedge plane
+        b, c = (a + 1) % 3, (a + 2) % 3
+        for side in range(4):
+            point[b] = high[b] if side & 1 else low[b]
+            point[c] = high[c] if side & 2 else low[c]
+            for w in range(6, 10):
+                g = planes[w]
+                largest = max(1.0, abs(g[0]), abs(g[1]), abs(g[2]))
+                if not abs(g[a]) > 1e-12 * largest ** 3:
+                    continue
+                point[a] = (g[3] - g[b] * point[b] - g[c] * point[c]) / g[a]
+                if _in_box(low, high, point, slack, -1) and _in_wedge(planes, point, slack):
+                    found = True
+                    if any_only:
+                        return True
+                    _visit(result, normals, point)
+    for a in range(3):  # a box plane (x_a at a bound) and two wedge planes
+        b, c = (a + 1) % 3, (a + 2) % 3
+        for side in range(2):
+            point[a] = high[a] if side else low[a]
+            for p in range(6, 10):
+                for q in range(p + 1, 10):
+                    g, h = planes[p], planes[q]
+                    largest = max(1.0, abs(g[0]), abs(g[1]), abs(g[2]), abs(h[0]), abs(h[1]), abs(h[2]))
+                    determinant = g[b] * h[c] - g[c] * h[b]  # ± det of (e_a, g, h)
+                    if not abs(determinant) > 1e-12 * largest ** 3:
+                        continue
+                    rg, rh = g[3] - g[a] * point[a], h[3] - h[a] * point[a]
+                    point[b] = (rg * h[c] - g[c] * rh) / determinant
+                    point[c] = (g[b] * rh - rg * h[b]) / determinant
+                    if _in_box(low, high, point, slack, a) and _in_wedge(planes, point, slack):
+                        found = True
+                        if any_only:
+                            return True
+                        _visit(result, normals, point)
+    for t in range(4):  # three wedge planes
+        if apex_found[t]:
+            for k in range(3):
+                point[k] = apexes[t, k]
+            if _in_box(low, high, point, slack, -1) and _in_wedge(planes, point, slack):
+                found = True
+                if any_only:
+                    return True
+                _visit(result, normals, point)
+    return found
 
 
 @_jit
@@ -905,7 +973,7 @@ def _box_support(n, low, high):
 
 
 @_parallel
-def reach_extents(pairs, runs, boxes, wedge_planes, normals, triples, scale):
+def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale):
     """The compiled ``cull.reach_and_extents`` after its pairs: for each (caster, receiver) pair, whether
     the caster's wedge meets the receiver's box, and per caster the largest and smallest n · x over
     (wedge ∩ box) of its pairs' boxes for each of its ``normals`` (O, K, 3): (meets (P,), farthest (O, K),
@@ -918,8 +986,9 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, triples, scale):
     lies in the box widened by ``margin`` (its push plus the feasibility slack, and a hair more for
     rounding), so a pair whose widened box lies beyond one wedge plane (by more than the slack) meets
     nothing; and a pair whose widened box cannot move its caster's extents past the values already found
-    needs only whether it meets, which the first vertex found answers. On the generated 2,000-object level
-    with a point light, a quarter of the pairs are separated and an eighth bounded."""
+    needs only whether it meets, which the first vertex found answers (``_box_wedge_vertices``). On the
+    generated 2,000-object level with a point light, a quarter of the pairs are separated and an eighth
+    bounded."""
     casters, objectives = normals.shape[0], normals.shape[1]
     meets = np.zeros(pairs.shape[0], np.bool_)
     farthest = np.full((casters, objectives), -np.inf)
@@ -929,12 +998,16 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, triples, scale):
     for run in numba.prange(runs.shape[0] - 1):
         planes = np.empty((10, 4))
         extents = np.empty((objectives, 2))
-        low, high = np.empty(3), np.empty(3)
+        low, high, point = np.empty(3), np.empty(3), np.empty(3)
+        apexes, apex_found = np.empty((4, 3)), np.zeros(4, np.bool_)
         i = pairs[runs[run], 0]
         for h in range(4):
             g = wedge_planes[i, h]
             planes[6 + h, :3] = g[:3]
             planes[6 + h, 3] = g[3] + inflate * np.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
+        for t in range(4):  # the wedge's own corners: the planes other than 6 + t
+            i0, i1, i2 = _WEDGE_TRIPLES[t, 0], _WEDGE_TRIPLES[t, 1], _WEDGE_TRIPLES[t, 2]
+            apex_found[t], apexes[t, 0], apexes[t, 1], apexes[t, 2] = _solve3(planes, i0, i1, i2)
         for p in range(runs[run], runs[run + 1]):
             box = boxes[pairs[p, 1]]
             for k in range(3):
@@ -959,10 +1032,11 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, triples, scale):
                 planes[3 + k, k] = -1.0
                 planes[3 + k, 3] = -box[0, k] + inflate
             if bounded:
-                meets[p] = _has_vertex(planes, triples, slack)
+                meets[p] = _box_wedge_vertices(planes, apexes, apex_found, normals[i], slack, extents, point, True)
                 continue
-            _polytope_extents(planes, normals[i], triples, slack, extents)
-            if extents[0, 0] > -np.inf:
+            for k in range(objectives):
+                extents[k, 0], extents[k, 1] = -np.inf, np.inf
+            if _box_wedge_vertices(planes, apexes, apex_found, normals[i], slack, extents, point, False):
                 meets[p] = True
                 for k in range(objectives):
                     farthest[i, k] = max(farthest[i, k], extents[k, 0])
