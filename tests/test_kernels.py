@@ -231,6 +231,25 @@ def test_culling_filters_agree_with_exact_tests_on_a_level(monkeypatch):
     assert any(first < count for first, count in decided)  # and the sides had to decide others
 
 
+def test_occlusion_on_triangles_listed_out_of_object_order():
+    """A scene whose objects' triangles are interleaved: occlusion culling walks them through a stored
+    object order (``cull.FaceRuns.order``, empty when the file lists objects together) and gives the
+    reference's volumes."""
+    from conftest import MESHES
+    from svgeom.intake import load_scene
+
+    scene = load_scene([MESHES / "zdm2.obj"])
+    shuffle = np.random.default_rng(4).permutation(len(scene.faces))
+    mixed = replace(scene, faces=scene.faces[shuffle], object_ids=scene.object_ids[shuffle])
+    prepared = prepare(mixed)
+    assert len(prepared.geometry.runs.order) == len(mixed.faces)
+    assert len(prepare(scene).geometry.runs.order) == 0
+    for light in [(0.6, 1.2, 0.9, 1.0), (0.3, 1.0, 0.2, 0.0)]:
+        fast = bake_light(prepared, light)
+        assert fast.stats["reduction"]["occlusion_tests"] > 0
+        assert_same_volume(fast, bake_light(prepared, light, reference=True))
+
+
 @pytest.mark.parametrize("light", [(0.6, 1.2, 0.9, 1.0), (0.3, 1.0, 0.2, 0.0)], ids=["point", "directional"])
 def test_reach_and_extents_match_the_programmes_solved_in_full(light):
     """``kernels.reach_extents`` skips the programmes of pairs that are separated by a wedge plane or cannot

@@ -86,7 +86,7 @@ class FaceRuns:
     It does not depend on the light, so a bake builds it once; the kernels skip the triangles a light does
     not make casting."""
 
-    order: np.ndarray  # (F,) int32
+    order: np.ndarray  # (F,) int32, or empty: the triangles already come object by object (the identity)
     starts: np.ndarray  # (K + 1,) int64
     object_runs: np.ndarray  # (O + 1,) int64
     boxes: np.ndarray  # (K, 2, 3)
@@ -94,17 +94,21 @@ class FaceRuns:
 
 def face_runs(vertices, faces, face_objects, count: int, pad: float) -> FaceRuns:
     """``FaceRuns`` of a scene's triangles (mesh files list an object's triangles together, so the order is
-    mostly the identity); the run boxes compiled (``kernels.run_boxes``) where ``compiled`` wants it."""
+    mostly the identity, then not stored); the run boxes compiled (``kernels.run_boxes``) where
+    ``compiled`` wants it."""
     if np.any(face_objects[1:] < face_objects[:-1]):
         order = np.argsort(face_objects, kind="stable").astype(np.int32)
+        starts, object_runs = triangle_runs(face_objects[order], count)
     else:
-        order = np.arange(len(faces), dtype=np.int32)
-    starts, object_runs = triangle_runs(face_objects[order], count)
+        order = np.zeros(0, np.int32)  # the identity, not stored: 4 bytes per triangle
+        starts, object_runs = triangle_runs(face_objects, count)
     if compiled.wanted(len(faces)):
         from .kernels import run_boxes  # noqa: PLC0415  (numba loads only for large scenes)
+
+        boxes = run_boxes(vertices, faces, order, starts, pad)
     else:
-        run_boxes = run_boxes_reference
-    return FaceRuns(order, starts, object_runs, run_boxes(vertices, faces, order, starts, pad))
+        boxes = run_boxes_reference(vertices, faces, order if len(order) else np.arange(len(faces)), starts, pad)
+    return FaceRuns(order, starts, object_runs, boxes)
 
 
 def box_corners(boxes: np.ndarray) -> np.ndarray:

@@ -1232,7 +1232,7 @@ def _point_crossings(x, o, light, vertices, faces, signs, face_order, chunk_star
             if not _segment_meets_box(x, light, chunk_boxes[k, 0], chunk_boxes[k, 1]):
                 continue
             for r in range(chunk_starts[k], chunk_starts[k + 1]):
-                f = face_order[r]
+                f = face_order[r] if face_order.shape[0] else r  # empty: the identity
                 s = signs[f]
                 if s == 0:
                     continue
@@ -1256,7 +1256,8 @@ def crossings_by_object(points, point_objects, light, vertices, faces, signs, fa
     """(P, O) int: for point p (the centre of object ``point_objects[p]``'s box), how many casting
     triangles of each live object j that may reach that box (``rough[j, o]``) its segment to the light
     crosses. ``signs`` (F,) is each triangle's orientation toward the light (0: edge-on, never crossed).
-    ``face_order`` lists the triangles object by object (those of ``signs`` 0 are skipped), cut into runs: run k is
+    ``face_order`` lists the triangles object by object (empty: in their own order; those of ``signs`` 0
+    are skipped), cut into runs: run k is
     ``face_order[chunk_starts[k]:chunk_starts[k + 1]]``, object j owns runs ``object_chunks[j]`` to
     ``object_chunks[j + 1]``, and ``chunk_boxes[k]`` (2, 3) is a padded box around run k's triangles.
     Crossed where the point is strictly beyond the triangle's plane and inside its light cone: the four
@@ -1372,7 +1373,7 @@ def _cap_meets(o, box, alive, rough, vertices, faces, signs, face_order, chunk_s
             for k in range(object_chunks[j], object_chunks[j + 1]):
                 if not _apart(chunk_boxes[k, 0], chunk_boxes[k, 1], box):
                     for r in range(chunk_starts[k], chunk_starts[k + 1]):
-                        f = face_order[r]
+                        f = face_order[r] if face_order.shape[0] else r
                         if signs[f] != 0 and _triangle_meets_box(vertices[faces[f, 0]], vertices[faces[f, 1]],
                                                                  vertices[faces[f, 2]], centre, half):
                             return True
@@ -1460,7 +1461,7 @@ def truncated_surface(vertices, side_edges, cap_faces, object_of_vertex, light, 
 @_parallel
 def run_boxes(vertices, faces, order, starts, pad):
     """``cull.run_boxes_reference`` (the reference): for each run ``order[starts[k]:starts[k + 1]]`` the
-    box of its triangles' corners, padded by ``pad``."""
+    box of its triangles' corners, padded by ``pad`` (an empty ``order``: the identity)."""
     runs = starts.shape[0] - 1
     boxes = np.empty((runs, 2, 3))
     for k in numba.prange(runs):
@@ -1469,7 +1470,7 @@ def run_boxes(vertices, faces, order, starts, pad):
             boxes[k, 1, axis] = -np.inf
         for r in range(starts[k], starts[k + 1]):
             for i in range(3):
-                v = faces[order[r], i]
+                v = faces[order[r] if order.shape[0] else r, i]
                 for axis in range(3):
                     boxes[k, 0, axis] = min(boxes[k, 0, axis], vertices[v, axis])
                     boxes[k, 1, axis] = max(boxes[k, 1, axis], vertices[v, axis])
