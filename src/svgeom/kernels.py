@@ -619,7 +619,21 @@ def occlusion_testable(boxes, light, alive, candidates, rough, tree_centres, tre
         corner = np.empty(3)
         stack = np.empty(128, np.int64)
         every_corner = True
+        # The corners nearest the light first: the likeliest to be lit, which ends the search.
+        keys, order = np.empty(8), np.empty(8, np.int64)
         for index in range(8):
+            x, y, z = boxes[o, (index >> 2) & 1, 0], boxes[o, (index >> 1) & 1, 1], boxes[o, index & 1, 2]
+            if light[3] != 0.0:
+                keys[index] = (x - light[0]) ** 2 + (y - light[1]) ** 2 + (z - light[2]) ** 2
+            else:  # along the light's direction of travel, -d
+                keys[index] = -(x * light[0] + y * light[1] + z * light[2])
+            position = index
+            while position > 0 and keys[order[position - 1]] > keys[index]:
+                order[position] = order[position - 1]
+                position -= 1
+            order[position] = index
+        for rank in range(8):
+            index = order[rank]
             corner[0] = boxes[o, (index >> 2) & 1, 0]
             corner[1] = boxes[o, (index >> 1) & 1, 1]
             corner[2] = boxes[o, index & 1, 2]
