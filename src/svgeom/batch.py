@@ -211,7 +211,7 @@ def run_batch(scenes: list[BatchScene], outdir, client, stale: dict[str, str], o
 def local_cluster(workers: int):
     """A ``distributed.LocalCluster`` of ``workers`` single-threaded worker processes, quiet."""
     import dask  # noqa: PLC0415  (Dask loads only for a batch)
-    from distributed import LocalCluster  # noqa: PLC0415
+    from distributed import LocalCluster  # noqa: PLC0415  (the same)
 
     dask.config.set({"logging.distributed": "critical", "distributed.worker.daemon": False})
     return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0")

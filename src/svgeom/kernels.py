@@ -1058,15 +1058,17 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale):
     return meets, farthest, nearest
 
 
-@_parallel
+@_jit
 def clamp_choice(alive, reach, receivers, own, steepest, farthest, nearest, inverse_cosines, wedge_usable, normals,
                  cos_limit):
     """``cull.clamp_planes`` (the numpy reference) caster by caster, in its arithmetic: the far and near
-    planes (O, 4) each, of the normal with the shortest total extrusion among the usable ones."""
+    planes (O, 4) each, of the normal with the shortest total extrusion among the usable ones. Serial: a
+    few operations per caster, where a parallel kernel would cost more to start (and to load) than it
+    saves."""
     count, candidates = own.shape[0], own.shape[1]
     far_planes = np.zeros((count, 4))
     near_planes = np.zeros((count, 4))
-    for o in numba.prange(count):
+    for o in range(count):
         if not alive[o]:
             continue
         wanted = False

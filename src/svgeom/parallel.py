@@ -147,7 +147,7 @@ def dask_client(scheduler: str, timeout_s: float = 5.0):
 
 
 def _on_dask(prepared, lights, scheduler, report) -> list[dict]:
-    from distributed import as_completed as dask_completed  # noqa: PLC0415
+    from distributed import as_completed as dask_completed  # noqa: PLC0415  (Dask loads only for --scheduler)
 
     client = dask_client(scheduler)
     try:

@@ -22,7 +22,7 @@ def gl():
     """The PyOpenGL ``OpenGL.GL`` module, imported lazily (so importing svrender never needs libGL)."""
     global _GL
     if _GL is None:
-        from OpenGL import GL  # noqa: PLC0415 (deliberately lazy)
+        from OpenGL import GL  # noqa: PLC0415  (deliberately lazy)
 
         _GL = GL
     return _GL

@@ -103,7 +103,7 @@ def browser_mask(directory, camera: Camera, light: int = 0, timeout_s: float = 6
     ``directory`` (``write_viewer``) with ``camera``."""
     try:
         from playwright.sync_api import Error as PlaywrightError  # noqa: PLC0415  (only the browser check needs it)
-        from playwright.sync_api import sync_playwright  # noqa: PLC0415
+        from playwright.sync_api import sync_playwright  # noqa: PLC0415  (the same)
     except ImportError:
         raise BadInput("the browser check needs playwright (pip install playwright)") from None
     handler = functools.partial(_QuietHandler, directory=str(directory))
