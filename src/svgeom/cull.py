@@ -552,6 +552,8 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
         # the first one that neither decides go further.
         first = decided_by_caps(order, centres, light, alive, rough, boxes, volume.vertices, volume.faces, signs,
                                 runs.order, runs.starts, runs.object_runs, runs.boxes)
+        if first == len(order):
+            return alive, tested
         order, centres = order[first:], centres[first:]
         crossed = crossings_by_object(centres, order, light, volume.vertices, volume.faces, signs, runs.order,
                                       runs.starts, runs.object_runs, runs.boxes, alive, rough, boxes)  # (C, O)
