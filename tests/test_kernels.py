@@ -371,3 +371,30 @@ def test_small_scenes_do_not_load_numba():
     out = subprocess.run([sys.executable, "-c", code, str(MESHES / "spot.obj")], capture_output=True, text=True,
                          check=True).stdout.strip()
     assert out == "False"
+
+
+def test_a_large_scene_loads_no_scipy_for_its_small_objects_or_numba(tmp_path):
+    """A bake from files that runs the kernels, of a large object beside a small one, imports neither
+    scipy.linalg (numba's BLAS probe is answered "absent": no kernel uses BLAS) nor scipy.sparse or
+    scipy.spatial (the small object is welded by the kernels the large one loads, ``compiled.for_scene``)."""
+    import subprocess
+    import sys
+
+    floor = trimesh.creation.box((6, 0.1, 6))
+    floor.apply_translation((0, -1.5, 0))
+    floor.export(tmp_path / "floor.ply")
+    trimesh.creation.icosphere(subdivisions=6).export(tmp_path / "sphere.ply")
+    code = ("import sys, svgeom; bake = svgeom.bake(sys.argv[1:], [(1, 3, 1, 1)]); "
+            "print('numba' in sys.modules, sorted(m for m in ('scipy.linalg', 'scipy.sparse', 'scipy.spatial') "
+            "if m in sys.modules), len(bake.volumes[0].side_edges) > 0)")
+    out = subprocess.run([sys.executable, "-c", code, str(tmp_path / "floor.ply"), str(tmp_path / "sphere.ply")],
+                         capture_output=True, text=True, check=True).stdout.strip()
+    assert out == "True [] True"
+
+
+def test_a_scene_size_makes_its_small_steps_compiled():
+    with compiled.for_scene(compiled.MIN_TRIANGLES):
+        assert compiled.wanted(12)
+        with compiled.for_scene(10):  # nested: the larger size holds
+            assert compiled.wanted(12)
+    assert not compiled.wanted(12) or compiled.policy == "always"

@@ -3,12 +3,21 @@
 Loading numba and each kernel from its on-disk cache costs a process ~0.5–1 s and ~90 MiB, which a small
 one-shot bake never wins back; the references give identical results (``tests/test_kernels.py``). So each
 step picks the kernel only for inputs of at least ``MIN_TRIANGLES`` triangles (vertices, objects: the
-same count of elements), and numba is imported only then. ``policy`` overrides the choice: ``"always"``
-(the kernel tests hold every kernel to its reference on small inputs too) or ``"never"``.
+same count of elements), and numba is imported only then. Within ``for_scene``, a step of one object
+counts as large as its whole scene: a small object beside a large one takes the kernels the large one
+loads anyway (a floor welded by the reference next to a 1.3 M-triangle sphere imported scipy for it:
+0.2 s). ``policy`` overrides the choice: ``"always"`` (the kernel tests hold every kernel to its
+reference on small inputs too) or ``"never"``.
 """
+
+from contextlib import contextmanager
+from contextvars import ContextVar
 
 MIN_TRIANGLES = 50_000
 policy = "auto"  # "auto" | "always" | "never"
+
+#: The size of the scene whose parts are being handled (``for_scene``); 0 outside one.
+_scene_size: ContextVar[int] = ContextVar("scene_size", default=0)
 
 
 def wanted(size: int) -> bool:
@@ -17,4 +26,15 @@ def wanted(size: int) -> bool:
         return True
     if policy == "never":
         return False
-    return size >= MIN_TRIANGLES
+    return max(size, _scene_size.get()) >= MIN_TRIANGLES
+
+
+@contextmanager
+def for_scene(size: int):
+    """Within: every step counts as at least ``size`` elements (a scene's triangles, while its objects are
+    handled one by one)."""
+    token = _scene_size.set(max(size, _scene_size.get()))
+    try:
+        yield
+    finally:
+        _scene_size.reset(token)

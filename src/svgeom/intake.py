@@ -498,31 +498,32 @@ def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None, max_trian
     vertex_blocks, face_blocks, id_blocks, names, object_roles = [], [], [], [], []
     offset = 0
     object_count, welded = sum(len(objects) for _, objects in raw), 0
-    for (_, objects), role in zip(raw, roles):
-        while objects:  # each raw object is released once welded: peak memory is one copy, not two
-            tell("welding", welded, object_count)
-            welded += 1
-            obj = objects.pop(0)
-            report.triangles_in += len(obj.faces)
-            report.vertices_in += len(obj.vertices)
-            vertices, faces = weld(obj.vertices, obj.faces, tolerance)
-            name = obj.name
-            del obj
-            keep, collapsed, zero_area = clean_triangles(vertices, faces, area_epsilon)
-            report.collapsed_triangles += collapsed
-            report.zero_area_triangles += zero_area
-            if collapsed or zero_area:
-                faces = faces[keep]
-            if not len(faces):
-                continue
-            report.duplicate_triangles += count_duplicate_triangles(faces)
-            faces += offset  # weld returned a fresh array
-            vertex_blocks.append(vertices)
-            face_blocks.append(faces)
-            id_blocks.append(np.full(len(faces), len(names), np.int32))
-            names.append(name)
-            object_roles.append(ROLE_FLAGS[role])
-            offset += len(vertices)
+    with compiled.for_scene(total):  # each object welded and cleaned as its whole scene's size would be
+        for (_, objects), role in zip(raw, roles):
+            while objects:  # each raw object is released once welded: peak memory is one copy, not two
+                tell("welding", welded, object_count)
+                welded += 1
+                obj = objects.pop(0)
+                report.triangles_in += len(obj.faces)
+                report.vertices_in += len(obj.vertices)
+                vertices, faces = weld(obj.vertices, obj.faces, tolerance)
+                name = obj.name
+                del obj
+                keep, collapsed, zero_area = clean_triangles(vertices, faces, area_epsilon)
+                report.collapsed_triangles += collapsed
+                report.zero_area_triangles += zero_area
+                if collapsed or zero_area:
+                    faces = faces[keep]
+                if not len(faces):
+                    continue
+                report.duplicate_triangles += count_duplicate_triangles(faces)
+                faces += offset  # weld returned a fresh array
+                vertex_blocks.append(vertices)
+                face_blocks.append(faces)
+                id_blocks.append(np.full(len(faces), len(names), np.int32))
+                names.append(name)
+                object_roles.append(ROLE_FLAGS[role])
+                offset += len(vertices)
     tell("welding", object_count, object_count)
     if not face_blocks:
         raise BadInput(f"{paths[0]}: every triangle is degenerate (collapsed or zero-area)")

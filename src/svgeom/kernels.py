@@ -31,10 +31,29 @@ The arithmetic of ``cast_weights`` is written in the same order as the reference
 both give the same facing value bit for bit and never disagree about which triangles are edge-on.
 """
 
+import sys
+
 import numba
 import numpy as np
 
 from .counters import EDGE_ON_COSINE
+
+
+def _load_numba_without_blas_probe() -> None:
+    """Load numba's array typing now, telling its BLAS probe that there is none. ``numba.np.arraymath``
+    checks at import whether ``np.dot`` can have a BLAS by importing ``scipy.linalg`` — 0.2 s of every
+    process that runs a kernel, a tenth of a one-shot bake — and no kernel here uses BLAS. While the probe
+    runs, ``scipy.linalg`` reads as absent; afterwards it imports as usual for whoever needs it."""
+    if "numba.np.arraymath" in sys.modules or "scipy.linalg" in sys.modules:
+        return  # already probed, or scipy.linalg already paid for: nothing to save
+    sys.modules["scipy.linalg"] = None  # an import of it (or below it) raises ImportError
+    try:
+        import numba.np.arraymath  # noqa: F401, PLC0415  (the probe, answered "no BLAS")
+    finally:
+        del sys.modules["scipy.linalg"]
+
+
+_load_numba_without_blas_probe()
 
 _jit = numba.njit(cache=True, nogil=True)
 _parallel = numba.njit(cache=True, nogil=True, parallel=True)
