@@ -199,3 +199,21 @@ def test_json_output_is_the_json_alone_and_a_closed_pipe_is_quiet(spot_bake):
     reader.stdout.close()  # the reader is gone before the command (still starting up) writes a line
     _, errors = reader.communicate()
     assert reader.returncode == 141 and b"error" not in errors.lower(), errors
+
+
+def test_every_command_is_found_in_the_module_that_defines_it():
+    """``svkit`` imports a command's module only when the command runs: its table names exactly the
+    commands the modules define, and a bake imports no renderer."""
+    import importlib
+
+    from svcli.main import COMMAND_MODULES
+
+    defined = {}
+    for module in set(COMMAND_MODULES.values()):
+        for command in importlib.import_module(f"svcli.{module}").COMMANDS:
+            defined[command.name] = module
+    assert defined == COMMAND_MODULES
+    code = ("import sys; from svcli.main import cli; cli(['bake', '--help'], standalone_mode=False); "
+            "print(sorted(m for m in sys.modules if m.startswith('svrender') or m == 'moderngl'))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip().splitlines()[-1] == "[]"

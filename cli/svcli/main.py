@@ -4,6 +4,7 @@ Every SvkitError (bad input, bad file, missing GL library) and every OS error on
 line on stderr and exit code 2, with no traceback.
 """
 
+import importlib
 import os
 import signal
 import sys
@@ -18,7 +19,26 @@ def _exit_on_terminate(signum, frame):
     sys.exit(128 + signum)
 
 
+#: Which module defines each command: a command's module is imported only when it runs (or for the help
+#: listing), so ``svkit bake`` does not pay for the renderer's imports. ``tests/test_cli.py`` checks that
+#: every module's ``COMMANDS`` are exactly these.
+COMMAND_MODULES = {
+    "bake": "commands_geom", "inspect": "commands_geom", "verify": "commands_geom", "export": "commands_geom",
+    "render": "render_cmd", "verify-render": "render_cmd", "compare": "compare_cmd", "demo": "demo_cmd",
+    "web": "web_cmd", "web-check": "web_cmd", "batch": "batch_cmd",
+}
+
+
 class SvkitGroup(click.Group):
+    def list_commands(self, ctx):
+        return sorted(COMMAND_MODULES)
+
+    def get_command(self, ctx, name):
+        if name not in COMMAND_MODULES:
+            return None
+        module = importlib.import_module(f"{__package__}.{COMMAND_MODULES[name]}")
+        return next(command for command in module.COMMANDS if command.name == name)
+
     def invoke(self, ctx):
         signal.signal(signal.SIGTERM, _exit_on_terminate)
         try:
@@ -40,14 +60,3 @@ class SvkitGroup(click.Group):
 @click.version_option(package_name="svkit")
 def cli():
     """svkit: exact stencil shadow volumes for any triangle mesh."""
-
-
-def _register() -> None:
-    from . import batch_cmd, commands_geom, compare_cmd, demo_cmd, render_cmd, web_cmd
-
-    for module in (commands_geom, render_cmd, compare_cmd, demo_cmd, web_cmd, batch_cmd):
-        for command in module.COMMANDS:
-            cli.add_command(command)
-
-
-_register()
