@@ -398,3 +398,45 @@ def test_a_scene_size_makes_its_small_steps_compiled():
         with compiled.for_scene(10):  # nested: the larger size holds
             assert compiled.wanted(12)
     assert not compiled.wanted(12) or compiled.policy == "always"
+
+
+def test_a_cap_one_ulp_outside_a_box_does_not_meet_it():
+    """The caps' test decides as the reference does: a cap whose corners lie one ulp above a candidate's
+    box misses it (the separating-axis test alone, in rounded arithmetic, said it met it and kept a caster
+    the reference culls). Found by an independent review."""
+    from svgeom.intake import load_scene
+
+    floor = trimesh.creation.box([10, 10, 0.2])
+    floor.apply_translation([0, 0, -1.5])
+    tall = trimesh.creation.box([0.5, 0.5, 6])
+    tall.apply_translation([4, 4, 3.1])
+    quad = trimesh.Trimesh([[-1.5, -1.5, 2.5], [1.5, -1.5, 2.5], [1.5, 1.5, 2.5], [-1.5, 1.5, 2.5]],
+                           [[0, 1, 2], [0, 2, 3]], process=False)
+    for height in 2.0 + 1e-4 * np.arange(50):  # a box whose top, one ulp up, rounds to inside in (v - c) <= h
+        hidden = trimesh.creation.box([0.6, 0.6, height])
+        hidden.apply_translation([0, 0, 0.35])
+        scene = load_scene([floor, tall, hidden, quad])
+        low, top = prepare(scene).geometry.boxes[2, :, 2]  # the hidden box's padded bottom and top
+        if np.nextafter(top, np.inf) - (low + top) / 2 <= (top - low) / 2:
+            break
+    else:
+        pytest.fail("no box height whose top rounds that way")
+    vertices = scene.vertices.copy()
+    vertices[np.unique(scene.faces[scene.object_ids == 3]), 2] = np.nextafter(top, np.inf)
+    prepared = prepare(replace(scene, vertices=vertices))
+    assert prepared.geometry.boxes[2, 1, 2] == top
+    light = (0.05, 0.03, 5.0, 1.0)
+    fast = bake_light(prepared, light)
+    assert fast.stats["reduction"]["culled_by_occlusion"] == 1  # the box under the quad is in its shadow
+    assert_same_volume(fast, bake_light(prepared, light, reference=True))
+
+
+def test_wedge_frames_of_directional_lights_bit_for_bit():
+    from svgeom.cull import wedge_frames_reference
+    from svgeom.kernels import wedge_frames
+
+    boxes = np.random.default_rng(1).normal(size=(5, 2, 3))
+    for direction in np.random.default_rng(2).normal(size=(200, 3)):
+        light = np.array([*direction, 0.0])
+        assert all(np.array_equal(a, b) for a, b in zip(wedge_frames(boxes, light),
+                                                        wedge_frames_reference(boxes, light)))

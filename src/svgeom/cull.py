@@ -160,8 +160,8 @@ def wedge_frames_reference(boxes, light):
     the axis from a point light through the box's centre (or along a directional light), the light (or
     the world origin) and two unit directions square to the axis."""
     count = len(boxes)
-    if light[3] == 0.0:
-        axis = np.broadcast_to(-light[:3] / np.linalg.norm(light[:3]), (count, 3)).copy()
+    if light[3] == 0.0:  # the length as a sum of squares in order (np.linalg.norm's dot may round otherwise)
+        axis = np.broadcast_to(-light[:3] / np.sqrt(np.sum(light[:3] * light[:3])), (count, 3)).copy()
         origin = np.zeros((count, 3))
     else:
         origin = np.broadcast_to(light[:3], (count, 3)).copy()

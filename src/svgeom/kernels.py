@@ -1401,16 +1401,24 @@ def occlusion_verdicts(order, crossed, alive, rough, boxes, triangles, low, high
 @_jit
 def _cap_meets(o, box, alive, rough, vertices, faces, signs, face_order, chunk_starts, object_chunks, chunk_boxes):
     """Whether a casting triangle (``signs`` ≠ 0) of a live caster other than o that may reach o's ``box``
-    meets it; the runs of ``crossings_by_object`` whose boxes miss it are skipped whole."""
+    meets it, decided as the reference decides a surface triangle: its bounds against the box exactly, then
+    the separating-axis test (which on its own, in rounded arithmetic, can call a corner one ulp outside
+    the box inside). The runs of ``crossings_by_object`` whose boxes miss the box are skipped whole."""
     centre, half = (box[0] + box[1]) / 2, (box[1] - box[0]) / 2
+    low, high = np.empty(3), np.empty(3)
     for j in range(alive.shape[0]):
         if alive[j] and rough[j, o] and j != o:
             for k in range(object_chunks[j], object_chunks[j + 1]):
                 if not _apart(chunk_boxes[k, 0], chunk_boxes[k, 1], box):
                     for r in range(chunk_starts[k], chunk_starts[k + 1]):
                         f = face_order[r] if face_order.shape[0] else r
-                        if signs[f] != 0 and _triangle_meets_box(vertices[faces[f, 0]], vertices[faces[f, 1]],
-                                                                 vertices[faces[f, 2]], centre, half):
+                        if signs[f] == 0:
+                            continue
+                        p, q, t = vertices[faces[f, 0]], vertices[faces[f, 1]], vertices[faces[f, 2]]
+                        for axis in range(3):
+                            low[axis] = min(p[axis], q[axis], t[axis])
+                            high[axis] = max(p[axis], q[axis], t[axis])
+                        if not _apart(low, high, box) and _triangle_meets_box(p, q, t, centre, half):
                             return True
     return False
 
