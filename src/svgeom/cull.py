@@ -21,6 +21,7 @@ All tests are conservative in exact geometry, at one resolution — no depth map
 """
 
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -107,7 +108,7 @@ def face_runs(vertices, faces, face_objects, count: int, pad: float) -> FaceRuns
 
         boxes = run_boxes(vertices, faces, order, starts, pad)
     else:
-        boxes = run_boxes_reference(vertices, faces, order if len(order) else np.arange(len(faces)), starts, pad)
+        boxes = run_boxes_reference(vertices, faces, order, starts, pad)
     return FaceRuns(order, starts, object_runs, boxes)
 
 
@@ -133,6 +134,12 @@ class Wedges:
     own: np.ndarray  # (O, 7) per candidate clamp normal n (clamp_normals): the caster's largest n · v
     steepest: np.ndarray  # (O, 7) per n: the smallest cosine between one of its extrusion rays and n
     inverse_cosines: np.ndarray  # (O, 7) per n: the sum of 1 / those cosines, its extrusions' length per depth
+
+    @cached_property
+    def normals(self) -> np.ndarray:
+        """(O, 7, 3) each caster's candidate clamp normals (``clamp_normals``), derived once per light for
+        the programmes and the clamp choice."""
+        return clamp_normals(self.depth_axis)
 
 
 def caster_wedges(vertices, geometry: ObjectGeometry, light: np.ndarray, measured: np.ndarray,
@@ -255,7 +262,7 @@ def farthest_extents(wedges: Wedges, boxes: np.ndarray, casters: np.ndarray, rec
     the definition of the compiled ``kernels.reach_extents`` (Cramer's rule, reduced per caster in place)."""
     planes = np.concatenate([_box_planes(boxes[receivers]), wedges.planes[casters]], axis=1)  # (P, 10, 4)
     planes[:, :, 3] += 1e-9 * scale * np.linalg.norm(planes[:, :, :3], axis=2)  # inflate: stay conservative
-    normals = clamp_normals(wedges.depth_axis[casters])  # (P, 7, 3)
+    normals = wedges.normals[casters]  # (P, 7, 3)
     chosen = planes[:, _TRIPLES]  # (P, 96, 3, 4)
     matrix, rhs = chosen[..., :3], chosen[..., 3]
     determinant = np.linalg.det(matrix)
@@ -300,8 +307,7 @@ def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, mea
         pairs = pairs_of(rough, wedges.usable, geometry.receivers)  # caster by caster
         runs = np.append(np.flatnonzero(np.r_[True, pairs[1:, 0] != pairs[:-1, 0]]), len(pairs)) if len(pairs) \
             else np.zeros(1, np.int64)
-        meets, farthest, nearest = reach_extents(pairs, runs, geometry.boxes, wedges.planes,
-                                                 clamp_normals(wedges.depth_axis), scale)
+        meets, farthest, nearest = reach_extents(pairs, runs, geometry.boxes, wedges.planes, wedges.normals, scale)
         reach[pairs[meets, 0], pairs[meets, 1]] = True
     farthest[~wedges.usable], nearest[~wedges.usable] = np.inf, -np.inf  # no wedge: it may reach anything
     return reach, farthest, nearest, wedges, rough
@@ -457,8 +463,8 @@ def triangle_runs(order_objects, count: int):
 
 def run_boxes_reference(vertices, faces, order, starts, pad: float):
     """The definition of ``kernels.run_boxes``: the box of each run's triangles ``faces[order[starts[k]:
-    starts[k + 1]]]``, padded by ``pad``."""
-    low, high = triangle_bounds(vertices[faces[order]])
+    starts[k + 1]]]``, padded by ``pad`` (an empty ``order``: the triangles in their own order)."""
+    low, high = triangle_bounds(vertices[faces[order] if len(order) else faces])
     boxes = np.empty((len(starts) - 1, 2, 3))
     if len(boxes):
         boxes[:, 0] = np.minimum.reduceat(low, starts[:-1]) - pad
@@ -511,8 +517,9 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     test looks only at the casters whose volumes may meet the tested box: the others can neither cover it
     nor cross its centre, so leaving them out changes no verdict. The centre crossings and the verdicts are
     compiled (``kernels.crossings_by_object``, ``kernels.decided_by_caps``, ``kernels.occlusion_verdicts``): a
-    candidate whose box meets one of the others' casting triangles is decided without building their
-    truncated sides, which are built only if some candidate gets past that. ``reference=True`` skips the
+    candidate whose box meets one of the others' casting triangles, or whose centre is lit, is decided
+    before any crossing is counted or any of their truncated sides built, which happens only for the
+    candidates from the first one neither decides. ``reference=True`` skips the
     filter — every candidate gets the exact test, which must reach the same verdicts — and counts crossings
     with ``crossings_by_object_reference``.
     """
@@ -535,9 +542,10 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     if not candidates.any():
         return alive, 0
     order = np.flatnonzero(candidates)
-    order = order[np.argsort(-np.linalg.norm(boxes[order].mean(axis=1) - light[:3] * light[3], axis=1))]
-    tested = len(order)
     centres = boxes[order].mean(axis=1)
+    farthest_first = np.argsort(-np.linalg.norm(centres - light[:3] * light[3], axis=1))
+    order, centres = order[farthest_first], centres[farthest_first]
+    tested = len(order)
     signs = np.where(volume.flipped, -1, 1).astype(np.int8) * volume.casting  # 0: not casting
     if reference:  # the casting triangles of the objects that may shadow a candidate
         face_objects = geometry.face_objects
@@ -620,7 +628,7 @@ def clamp_planes(geometry: ObjectGeometry, wedges: Wedges, reach: np.ndarray, fa
     numpy code is the definition of ``kernels.clamp_choice``, which runs unless ``reference``.
     """
     count = len(geometry.boxes)
-    normals = clamp_normals(wedges.depth_axis)
+    normals = wedges.normals
     own, steepest = wedges.own, wedges.steepest  # measured for every casting object, a superset of ``wanted``
     limit = np.cos(np.radians(MAX_CLAMP_ANGLE_DEG))
     if not reference:

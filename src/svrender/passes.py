@@ -337,22 +337,25 @@ def _draw_counter(frame: Frame, volume: GpuVolume, method: str, name: str, absol
     return draws, timed
 
 
-def fill(frame: Frame, volume: GpuVolume, method: str, backend: str) -> tuple[PassStats, np.ndarray]:
-    """Fill measurement (depth test off): fragments rasterised, with and without multiplicity, per pixel."""
+def fill(frame: Frame, volume: GpuVolume, method: str, backend: str, index: int | None = None
+         ) -> tuple[PassStats, np.ndarray]:
+    """Fill measurement (depth test off) of light ``index``'s volume: fragments rasterised, with and without
+    multiplicity, per pixel."""
     fbo = frame.targets.fill
     with gl_pass(frame, fbo, frame.programs.counter, volume.drawlist.light, depth_test=None, blend="add"):
         fbo.clear(0.0, 0.0, 0.0, 0.0)
         draws, timed = _draw_counter(frame, volume, method, "fill", absolute=True, sign=1.0)
     per_pixel = np.frombuffer(frame.targets.fill_tex.read(), np.float32).reshape(fbo.height, fbo.width)
     weighted = int(np.rint(per_pixel.astype(np.float64).sum()))
-    result = timed.stats("fill", draws, in_frame=False, figures={
+    result = timed.stats("fill", draws, light=index, in_frame=False, figures={
         "volume_fragments_unweighted": timed.samples, "volume_fragments_weighted": weighted,
         "max_depth_complexity": int(per_pixel.max(initial=0))})
     return result, per_pixel
 
 
-def stencil_count(frame: Frame, volume: GpuVolume, method: str, offset: int) -> tuple[PassStats, int]:
-    """The stencil count pass: (its record, the fragments that passed the depth test)."""
+def stencil_count(frame: Frame, volume: GpuVolume, method: str, offset: int, index: int | None = None
+                  ) -> tuple[PassStats, int]:
+    """The stencil count pass of light ``index``: (its record, the fragments that passed the depth test)."""
     dl = volume.drawlist
     with gl_pass(frame, frame.targets.color, frame.programs.stencil, dl.light, color=False) as program:
         rawgl.clear_stencil(offset)
@@ -368,7 +371,7 @@ def stencil_count(frame: Frame, volume: GpuVolume, method: str, offset: int) -> 
                 volume.arrays(program).render(moderngl.TRIANGLES, vertices=3 * r.count, first=3 * r.start,
                                               instances=r.multiplicity)
                 draws += 1
-    return timed.stats("count", draws, method=method, backend="stencil"), timed.samples
+    return timed.stats("count", draws, light=index, method=method, backend="stencil"), timed.samples
 
 
 def read_coverage(frame: Frame) -> np.ndarray:
@@ -383,15 +386,16 @@ def read_stencil_counts(frame: Frame) -> np.ndarray:
     return rawgl.read_stencil(frame.targets.width, frame.targets.height)[::-1]
 
 
-def counter_count(frame: Frame, volume: GpuVolume, method: str, offset: int) -> tuple[PassStats, int]:
-    """The counter count pass: (its record, the fragments that passed the depth test)."""
+def counter_count(frame: Frame, volume: GpuVolume, method: str, offset: int, index: int | None = None
+                  ) -> tuple[PassStats, int]:
+    """The counter count pass of light ``index``: (its record, the fragments that passed the depth test)."""
     fbo = frame.targets.count
     counting = COUNTING[method]
     with gl_pass(frame, fbo, frame.programs.counter, volume.drawlist.light, depth_test=counting.counter_depth_test,
                  blend="add"):
         fbo.clear(float(offset), 0.0, 0.0, 0.0)
         draws, timed = _draw_counter(frame, volume, method, "count", absolute=False, sign=counting.counter_sign)
-    return timed.stats("count", draws, method=method, backend="counter"), timed.samples
+    return timed.stats("count", draws, light=index, method=method, backend="counter"), timed.samples
 
 
 def read_counter_counts(frame: Frame) -> np.ndarray:

@@ -27,6 +27,7 @@ Only the plane receives shadows: ``mask`` is 1 on visible receiver pixels in lig
 
 import time
 from dataclasses import dataclass
+from typing import ClassVar
 
 import moderngl
 import numpy as np
@@ -38,7 +39,7 @@ from . import passes, rawgl
 from .camera import Camera, scene_bounds
 from .context import gl_info, parking_framebuffer
 from .renderer import Renderer, RenderResult, light_color, make_mask
-from .stats import LightStats, PassStats, RenderStats, record_dict
+from .stats import LightStats, PassStats, RenderStats
 from .techniques import REQUIRED, register
 
 #: A vertex is on the plane when its distance is below this fraction of the scene's bounding radius.
@@ -209,6 +210,7 @@ class PlanarLightStats(LightStats):
     casters: int
     casters_above_light: int
     receivers: int
+    cpu_key: ClassVar[str] = "prepare_ms"
 
     @property
     def shows(self) -> str:
@@ -217,9 +219,6 @@ class PlanarLightStats(LightStats):
     def summary(self, settings: dict) -> str:
         return (f"light {self.light}: planar shadow, {self.casters} caster triangles onto {self.receivers} "
                 "receiver triangles")
-
-    def to_dict(self) -> dict:
-        return record_dict(self, {"cpu_ms": "prepare_ms"})
 
 
 def render_planar(bake, camera: Camera | None = None, plane=(0.0, 1.0, 0.0, 0.0), lights=None,

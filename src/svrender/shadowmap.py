@@ -29,6 +29,7 @@ PCF averages N×N taps one texel apart. Why each choice:
 
 import time
 from dataclasses import dataclass
+from typing import ClassVar
 
 import moderngl
 import numpy as np
@@ -41,7 +42,7 @@ from .camera import Camera, scene_bounds
 from .context import gl_info, parking_framebuffer
 from .methods import point_triangle_distance
 from .renderer import Renderer, RenderResult, light_color, make_mask
-from .stats import LightStats, PassStats, RenderStats, record_dict
+from .stats import LightStats, PassStats, RenderStats
 from .techniques import register
 
 #: A point light gets one perspective map when the scene fits in a cone of this half-angle, else a cube map.
@@ -333,6 +334,7 @@ class ShadowMapLightStats(LightStats):
     ``cpu_ms``: planning its views. The map's size and filter are the frame's settings."""
 
     kind: str
+    cpu_key: ClassVar[str] = "plan_ms"
 
     @property
     def shows(self) -> str:
@@ -342,9 +344,6 @@ class ShadowMapLightStats(LightStats):
         m = settings["shadowmap"]
         return (f"light {self.light}: {self.kind} shadow map {m['size']}², PCF {m['pcf']}×{m['pcf']}, bias "
                 f"{m['bias']}, slope bias {m['slope_bias']}")
-
-    def to_dict(self) -> dict:
-        return record_dict(self, {"cpu_ms": "plan_ms"})
 
 
 def render_shadowmap(bake, camera: Camera | None = None, size: int = DEFAULT_SIZE, bias: float = DEFAULT_BIAS,

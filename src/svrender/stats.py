@@ -8,7 +8,8 @@ the CLI's table shows (``LightStats.summary``), so no reader has to guess a tech
 dict holds.
 """
 
-from dataclasses import dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields
+from typing import ClassVar
 
 
 def _plain(value):
@@ -48,7 +49,7 @@ class FillFigures:
     depth_test_passed: int
 
     def to_dict(self) -> dict:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        return asdict(self)
 
 
 @dataclass
@@ -88,10 +89,12 @@ class PassStats:
 @dataclass
 class LightStats:
     """One light of a frame: its index into the bake's volumes and the CPU time the technique spent on it
-    before drawing (``cpu_ms``). Techniques subclass it with what they decided."""
+    before drawing (``cpu_ms``, reported in the JSON under the name of that work, ``cpu_key``). Techniques
+    subclass it with what they decided."""
 
     light: int
     cpu_ms: float
+    cpu_key: ClassVar[str] = "cpu_ms"
 
     @property
     def shows(self) -> str:
@@ -103,7 +106,7 @@ class LightStats:
         return f"light {self.light}: {self.shows}"
 
     def to_dict(self) -> dict:
-        return record_dict(self)
+        return record_dict(self, {"cpu_ms": self.cpu_key})
 
 
 @dataclass
@@ -116,7 +119,7 @@ class FrameStats:
     cpu_ms: float
 
     def to_dict(self) -> dict:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        return asdict(self)
 
 
 @dataclass

@@ -11,6 +11,7 @@ technique shares.
 
 import time
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -118,9 +119,8 @@ class VolumeShadows:
                                      [float(x) for x in dl.light.homogeneous], dl.light.kind, chosen, choice["why"],
                                      choice["eye_count"], backend, dl.stats,
                                      0 if keep is None else int((~keep & self.casting[index]).sum()))
-            fill_pass, per_pixel = (passes.fill(frame, volume, chosen, backend) if measure else (None, None))
+            fill_pass, per_pixel = (passes.fill(frame, volume, chosen, backend, index) if measure else (None, None))
             if measure:
-                fill_pass.light = index
                 advance()
             if backend == "stencil" and per_pixel is not None and wrap_fallback:
                 risk = self._wrap_risk(passes.read_coverage(frame), per_pixel, offset)
@@ -132,11 +132,10 @@ class VolumeShadows:
                         f"light {index}: the 8-bit stencil may wrap at {risk['pixels_at_risk']} pixels (up to "
                         f"{risk['max_bound']} volume layers there); counted with the counter backend instead")
             if entry.backend == "stencil":
-                count_pass, passed = passes.stencil_count(frame, volume, chosen, offset)
+                count_pass, passed = passes.stencil_count(frame, volume, chosen, offset, index)
             else:
-                count_pass, passed = passes.counter_count(frame, volume, chosen, offset)
+                count_pass, passed = passes.counter_count(frame, volume, chosen, offset, index)
             advance()
-            count_pass.light = index
             count_pass.fill = _fill_figures(fill_pass, passed, entry.backend, chosen)
             if order == 0:
                 counts = (passes.read_stencil_counts(frame).astype(np.int32) if entry.backend == "stencil"
@@ -245,6 +244,7 @@ class VolumeLightStats(LightStats):
     drawlist: dict
     casters_skipped: int
     stencil_wrap: dict | None = None
+    cpu_key: ClassVar[str] = "choose_ms"
 
     @property
     def shows(self) -> str:
@@ -254,6 +254,6 @@ class VolumeLightStats(LightStats):
         return f"light {self.light}: {self.method} — {self.why}"
 
     def to_dict(self) -> dict:
-        out = record_dict(self, {"cpu_ms": "choose_ms"}, skip=("casters_skipped",))
+        out = record_dict(self, {"cpu_ms": self.cpu_key}, skip=("casters_skipped",))
         out["receiver_culling"] = {"casters_skipped": self.casters_skipped}
         return out
