@@ -1,15 +1,21 @@
 """Batch benchmark: the 64 point lights of one level baked serially, with ``--jobs 2``, on a 2-worker Dask
 ``LocalCluster`` and on a ``dask scheduler`` + two ``dask worker`` processes that this script starts.
 
-Scene: zdm2.obj (a Cube 2 level, 70,691 triangles) with 64 point lights on an 8 × 8 grid under its
-ceiling, default options (cull + clamp). The prepared scene is made once and shared by every run; each
-configuration bakes all 64 lights (``svgeom.parallel.bake_lights``), three times, and the median wall time
-is reported with the speed-up over the serial median — and over a serial run with one kernel thread, the
+Scene: zdm2.obj (a Cube 2 level, 70,691 triangles) with 64 point lights on an 8 × 8 grid under its ceiling,
+default options (cull + clamp). The prepared scene is made once and shared by every run; each configuration
+bakes all 64 lights (``svgeom.parallel.bake_lights``), once to warm up and then five times, taking turns
+with the serial bake (with 2 and with 1 kernel thread) in three phases: alone (``--jobs 2``), with the
+``dask`` CLI cluster up, with the ``LocalCluster`` up (an idle cluster slows the serial bake too, the
+LocalCluster most: its scheduler runs in this process; the table's serial column shows it). Reported: the
+median wall time, its speed-up over the serial median and over a serial run with one kernel thread — the
 work that the parallel runs divide among their single-threaded workers (the serial bake already runs its
-compiled kernels on every core). Start-up is reported apart: the worker pool's start and the prepared
-scene's transfer are inside the ``--jobs`` time (they are what a user waits for; ``start s`` is a 2-light
-bake's), the clusters' own start is not (a cluster is started once for many bakes). The Dask overhead per task is
-measured with 200 trivial tasks. Every configuration's volumes must equal the serial ones byte for byte.
+compiled kernels on every core). Start-up: the workers' start (forked, they share the prepared scene; each
+loads the kernels' one-thread twins from the cache) is inside the ``--jobs`` time (it is what a user waits
+for; ``start s`` is a 2-light bake's); the clusters' own start is not (a cluster is started once for many
+bakes), the prepared scene's transfer to the Dask workers is. The Dask overhead per task is measured with
+200 trivial tasks; a cluster bake groups the lights into tasks of several (``parallel.light_groups``), and
+the same bake with one light per task is measured beside it. Every configuration's volumes must equal the
+serial ones byte for byte.
 A diagnosis follows: a light's time measured inside a Dask worker, and two plain processes each baking
 half the lights side by side against one alone (does the machine itself scale?).
 
@@ -32,6 +38,7 @@ import numba
 import numpy as np
 from distributed import Client, LocalCluster
 
+from svgeom import parallel
 from svgeom.bake import bake_of
 from svgeom.bakefile import _encode
 from svgeom.options import BakeOptions
@@ -56,13 +63,42 @@ def file_bytes(prepared, volumes) -> bytes:
     return b"".join(bytes(chunk) for chunk in _encode(bake_of(prepared, volumes)))
 
 
-def timed(function, repeats: int):
-    times, result = [], None
+def interleaved(configurations: dict, repeats: int) -> tuple[dict, dict]:
+    """Seconds per run of each configuration, and its last result: one warm-up run each (the clusters'
+    workers load the kernels, forked workers their twins, the first time), then ``repeats`` rounds in
+    which every configuration runs once, so that the machine's slow spells — it is shared — fall on all
+    alike."""
+    results = {name: run() for name, run in configurations.items()}
+    times = {name: [] for name in configurations}
     for _ in range(repeats):
-        started = time.perf_counter()
-        result = function()
-        times.append(time.perf_counter() - started)
-    return statistics.median(times), times, result
+        for name, run in configurations.items():
+            started = time.perf_counter()
+            results[name] = run()
+            times[name].append(time.perf_counter() - started)
+    return times, results
+
+
+def one_kernel_thread(run):
+    """``run`` with the compiled kernels on one thread: the per-light work of one single-threaded worker."""
+    def on_one_thread():
+        threads = numba.get_num_threads()
+        numba.set_num_threads(1)
+        try:
+            return run()
+        finally:
+            numba.set_num_threads(threads)
+    return on_one_thread
+
+
+def one_light_per_task(run):
+    """``run`` with every light its own Dask task (``parallel.light_groups`` grouping off)."""
+    def ungrouped():
+        grouped, parallel.TASKS_PER_WORKER = parallel.TASKS_PER_WORKER, 10**9
+        try:
+            return run()
+        finally:
+            parallel.TASKS_PER_WORKER = grouped
+    return ungrouped
 
 
 def free_port() -> int:
@@ -118,7 +154,7 @@ def in_worker_times(cluster, prepared, lights) -> list[float]:
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--half", type=int, default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.half is not None:
@@ -128,36 +164,22 @@ def main():
     prepared = prepare([ROOT / "data/meshes/zdm2.obj"], BakeOptions())
     prepare_s = time.perf_counter() - started
     lights = grid_lights(prepared.scene.vertices)
-    results = {}
-
-    serial_s, serial_times, volumes = timed(lambda: bake_lights(prepared, lights, jobs=1), args.repeats)
-    expected = file_bytes(prepared, volumes)
-    results["serial"] = {"median_s": serial_s, "times_s": serial_times, "identical": True}
     threads = numba.get_num_threads()
-    numba.set_num_threads(1)  # the per-light work of one worker: what the parallel runs divide among workers
-    one_s, one_times, volumes = timed(lambda: bake_lights(prepared, lights, jobs=1), args.repeats)
-    numba.set_num_threads(threads)
-    results["serial_1_thread"] = {"median_s": one_s, "times_s": one_times,
-                                  "identical": file_bytes(prepared, volumes) == expected}
-    jobs_s, jobs_times, volumes = timed(lambda: bake_lights(prepared, lights, jobs=2), args.repeats)
-    start_s, _, _ = timed(lambda: bake_lights(prepared, lights[:2], jobs=2), args.repeats)
-    results["jobs2"] = {"median_s": jobs_s, "times_s": jobs_times, "start_s": start_s,
-                        "identical": file_bytes(prepared, volumes) == expected}
+    serial = lambda: bake_lights(prepared, lights, jobs=1)  # noqa: E731  (a configuration, named like the others)
+    baselines = {"serial": serial, "serial_1_thread": one_kernel_thread(serial)}
+    runs = {}  # configuration: (times, result, the serial baselines' times beside it)
 
-    started = time.perf_counter()
-    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0")
-    local_start = time.perf_counter() - started
-    with Client(cluster) as client:
-        overhead = task_overhead(client)
-        local_s, local_times, volumes = timed(
-            lambda: bake_lights(prepared, lights, scheduler=cluster.scheduler_address), args.repeats)
-    worker_light_s = in_worker_times(cluster, prepared, lights)
-    cluster.close()
-    results["local_cluster"] = {"median_s": local_s, "times_s": local_times, "start_s": local_start,
-                                "task_overhead_ms": overhead * 1e3,
-                                "in_worker_light_ms_median": statistics.median(worker_light_s) * 1e3,
-                                "identical": file_bytes(prepared, volumes) == expected}
+    def phase(configurations: dict) -> None:
+        times, results = interleaved({**baselines, **configurations}, args.repeats)
+        beside = {base: times[base] for base in baselines}
+        for name in [*baselines, *configurations]:
+            runs.setdefault(name, (times[name], results[name], beside))  # the baselines: from the first phase
 
+    # nothing else running: the serial bake and --jobs 2
+    phase({"jobs2": lambda: bake_lights(prepared, lights, jobs=2)})
+    start_times, _ = interleaved({"jobs2": lambda: bake_lights(prepared, lights[:2], jobs=2)}, args.repeats)
+
+    # a dask scheduler + two dask workers, processes of their own
     address = f"tcp://127.0.0.1:{free_port()}"
     quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL,
              "env": {**os.environ, "DASK_LOGGING__DISTRIBUTED": "error"}}
@@ -171,28 +193,52 @@ def main():
             client.wait_for_workers(2, timeout=120)
             cli_start = time.perf_counter() - started
             cli_overhead = task_overhead(client)
-        cli_s, cli_times, volumes = timed(lambda: bake_lights(prepared, lights, scheduler=address), args.repeats)
+        phase({"dask_cli": lambda: bake_lights(prepared, lights, scheduler=address)})
     finally:
         for process in (workers, scheduler):
             process.terminate()
             process.wait(timeout=30)
-    results["dask_cli"] = {"median_s": cli_s, "times_s": cli_times, "start_s": cli_start,
-                           "task_overhead_ms": cli_overhead * 1e3,
-                           "identical": file_bytes(prepared, volumes) == expected}
+
+    # a LocalCluster: its scheduler runs in this process (an idle one slows this process's serial bake too)
+    started = time.perf_counter()
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0")
+    local_start = time.perf_counter() - started
+    try:
+        with Client(cluster) as client:
+            local_overhead = task_overhead(client)
+        local = cluster.scheduler_address
+        phase({"local_cluster": lambda: bake_lights(prepared, lights, scheduler=local),
+               "local_cluster_per_light": one_light_per_task(lambda: bake_lights(prepared, lights, scheduler=local))})
+        worker_light_s = in_worker_times(cluster, prepared, lights)
+    finally:
+        cluster.close()
+
+    expected = file_bytes(prepared, runs["serial"][1])
+    results = {}
+    for name, (times, volumes, beside) in runs.items():
+        serial_s, one_s = (statistics.median(beside[base]) for base in baselines)
+        median = statistics.median(times)
+        results[name] = {"median_s": median, "times_s": times, "identical": file_bytes(prepared, volumes) == expected,
+                         "serial_beside_s": serial_s, "serial_1_thread_beside_s": one_s,
+                         "speedup": serial_s / median, "speedup_vs_1_thread": one_s / median}
+    results["jobs2"]["start_s"] = statistics.median(start_times["jobs2"])
+    results["local_cluster"].update(start_s=local_start, task_overhead_ms=local_overhead * 1e3,
+                                    in_worker_light_ms_median=statistics.median(worker_light_s) * 1e3)
+    results["dask_cli"].update(start_s=cli_start, task_overhead_ms=cli_overhead * 1e3)
 
     names = {"serial": f"serial (jobs 1, {threads} kernel threads)", "serial_1_thread": "serial, 1 kernel thread",
-             "jobs2": "--jobs 2", "local_cluster": "Dask LocalCluster, 2 workers",
-             "dask_cli": "dask scheduler + 2 dask workers"}
+             "jobs2": "--jobs 2", "dask_cli": "dask scheduler + 2 dask workers",
+             "local_cluster": "Dask LocalCluster, 2 workers",
+             "local_cluster_per_light": "  the same, one light per task"}
     print(f"zdm2.obj, {len(prepared.scene.faces)} triangles, {len(lights)} point lights, default options; "
-          f"prepare {prepare_s:.2f} s (once); {available_cores()} cores; medians of {args.repeats}")
-    print(f"{'configuration':38s}{'wall s':>9s}{'speed-up':>10s}{'vs 1 thread':>12s}{'per light ms':>14s}"
-          f"{'task ms':>9s}{'start s':>9s}{'same file':>11s}")
+          f"prepare {prepare_s:.2f} s (once); {available_cores()} cores; medians of {args.repeats}; each speed-up "
+          "against the serial runs taking turns with it")
+    print(f"{'configuration':38s}{'wall s':>9s}{'serial s':>10s}{'speed-up':>10s}{'vs 1 thread':>12s}"
+          f"{'per light ms':>14s}{'task ms':>9s}{'start s':>9s}{'same file':>11s}")
     for key, name in names.items():
         entry = results[key]
-        entry["speedup"] = serial_s / entry["median_s"]
-        entry["speedup_vs_1_thread"] = one_s / entry["median_s"]
-        print(f"{name:38s}{entry['median_s']:9.2f}{entry['speedup']:9.2f}x{entry['speedup_vs_1_thread']:11.2f}x"
-              f"{entry['median_s'] / len(lights) * 1e3:14.1f}"
+        print(f"{name:38s}{entry['median_s']:9.2f}{entry['serial_beside_s']:10.2f}{entry['speedup']:9.2f}x"
+              f"{entry['speedup_vs_1_thread']:11.2f}x{entry['median_s'] / len(lights) * 1e3:14.1f}"
               f"{entry.get('task_overhead_ms', float('nan')):9.2f}{entry.get('start_s', float('nan')):9.2f}"
               f"{str(entry['identical']):>11s}")
     pair = side_by_side()

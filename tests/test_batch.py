@@ -71,8 +71,8 @@ def test_jobs_2_equals_jobs_1_byte_for_byte(tmp_path):
 
 
 def test_compiled_kernels_in_worker_processes_agree(tmp_path):
-    """With the compiled kernels forced (as bench/perlight.py does), workers started by the fork server
-    use them too, and the bake still equals the serial one."""
+    """With the compiled kernels forced (as bench/perlight.py does), forked workers run their one-thread
+    twins, and the bake still equals the serial one."""
     from svgeom import compiled
 
     old, compiled.policy = compiled.policy, "always"

@@ -195,6 +195,45 @@ def test_kernels_match_the_reference_on_soups(case):
             assert_same_volume(bake_light(prepared, light), bake_light(prepared, light, reference=True))
 
 
+def hidden_caster_level() -> list:
+    """25 boxes on a floor, and a box hidden behind a wall from ``LEVEL_LIGHTS[0]``."""
+    rng = np.random.default_rng(3)
+    meshes = [trimesh.creation.box([20, 20, 0.2])]
+    for _ in range(25):
+        box = trimesh.creation.box(rng.uniform(0.3, 1.5, 3))
+        box.apply_translation([*rng.uniform(-8, 8, 2), 0.1 - box.bounds[0, 2]])
+        meshes.append(box)
+    wall = trimesh.creation.box([0.2, 6, 4])
+    wall.apply_translation([2, 0, 2.1])
+    hidden = trimesh.creation.box([0.5, 0.5, 0.5])
+    hidden.apply_translation([2.5, 0, 1])
+    return meshes + [wall, hidden]
+
+
+LEVEL_LIGHTS = [(-3.0, 0.2, 2.0, 1.0), (-1.0, 0.0, 0.0, 0.0), (4.0, 5.0, 9.0, 1.0)]
+
+
+def test_one_thread_twins_give_the_threaded_kernels_bits(monkeypatch):
+    """What a forked worker runs (``kernels.run_in_one_thread``): every threaded kernel's plain twin, from
+    intake to the culled, clamped volume, gives the same bits as the threaded kernel."""
+    import svgeom.kernels
+
+    def bake(one_thread):
+        monkeypatch.setattr(svgeom.kernels, "_one_thread", one_thread)
+        prepared = prepare(hidden_caster_level())
+        return prepared, [bake_light(prepared, light) for light in LEVEL_LIGHTS]
+
+    (threaded, threaded_volumes), (plain, plain_volumes) = bake(False), bake(True)
+    assert svgeom.kernels.cast_weights._plain is not None  # the twins ran: the comparison is not vacuous
+    for name in TABLE_FIELDS:
+        assert np.array_equal(getattr(threaded.table, name), getattr(plain.table, name)), name
+    assert np.array_equal(threaded.normals, plain.normals)
+    for a, b in zip(threaded_volumes, plain_volumes):
+        assert_same_volume(a, b)
+        for name in ("clamp_planes", "near_planes"):
+            assert (getattr(a, name) is None) or np.array_equal(getattr(a, name), getattr(b, name)), name
+
+
 def test_culling_filters_agree_with_exact_tests_on_a_level(monkeypatch):
     """A small level with hidden casters: the corner filter in front of the occlusion test, the verdicts
     from light caps alone and the compiled reach and clamp steps give the reference's volume, with
@@ -210,19 +249,9 @@ def test_culling_filters_agree_with_exact_tests_on_a_level(monkeypatch):
         return first
 
     monkeypatch.setattr(svgeom.kernels, "decided_by_caps", recording)
-    rng = np.random.default_rng(3)
-    meshes = [trimesh.creation.box([20, 20, 0.2])]
-    for _ in range(25):
-        box = trimesh.creation.box(rng.uniform(0.3, 1.5, 3))
-        box.apply_translation([*rng.uniform(-8, 8, 2), 0.1 - box.bounds[0, 2]])
-        meshes.append(box)
-    wall = trimesh.creation.box([0.2, 6, 4])
-    wall.apply_translation([2, 0, 2.1])
-    hidden = trimesh.creation.box([0.5, 0.5, 0.5])
-    hidden.apply_translation([2.5, 0, 1])
-    prepared = prepare(meshes + [wall, hidden])
+    prepared = prepare(hidden_caster_level())
     culled = 0
-    for light in [(-3.0, 0.2, 2.0, 1.0), (-1.0, 0.0, 0.0, 0.0), (4.0, 5.0, 9.0, 1.0)]:
+    for light in LEVEL_LIGHTS:
         fast = bake_light(prepared, light)
         assert_same_volume(fast, bake_light(prepared, light, reference=True))
         culled += fast.stats["reduction"]["culled_by_occlusion"]

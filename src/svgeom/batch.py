@@ -6,7 +6,8 @@ either ``scene = "file.toml"`` (a scene file) or the scene-file keys inline (``[
 ``[[scenes.lights]]``, ``[scenes.bake]``; paths relative to the manifest).
 
 Per scene the task graph is: ``prepare`` (reads the meshes — the workers must see the same paths: a shared
-file system, or one machine) → one ``light`` task per light on the prepared scene → ``assemble``, which
+file system, or one machine) → light tasks on the prepared scene, a few lights each
+(``parallel.light_groups``: eight tasks per worker) → ``assemble``, which
 encodes the ``.svb`` on a worker; the driver writes it atomically into OUTDIR. A worker that dies loses
 its tasks and what it held, and Dask recomputes them elsewhere (the prepared scene is a task result, not
 scattered data, so it can be recomputed). A scene whose task raises (bad mesh, certificate failure) is
@@ -29,7 +30,7 @@ from .bake import bake_of
 from .bakefile import _encode, write_atomic
 from .errors import BadInput, SvkitError
 from .intake import sha256_of
-from .parallel import bake_light_parts, volume_from_parts
+from .parallel import bake_light_group, light_groups, volume_from_parts
 from .prepared import prepare
 from .scene import Scene, read_scene, scene_from_table
 
@@ -132,20 +133,27 @@ def prepare_task(scene: Scene):
     return _task(lambda: prepare(scene.load(), scene.options))
 
 
-def light_task(prepared, light):
-    return _task(lambda value: bake_light_parts(value, light, threads=1), prepared)
+def lights_task(prepared, lights):
+    return _task(lambda value: bake_light_group(value, lights, threads=1), prepared)
 
 
-def _assemble(output, prepared, *lights):
-    bake = bake_of(prepared, [volume_from_parts(parts, prepared) for parts in lights])
+def _assemble(output, prepared, *groups):
+    bake = bake_of(prepared, [volume_from_parts(parts, prepared) for group in groups for parts in group])
     return b"".join(bytes(chunk) for chunk in _encode(bake, output))
 
 
-def assemble_task(output, prepared, *lights):
+def group_name(group: range) -> str:
+    """A light task's name in the report: ``light 3``, or ``lights 4-7`` for a group."""
+    return f"light {group[0]}" if len(group) == 1 else f"lights {group[0]}-{group[-1]}"
+
+
+def assemble_task(output, groups, prepared, *lights):
     """The encoded ``.svb`` of the file ``output``, with the infos of the tasks it was made from (so the
-    driver never fetches the prepared scene itself)."""
+    driver never fetches the prepared scene itself); ``lights``: the results of the light tasks of
+    ``groups``."""
     result, info = _task(lambda *values: _assemble(output, *values), prepared, *lights)
-    info["upstream"] = [("prepare", prepared[1])] + [(f"light {i}", light[1]) for i, light in enumerate(lights)]
+    info["upstream"] = [("prepare", prepared[1])] + [(group_name(group), light[1])
+                                                      for group, light in zip(groups, lights)]
     return result, info
 
 
@@ -173,6 +181,7 @@ def run_batch(scenes: list[BatchScene], outdir, client, stale: dict[str, str], o
     outdir = Path(outdir)
     state = _state(outdir)
     records, pending = [], []
+    workers = len(client.scheduler_info()["workers"]) if stale else 0
     for item in scenes:
         key = stale.get(item.name)
         if key is None:
@@ -182,8 +191,11 @@ def run_batch(scenes: list[BatchScene], outdir, client, stale: dict[str, str], o
                 on_result(records[-1])
             continue
         prepared = client.submit(prepare_task, item.scene, pure=False)
-        lights = [client.submit(light_task, prepared, light, pure=False) for light in item.scene.lights]
-        assembled = client.submit(assemble_task, str(outdir / f"{item.name}.svb"), prepared, *lights, pure=False)
+        groups = light_groups(len(item.scene.lights), workers)
+        lights = [client.submit(lights_task, prepared, [item.scene.lights[i] for i in group], pure=False)
+                  for group in groups]
+        assembled = client.submit(assemble_task, str(outdir / f"{item.name}.svb"), groups, prepared, *lights,
+                                  pure=False)
         pending.append((item, key, assembled))
     for item, key, assembled in pending:
         started = time.perf_counter()

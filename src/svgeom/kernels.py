@@ -32,6 +32,7 @@ both give the same facing value bit for bit and never disagree about which trian
 """
 
 import sys
+import types
 
 import numba
 import numpy as np
@@ -56,7 +57,52 @@ def _load_numba_without_blas_probe() -> None:
 _load_numba_without_blas_probe()
 
 _jit = numba.njit(cache=True, nogil=True)
-_parallel = numba.njit(cache=True, nogil=True, parallel=True)
+_threaded = numba.njit(cache=True, nogil=True, parallel=True)
+
+#: Whether this process runs every ``_parallel`` kernel as its one-thread twin (``run_in_one_thread``).
+_one_thread = False
+
+
+class _ParallelKernel:
+    """A ``prange`` kernel compiled twice: over every core (numba's OpenMP threads) and as a plain loop.
+
+    A worker process forked from a process whose OpenMP threads have run cannot start OpenMP again (numba
+    stops it: GNU OpenMP does not survive a fork), so forked workers run the plain twin
+    (``run_in_one_thread``); being forked, they share the prepared scene and every loaded kernel with
+    their parent instead of importing and receiving them. The twin is the same code, so it gives the same
+    bits (the kernels' reductions do not depend on the thread count). It is compiled — or loaded from its
+    own cache entry: numba keys a cache by the function's name, not by its flags — on first use only.
+    """
+
+    def __init__(self, function):
+        self.threaded = _threaded(function)
+        self._function = function
+        self._plain = None
+        self.__name__, self.__qualname__, self.__doc__ = function.__name__, function.__qualname__, function.__doc__
+
+    @property
+    def plain(self):
+        if self._plain is None:
+            function = self._function
+            twin = types.FunctionType(function.__code__, function.__globals__, function.__name__,
+                                      function.__defaults__, function.__closure__)
+            twin.__qualname__ = f"{function.__qualname__}__one_thread"
+            self._plain = _jit(twin)
+        return self._plain
+
+    def __call__(self, *args):
+        return (self.plain if _one_thread else self.threaded)(*args)
+
+
+def _parallel(function) -> _ParallelKernel:
+    return _ParallelKernel(function)
+
+
+def run_in_one_thread() -> None:
+    """From now on this process runs every threaded kernel as its plain twin: for worker processes forked
+    after the kernels' OpenMP threads started (``svgeom.parallel``)."""
+    global _one_thread
+    _one_thread = True
 
 
 #: ``component_modes`` value of a component whose object casts no shadow (a receiver only, or culled).

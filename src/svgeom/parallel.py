@@ -4,14 +4,17 @@ scene; the results come back as their per-light parts only (silhouette edges, bi
 what the file stores) and are put together with the scene's own arrays, so the bake equals the serial one
 byte for byte.
 
-Sharing the prepared scene: each worker process receives it once (pickled into the worker's initializer,
-or scattered to every Dask worker once), never once per light. Worker processes are started by a fork
-server, not forked from this process: numba's OpenMP threading layer, which the compiled kernels may have
-started here, does not survive a fork.
+Sharing the prepared scene: worker processes are forked from this one, so they share it (and every
+module and kernel already loaded) copy-on-write: nothing is sent but each light and its parts. A forked
+worker cannot start numba's OpenMP threads again (GNU OpenMP does not survive a fork, and the kernels may
+have started it here), so it runs each threaded kernel as its one-thread twin
+(``kernels.run_in_one_thread``): ``jobs`` workers use ``jobs`` cores. A Dask worker, a process of its
+own, receives the prepared scene once (scattered to every worker), never once per light.
 """
 
 import multiprocessing
 import os
+import sys
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
@@ -31,8 +34,8 @@ from .volumes import Volume
 PLAIN_PARTS = ("light", "has_caps", "stats", "clamp_planes", "near_planes", "reach")
 
 #: ``jobs=None`` uses worker processes only when the lights hold at least this much work (triangles ×
-#: lights): below it a pool's start (~0.8 s: fork server, imports, the prepared scene, the kernel cache)
-#: costs more than it saves — the bunny's two lights bake in 1.3 s serially, 2.9 s in two workers.
+#: lights): below it the workers' start (a fork each, then loading the kernels' one-thread twins from their
+#: cache: a 2-light ``--jobs 2`` bake of zdm2 takes 0.27 s, ``bench/batch.py``) costs more than it saves.
 PARALLEL_MIN_WORK = 2_000_000
 
 
@@ -74,18 +77,18 @@ def available_cores() -> int:
         return os.cpu_count() or 1
 
 
-_installed: dict = {}
+#: What forked workers inherit from the process that forks them: the prepared scene of the bake at hand.
+_inherited: dict = {}
 
 
-def _install(prepared: PreparedScene, policy: str, threads: int) -> None:
-    """Worker-process initializer: keep the prepared scene, follow the parent's kernel policy, and use
-    ``threads`` numba threads (the cores divided among the workers, so they do not oversubscribe)."""
-    compiled.policy = policy
-    _installed.update(prepared=prepared, threads=threads)
+def _become_worker() -> None:
+    """Worker-process initializer (after the fork): run the kernels in one thread each, as twins."""
+    if "svgeom.kernels" in sys.modules:
+        sys.modules["svgeom.kernels"].run_in_one_thread()
 
 
-def _bake_installed(index: int, light: Light) -> tuple[int, dict]:
-    return index, bake_light_parts(_installed["prepared"], light, _installed["threads"])
+def _bake_inherited(index: int, light: Light) -> tuple[int, dict]:
+    return index, bake_light_parts(_inherited["prepared"], light)
 
 
 def bake_lights(prepared: PreparedScene, lights: Sequence, jobs: int | None = None, scheduler: str | None = None,
@@ -116,20 +119,18 @@ def bake_lights(prepared: PreparedScene, lights: Sequence, jobs: int | None = No
 
 
 def _in_processes(prepared, lights, jobs, report) -> list[dict]:
-    context = multiprocessing.get_context("forkserver")
-    # the fork server imports svkit (and numba, without running a kernel, so no OpenMP thread exists yet)
-    # once; every worker forks from it with the modules loaded instead of importing them itself
-    context.set_forkserver_preload(["svgeom.parallel", *(["svgeom.kernels"] if compiled.wanted(
-        len(prepared.scene.faces)) else [])])
-    threads = max(1, available_cores() // jobs)
     parts = [None] * len(lights)
-    with ProcessPoolExecutor(jobs, mp_context=context, initializer=_install,
-                             initargs=(prepared, compiled.policy, threads)) as pool:
-        futures = [pool.submit(_bake_installed, index, light) for index, light in enumerate(lights)]
-        for done, future in enumerate(as_completed(futures), 1):
-            index, part = future.result()  # a light's BadInput or CertificateError surfaces here
-            parts[index] = part
-            report("lights", done, len(lights))
+    _inherited["prepared"] = prepared
+    try:
+        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork"),
+                                 initializer=_become_worker) as pool:  # forks every worker now, here
+            futures = [pool.submit(_bake_inherited, index, light) for index, light in enumerate(lights)]
+            for done, future in enumerate(as_completed(futures), 1):
+                index, part = future.result()  # a light's BadInput or CertificateError surfaces here
+                parts[index] = part
+                report("lights", done, len(lights))
+    finally:
+        _inherited.clear()
     return parts
 
 
@@ -146,18 +147,39 @@ def dask_client(scheduler: str, timeout_s: float = 5.0):
         raise BadInput(f"--scheduler {scheduler}: no Dask scheduler answers there ({message})") from None
 
 
+#: Dask tasks per worker that a bake's lights are grouped into: enough for the workers to balance an
+#: uneven load, few enough that Dask's cost per task (a few milliseconds of scheduling, transfer and the
+#: worker's own bookkeeping, beside lights of 10–20 ms) does not dominate.
+TASKS_PER_WORKER = 8
+
+
+def light_groups(count: int, workers: int) -> list[range]:
+    """The lights' indices grouped into Dask tasks: ``TASKS_PER_WORKER`` per worker, in order (64 lights on
+    2 workers: 16 tasks of 4; 2 lights: a task each; ``bench/batch.py`` measures both)."""
+    size = max(1, -(-count // (TASKS_PER_WORKER * max(1, workers))))
+    return [range(start, min(start + size, count)) for start in range(0, count, size)]
+
+
+def bake_light_group(prepared: PreparedScene, lights: Sequence, threads: int | None = None) -> list[dict]:
+    """``bake_light_parts`` for each of ``lights``: one Dask task."""
+    return [bake_light_parts(prepared, light, threads) for light in lights]
+
+
 def _on_dask(prepared, lights, scheduler, report) -> list[dict]:
     from distributed import as_completed as dask_completed  # noqa: PLC0415  (Dask loads only for --scheduler)
 
     client = dask_client(scheduler)
     try:
         shared = client.scatter(prepared, broadcast=True, hash=False)
+        groups = light_groups(len(lights), len(client.scheduler_info()["workers"]))
         # one kernel thread per task: Dask workers run one task per thread (docs/BATCH.md: --nthreads 1)
-        futures = {client.submit(bake_light_parts, shared, light, 1, pure=False): index
-                   for index, light in enumerate(lights)}
-        parts = [None] * len(lights)
-        for done, future in enumerate(dask_completed(futures), 1):
-            parts[futures[future]] = future.result()
+        futures = {client.submit(bake_light_group, shared, [lights[i] for i in group], 1, pure=False): group
+                   for group in groups}
+        parts, done = [None] * len(lights), 0
+        for future in dask_completed(futures):
+            for index, part in zip(futures[future], future.result()):
+                parts[index] = part
+            done += len(futures[future])
             report("lights", done, len(lights))
         return parts
     finally:
