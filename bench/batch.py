@@ -5,17 +5,17 @@ Scene: zdm2.obj (a Cube 2 level, 70,691 triangles) with 64 point lights on an 8 
 default options (cull + clamp). The prepared scene is made once and shared by every run; each configuration
 bakes all 64 lights (``svgeom.parallel.bake_lights``), once to warm up and then five times, taking turns
 with the serial bake (with 2 and with 1 kernel thread) in three phases: alone (``--jobs 2``), with the
-``dask`` CLI cluster up, with the ``LocalCluster`` up (an idle cluster slows the serial bake too, the
-LocalCluster most: its scheduler runs in this process; the table's serial column shows it). Reported: the
-median wall time, its speed-up over the serial median and over a serial run with one kernel thread — the
-work that the parallel runs divide among their single-threaded workers (the serial bake already runs its
-compiled kernels on every core). Start-up: the workers' start (forked, they share the prepared scene; each
-loads the kernels' one-thread twins from the cache) is inside the ``--jobs`` time (it is what a user waits
-for; ``start s`` is a 2-light bake's); the clusters' own start is not (a cluster is started once for many
-bakes), the prepared scene's transfer to the Dask workers is. The Dask overhead per task is measured with
-200 trivial tasks; a cluster bake groups the lights into tasks of several (``parallel.light_groups``), and
-the same bake with one light per task is measured beside it. Every configuration's volumes must equal the
-serial ones byte for byte.
+``dask`` CLI cluster up, with the ``LocalCluster`` up (an idle cluster can slow the serial bake too — a
+LocalCluster's scheduler runs in this process —, so each configuration is compared with the serial runs of
+its own phase; the table's serial column shows them). Reported: the median wall time, its speed-up over the
+serial median and over a serial run with one kernel thread — the work that the parallel runs divide among
+their single-threaded workers (the serial bake already runs its compiled kernels on every core). Start-up:
+the workers' start (forked, they share the prepared scene; each loads the kernels' one-thread twins from the
+cache) is inside the ``--jobs`` time (it is what a user waits for; ``start s`` is a 2-light bake's); the
+clusters' own start is not (a cluster is started once for many bakes), the prepared scene's transfer to the
+Dask workers is. The Dask overhead per task is measured with 200 trivial tasks; a cluster bake groups the
+lights into tasks of several (``parallel.light_groups``), and the same bake with one light per task is
+measured beside it. Every configuration's volumes must equal the serial ones byte for byte.
 A diagnosis follows: a light's time measured inside a Dask worker, and two plain processes each baking
 half the lights side by side against one alone (does the machine itself scale?).
 

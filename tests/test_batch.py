@@ -208,3 +208,13 @@ def test_the_default_stays_serial_for_small_work(monkeypatch):
     monkeypatch.setattr(parallel, "PARALLEL_MIN_WORK", 1)
     parallel.bake_lights(prepared, LIGHTS[:2], jobs=None)
     assert started
+
+
+def test_lights_are_grouped_into_tasks_in_order():
+    """Eight tasks per worker thread, every light in exactly one, in order; few lights: a task each."""
+    from svgeom.parallel import light_groups
+
+    for count, slots, tasks in ((64, 2, 16), (2, 2, 2), (100, 3, 20), (5, 0, 5), (0, 4, 0)):
+        groups = light_groups(count, slots)
+        assert len(groups) == tasks, (count, slots)
+        assert [i for group in groups for i in group] == list(range(count))

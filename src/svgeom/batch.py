@@ -7,7 +7,7 @@ either ``scene = "file.toml"`` (a scene file) or the scene-file keys inline (``[
 
 Per scene the task graph is: ``prepare`` (reads the meshes — the workers must see the same paths: a shared
 file system, or one machine) → light tasks on the prepared scene, a few lights each
-(``parallel.light_groups``: eight tasks per worker) → ``assemble``, which
+(``parallel.light_groups``: eight tasks per worker thread) → ``assemble``, which
 encodes the ``.svb`` on a worker; the driver writes it atomically into OUTDIR. A worker that dies loses
 its tasks and what it held, and Dask recomputes them elsewhere (the prepared scene is a task result, not
 scattered data, so it can be recomputed). A scene whose task raises (bad mesh, certificate failure) is
@@ -30,7 +30,7 @@ from .bake import bake_of
 from .bakefile import _encode, write_atomic
 from .errors import BadInput, SvkitError
 from .intake import sha256_of
-from .parallel import bake_light_group, light_groups, volume_from_parts
+from .parallel import bake_light_group, light_groups, task_slots, volume_from_parts
 from .prepared import prepare
 from .scene import Scene, read_scene, scene_from_table
 
@@ -181,7 +181,7 @@ def run_batch(scenes: list[BatchScene], outdir, client, stale: dict[str, str], o
     outdir = Path(outdir)
     state = _state(outdir)
     records, pending = [], []
-    workers = len(client.scheduler_info()["workers"]) if stale else 0
+    slots = task_slots(client) if stale else 0
     for item in scenes:
         key = stale.get(item.name)
         if key is None:
@@ -191,7 +191,7 @@ def run_batch(scenes: list[BatchScene], outdir, client, stale: dict[str, str], o
                 on_result(records[-1])
             continue
         prepared = client.submit(prepare_task, item.scene, pure=False)
-        groups = light_groups(len(item.scene.lights), workers)
+        groups = light_groups(len(item.scene.lights), slots)
         lights = [client.submit(lights_task, prepared, [item.scene.lights[i] for i in group], pure=False)
                   for group in groups]
         assembled = client.submit(assemble_task, str(outdir / f"{item.name}.svb"), groups, prepared, *lights,

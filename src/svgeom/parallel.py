@@ -147,16 +147,22 @@ def dask_client(scheduler: str, timeout_s: float = 5.0):
         raise BadInput(f"--scheduler {scheduler}: no Dask scheduler answers there ({message})") from None
 
 
-#: Dask tasks per worker that a bake's lights are grouped into: enough for the workers to balance an
+def task_slots(client) -> int:
+    """How many tasks the cluster of ``client`` runs at once: its workers' threads together."""
+    return sum(client.nthreads().values())
+
+
+#: Dask tasks per worker thread that a bake's lights are grouped into: enough for the workers to balance an
 #: uneven load, few enough that Dask's cost per task (a few milliseconds of scheduling, transfer and the
 #: worker's own bookkeeping, beside lights of 10–20 ms) does not dominate.
 TASKS_PER_WORKER = 8
 
 
-def light_groups(count: int, workers: int) -> list[range]:
-    """The lights' indices grouped into Dask tasks: ``TASKS_PER_WORKER`` per worker, in order (64 lights on
-    2 workers: 16 tasks of 4; 2 lights: a task each; ``bench/batch.py`` measures both)."""
-    size = max(1, -(-count // (TASKS_PER_WORKER * max(1, workers))))
+def light_groups(count: int, slots: int) -> list[range]:
+    """The lights' indices grouped into Dask tasks: ``TASKS_PER_WORKER`` per task slot (``task_slots``), in
+    order (64 lights on 2 one-thread workers: 16 tasks of 4; 2 lights: a task each; ``bench/batch.py``
+    measures both)."""
+    size = max(1, -(-count // (TASKS_PER_WORKER * max(1, slots))))
     return [range(start, min(start + size, count)) for start in range(0, count, size)]
 
 
@@ -171,7 +177,7 @@ def _on_dask(prepared, lights, scheduler, report) -> list[dict]:
     client = dask_client(scheduler)
     try:
         shared = client.scatter(prepared, broadcast=True, hash=False)
-        groups = light_groups(len(lights), len(client.scheduler_info()["workers"]))
+        groups = light_groups(len(lights), task_slots(client))
         # one kernel thread per task: Dask workers run one task per thread (docs/BATCH.md: --nthreads 1)
         futures = {client.submit(bake_light_group, shared, [lights[i] for i in group], 1, pure=False): group
                    for group in groups}
