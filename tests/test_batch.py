@@ -21,6 +21,7 @@ from svgeom.batch import read_manifest
 DATA = Path(__file__).resolve().parents[1] / "data" / "meshes"
 DASK = Path(sys.executable).with_name("dask")
 LIGHTS = ["0.3,0.5,0.4,1", "0.2,1,0.1,0", "-0.3,0.5,0.2,1", "0,0.6,-0.3,1", "0.4,0.3,-0.2,1"]
+ZDM2_LIGHTS = ["0.2,0.8,0.3,1", "0.6,0.9,0.5,1", "0.3,1,0.2,0", "0.1,0.7,0.9,1"]
 
 
 
@@ -211,10 +212,38 @@ def test_the_default_stays_serial_for_small_work(monkeypatch):
 
 
 def test_lights_are_grouped_into_tasks_in_order():
-    """Eight tasks per worker thread, every light in exactly one, in order; few lights: a task each."""
+    """Up to eight tasks per worker thread, every light in exactly one, in order; few lights, or no worker
+    joined yet: a task each."""
     from svgeom.parallel import light_groups
 
-    for count, slots, tasks in ((64, 2, 16), (2, 2, 2), (100, 3, 20), (5, 0, 5), (0, 4, 0)):
+    for count, slots, tasks in ((64, 2, 16), (2, 2, 2), (100, 3, 20), (17, 1, 6), (40, 0, 40), (0, 4, 0)):
         groups = light_groups(count, slots)
         assert len(groups) == tasks, (count, slots)
         assert [i for group in groups for i in group] == list(range(count))
+
+
+def test_a_killed_jobs_worker_is_one_line_not_a_hang(tmp_path):
+    """A --jobs worker killed mid-bake (kill -9, the OOM killer) ends the command with one line and exit
+    code 2, no file — not with a traceback, and not waiting forever for the other worker (which inherited
+    the CLI's SIGTERM handler when it was forked, and ignored the pool's SIGTERM)."""
+    code = "\n".join([
+        "import os, signal, sys",
+        "import svgeom.parallel as parallel",
+        "from svcli.main import cli",
+        "parallel.compiled.policy = 'never'  # the references: no kernel to compile in a fresh checkout",
+        "baked = parallel._bake_inherited",
+        "def dying(index, light):",
+        "    if index == 3:",
+        "        os.kill(os.getpid(), signal.SIGKILL)",
+        "    return baked(index, light)",
+        "parallel._bake_inherited = dying",
+        "cli(sys.argv[1:])"])
+    output = tmp_path / "x.svb"
+    lights = [a for light in ZDM2_LIGHTS * 3 for a in ("--light", light)]
+    # zdm2: a light's parts (~350 kB) overfill a pipe, which is what left the other worker blocked
+    result = subprocess.run([sys.executable, "-c", code, "bake", str(DATA / "zdm2.obj"), *lights, "--jobs", "2",
+                             "-o", str(output)], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "worker process died" in lines[0], result.stderr
+    assert list(tmp_path.iterdir()) == []

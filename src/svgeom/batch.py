@@ -7,7 +7,7 @@ either ``scene = "file.toml"`` (a scene file) or the scene-file keys inline (``[
 
 Per scene the task graph is: ``prepare`` (reads the meshes — the workers must see the same paths: a shared
 file system, or one machine) → light tasks on the prepared scene, a few lights each
-(``parallel.light_groups``: eight tasks per worker thread) → ``assemble``, which
+(``parallel.light_groups``: up to eight tasks per worker thread) → ``assemble``, which
 encodes the ``.svb`` on a worker; the driver writes it atomically into OUTDIR. A worker that dies loses
 its tasks and what it held, and Dask recomputes them elsewhere (the prepared scene is a task result, not
 scattered data, so it can be recomputed). A scene whose task raises (bad mesh, certificate failure) is

@@ -19,3 +19,7 @@ class BadFile(SvkitError):
 
 class CertificateError(SvkitError):
     """A bake whose output is not a closed integer-weighted surface; never written to disk."""
+
+
+class WorkerLost(SvkitError):
+    """A worker process of a parallel bake died (killed, or out of memory); nothing was written."""

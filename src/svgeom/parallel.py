@@ -1,8 +1,8 @@
 """The lights of one prepared scene, baked in parallel: worker processes on this machine (``jobs``) or the
-workers of a Dask cluster (``scheduler``). Each light is one task, ``bake_light`` on the shared prepared
-scene; the results come back as their per-light parts only (silhouette edges, bitsets, planes, statistics:
-what the file stores) and are put together with the scene's own arrays, so the bake equals the serial one
-byte for byte.
+workers of a Dask cluster (``scheduler``). Each light is ``bake_light`` on the shared prepared scene (one
+task each in worker processes, a few to a task on Dask: ``light_groups``); the results come back as their
+per-light parts only (silhouette edges, bitsets, planes, statistics: what the file stores) and are put
+together with the scene's own arrays, so the bake equals the serial one byte for byte.
 
 Sharing the prepared scene: worker processes are forked from this one, so they share it (and every
 module and kernel already loaded) copy-on-write: nothing is sent but each light and its parts. A forked
@@ -14,16 +14,19 @@ own, receives the prepared scene once (scattered to every worker), never once pe
 
 import multiprocessing
 import os
+import signal
 import sys
+import warnings
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 
 import numpy as np
 
 from . import compiled
 from .bake import Progress, bake_light
 from .bakefile import multiplicity_runs, pack_bits, runs_multiplicity, unpack_bits
-from .errors import BadInput
+from .errors import BadInput, WorkerLost
 from .lights import Light
 from .memory import keep_freed_memory
 from .prepared import PreparedScene
@@ -35,7 +38,8 @@ PLAIN_PARTS = ("light", "has_caps", "stats", "clamp_planes", "near_planes", "rea
 
 #: ``jobs=None`` uses worker processes only when the lights hold at least this much work (triangles ×
 #: lights): below it the workers' start (a fork each, then loading the kernels' one-thread twins from their
-#: cache: a 2-light ``--jobs 2`` bake of zdm2 takes 0.27 s, ``bench/batch.py``) costs more than it saves.
+#: cache: a 2-light ``--jobs 2`` bake of zdm2 took 0.18–0.27 s in ``bench/batch.py`` runs) costs more
+#: than it saves.
 PARALLEL_MIN_WORK = 2_000_000
 
 
@@ -60,8 +64,9 @@ def volume_from_parts(parts: dict, prepared: PreparedScene) -> Volume:
 
 def bake_light_parts(prepared: PreparedScene, light, threads: int | None = None) -> dict:
     """``bake_light``, returning only the light's own parts (what crosses a process boundary). ``threads``:
-    the compiled kernels' thread count for this call (a worker among several on one machine gets its share
-    of the cores: more threads than cores make OpenMP's spinning threads slow every worker down)."""
+    the compiled kernels' thread count for this call (a Dask task runs with one: its worker's other threads
+    and processes have the other cores, and more threads than cores make OpenMP's spinning threads slow
+    every worker down)."""
     keep_freed_memory()  # once per process: every light after the first reuses the memory it freed
     if threads is not None and compiled.wanted(len(prepared.scene.faces)):
         import numba  # noqa: PLC0415  (already loaded wherever the kernels run)
@@ -82,7 +87,12 @@ _inherited: dict = {}
 
 
 def _become_worker() -> None:
-    """Worker-process initializer (after the fork): run the kernels in one thread each, as twins."""
+    """Worker-process initializer (after the fork): run the kernels in one thread each, as twins; take
+    the default SIGTERM (the CLI's handler turns it into an exit that a worker would report back instead
+    of dying, and the pool, which terminates its workers when one is lost, would wait for it forever) and
+    ignore Ctrl-C (the parent decides: it cancels the lights not started and waits for the running ones)."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     if "svgeom.kernels" in sys.modules:
         sys.modules["svgeom.kernels"].run_in_one_thread()
 
@@ -121,15 +131,22 @@ def bake_lights(prepared: PreparedScene, lights: Sequence, jobs: int | None = No
 def _in_processes(prepared, lights, jobs, report) -> list[dict]:
     parts = [None] * len(lights)
     _inherited["prepared"] = prepared
+    pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork"), initializer=_become_worker)
     try:
-        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork"),
-                                 initializer=_become_worker) as pool:  # forks every worker now, here
+        with warnings.catch_warnings():
+            # CPython >= 3.12 warns of a fork while other threads run: here only OpenMP's idle threads, which
+            # hold nothing the workers need (they never enter OpenMP: ``_become_worker``)
+            warnings.filterwarnings("ignore", "This process .* is multi-threaded", DeprecationWarning)
             futures = [pool.submit(_bake_inherited, index, light) for index, light in enumerate(lights)]
-            for done, future in enumerate(as_completed(futures), 1):
-                index, part = future.result()  # a light's BadInput or CertificateError surfaces here
-                parts[index] = part
-                report("lights", done, len(lights))
+        for done, future in enumerate(as_completed(futures), 1):
+            index, part = future.result()  # a light's BadInput or CertificateError surfaces here
+            parts[index] = part
+            report("lights", done, len(lights))
+    except BrokenProcessPool:
+        raise WorkerLost(f"a --jobs worker process died before its lights were baked (killed, or out of "
+                         f"memory?): {len(lights)} lights on {len(prepared.scene.faces)} triangles") from None
     finally:
+        pool.shutdown(wait=True, cancel_futures=True)  # after an error: the lights not started are dropped
         _inherited.clear()
     return parts
 
@@ -148,7 +165,8 @@ def dask_client(scheduler: str, timeout_s: float = 5.0):
 
 
 def task_slots(client) -> int:
-    """How many tasks the cluster of ``client`` runs at once: its workers' threads together."""
+    """How many tasks the cluster of ``client`` runs at once: its workers' threads together (0 while no
+    worker has joined)."""
     return sum(client.nthreads().values())
 
 
@@ -159,10 +177,11 @@ TASKS_PER_WORKER = 8
 
 
 def light_groups(count: int, slots: int) -> list[range]:
-    """The lights' indices grouped into Dask tasks: ``TASKS_PER_WORKER`` per task slot (``task_slots``), in
-    order (64 lights on 2 one-thread workers: 16 tasks of 4; 2 lights: a task each; ``bench/batch.py``
-    measures both)."""
-    size = max(1, -(-count // (TASKS_PER_WORKER * max(1, slots))))
+    """The lights' indices grouped into Dask tasks, in order: up to ``TASKS_PER_WORKER`` per task slot
+    (``task_slots``: 64 lights on 2 one-thread workers are 16 tasks of 4; 2 lights, a task each;
+    ``bench/batch.py`` measures both). With no worker there yet (a cluster still starting, or adaptive),
+    one light per task, so that the workers that join can share them all."""
+    size = 1 if slots < 1 else max(1, -(-count // (TASKS_PER_WORKER * slots)))
     return [range(start, min(start + size, count)) for start in range(0, count, size)]
 
 
