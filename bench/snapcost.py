@@ -1,0 +1,83 @@
+"""Where the snapped count pass spends its time on llvmpipe: the same z-fail stencil count pass of
+``bench/compare.py``'s zdm2 view (480×270) with llvmpipe's own depth, with the snapped pipeline, and with
+pieces of the snapped pipeline taken out — the geometry shader's clipping, the fragment shader's float64
+depth (float32 instead), its depth write, and finally everything but a pass-through geometry shader.
+
+The variants draw wrong images (they exist to time the pieces, never to render): each is the snapped
+program with its GLSL source edited here, built fresh. Medians of 5 frames per variant, the variants taking
+turns over 3 rounds. Run: ``.venv/bin/python bench/snapcost.py``; prints a table and writes
+``bench/results/snapcost.json``.
+"""
+
+import json
+import platform
+import statistics
+from pathlib import Path
+
+import depth
+from svrender import renderer, shaders
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def variants() -> dict:
+    """name: (depth mode, geometry shader source, snapped fragment header source)."""
+    gs, fs = shaders.SNAPPED_GEOMETRY, shaders._SNAPPED_FRAGMENT  # edited copies below, for timing only
+    clip_start, clip_end = gs.index("    if (clipped) {"), gs.index("    emit(count);")
+    unclipped = "    for (int i = 0; i < 3; i++) corners[PLANES % 2][i] = corners[0][i];\n"
+    no_clip = gs[:clip_start] + unclipped + gs[clip_end:]
+    float_depth = fs.replace("dvec2 slope = dvec2(g_slope.xy) + dvec2(g_slope.zw);", "vec2 slope = g_slope.xy;")
+    float_depth = float_depth.replace(
+        "precise double exact = double(g_anchor.z) + slope.x * double(offset.x) + slope.y * double(offset.y);",
+        "precise float exact = g_anchor.z + slope.x * offset.x + slope.y * offset.y;")
+    no_write = fs.replace("    gl_FragDepth = fragment_depth;\n", "")
+    pass_through = gs[:gs.index("void main() {")] + """void main() {
+    for (int i = 0; i < 3; i++) {
+        g_anchor = vec3(0.0); g_slope = vec4(0.0);
+        gl_Position = u_mvp * v_position[i];
+        gl_PrimitiveID = gl_PrimitiveIDIn;
+        EmitVertex();
+    }
+    EndPrimitive();
+}
+"""
+    assert no_clip != gs and float_depth != fs and no_write != fs
+    return {"rasterised (llvmpipe's own depth)": ("rasterised", gs, fs),
+            "snapped": ("snapped", gs, fs),
+            "snapped, geometry shader without clipping": ("snapped", no_clip, fs),
+            "snapped, float32 depth in the fragment shader": ("snapped", gs, float_depth),
+            "snapped, no gl_FragDepth write": ("snapped", gs, no_write),
+            "pass-through geometry shader, no depth write": ("snapped", pass_through, no_write)}
+
+
+def main():
+    bake, cameras = depth.compare_view("zdm2", (480, 270))
+    original = shaders.SNAPPED_GEOMETRY, shaders._SNAPPED_FRAGMENT
+    table = variants()  # from the original sources, before any is swapped in
+    times = {name: [] for name in table}
+    try:
+        for _ in range(3):
+            for name, (mode, geometry, fragment) in table.items():
+                shaders.SNAPPED_GEOMETRY, shaders._SNAPPED_FRAGMENT = geometry, fragment
+                renderer._PROGRAMS.clear()  # build this variant's programs afresh
+                with renderer.Renderer(bake, mode) as view:
+                    view.render(cameras[0], "zfail", "stencil", measure=False)  # warm
+                    times[name] += [depth.count_pass_ms(view.render(cameras[0], "zfail", "stencil", measure=False))
+                                    for _ in range(5)]
+    finally:
+        shaders.SNAPPED_GEOMETRY, shaders._SNAPPED_FRAGMENT = original
+        renderer._PROGRAMS.clear()
+    base = statistics.median(times["rasterised (llvmpipe's own depth)"])
+    print("zdm2 view (bench/compare.py), 480x270, z-fail, stencil: the count pass, median of 15 frames")
+    rows = {}
+    for name, values in times.items():
+        median = statistics.median(values)
+        rows[name] = {"count_pass_ms_median": median, "over_rasterised": median / base, "times_ms": values}
+        print(f"{name:48s}{median:8.1f} ms{median / base:7.2f}x")
+    out = ROOT / "bench/results/snapcost.json"
+    out.write_text(json.dumps({"machine": platform.machine(), "view": "zdm2 480x270", "rows": rows}, indent=1))
+    print(f"wrote {out.relative_to(ROOT)}")
+
+
+if __name__ == "__main__":
+    main()
