@@ -19,8 +19,9 @@ measured beside it. Every configuration's volumes must equal the serial ones byt
 A diagnosis follows: a light's time measured inside a Dask worker, and two plain processes each baking
 half the lights side by side against one alone (does the machine itself scale?).
 
-Run: ``.venv/bin/python bench/batch.py`` (``--repeats N``). Prints a table, writes
-``bench/results/batch.json``. This machine is shared and noisy: medians.
+Run: ``.venv/bin/python bench/batch.py`` (``--repeats N``; ``--scene level2000``: ``bench/perlight.py``'s
+generated level of 2,000 objects instead, 437,024 triangles, 64 point lights on a grid above it). Prints a
+table, writes ``bench/results/batch.json`` (``batch-level2000.json``). This machine is shared and noisy: medians.
 """
 
 import argparse
@@ -57,6 +58,25 @@ def grid_lights(vertices: np.ndarray, count: int = 64) -> list[tuple]:
     zs = np.linspace(low[2], high[2], side + 2)[1:-1]
     y = low[1] + 0.8 * (high[1] - low[1])
     return [(float(x), float(y), float(z), 1.0) for x in xs for z in zs]
+
+
+def level_grid_lights(objects: int, count: int = 64) -> list[tuple]:
+    """``count`` point lights on a square grid 6 units above a generated level's ground (z up), over its
+    middle 80 %."""
+    side = 4.0 * np.sqrt(objects)  # bench/perlight.py's ground side for this many objects
+    grid = np.linspace(-0.4 * side, 0.4 * side, int(round(np.sqrt(count))))
+    return [(float(x), float(y), 6.0, 1.0) for x in grid for y in grid]
+
+
+def scene(name: str):
+    """(prepared scene, its 64 lights, a label) of ``--scene``: zdm2.obj, or ``bench/perlight.py``'s
+    generated level of 2,000 objects (437,024 triangles: heavier lights, whose kernels use both cores)."""
+    if name == "zdm2":
+        prepared = prepare([ROOT / "data/meshes/zdm2.obj"], BakeOptions())
+        return prepared, grid_lights(prepared.scene.vertices), "zdm2.obj"
+    from perlight import level  # noqa: PLC0415  (trimesh's generated level, only for this scene)
+
+    return prepare(level(2000), BakeOptions()), level_grid_lights(2000), "generated level of 2,000 objects"
 
 
 def file_bytes(prepared, volumes) -> bytes:
@@ -115,11 +135,11 @@ def task_overhead(client, count: int = 200) -> float:
     return (time.perf_counter() - started) / count
 
 
-def half_in_this_process(first: int) -> None:
+def half_in_this_process(first: int, name: str) -> None:
     """``--half K``: bake lights K, K+2, K+4, ... (32 of the 64) with one kernel thread, print seconds:
     two of these side by side show whether two lone processes scale on this machine."""
-    prepared = prepare([ROOT / "data/meshes/zdm2.obj"], BakeOptions())
-    lights = grid_lights(prepared.scene.vertices)[first::2]
+    prepared, lights, _ = scene(name)
+    lights = lights[first::2]
     numba.set_num_threads(1)
     bake_light_parts(prepared, lights[0])
     time.sleep(2.0)  # let the other process finish preparing too
@@ -129,9 +149,9 @@ def half_in_this_process(first: int) -> None:
     print(f"{time.perf_counter() - started:.3f}")
 
 
-def side_by_side() -> dict:
+def side_by_side(name: str) -> dict:
     """Two plain processes (``--half 0`` and ``--half 1``) at once, and one alone."""
-    command = [sys.executable, __file__, "--half"]
+    command = [sys.executable, __file__, "--scene", name, "--half"]
     alone = float(subprocess.run(command + ["0"], capture_output=True, text=True, check=True).stdout)
     both = [subprocess.Popen(command + [str(k)], stdout=subprocess.PIPE, text=True) for k in (0, 1)]
     together = [float(p.communicate()[0]) for p in both]
@@ -155,15 +175,15 @@ def in_worker_times(cluster, prepared, lights) -> list[float]:
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--scene", choices=("zdm2", "level2000"), default="zdm2")
     parser.add_argument("--half", type=int, default=None, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.half is not None:
-        half_in_this_process(args.half)
+        half_in_this_process(args.half, args.scene)
         return
     started = time.perf_counter()
-    prepared = prepare([ROOT / "data/meshes/zdm2.obj"], BakeOptions())
+    prepared, lights, label = scene(args.scene)
     prepare_s = time.perf_counter() - started
-    lights = grid_lights(prepared.scene.vertices)
     threads = numba.get_num_threads()
     serial = lambda: bake_lights(prepared, lights, jobs=1)  # noqa: E731  (a configuration, named like the others)
     baselines = {"serial": serial, "serial_1_thread": one_kernel_thread(serial)}
@@ -230,7 +250,7 @@ def main():
              "jobs2": "--jobs 2", "dask_cli": "dask scheduler + 2 dask workers",
              "local_cluster": "Dask LocalCluster, 2 workers",
              "local_cluster_per_light": "  the same, one light per task"}
-    print(f"zdm2.obj, {len(prepared.scene.faces)} triangles, {len(lights)} point lights, default options; "
+    print(f"{label}, {len(prepared.scene.faces)} triangles, {len(lights)} point lights, default options; "
           f"prepare {prepare_s:.2f} s (once); {available_cores()} cores; medians of {args.repeats}; each speed-up "
           "against the serial runs taking turns with it")
     print(f"{'configuration':38s}{'wall s':>9s}{'serial s':>10s}{'speed-up':>10s}{'vs 1 thread':>12s}"
@@ -241,15 +261,15 @@ def main():
               f"{entry['speedup_vs_1_thread']:11.2f}x{entry['median_s'] / len(lights) * 1e3:14.1f}"
               f"{entry.get('task_overhead_ms', float('nan')):9.2f}{entry.get('start_s', float('nan')):9.2f}"
               f"{str(entry['identical']):>11s}")
-    pair = side_by_side()
+    pair = side_by_side(args.scene)
     in_worker = results["local_cluster"]["in_worker_light_ms_median"]
     print(f"diagnosis: a light inside a LocalCluster worker {in_worker:.1f} ms (median, in the task); "
           f"32 lights in one lone process {pair['alone_s']:.2f} s, two such processes "
           f"side by side {pair['together_s'][0]:.2f} s and {pair['together_s'][1]:.2f} s")
     results["side_by_side"] = pair
-    out = ROOT / "bench/results/batch.json"
+    out = ROOT / ("bench/results/batch.json" if args.scene == "zdm2" else f"bench/results/batch-{args.scene}.json")
     out.write_text(json.dumps({"machine": {"cores": available_cores(), "python": platform.python_version()},
-                               "scene": "zdm2.obj", "triangles": int(len(prepared.scene.faces)),
+                               "scene": label, "triangles": int(len(prepared.scene.faces)),
                                "lights": len(lights), "prepare_s": prepare_s, "repeats": args.repeats,
                                "results": results}, indent=1))
     print(f"wrote {out.relative_to(ROOT)}")
