@@ -198,17 +198,24 @@ def test_a_worker_killed_mid_batch_is_survived(cluster, tmp_path):
 
 
 def test_the_default_stays_serial_for_small_work(monkeypatch):
-    """jobs=None starts a pool only when the lights hold enough work to pay for it."""
+    """jobs=None bakes the first two lights itself and starts workers for the rest only when, at the
+    second light's pace, they would take long enough to pay for them — and the file stays the same."""
     from svgeom import parallel
 
     started = []
-    monkeypatch.setattr(parallel, "_in_processes", lambda *args: started.append(args) or [])
+    in_processes = parallel._in_processes
+    monkeypatch.setattr(parallel, "_in_processes", lambda *args: started.append(args) or in_processes(*args))
+    monkeypatch.setattr(parallel, "available_cores", lambda: 2)  # the same on any machine
     prepared = svgeom.prepare([DATA / "bunny.ply"])
-    parallel.bake_lights(prepared, LIGHTS[:2], jobs=None)
-    assert not started  # 16k triangles x 2 lights: serial
-    monkeypatch.setattr(parallel, "PARALLEL_MIN_WORK", 1)
-    parallel.bake_lights(prepared, LIGHTS[:2], jobs=None)
-    assert started
+    serial = parallel.bake_lights(prepared, LIGHTS, jobs=1)
+    assert not started
+    parallel.bake_lights(prepared, LIGHTS, jobs=None)
+    assert not started  # 16k triangles, 3 lights left at a few milliseconds each: serial
+    monkeypatch.setattr(parallel, "PARALLEL_MIN_SECONDS", 0.0)
+    measured = parallel.bake_lights(prepared, LIGHTS, jobs=None)
+    assert len(started) == 1 and len(started[0][1]) == len(LIGHTS) - 2  # the first two baked here
+    assert b"".join(map(bytes, _encode(svgeom.bake_of(prepared, serial)))) == \
+        b"".join(map(bytes, _encode(svgeom.bake_of(prepared, measured))))
 
 
 def test_lights_are_grouped_into_tasks_in_order():

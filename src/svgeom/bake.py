@@ -112,8 +112,8 @@ def bake(meshes: Sequence | SceneMesh | PreparedScene | Scene, lights: Sequence 
     ``bake_light`` for each. Options come as a ``BakeOptions`` or as its fields (``caps=False``,
     ``cull=False``, ...); ``roles`` gives each mesh's role (``"both"``, ``"caster"``, ``"receiver"``):
     receivers that are not casters get no volume. ``jobs``: bake the lights in that many worker processes
-    (None: every core); ``scheduler``: on the Dask cluster there instead (``svgeom.parallel``); the bake is
-    the same byte for byte."""
+    (None: every core when the lights are worth it, ``parallel.bake_lights``); ``scheduler``: on the Dask
+    cluster there instead (``svgeom.parallel``); the bake is the same byte for byte."""
     report = progress or (lambda stage, done, total: None)
     if isinstance(meshes, Scene):
         options = options or (replace(meshes.options, **option_fields) if option_fields else meshes.options)

@@ -16,6 +16,7 @@ import multiprocessing
 import os
 import signal
 import sys
+import time
 import warnings
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -36,11 +37,12 @@ from .volumes import Volume
 #: below, everything but the scene's arrays it shares.
 PLAIN_PARTS = ("light", "has_caps", "stats", "clamp_planes", "near_planes", "reach")
 
-#: ``jobs=None`` uses worker processes only when the lights hold at least this much work (triangles ×
-#: lights): below it the workers' start (a fork each, then loading the kernels' one-thread twins from their
-#: cache: a 2-light ``--jobs 2`` bake of zdm2 took 0.18–0.27 s in ``bench/batch.py`` runs) costs more
-#: than it saves.
-PARALLEL_MIN_WORK = 2_000_000
+#: ``jobs=None`` bakes the first lights in this process and uses worker processes for the rest only when
+#: those would take at least this long serially (the second light's time — the first pays the kernels'
+#: first calls — times the lights left). Below it the workers' start (a fork each, then loading the
+#: kernels' one-thread twins: 0.18–0.34 s for a 2-light ``--jobs 2`` bake in ``bench/batch.py`` runs) costs
+#: about what two workers save on 2 cores, where they were at best ~1.3x the serial bake.
+PARALLEL_MIN_SECONDS = 0.5
 
 
 def volume_parts(volume: Volume) -> dict:
@@ -104,28 +106,44 @@ def _bake_inherited(index: int, light: Light) -> tuple[int, dict]:
 def bake_lights(prepared: PreparedScene, lights: Sequence, jobs: int | None = None, scheduler: str | None = None,
                 progress: Progress | None = None) -> list[Volume]:
     """Every light's volume, in order: serially for ``jobs=1`` (or one light), in ``jobs`` worker processes,
-    or on the Dask cluster at ``scheduler`` (``tcp://HOST:PORT``). ``jobs=None``: every core when the
-    lights hold enough work to pay for the pool (``PARALLEL_MIN_WORK``), else serially."""
+    or on the Dask cluster at ``scheduler`` (``tcp://HOST:PORT``). ``jobs=None``: the first two lights
+    here, then every core for the rest if they would take at least ``PARALLEL_MIN_SECONDS`` serially, else
+    serially on."""
     report = progress or (lambda stage, done, total: None)
     lights = [Light.parse(light) for light in lights]
     if scheduler is not None:
         parts = _on_dask(prepared, lights, scheduler, report)
     else:
-        if jobs is None:
-            worth_it = len(prepared.scene.faces) * len(lights) >= PARALLEL_MIN_WORK
-            jobs = available_cores() if worth_it else 1
-        if jobs < 1:
+        if jobs is not None and jobs < 1:
             raise BadInput(f"--jobs {jobs}: must be at least 1")
-        jobs = min(jobs, len(lights))
-        if jobs <= 1:
-            parts = []
-            for index, light in enumerate(lights):
-                report("lights", index, len(lights))
+        parts = []
+        if jobs is None:
+            jobs = _measured_jobs(prepared, lights, parts, report)
+        rest = lights[len(parts):]
+        if min(jobs, len(rest)) <= 1:
+            for light in rest:
+                report("lights", len(parts), len(lights))
                 parts.append(bake_light_parts(prepared, light))
         else:
-            parts = _in_processes(prepared, lights, jobs, report)
+            parts += _in_processes(prepared, rest, min(jobs, len(rest)),
+                                   lambda stage, done, total: report(stage, len(parts) + done, len(lights)))
     report("lights", len(lights), len(lights))
     return [volume_from_parts(part, prepared) for part in parts]
+
+
+def _measured_jobs(prepared, lights, parts: list, report) -> int:
+    """``jobs=None``: bake the first two lights here (appending their parts to ``parts``) and say how many
+    processes the rest want — every core if, at the second light's pace, they would take at least
+    ``PARALLEL_MIN_SECONDS`` serially; else 1."""
+    cores = available_cores()
+    if cores < 2 or len(lights) < 3:
+        return 1
+    for light in lights[:2]:
+        report("lights", len(parts), len(lights))
+        started = time.perf_counter()
+        parts.append(bake_light_parts(prepared, light))
+        pace = time.perf_counter() - started
+    return cores if pace * (len(lights) - 2) >= PARALLEL_MIN_SECONDS else 1
 
 
 def _in_processes(prepared, lights, jobs, report) -> list[dict]:
