@@ -60,10 +60,9 @@ def grid_lights(vertices: np.ndarray, count: int = 64) -> list[tuple]:
     return [(float(x), float(y), float(z), 1.0) for x in xs for z in zs]
 
 
-def level_grid_lights(objects: int, count: int = 64) -> list[tuple]:
-    """``count`` point lights on a square grid 6 units above a generated level's ground (z up), over its
-    middle 80 %."""
-    side = 4.0 * np.sqrt(objects)  # bench/perlight.py's ground side for this many objects
+def level_grid_lights(side: float, count: int = 64) -> list[tuple]:
+    """``count`` point lights on a square grid 6 units above a generated level's ground of ``side`` (z up),
+    over its middle 80 %."""
     grid = np.linspace(-0.4 * side, 0.4 * side, int(round(np.sqrt(count))))
     return [(float(x), float(y), 6.0, 1.0) for x in grid for y in grid]
 
@@ -74,9 +73,10 @@ def scene(name: str):
     if name == "zdm2":
         prepared = prepare([ROOT / "data/meshes/zdm2.obj"], BakeOptions())
         return prepared, grid_lights(prepared.scene.vertices), "zdm2.obj"
-    from perlight import level  # noqa: PLC0415  (trimesh's generated level, only for this scene)
+    from perlight import level, level_side  # noqa: PLC0415  (trimesh's generated level, only for this scene)
 
-    return prepare(level(2000), BakeOptions()), level_grid_lights(2000), "generated level of 2,000 objects"
+    return (prepare(level(2000), BakeOptions()), level_grid_lights(level_side(2000)),
+            "generated level of 2,000 objects")
 
 
 def file_bytes(prepared, volumes) -> bytes:

@@ -67,12 +67,18 @@ def subdivided_spot(at_least: int) -> list:
     return [trimesh.Trimesh(vertices, faces, process=False)]
 
 
+def level_side(objects: int) -> float:
+    """The side of a generated level's square ground: it grows with the square root of the object count,
+    so the props' density stays the same."""
+    return 4.0 * np.sqrt(objects)
+
+
 def level(objects: int, seed: int = 0) -> list:
     """A generated level: a ground box and ``objects`` props on it — 60% boxes, 32% cards (one open quad,
     standing), 8% shipped meshes (spot, Spider, multibody), randomly placed, scaled and turned — on a
     ground whose side grows with the square root of the count (constant density)."""
     rng = np.random.default_rng(seed)
-    side = 4.0 * np.sqrt(objects)
+    side = level_side(objects)
     ground = trimesh.creation.box([side, side, 0.2])
     ground.apply_translation([0, 0, -0.1])
     shipped = [trimesh.load(str(MESHES / name), force="mesh") for name in ("spot.obj", "Spider_binary.stl",
@@ -99,7 +105,7 @@ def level(objects: int, seed: int = 0) -> list:
 
 
 def level_lights(objects: int) -> list[tuple]:
-    side = 4.0 * np.sqrt(objects)
+    side = level_side(objects)
     return [(0.1 * side, 0.2 * side, 6.0, 1.0), (-0.3 * side, 0.1 * side, 8.0, 1.0), (0.3, 0.5, 1.0, 0.0),
             (-0.2, 0.4, 1.0, 0.0)]
 

@@ -94,8 +94,8 @@ class _ParallelKernel:
         return (self.plain if _one_thread else self.threaded)(*args)
 
 
-def _parallel(function) -> _ParallelKernel:
-    return _ParallelKernel(function)
+#: The decorator of every ``prange`` kernel.
+_parallel = _ParallelKernel
 
 
 def run_in_one_thread() -> None:

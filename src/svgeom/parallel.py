@@ -120,12 +120,11 @@ def bake_lights(prepared: PreparedScene, lights: Sequence, jobs: int | None = No
         if jobs is None:
             jobs = _measured_jobs(prepared, lights, parts, report)
         rest = lights[len(parts):]
-        if min(jobs, len(rest)) <= 1:
-            for light in rest:
-                report("lights", len(parts), len(lights))
-                parts.append(bake_light_parts(prepared, light))
+        workers = min(jobs, len(rest))
+        if workers <= 1:
+            _bake_here(prepared, rest, parts, len(lights), report)
         else:
-            parts += _in_processes(prepared, rest, min(jobs, len(rest)),
+            parts += _in_processes(prepared, rest, workers,
                                    lambda stage, done, total: report(stage, len(parts) + done, len(lights)))
     report("lights", len(lights), len(lights))
     return [volume_from_parts(part, prepared) for part in parts]
@@ -138,12 +137,20 @@ def _measured_jobs(prepared, lights, parts: list, report) -> int:
     cores = available_cores()
     if cores < 2 or len(lights) < 3:
         return 1
-    for light in lights[:2]:
-        report("lights", len(parts), len(lights))
+    pace = _bake_here(prepared, lights[:2], parts, len(lights), report)
+    return cores if pace * (len(lights) - 2) >= PARALLEL_MIN_SECONDS else 1
+
+
+def _bake_here(prepared, lights, parts: list, total: int, report) -> float:
+    """Bake ``lights`` in this process, appending their parts to ``parts`` (of ``total`` lights in all);
+    the seconds the last one took."""
+    seconds = 0.0
+    for light in lights:
+        report("lights", len(parts), total)
         started = time.perf_counter()
         parts.append(bake_light_parts(prepared, light))
-        pace = time.perf_counter() - started
-    return cores if pace * (len(lights) - 2) >= PARALLEL_MIN_SECONDS else 1
+        seconds = time.perf_counter() - started
+    return seconds
 
 
 def _in_processes(prepared, lights, jobs, report) -> list[dict]:
