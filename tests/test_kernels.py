@@ -102,6 +102,27 @@ def test_groups_and_counts_describe_the_index_buffer(shipped):
         assert starts == sorted(starts) and all(g.count > 0 or g.role == 1 for g in volume.groups)
 
 
+@pytest.mark.parametrize("every", [1, 2, 0], ids=["all clamped", "every other clamped", "none clamped"])
+def test_groups_count_a_suns_clamped_and_unclamped_objects(every):
+    """Under a directional light an unclamped object's quads are one triangle and its dark cap is not
+    emitted: ``groups`` counts that from the objects' planes (with shortcuts when all or none are
+    clamped), ``indices`` builds it vertex by vertex; both must agree on a level of 84 objects."""
+    from conftest import MESHES
+    from svgeom.volumes import DARK_CAP, plane_is_set
+
+    volume = bake_light(prepare([MESHES / "zdm2.obj"]), (0.3, 1.0, 0.2, 0.0))
+    planes = volume.clamp_planes.copy()
+    assert plane_is_set(planes).all()
+    for o in range(len(planes)):
+        if not every or o % every:
+            planes[o] = 0.0
+    variant = replace(volume, clamp_planes=planes)
+    assert variant.triangle_count == len(variant.indices)
+    dark = [g.count for g in variant.groups if g.role == DARK_CAP]
+    expected = int(np.count_nonzero(variant.casting & variant.clamped_vertices[variant.faces[:, 0]]))
+    assert sum(dark) == expected and (expected > 0) == (every > 0)
+
+
 def test_intake_kernels_match_their_references(shipped):
     table = build_edge_table(shipped.faces)
     reference = build_edge_table_reference(shipped.faces)

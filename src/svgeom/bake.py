@@ -25,7 +25,7 @@ from .lights import Light
 from .options import BakeOptions
 from .prepared import PreparedScene, prepare
 from .scene import Scene
-from .volumes import Volume, silhouette
+from .volumes import Volume, multiplicity_runs, silhouette
 
 Progress = Callable[[str, int, int], None]
 
@@ -74,7 +74,7 @@ def bake_light(prepared: PreparedScene, light, *, reference: bool = False) -> Vo
     weights = light_weights(prepared, light, component_modes(components, schemes), geometry.casters, reference)
     side_edges, multiplicity, _ = silhouette(prepared.table.edges, light_counters(prepared, weights, reference))
     volume = Volume(light, scene.vertices, scene.faces, side_edges, multiplicity, weights != 0, weights < 0,
-                    options.caps, vertex_objects=geometry.vertex_objects)
+                    options.caps, vertex_objects=geometry.vertex_objects, face_objects=geometry.face_objects)
     reduction = {"culled_by_cone": outside_cone, "culled_by_reach": 0, "culled_by_occlusion": 0,
                  "clamped_casters": 0, "near_clamped_casters": 0,
                  "volume_triangles_plain": volume.with_caps().triangle_count}
@@ -160,7 +160,7 @@ def bake_of(prepared: PreparedScene, volumes: list[Volume]) -> Bake:
 
 
 def light_statistics(volume, schemes, components, build_seconds, certificate_seconds) -> dict:
-    multiplicities, counts = np.unique(volume.side_multiplicity, return_counts=True)
+    multiplicities, counts = multiplicity_runs(volume.side_multiplicity)
     sizes = components.sizes
     return {
         "schemes": {

@@ -21,7 +21,7 @@ import numpy as np
 from .errors import BadFile, BadInput
 from .intake import MEMORY_PREFIX, RECEIVER, OfScene, SceneMesh, Source, caster_faces, sha256_of, vertex_objects
 from .lights import Light
-from .volumes import Volume
+from .volumes import Volume, multiplicity_runs
 
 MAGIC = b"SVKBAKE\x00"
 FORMAT_VERSION = 2
@@ -107,14 +107,13 @@ def unpack_bits(bits: np.ndarray, count: int) -> np.ndarray:
     return np.unpackbits(bits, count=count, bitorder="little").astype(bool)
 
 
-def multiplicity_runs(multiplicity: np.ndarray) -> list[list[int]]:
+def side_runs(multiplicity: np.ndarray) -> list[list[int]]:
     """Sorted multiplicities as the file's ``side_runs``: ``[value, count]`` pairs."""
-    values, counts = np.unique(multiplicity, return_counts=True)
-    return [[int(v), int(c)] for v, c in zip(values, counts)]
+    return [[int(v), int(c)] for v, c in zip(*multiplicity_runs(multiplicity))]
 
 
 def runs_multiplicity(runs) -> np.ndarray:
-    """The inverse of ``multiplicity_runs``: (S,) int64."""
+    """The inverse of ``side_runs``: (S,) int64."""
     return np.concatenate([np.full(count, value, np.int64) for value, count in runs] or [np.zeros(0, np.int64)])
 
 
@@ -156,7 +155,7 @@ def _encode(bake: Bake, where=None) -> list:
         lights.append({
             **volume.light.as_record(),
             "has_caps": volume.has_caps,
-            "side_runs": multiplicity_runs(volume.side_multiplicity),
+            "side_runs": side_runs(volume.side_multiplicity),
             "groups": [list(map(int, g)) for g in volume.groups],
             "statistics": without_timings(volume.stats),
         })
@@ -408,7 +407,7 @@ def load_bake(path) -> Bake:
                 bool(entry["has_caps"]), entry["statistics"],
                 clamp_planes=None if planes is None else planes.astype(np.float64),
                 near_planes=None if near is None else near.astype(np.float64),
-                reach=reach, vertex_objects=vertex_objects))
+                reach=reach, vertex_objects=vertex_objects, face_objects=object_ids))
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         raise BadFile(f"{path}: corrupt or incomplete header ({type(exc).__name__}: {exc})") from None
     return bake

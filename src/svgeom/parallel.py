@@ -26,7 +26,7 @@ import numpy as np
 
 from . import compiled
 from .bake import Progress, bake_light
-from .bakefile import multiplicity_runs, pack_bits, runs_multiplicity, unpack_bits
+from .bakefile import pack_bits, runs_multiplicity, side_runs, unpack_bits
 from .errors import BadInput, WorkerLost
 from .lights import Light
 from .memory import keep_freed_memory
@@ -50,14 +50,16 @@ def volume_parts(volume: Volume) -> dict:
     multiplicities as runs, bitsets as bits): a few hundred kilobytes for a 70k-triangle level."""
     return {**{name: getattr(volume, name) for name in PLAIN_PARTS},
             "side_edges": volume.side_edges.astype(np.uint32),
-            "side_runs": multiplicity_runs(volume.side_multiplicity),
+            "side_runs": side_runs(volume.side_multiplicity),
             "casting": pack_bits(volume.casting), "flipped": pack_bits(volume.flipped)}
 
 
 def volume_from_parts(parts: dict, prepared: PreparedScene) -> Volume:
     scene = prepared.scene
     count = len(scene.faces)
-    return Volume(vertices=scene.vertices, faces=scene.faces, vertex_objects=prepared.geometry.vertex_objects,
+    geometry = prepared.geometry
+    return Volume(vertices=scene.vertices, faces=scene.faces, vertex_objects=geometry.vertex_objects,
+                  face_objects=geometry.face_objects,
                   side_edges=parts["side_edges"].astype(np.int64),
                   side_multiplicity=runs_multiplicity(parts["side_runs"]),
                   casting=unpack_bits(parts["casting"], count), flipped=unpack_bits(parts["flipped"], count),
