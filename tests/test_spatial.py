@@ -85,6 +85,6 @@ def test_occlusion_filter_through_the_tree_matches_the_all_pairs_loop():
         for o in np.flatnonzero(alive):
             corners = [np.array([boxes[o, i, 0], boxes[o, j, 1], boxes[o, k, 2]]) for i in (0, 1) for j in (0, 1)
                        for k in (0, 1)]
-            slow[o] = all(any(j != o and alive[j] and rough[j, o] and _segment_meets_box(c, light, *boxes[j])
+            slow[o] = all(any(j != o and alive[j] and rough[j, o] and _segment_meets_box(c, light, boxes, j)
                               for j in range(150)) for c in corners)
         assert np.array_equal(fast, slow) and 0 < slow.sum()

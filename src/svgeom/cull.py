@@ -51,6 +51,12 @@ class ObjectGeometry:
     roles: np.ndarray  # (O,) uint8 role flags
     scale: float  # the scene's diagonal plus its largest coordinate: what LP tolerances are relative to
 
+    @cached_property
+    def spheres(self) -> tuple[np.ndarray, np.ndarray]:
+        """(centres (O, 3), radii (O,)) of the spheres around the boxes (``object_spheres``): the same for
+        every light, so derived once."""
+        return object_spheres(self.boxes)
+
     @property
     def casters(self) -> np.ndarray:
         return (self.roles & CASTER) != 0
@@ -304,11 +310,8 @@ def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, mea
     else:
         from .kernels import pairs_of, reach_extents  # noqa: PLC0415  (numba loads only when needed)
 
-        pairs = pairs_of(rough, wedges.usable, geometry.receivers)  # caster by caster
-        runs = np.append(np.flatnonzero(np.r_[True, pairs[1:, 0] != pairs[:-1, 0]]), len(pairs)) if len(pairs) \
-            else np.zeros(1, np.int64)
-        meets, farthest, nearest = reach_extents(pairs, runs, geometry.boxes, wedges.planes, wedges.normals, scale)
-        reach[pairs[meets, 0], pairs[meets, 1]] = True
+        pairs, runs = pairs_of(rough, wedges.usable, geometry.receivers)  # caster by caster
+        farthest, nearest = reach_extents(pairs, runs, geometry.boxes, wedges.planes, wedges.normals, scale, reach)
     farthest[~wedges.usable], nearest[~wedges.usable] = np.inf, -np.inf  # no wedge: it may reach anything
     return reach, farthest, nearest, wedges, rough
 
@@ -322,7 +325,7 @@ def rough_reach(geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, ver
     if not reference:
         from .kernels import parallel_footprints, tree_reach  # noqa: PLC0415  (numba loads only when needed)
     boxes = geometry.boxes
-    centres, radii = object_spheres(boxes)
+    centres, radii = geometry.spheres
     tree = geometry.tree
     none = np.zeros(len(boxes))
     if light[3] == 0.0:
@@ -542,11 +545,12 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     if not candidates.any():
         return alive, 0
     order = np.flatnonzero(candidates)
-    centres = boxes[order].mean(axis=1)
+    centres = geometry.spheres[0][order]  # the boxes' centres
     farthest_first = np.argsort(-np.linalg.norm(centres - light[:3] * light[3], axis=1))
     order, centres = order[farthest_first], centres[farthest_first]
     tested = len(order)
-    signs = np.where(volume.flipped, -1, 1).astype(np.int8) * volume.casting  # 0: not casting
+    casting = volume.casting.view(np.int8)
+    signs = (casting - 2 * volume.flipped.view(np.int8)) * casting  # -1 flipped, 1 not, 0: not casting
     if reference:  # the casting triangles of the objects that may shadow a candidate
         face_objects = geometry.face_objects
         used = np.flatnonzero(volume.casting & (alive & rough[:, candidates].any(axis=1))[face_objects])

@@ -57,7 +57,18 @@ def _load_numba_without_blas_probe() -> None:
 _load_numba_without_blas_probe()
 
 _jit = numba.njit(cache=True, nogil=True)
-_threaded = numba.njit(cache=True, nogil=True, parallel=True)
+
+
+def _threaded(function):
+    """Compile ``function`` with only its ``prange`` loop over numba's threads. With ``parallel=True`` numba
+    also turns each whole-array expression (an ``np.zeros``, a slice assignment, an ``np.minimum`` of two
+    rows) into a parallel region of its own, and each region's start costs more than such small work: on the
+    200-object level ``wedge_footprints``' eleven regions made it no faster on two threads than on one. The
+    options are a new dict per kernel: numba empties the dict it is given."""
+    only_prange = {"comprehension": False, "reduction": False, "inplace_binop": False, "setitem": False,
+                   "numpy": False, "stencil": False, "fusion": False, "prange": True}
+    return numba.njit(cache=True, nogil=True, parallel=only_prange)(function)
+
 
 #: Whether this process runs every ``_parallel`` kernel as its one-thread twin (``run_in_one_thread``).
 _one_thread = False
@@ -619,17 +630,17 @@ def counting_order(labels, group_count):
 
 
 @_jit
-def _segment_meets_box(point, light, low, high):
+def _segment_meets_box(point, light, boxes, j):
     """Whether the segment from ``point`` to a point light (the ray toward a directional light) meets the
-    closed box [low, high]: the slab test."""
+    closed box j of ``boxes`` (B, 2, 3; [low, high]): the slab test."""
     t0, t1 = 0.0, 1.0 if light[3] != 0.0 else np.inf
     for k in range(3):
         d = light[k] - point[k] if light[3] != 0.0 else light[k]
         if d == 0.0:
-            if point[k] < low[k] or point[k] > high[k]:
+            if point[k] < boxes[j, 0, k] or point[k] > boxes[j, 1, k]:
                 return False
             continue
-        a, b = (low[k] - point[k]) / d, (high[k] - point[k]) / d
+        a, b = (boxes[j, 0, k] - point[k]) / d, (boxes[j, 1, k] - point[k]) / d
         if a > b:
             a, b = b, a
         t0, t1 = max(t0, a), min(t1, b)
@@ -649,14 +660,15 @@ def _expand(stack, top, node, tree_child):
 
 
 @_jit
-def _segment_meets_sphere(point, light, centre, radius):
+def _segment_meets_sphere(point, light, spheres, radii, n):
     """Whether the segment from ``point`` to a point light (the ray toward a directional light) comes
-    within ``radius`` of ``centre``, a hair inclusive."""
+    within ``radii[n]`` of ``spheres[n]``, a hair inclusive."""
+    radius = radii[n]
     if light[3] != 0.0:
         dx, dy, dz = light[0] - point[0], light[1] - point[1], light[2] - point[2]
     else:
         dx, dy, dz = light[0], light[1], light[2]
-    cx, cy, cz = centre[0] - point[0], centre[1] - point[1], centre[2] - point[2]
+    cx, cy, cz = spheres[n, 0] - point[0], spheres[n, 1] - point[1], spheres[n, 2] - point[2]
     squared = dx * dx + dy * dy + dz * dz
     t = (cx * dx + cy * dy + cz * dz) / squared if squared > 0 else 0.0
     t = max(t, 0.0) if light[3] == 0.0 else min(max(t, 0.0), 1.0)
@@ -708,7 +720,7 @@ def occlusion_testable(boxes, light, alive, candidates, rough, tree_centres, tre
             while top > 0 and not covered:
                 top -= 1
                 n = stack[top]
-                if not _segment_meets_sphere(corner, light, tree_centres[n], tree_radii[n]):
+                if not _segment_meets_sphere(corner, light, tree_centres, tree_radii, n):
                     continue
                 pushed = _expand(stack, top, n, tree_child)
                 if pushed >= 0:
@@ -716,8 +728,7 @@ def occlusion_testable(boxes, light, alive, candidates, rough, tree_centres, tre
                     continue
                 for k in range(tree_start[n], tree_stop[n]):
                     j = tree_order[k]
-                    if j != o and alive[j] and rough[j, o] and _segment_meets_box(corner, light, boxes[j, 0],
-                                                                                 boxes[j, 1]):
+                    if j != o and alive[j] and rough[j, o] and _segment_meets_box(corner, light, boxes, j):
                         covered = True
                         break
             if not covered:
@@ -861,17 +872,17 @@ def wedge_footprints(vertices, objects, origin, axis, e1, e2, light, measured, o
             sums[o, 2] += _inverse(ry)
             sums[o, 3] += _inverse(rz)
     smallest, extent, largest, steepest_ray = widest[0].copy(), bounds[0].copy(), own[0].copy(), steepest[0].copy()
-    for chunk in range(1, _CHUNKS):
-        smallest = np.minimum(smallest, widest[chunk])
-        extent[:, 0] = np.minimum(extent[:, 0], bounds[chunk, :, 0])
-        extent[:, 1] = np.maximum(extent[:, 1], bounds[chunk, :, 1])
-        extent[:, 2] = np.minimum(extent[:, 2], bounds[chunk, :, 2])
-        extent[:, 3] = np.maximum(extent[:, 3], bounds[chunk, :, 3])
-        largest = np.maximum(largest, own[chunk])
-        steepest_ray = np.minimum(steepest_ray, steepest[chunk])
     summed = inverse[0].copy()
-    for chunk in range(1, _CHUNKS):
-        summed += inverse[chunk]
+    for chunk in range(1, _CHUNKS):  # loops, not np.minimum: a ufunc here would be compiled as parallel again
+        for o in range(count):
+            smallest[o] = min(smallest[o], widest[chunk, o])
+            for k in range(4):
+                extent[o, k] = max(extent[o, k], bounds[chunk, o, k]) if k % 2 else min(extent[o, k],
+                                                                                       bounds[chunk, o, k])
+                summed[o, k] += inverse[chunk, o, k]
+            for k in range(7):
+                largest[o, k] = max(largest[o, k], own[chunk, o, k])
+                steepest_ray[o, k] = min(steepest_ray[o, k], steepest[chunk, o, k])
     inverse_cosines = np.empty((count, 7))
     for o in range(count):
         inverse_cosines[o, 0] = summed[o, 0]
@@ -951,125 +962,165 @@ def _in_wedge(planes, point, slack):
 
 
 @_jit
-def _in_box(low, high, point, slack, skip):
-    """Whether ``point`` is within ``slack`` of the box ``low``–``high`` along every axis but ``skip``."""
+def _in_box(bounds, point, slack, skip):
+    """Whether ``point`` is within ``slack`` of the box ``bounds`` (2, 3: low, high) along every axis but
+    ``skip``."""
     for k in range(3):
-        if k != skip and (point[k] - high[k] > slack or low[k] - point[k] > slack):
+        if k != skip and (point[k] - bounds[1, k] > slack or bounds[0, k] - point[k] > slack):
             return False
     return True
 
 
 @_jit
-def _visit(result, normals, point):
-    """Widen the extents ``result`` (K, 2) over ``normals`` (K, 3) to the polytope vertex ``point``."""
-    for k in range(normals.shape[0]):
-        value = normals[k, 0] * point[0] + normals[k, 1] * point[1] + normals[k, 2] * point[2]
+def _visit(result, normals, i, point):
+    """Widen the extents ``result`` (K, 2) over caster i's ``normals`` (O, K, 3) to the polytope vertex
+    ``point``."""
+    for k in range(normals.shape[1]):
+        value = normals[i, k, 0] * point[0] + normals[i, k, 1] * point[1] + normals[i, k, 2] * point[2]
         result[k, 0] = max(result[k, 0], value)
         result[k, 1] = min(result[k, 1], value)
 
 
 @_jit
-def _box_wedge_vertices(planes, apexes, apex_found, normals, slack, result, point, any_only):
+def _one_side(depths, c0, c1, c2, c3, h, margins):
+    """Whether the box corners c0–c3 (indices into ``depths`` (8, 4): each corner's g · x - h per wedge plane)
+    all lie on one side of wedge plane 6 + h, farther than ``margins[h]`` from it."""
+    m = margins[h]
+    d0, d1, d2, d3 = depths[c0, h], depths[c1, h], depths[c2, h], depths[c3, h]
+    return (d0 > m and d1 > m and d2 > m and d3 > m) or (d0 < -m and d1 < -m and d2 < -m and d3 < -m)
+
+
+@_jit
+def _box_wedge_vertices(planes, apexes, apex_found, normals, i, slack, result, point, bounds, depths, margins,
+                        any_only):
     """The vertices of (box ∩ wedge): ``planes`` (10, 4) are the box's six half-spaces (x_k <= high_k, then
     -x_k <= -low_k) and the wedge's four, all pushed out already. Every vertex where three planes meet —
     the box's 8 corners, its 12 edges against each wedge plane, its 6 faces against each line of two wedge
     planes, the wedge's own 4 corners (``apexes``, found once per caster) — kept when regular and within
     ``slack`` of every half-space: the enumeration of ``cull.farthest_extents`` (the reference), each kind
     solved in the few operations its unit box rows leave. With ``any_only``, returns at the first vertex;
-    else widens ``result`` (K, 2) over ``normals`` (K, 3) at each. Returns whether there is one."""
-    low = np.empty(3)
-    high = np.empty(3)
+    else widens ``result`` (K, 2) over caster i's ``normals`` (O, K, 3) at each. Returns whether there is
+    one.
+
+    A vertex on wedge plane w lies within the slack of the box only if the box's corners are not all on
+    one side of w, farther than ``margins`` (4, per plane: 4 slack |g|_1, more than the slack can move
+    g · x over): an edge whose two ends, a face whose four corners, lie so have no vertex on w, and a box
+    whose corners all lie so inside every plane has its corners for vertices. Those are skipped, with the
+    same answers. ``point`` (3,), ``bounds`` (2, 3) and ``depths`` (8, 4) are the caller's scratch, and shared
+    arrays are indexed, not sliced: in a thread, each allocation or view of a shared array is a lock or
+    an atomic reference count that the other threads contend for."""
+    low, high = bounds[0], bounds[1]
     for k in range(3):
         low[k], high[k] = -planes[3 + k, 3], planes[k, 3]
     found = False
+    inside = True  # every corner deep inside every wedge plane
     for corner in range(8):  # three box planes
         for k in range(3):
             point[k] = high[k] if (corner >> k) & 1 else low[k]
-        if _in_wedge(planes, point, slack):
+        feasible = True
+        for h in range(4):
+            g = 6 + h  # the arithmetic of _in_wedge
+            depths[corner, h] = planes[g, 0] * point[0] + planes[g, 1] * point[1] + planes[g, 2] * point[2] \
+                - planes[g, 3]
+            feasible = feasible and not depths[corner, h] > slack
+            inside = inside and depths[corner, h] < -margins[h]
+        if feasible:
             found = True
             if any_only:
                 return True
-            _visit(result, normals, point)
+            _visit(result, normals, i, point)
+    if inside:
+        return found
     for a in range(3):  # two box planes (an edge along axis a) and a wedge plane
         b, c = (a + 1) % 3, (a + 2) % 3
         for side in range(4):
             point[b] = high[b] if side & 1 else low[b]
             point[c] = high[c] if side & 2 else low[c]
+            start = ((side & 1) << b) | (((side >> 1) & 1) << c)  # the edge's two corners
+            end = start | (1 << a)
             for w in range(6, 10):
-                g = planes[w]
-                largest = max(1.0, abs(g[0]), abs(g[1]), abs(g[2]))
-                if not abs(g[a]) > 1e-12 * largest ** 3:
+                if _one_side(depths, start, end, start, end, w - 6, margins):
                     continue
-                point[a] = (g[3] - g[b] * point[b] - g[c] * point[c]) / g[a]
-                if _in_box(low, high, point, slack, -1) and _in_wedge(planes, point, slack):
+                largest = max(1.0, abs(planes[w, 0]), abs(planes[w, 1]), abs(planes[w, 2]))
+                if not abs(planes[w, a]) > 1e-12 * largest ** 3:
+                    continue
+                point[a] = (planes[w, 3] - planes[w, b] * point[b] - planes[w, c] * point[c]) / planes[w, a]
+                if _in_box(bounds, point, slack, -1) and _in_wedge(planes, point, slack):
                     found = True
                     if any_only:
                         return True
-                    _visit(result, normals, point)
+                    _visit(result, normals, i, point)
     for a in range(3):  # a box plane (x_a at a bound) and two wedge planes
         b, c = (a + 1) % 3, (a + 2) % 3
         for side in range(2):
             point[a] = high[a] if side else low[a]
+            c0 = side << a  # the face's four corners
+            c1, c2, c3 = c0 | (1 << b), c0 | (1 << c), c0 | (1 << b) | (1 << c)
             for p in range(6, 10):
+                if _one_side(depths, c0, c1, c2, c3, p - 6, margins):
+                    continue
                 for q in range(p + 1, 10):
-                    g, h = planes[p], planes[q]
-                    largest = max(1.0, abs(g[0]), abs(g[1]), abs(g[2]), abs(h[0]), abs(h[1]), abs(h[2]))
-                    determinant = g[b] * h[c] - g[c] * h[b]  # ± det of (e_a, g, h)
+                    if _one_side(depths, c0, c1, c2, c3, q - 6, margins):
+                        continue
+                    largest = max(1.0, abs(planes[p, 0]), abs(planes[p, 1]), abs(planes[p, 2]), abs(planes[q, 0]),
+                                  abs(planes[q, 1]), abs(planes[q, 2]))
+                    determinant = planes[p, b] * planes[q, c] - planes[p, c] * planes[q, b]  # ± det of (e_a, g, h)
                     if not abs(determinant) > 1e-12 * largest ** 3:
                         continue
-                    rg, rh = g[3] - g[a] * point[a], h[3] - h[a] * point[a]
-                    point[b] = (rg * h[c] - g[c] * rh) / determinant
-                    point[c] = (g[b] * rh - rg * h[b]) / determinant
-                    if _in_box(low, high, point, slack, a) and _in_wedge(planes, point, slack):
+                    rg, rh = planes[p, 3] - planes[p, a] * point[a], planes[q, 3] - planes[q, a] * point[a]
+                    point[b] = (rg * planes[q, c] - planes[p, c] * rh) / determinant
+                    point[c] = (planes[p, b] * rh - rg * planes[q, b]) / determinant
+                    if _in_box(bounds, point, slack, a) and _in_wedge(planes, point, slack):
                         found = True
                         if any_only:
                             return True
-                        _visit(result, normals, point)
+                        _visit(result, normals, i, point)
     for t in range(4):  # three wedge planes
         if apex_found[t]:
             for k in range(3):
                 point[k] = apexes[t, k]
-            if _in_box(low, high, point, slack, -1) and _in_wedge(planes, point, slack):
+            if _in_box(bounds, point, slack, -1) and _in_wedge(planes, point, slack):
                 found = True
                 if any_only:
                     return True
-                _visit(result, normals, point)
+                _visit(result, normals, i, point)
     return found
 
 
 @_jit
-def _box_support(n, low, high):
-    """(largest, smallest) of n · x over the box ``low``–``high``."""
+def _box_support(n, row, low, high):
+    """(largest, smallest) of n · x over the box ``low``–``high``, n the first three numbers of ``n[row]``
+    ((R, >= 3); indexed, not sliced: see ``_box_wedge_vertices``)."""
     largest = smallest = 0.0
     for k in range(3):
-        if n[k] > 0:
-            largest += n[k] * high[k]
-            smallest += n[k] * low[k]
+        if n[row, k] > 0:
+            largest += n[row, k] * high[k]
+            smallest += n[row, k] * low[k]
         else:
-            largest += n[k] * low[k]
-            smallest += n[k] * high[k]
+            largest += n[row, k] * low[k]
+            smallest += n[row, k] * high[k]
     return largest, smallest
 
 
 @_parallel
-def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale):
-    """The compiled ``cull.reach_and_extents`` after its pairs: for each (caster, receiver) pair, whether
-    the caster's wedge meets the receiver's box, and per caster the largest and smallest n · x over
-    (wedge ∩ box) of its pairs' boxes for each of its ``normals`` (O, K, 3): (meets (P,), farthest (O, K),
-    nearest (O, K)), -inf / inf for a caster without such a pair. The 10 half-spaces of a pair are those of
-    ``cull.farthest_extents`` (the box's six, the wedge's four, each pushed out by 1e-9 ``scale``); the
-    pairs come caster by caster, ``runs`` (R + 1,) cutting them into one run per caster, each reduced by
-    one thread.
+def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale, reach):
+    """The compiled ``cull.reach_and_extents`` after its pairs: for each (caster i, receiver j) pair,
+    whether the caster's wedge meets the receiver's box (then ``reach[i, j]`` (O, O) is set, in place), and
+    per caster the largest and smallest n · x over (wedge ∩ box) of its pairs' boxes for each of its
+    ``normals`` (O, K, 3): (farthest (O, K), nearest (O, K)), -inf / inf for a caster without such a pair.
+    The 10 half-spaces of a pair are those of ``cull.farthest_extents`` (the box's six, the wedge's four,
+    each pushed out by 1e-9 ``scale``); the pairs come caster by caster, ``runs`` (R + 1,) cutting them into
+    one run per caster, each reduced by one thread.
 
-    Two shortcuts give the same answers as solving every programme. Every vertex the enumeration can accept
-    lies in the box widened by ``margin`` (its push plus the feasibility slack, and a hair more for
+    Three shortcuts give the same answers as solving every programme. Every vertex the enumeration can
+    accept lies in the box widened by ``margin`` (its push plus the feasibility slack, and a hair more for
     rounding), so a pair whose widened box lies beyond one wedge plane (by more than the slack) meets
-    nothing; and a pair whose widened box cannot move its caster's extents past the values already found
-    needs only whether it meets, which the first vertex found answers (``_box_wedge_vertices``). On the
-    generated 2,000-object level with a point light, a quarter of the pairs are separated and an eighth
-    bounded."""
+    nothing; a pair whose widened box cannot move its caster's extents past the values already found
+    needs only whether it meets, which the first vertex found answers; and a box deep inside the wedge
+    has its corners for vertices (``_box_wedge_vertices``). On the generated 2,000-object level with a
+    point light, a quarter of the pairs are separated and an eighth bounded; on zdm2 under its sun, a
+    quarter of the pairs lie inside."""
     casters, objectives = normals.shape[0], normals.shape[1]
-    meets = np.zeros(pairs.shape[0], np.bool_)
     farthest = np.full((casters, objectives), -np.inf)
     nearest = np.full((casters, objectives), np.inf)
     inflate, slack = 1e-9 * scale, 2e-9 * scale
@@ -1077,50 +1128,56 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale):
     for run in numba.prange(runs.shape[0] - 1):
         planes = np.empty((10, 4))
         extents = np.empty((objectives, 2))
-        low, high, point = np.empty(3), np.empty(3), np.empty(3)
+        low, high, point, bounds = np.empty(3), np.empty(3), np.empty(3), np.empty((2, 3))
+        depths, margins = np.empty((8, 4)), np.empty(4)
         apexes, apex_found = np.empty((4, 3)), np.zeros(4, np.bool_)
         i = pairs[runs[run], 0]
+        caster_normals = normals[i].copy()  # this thread's own: see _box_wedge_vertices
         for h in range(4):
             g = wedge_planes[i, h]
             planes[6 + h, :3] = g[:3]
             planes[6 + h, 3] = g[3] + inflate * np.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
+            margins[h] = 4 * slack * (abs(g[0]) + abs(g[1]) + abs(g[2]))
         for t in range(4):  # the wedge's own corners: the planes other than 6 + t
             i0, i1, i2 = _WEDGE_TRIPLES[t, 0], _WEDGE_TRIPLES[t, 1], _WEDGE_TRIPLES[t, 2]
             apex_found[t], apexes[t, 0], apexes[t, 1], apexes[t, 2] = _solve3(planes, i0, i1, i2)
         for p in range(runs[run], runs[run + 1]):
-            box = boxes[pairs[p, 1]]
+            j = pairs[p, 1]
             for k in range(3):
-                low[k], high[k] = box[0, k] - margin, box[1, k] + margin
+                low[k], high[k] = boxes[j, 0, k] - margin, boxes[j, 1, k] + margin
             separated = False
             for h in range(6, 10):
-                if _box_support(planes[h, :3], low, high)[1] - planes[h, 3] > 2 * slack:
+                if _box_support(planes, h, low, high)[1] - planes[h, 3] > 2 * slack:
                     separated = True
             if separated:
                 continue
             bounded = True
             for k in range(objectives):
-                largest, smallest = _box_support(normals[i, k], low, high)
+                largest, smallest = _box_support(caster_normals, k, low, high)
                 if largest > farthest[i, k] or smallest < nearest[i, k]:
                     bounded = False
                     break
             for k in range(3):
                 planes[k, :3] = 0.0
                 planes[k, k] = 1.0
-                planes[k, 3] = box[1, k] + inflate
+                planes[k, 3] = boxes[j, 1, k] + inflate
                 planes[3 + k, :3] = 0.0
                 planes[3 + k, k] = -1.0
-                planes[3 + k, 3] = -box[0, k] + inflate
+                planes[3 + k, 3] = -boxes[j, 0, k] + inflate
             if bounded:
-                meets[p] = _box_wedge_vertices(planes, apexes, apex_found, normals[i], slack, extents, point, True)
+                if _box_wedge_vertices(planes, apexes, apex_found, normals, i, slack, extents, point, bounds, depths,
+                                       margins, True):
+                    reach[i, j] = True  # row i is this thread's alone
                 continue
             for k in range(objectives):
                 extents[k, 0], extents[k, 1] = -np.inf, np.inf
-            if _box_wedge_vertices(planes, apexes, apex_found, normals[i], slack, extents, point, False):
-                meets[p] = True
+            if _box_wedge_vertices(planes, apexes, apex_found, normals, i, slack, extents, point, bounds, depths,
+                                   margins, False):
+                reach[i, j] = True
                 for k in range(objectives):
                     farthest[i, k] = max(farthest[i, k], extents[k, 0])
                     nearest[i, k] = min(nearest[i, k], extents[k, 1])
-    return meets, farthest, nearest
+    return farthest, nearest
 
 
 @_jit
@@ -1171,35 +1228,39 @@ def clamp_choice(alive, reach, receivers, own, steepest, farthest, nearest, inve
 
 
 @_jit
-def _cone_may_meet(i, centre, radius, axis, half_angle, box_distance, position, margin):
-    """Whether caster i's cone from the point light at ``position`` (``axis``, ``half_angle``, beyond
-    ``box_distance``) may meet the sphere (``centre``, ``radius``): not wholly in front of the caster, nor
-    outside the cone — the angle to the axis above half-angle + the sphere's angular radius, compared as
-    cosines with ``margin`` (a hair inclusive, so that the test never rejects a pair the reference's
-    arccos form keeps). A sphere around the light meets everything."""
-    gx, gy, gz = centre[0] - position[0], centre[1] - position[1], centre[2] - position[2]
+def _cone_may_meet(i, spheres, radii, n, axis, cos_half, sin_half, box_distance, position, margin):
+    """Whether caster i's cone from the point light at ``position`` (``axis``, half-angle h given as its
+    cosine and sine, beyond ``box_distance``) may meet sphere n (centre ``spheres[n]``, radius ``radii[n]``;
+    indexed, not sliced: see ``_box_wedge_vertices``): not wholly in front of the caster, nor outside the
+    cone — the angle to the axis above h + a, a the sphere's angular radius (sin a = radius / distance),
+    compared as cosines with ``margin`` (a hair inclusive, so that the test never rejects a pair the
+    reference's arccos form keeps): cos(h + a) = cos h cos a - sin h sin a, without an arcsin and a cosine
+    per sphere (a third of ``tree_reach``'s time). A sphere around the light meets everything."""
+    radius = radii[n]
+    gx, gy, gz = spheres[n, 0] - position[0], spheres[n, 1] - position[1], spheres[n, 2] - position[2]
     distance = np.sqrt(gx * gx + gy * gy + gz * gz)
     if distance <= radius:
         return True
     if distance + radius < box_distance[i]:
         return False
-    angular_radius = np.arcsin(min(radius / distance, 1.0))
-    if half_angle[i] + angular_radius >= np.pi:
-        return True
+    sin_a = min(radius / distance, 1.0)
+    if cos_half <= 0.0 and sin_a >= sin_half:
+        return True  # h + a >= pi (a and pi - h both in [0, pi / 2], where the sine grows)
     cosine = (axis[i, 0] * gx + axis[i, 1] * gy + axis[i, 2] * gz) / distance
-    return not cosine < np.cos(half_angle[i] + angular_radius) - margin
+    return not cosine < cos_half * np.sqrt(1.0 - sin_a * sin_a) - sin_half * sin_a - margin
 
 
 @_jit
-def _prism_may_meet(i, centre, radius, centres, away, footprint, nearest):
+def _prism_may_meet(i, spheres, radii, n, centres, away, footprint, nearest):
     """Whether caster i's prism under a directional light (``footprint`` around its centre's line along
-    ``away``, beyond ``nearest``) may meet the sphere (``centre``, ``radius``)."""
-    gx, gy, gz = centre[0] - centres[i, 0], centre[1] - centres[i, 1], centre[2] - centres[i, 2]
+    ``away``, beyond ``nearest``) may meet sphere n (``spheres[n]``, ``radii[n]``)."""
+    radius = radii[n]
+    gx, gy, gz = spheres[n, 0] - centres[i, 0], spheres[n, 1] - centres[i, 1], spheres[n, 2] - centres[i, 2]
     along = gx * away[0] + gy * away[1] + gz * away[2]
     px, py, pz = gx - along * away[0], gy - along * away[1], gz - along * away[2]
     if np.sqrt(px * px + py * py + pz * pz) > footprint[i] + radius:
         return False
-    return not centre[0] * away[0] + centre[1] * away[1] + centre[2] * away[2] + radius < nearest[i]
+    return not spheres[n, 0] * away[0] + spheres[n, 1] * away[1] + spheres[n, 2] * away[2] + radius < nearest[i]
 
 
 @_parallel
@@ -1222,14 +1283,15 @@ def tree_reach(tree_centres, tree_radii, tree_child, tree_start, tree_stop, tree
         stack = np.empty(128, np.int64)  # depth-first: at most one pending sibling per level
         stack[0] = 0
         top = 1 if tree_child.shape[0] > 0 else 0
+        cos_half, sin_half = np.cos(half_angle[i]), np.sin(half_angle[i])
         while top > 0:
             top -= 1
             n = stack[top]
             if point_light:
-                meets = _cone_may_meet(i, tree_centres[n], tree_radii[n], axis, half_angle, box_distance, position,
-                                       1e-9)
+                meets = _cone_may_meet(i, tree_centres, tree_radii, n, axis, cos_half, sin_half, box_distance,
+                                       position, 1e-9)
             else:
-                meets = _prism_may_meet(i, tree_centres[n], tree_radii[n], centres, away, footprint, nearest)
+                meets = _prism_may_meet(i, tree_centres, tree_radii, n, centres, away, footprint, nearest)
             if not meets:
                 continue
             pushed = _expand(stack, top, n, tree_child)
@@ -1239,17 +1301,18 @@ def tree_reach(tree_centres, tree_radii, tree_child, tree_start, tree_stop, tree
             for k in range(tree_start[n], tree_stop[n]):
                 j = tree_order[k]
                 if point_light:
-                    result[i, j] = _cone_may_meet(i, centres[j], radii[j], axis, half_angle, box_distance, position,
-                                                  1e-12)
+                    result[i, j] = _cone_may_meet(i, centres, radii, j, axis, cos_half, sin_half, box_distance,
+                                                  position, 1e-12)
                 else:
-                    result[i, j] = _prism_may_meet(i, centres[j], radii[j], centres, away, footprint, nearest)
+                    result[i, j] = _prism_may_meet(i, centres, radii, j, centres, away, footprint, nearest)
     return result
 
 
 @_parallel
 def pairs_of(matrix, rows, columns):
-    """(P, 2) int64 the (i, j) where ``matrix[i, j]`` and ``rows[i]`` and ``columns[j]``, row by row: what
-    ``np.argwhere(matrix & rows[:, None] & columns[None, :])`` gives, without the three (O, O) passes."""
+    """(pairs, runs): (P, 2) int64 the (i, j) where ``matrix[i, j]`` and ``rows[i]`` and ``columns[j]``, row
+    by row — what ``np.argwhere(matrix & rows[:, None] & columns[None, :])`` gives, without the three (O, O)
+    passes —, and (R + 1,) int64 where each row's run of pairs starts, then P (R: the rows with a pair)."""
     count = matrix.shape[0]
     per_row = np.zeros(count + 1, np.int64)
     for i in numba.prange(count):
@@ -1268,7 +1331,17 @@ def pairs_of(matrix, rows, columns):
                 if matrix[i, j] and columns[j]:
                     pairs[at, 0], pairs[at, 1] = i, j
                     at += 1
-    return pairs
+    starts = 0
+    for i in range(count):
+        starts += per_row[i + 1] > 0
+    runs = np.empty(starts + 1, np.int64)
+    r = 0
+    for i in range(count):
+        if per_row[i + 1] > 0:
+            runs[r] = offsets[i]
+            r += 1
+    runs[starts] = offsets[count]
+    return pairs, runs
 
 
 @_parallel
@@ -1307,10 +1380,10 @@ def _point_crossings(x, o, light, vertices, faces, signs, face_order, chunk_star
     for j in range(alive.shape[0]):
         if not (alive[j] and rough[j, o] and j != o):
             continue
-        if not _segment_meets_box(x, light, boxes[j, 0], boxes[j, 1]):
+        if not _segment_meets_box(x, light, boxes, j):
             continue
         for k in range(object_chunks[j], object_chunks[j + 1]):
-            if not _segment_meets_box(x, light, chunk_boxes[k, 0], chunk_boxes[k, 1]):
+            if not _segment_meets_box(x, light, chunk_boxes, k):
                 continue
             for r in range(chunk_starts[k], chunk_starts[k + 1]):
                 f = face_order[r] if face_order.shape[0] else r  # empty: the identity
