@@ -80,6 +80,33 @@ def test_bake_light_matches_the_reference_on_every_shipped_mesh(shipped, options
         assert_same_volume(bake_light(prepared, light), bake_light(prepared, light, reference=True))
 
 
+@pytest.mark.parametrize("spread", [1e-3, 1e-7, 1e-12, 1e-15])
+def test_cast_weights_decide_triangles_at_the_edge_on_threshold_as_the_reference(spread):
+    """Triangles whose cosine to the light lies within ``spread`` (relative) of ``EDGE_ON_COSINE``, on both
+    sides of it and of zero: the kernel's squares (far from the threshold) and its exact cosine (within a
+    millionth of it) give the reference's weights, triangle by triangle."""
+    from svgeom.bake import casting_weights
+    from svgeom.counters import EDGE_ON_COSINE, facing
+    from svgeom.kernels import cast_weights
+
+    tilts = EDGE_ON_COSINE * (1 + spread * np.arange(-30, 31))
+    tilts = np.concatenate([tilts, -tilts])
+    # (0, 0, 0), (0, 0, 1), (1, -t, 0): normal (t, 1, 0), of length 1 in floats, so its cosine with the
+    # sun's +x is t itself
+    vertices = np.stack([np.zeros((len(tilts), 3)), np.tile([0.0, 0.0, 1.0], (len(tilts), 1)),
+                         np.stack([np.ones_like(tilts), -tilts, np.zeros_like(tilts)], axis=1)], axis=1).reshape(-1, 3)
+    faces = np.arange(len(vertices)).reshape(-1, 3)
+    light = np.array([1.0, 0.0, 0.0, 0.0])
+    normals = np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]])
+    labels, modes = np.zeros(len(faces), np.int32), np.zeros(1, np.int8)
+    fast = cast_weights(vertices, faces[:, 0].astype(np.int32), normals, light, labels, modes)
+    values = facing(vertices, faces, light)
+    assert np.array_equal(fast, casting_weights(values, modes, labels))
+    near = np.abs(np.abs(values) - EDGE_ON_COSINE) <= 1e-6 * EDGE_ON_COSINE
+    assert near.any() and (~near).any() == (spread >= 1e-7)  # the exact path, and the squares' where far
+    assert (fast == 0).any() and (fast != 0).any()
+
+
 def test_rays_square_to_an_axis_divide_by_nothing():
     """Box faces in the coordinate planes through the light: extrusion rays with a zero component, square to
     an axis normal, which makes that normal unusable; the kernels' 1 / cosine is inf there, as numpy's, and

@@ -27,8 +27,9 @@ numba compiles them on first use and caches the machine code beside this file (`
 first run on a machine pays the compile (``bench/perlight.py`` reports that cold start apart). The tests
 compare every kernel with its reference on every shipped mesh and on hypothesis soups.
 
-The arithmetic of ``cast_weights`` is written in the same order as the reference's numpy expressions, so
-both give the same facing value bit for bit and never disagree about which triangles are edge-on.
+``cast_weights`` decides a triangle by squares where its cosine is clearly off the edge-on threshold, and
+within a millionth of it computes the cosine in the same order as the reference's numpy expressions, bit
+for bit: the two never disagree about which triangles are edge-on.
 """
 
 import sys
@@ -118,6 +119,7 @@ def run_in_one_thread() -> None:
 
 #: ``component_modes`` value of a component whose object casts no shadow (a receiver only, or culled).
 NO_CAST = 2
+_EDGE_ON_SQUARED = EDGE_ON_COSINE * EDGE_ON_COSINE
 
 
 @_parallel
@@ -141,13 +143,24 @@ def cast_weights(vertices, first_corners, normals, light, face_components, compo
         ty = ly - vertices[a, 1] * lw
         tz = lz - vertices[a, 2] * lw
         nx, ny, nz = normals[t, 0], normals[t, 1], normals[t, 2]
-        scale = np.sqrt(nx * nx + ny * ny + nz * nz) * np.sqrt(tx * tx + ty * ty + tz * tz)
-        if not scale > 0:
-            continue
-        value = (nx * tx + ny * ty + nz * tz) / scale
-        if abs(value) <= EDGE_ON_COSINE:
-            continue  # edge-on: casts nothing
-        sign = 1 if value > 0 else -1
+        dot = nx * tx + ny * ty + nz * tz
+        squares = nx * nx + ny * ny + nz * nz
+        distances = tx * tx + ty * ty + tz * tz
+        # |cosine| against the threshold as squares first: only a triangle within a millionth of it (or
+        # out of the squares' range) pays for the reference's two roots and division, which decide it
+        bound = _EDGE_ON_SQUARED * (squares * distances)
+        if 1e-290 < bound < 1e290 and abs(dot * dot - bound) > 1e-6 * bound:
+            if dot * dot < bound:
+                continue  # edge-on: casts nothing
+            sign = 1 if dot > 0 else -1
+        else:
+            scale = np.sqrt(squares) * np.sqrt(distances)
+            if not scale > 0:
+                continue
+            value = dot / scale
+            if abs(value) <= EDGE_ON_COSINE:
+                continue  # edge-on: casts nothing
+            sign = 1 if value > 0 else -1
         if mode != 0 and sign != mode:
             continue  # the unlit half of a one-sided component
         weights[t] = sign
