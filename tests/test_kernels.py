@@ -342,7 +342,7 @@ def test_reach_and_extents_match_the_programmes_solved_in_full(light):
     measured = np.ones(len(geometry.roles), bool)
     fast = reach_and_extents(prepared.vertices, geometry, light, measured)
     slow = reach_and_extents(prepared.vertices, geometry, light, measured, reference=True)
-    assert np.array_equal(fast[0], slow[0]) and np.array_equal(fast[4], slow[4])
+    assert np.array_equal(fast[0], slow[0]) and np.array_equal(fast[4], slow[4]) and np.array_equal(fast[5], slow[5])
     assert (slow[4] & ~slow[0] & geometry.receivers[None, :]).sum() > 100  # rough pairs whose wedge misses
     for a, b in zip(fast[1:3], slow[1:3]):
         assert np.array_equal(np.isfinite(a), np.isfinite(b))
@@ -357,7 +357,7 @@ def test_reach_and_extents_match_the_programmes_solved_in_full(light):
     assert np.allclose(wedge_planes(*frames, bounds, light), wedge_planes_reference(*frames, bounds, light),
                        rtol=1e-12, atol=1e-12 * geometry.scale)
     # and the clamp planes chosen from them, compiled and in numpy, bit for bit
-    reach, farthest, nearest, wedges, _ = fast
+    reach, farthest, nearest, wedges, _, _ = fast
     alive = np.arange(len(geometry.roles)) % 5 != 0
     planes = clamp_planes(geometry, wedges, reach, farthest, nearest, alive)
     assert plane_is_set(planes[0]).sum() > 40

@@ -285,17 +285,21 @@ def farthest_extents(wedges: Wedges, boxes: np.ndarray, casters: np.ndarray, rec
 
 def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, measured: np.ndarray,
                       reference: bool = False):
-    """(reach (O, O) bool, farthest (O, 7), nearest (O, 7), wedges, rough (O, O) bool): caster i's volume
-    may meet receiver j's box (exactly bounded; ``rough``: any box j, by bounding spheres); and per caster,
+    """(reach (O, O) bool, farthest (O, 7), nearest (O, 7), wedges, rough (O, O) bool, reaching (O,) bool):
+    caster i's volume may meet receiver j's box (exactly bounded; ``rough``: any box j, by bounding spheres;
+    ``reaching``: it may meet some receiver's box — what culling by reach keeps); and per caster,
     over the receiver boxes it may meet, the largest and smallest n · x at which it can for each candidate
     clamp normal n (``farthest_extents``); the wedges carry the ``measured`` casters' own clamp extents.
     Compiled, the pairs' programmes are solved and reduced per caster in one pass (``kernels.pairs_of``,
     ``kernels.reach_extents``); ``reference=True`` reduces ``farthest_extents`` block by block (its memory
-    stays O(objects) per normal)."""
+    stays O(objects) per normal); its rows and ``reaching`` come from the pairs, not from (O, O) passes,
+    which on 2,000 objects took a millisecond each."""
     count = len(geometry.boxes)
     wedges = caster_wedges(vertices, geometry, light, measured, reference)
     rough = rough_reach(geometry, light, wedges, vertices, reference)
-    reach = rough & ~wedges.usable[:, None]
+    unusable = np.flatnonzero(~wedges.usable)  # no wedge: reach is the rough reach
+    reach = np.zeros_like(rough)
+    reach[unusable] = rough[unusable]
     scale = geometry.scale
     if reference:
         pairs = np.argwhere(rough & wedges.usable[:, None] & geometry.receivers[None, :])
@@ -307,13 +311,16 @@ def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, mea
             reach[block[:, 0], block[:, 1]] = True
             np.maximum.at(farthest, block[:, 0], extents[:, :, 0])
             np.minimum.at(nearest, block[:, 0], extents[:, :, 1])
+        reaching = (reach & geometry.receivers[None, :]).any(axis=1)
     else:
         from .kernels import pairs_of, reach_extents  # noqa: PLC0415  (numba loads only when needed)
 
         pairs, runs = pairs_of(rough, wedges.usable, geometry.receivers)  # caster by caster
-        farthest, nearest = reach_extents(pairs, runs, geometry.boxes, wedges.planes, wedges.normals, scale, reach)
+        farthest, nearest, reaching = reach_extents(pairs, runs, geometry.boxes, wedges.planes, wedges.normals, scale,
+                                                    reach)
+        reaching[unusable] = (rough[unusable] & geometry.receivers[None, :]).any(axis=1)
     farthest[~wedges.usable], nearest[~wedges.usable] = np.inf, -np.inf  # no wedge: it may reach anything
-    return reach, farthest, nearest, wedges, rough
+    return reach, farthest, nearest, wedges, rough, reaching
 
 
 def rough_reach(geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, vertices=None,
@@ -684,11 +691,12 @@ def reduce_for_receivers(volume, geometry: ObjectGeometry, cull: bool, clamp: bo
         from .kernels import objects_casting as casting  # noqa: PLC0415  (numba loads only when needed)
     casting_objects = casting(volume.casting, geometry.face_objects, len(geometry.roles))
     measured = casting_objects if clamp else np.zeros_like(casting_objects)
-    reach, farthest, nearest, wedges, rough = reach_and_extents(vertices, geometry, light, measured, reference)
+    reach, farthest, nearest, wedges, rough, reaching = reach_and_extents(vertices, geometry, light, measured,
+                                                                          reference)
     alive = casting_objects.copy()
     counts = {}
     if cull:
-        alive &= (reach & geometry.receivers[None, :]).any(axis=1)
+        alive &= reaching
         counts["culled_by_reach"] = int((casting_objects & ~alive).sum())
         before = alive.sum()
         alive, counts["occlusion_tests"] = occlusion_cull(volume, geometry, alive, alive, rough, reference)

@@ -1120,7 +1120,8 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale, reach):
     """The compiled ``cull.reach_and_extents`` after its pairs: for each (caster i, receiver j) pair,
     whether the caster's wedge meets the receiver's box (then ``reach[i, j]`` (O, O) is set, in place), and
     per caster the largest and smallest n · x over (wedge ∩ box) of its pairs' boxes for each of its
-    ``normals`` (O, K, 3): (farthest (O, K), nearest (O, K)), -inf / inf for a caster without such a pair.
+    ``normals`` (O, K, 3): (farthest (O, K), nearest (O, K), reaching (O,) bool: a pair of the caster's met),
+    -inf / inf for a caster without such a pair.
     The 10 half-spaces of a pair are those of ``cull.farthest_extents`` (the box's six, the wedge's four,
     each pushed out by 1e-9 ``scale``); the pairs come caster by caster, ``runs`` (R + 1,) cutting them into
     one run per caster, each reduced by one thread.
@@ -1134,6 +1135,7 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale, reach):
     point light, a quarter of the pairs are separated and an eighth bounded; on zdm2 under its sun, a
     quarter of the pairs lie inside."""
     casters, objectives = normals.shape[0], normals.shape[1]
+    reaching = np.zeros(casters, np.bool_)
     farthest = np.full((casters, objectives), -np.inf)
     nearest = np.full((casters, objectives), np.inf)
     inflate, slack = 1e-9 * scale, 2e-9 * scale
@@ -1180,17 +1182,17 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale, reach):
             if bounded:
                 if _box_wedge_vertices(planes, apexes, apex_found, normals, i, slack, extents, point, bounds, depths,
                                        margins, True):
-                    reach[i, j] = True  # row i is this thread's alone
+                    reach[i, j] = reaching[i] = True  # row i is this thread's alone
                 continue
             for k in range(objectives):
                 extents[k, 0], extents[k, 1] = -np.inf, np.inf
             if _box_wedge_vertices(planes, apexes, apex_found, normals, i, slack, extents, point, bounds, depths,
                                    margins, False):
-                reach[i, j] = True
+                reach[i, j] = reaching[i] = True
                 for k in range(objectives):
                     farthest[i, k] = max(farthest[i, k], extents[k, 0])
                     nearest[i, k] = min(nearest[i, k], extents[k, 1])
-    return farthest, nearest
+    return farthest, nearest, reaching
 
 
 @_jit
@@ -1332,8 +1334,7 @@ def pairs_of(matrix, rows, columns):
         if rows[i]:
             total = 0
             for j in range(matrix.shape[1]):
-                if matrix[i, j] and columns[j]:
-                    total += 1
+                total += matrix[i, j] & columns[j]  # branch-free: the compiler's vector loop
             per_row[i + 1] = total
     offsets = np.cumsum(per_row)
     pairs = np.empty((offsets[count], 2), np.int64)
