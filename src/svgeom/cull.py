@@ -209,18 +209,19 @@ def wedge_footprints_reference(vertices, objects, origin, axis, e1, e2, light, m
     q = vertices - origin[objects]
     depth = np.einsum("ij,ij->i", q, axis[objects])
     widest = np.full(count, 1.0)
-    scale = np.ones(len(vertices))
-    if light[3]:
-        length = np.maximum(np.linalg.norm(q, axis=1), 1e-300)
-        slant, rays = depth / length, q / length[:, None]
+    per_depth = np.ones(len(vertices))
+    if light[3]:  # reciprocals, then products (the kernel's arithmetic: three divisions a vertex fewer)
+        per_length = 1.0 / np.maximum(np.linalg.norm(q, axis=1), 1e-300)
+        slant, rays = depth * per_length, q * per_length[:, None]
         np.minimum.at(widest, objects, slant)
-        scale = np.where(depth > 0, depth, 1.0)
+        with np.errstate(divide="ignore"):
+            per_depth = np.where(depth > 0, 1.0 / depth, 1.0)
     else:
         rays = np.broadcast_to(-light[:3] / max(np.linalg.norm(light[:3]), 1e-300), vertices.shape)
         slant = np.einsum("ij,ij->i", rays, axis[objects])
     bounds = np.empty((count, 4))
     for k, e in enumerate((e1, e2)):
-        coordinate = np.einsum("ij,ij->i", q, e[objects]) / scale
+        coordinate = np.einsum("ij,ij->i", q, e[objects]) * per_depth
         low, high = np.full(count, np.inf), np.full(count, -np.inf)
         np.minimum.at(low, objects, coordinate)
         np.maximum.at(high, objects, coordinate)
