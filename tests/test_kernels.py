@@ -107,6 +107,45 @@ def test_cast_weights_decide_triangles_at_the_edge_on_threshold_as_the_reference
     assert (fast == 0).any() and (fast != 0).any()
 
 
+def test_cast_weights_match_the_reference_on_random_triangles_near_the_threshold():
+    """Triangles at random, each with its cosine to a point light within 1e-16..1e-3 (relative) of the
+    edge-on threshold: the reference's cosine sums its dot product in the kernel's order, so one rounding
+    no longer decides a triangle differently (with numpy's einsum order, 1,086 of these 20,000 did)."""
+    from svgeom.bake import casting_weights
+    from svgeom.counters import EDGE_ON_COSINE, facing
+    from svgeom.kernels import cast_weights
+
+    rng = np.random.default_rng(0)
+    count = 20000
+    corner, across = rng.normal(size=(count, 3)), rng.normal(size=(count, 3))
+    light = np.array([*rng.normal(size=3), 1.0])
+    toward = light[:3] - corner
+    toward /= np.linalg.norm(toward, axis=1, keepdims=True)
+    side = np.cross(toward, across)
+    side /= np.linalg.norm(side, axis=1, keepdims=True)
+    tilt = EDGE_ON_COSINE * (1 + rng.choice([-1, 1], count) * 10.0 ** rng.uniform(-16, -3, count))
+    tilt *= rng.choice([-1, 1], count)
+    vertices = np.stack([corner, corner + across, corner + toward + tilt[:, None] * side], 1).reshape(-1, 3)
+    faces = np.arange(len(vertices)).reshape(-1, 3)
+    normals = np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]])
+    labels, modes = np.zeros(count, np.int32), np.zeros(1, np.int8)
+    fast = cast_weights(vertices, faces[:, 0].astype(np.int32), normals, light, labels, modes)
+    reference = casting_weights(facing(vertices, faces, light), modes, labels)
+    assert np.array_equal(fast, reference) and (fast == 0).any() and (fast != 0).any()
+
+
+def test_a_point_light_at_a_casters_box_centre():
+    """A lamp's bulb: the light at the centre of its shade's box, where the wedge's axis has no length. The
+    kernels divided by it (ZeroDivisionError); now both take +z there, and the volumes agree."""
+    lamp = trimesh.creation.icosphere(2)
+    lamp.apply_translation([0, 0, 2.0])
+    floor = trimesh.creation.box([8, 8, 0.1])
+    prepared = prepare([lamp, floor], BakeOptions())
+    light = (*prepared.geometry.boxes[0].mean(axis=0), 1.0)
+    assert light[:3] == (0.0, 0.0, 2.0)
+    assert_same_volume(bake_light(prepared, light), bake_light(prepared, light, reference=True))
+
+
 def test_rays_square_to_an_axis_divide_by_nothing():
     """Box faces in the coordinate planes through the light: extrusion rays with a zero component, square to
     an axis normal, which makes that normal unusable; the kernels' 1 / cosine is inf there, as numpy's, and

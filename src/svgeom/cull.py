@@ -179,7 +179,9 @@ def wedge_frames_reference(boxes, light):
     else:
         origin = np.broadcast_to(light[:3], (count, 3)).copy()
         axis = boxes.mean(axis=1) - light[:3]
-        axis /= np.maximum(np.linalg.norm(axis, axis=1, keepdims=True), 1e-300)
+        norm = np.linalg.norm(axis, axis=1, keepdims=True)
+        axis /= np.maximum(norm, 1e-300)
+        axis[norm[:, 0] == 0] = [0.0, 0.0, 1.0]  # the light at the box's centre (a lamp's bulb): any axis
     helper = np.where(np.abs(axis[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
     e1 = np.cross(axis, helper)
     e1 /= np.linalg.norm(e1, axis=1, keepdims=True)

@@ -789,10 +789,13 @@ def wedge_frames(boxes, light):
             for k in range(3):
                 origin[o, k] = light[k]
                 axis[o, k] = (boxes[o, 0, k] + boxes[o, 1, k]) / 2 - light[k]
-            norm = max(np.sqrt(axis[o, 0] * axis[o, 0] + axis[o, 1] * axis[o, 1] + axis[o, 2] * axis[o, 2]),
-                       1e-300)
-            for k in range(3):
-                axis[o, k] /= norm
+            norm = np.sqrt(axis[o, 0] * axis[o, 0] + axis[o, 1] * axis[o, 1] + axis[o, 2] * axis[o, 2])
+            if norm == 0.0:  # the light at the box's centre (a lamp's bulb): any axis; this one is +z
+                axis[o, 0], axis[o, 1], axis[o, 2] = 0.0, 0.0, 1.0
+            else:
+                norm = max(norm, 1e-300)
+                for k in range(3):
+                    axis[o, k] /= norm
         hx, hy = (1.0, 0.0) if abs(axis[o, 0]) < 0.9 else (0.0, 1.0)
         ax, ay, az = axis[o, 0], axis[o, 1], axis[o, 2]
         cx, cy, cz = ay * 0.0 - az * hy, az * hx - ax * 0.0, ax * hy - ay * hx  # axis × (hx, hy, 0)
