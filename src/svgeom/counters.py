@@ -30,8 +30,11 @@ def facing(vertices: np.ndarray, faces: np.ndarray, light) -> np.ndarray:
     normal = np.cross(b - a, c - a)
     to_light = light[:3] - a * light[3]
     scale = np.linalg.norm(normal, axis=1) * np.linalg.norm(to_light, axis=1)
+    # the dot product summed x, y, z in turn, as ``kernels.cast_weights`` sums it: einsum's order rounds
+    # otherwise, and near the edge-on threshold one ulp decides whether a triangle casts
+    dot = normal[:, 0] * to_light[:, 0] + normal[:, 1] * to_light[:, 1] + normal[:, 2] * to_light[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(scale > 0, np.einsum("ij,ij->i", normal, to_light) / scale, 0.0)
+        return np.where(scale > 0, dot / scale, 0.0)
 
 
 def facing_signs(facing_values: np.ndarray) -> np.ndarray:
