@@ -189,3 +189,13 @@ def test_forged_headers_with_valid_crcs_are_refused(baked, tmp_path, change, mes
 def test_forged_arrays_with_valid_crcs_are_refused(baked, tmp_path, name, array):
     with pytest.raises(svgeom.BadFile, match=f"array {name}"):
         svgeom.load_bake(forged(baked, tmp_path, change_array=(name, array)))
+
+
+def test_objects_sharing_vertices_are_refused(baked, tmp_path):
+    """svkit's objects never share vertices (welding stays inside an object), and a volume's caps and sides
+    are counted per object on that assumption: a file whose object ids give one vertex two objects is
+    corrupt, refused in one line rather than drawn with group ranges that miss its index buffer."""
+    object_ids = baked.object_ids.astype("<u4").copy()
+    object_ids[0] = 1 - object_ids[0]  # one bunny triangle handed to the cow: its corners now have two objects
+    with pytest.raises(svgeom.BadFile, match="objects share vertices"):
+        svgeom.load_bake(forged(baked, tmp_path, change_array=("object_ids", object_ids)))

@@ -382,6 +382,8 @@ def load_bake(path) -> Bake:
                           object_roles=roles)
         bake = Bake(scene, header["parameters"], header["statistics"], location=path)
         vertex_objects = bake.vertex_objects
+        if f and np.any(vertex_objects[faces] != object_ids[:, None]):  # what the caps' and sides' counts assume
+            raise BadFile(f"{path}: corrupt (objects share vertices)")
         for i, entry in enumerate(header["lights"]):
             edges = arrays[f"light{i}.side_edges"].astype(np.int64)
             multiplicity = runs_multiplicity(entry["side_runs"])
