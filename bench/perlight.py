@@ -297,6 +297,10 @@ def main():
                 tris = 20 * 4 ** int(sphere.group(1))
                 if tris in costs:
                     row["ogre_s"] = costs[tris]
+                    if costs[tris] <= 0:  # a difference of two frame times below their noise: no ratio
+                        print(f"{row['scene']}: OGRE's shadow cost {1e3 * costs[tris]:.1f} ms is below the noise of "
+                              "its frame times; no ratio", flush=True)
+                        continue
                     row["plain_over_ogre"] = row["plain"]["median_s"] / costs[tris]
                     print(f"{row['scene']}: svkit plain per light {1e3 * row['plain']['median_s']:.1f} ms, "
                           f"OGRE {1e3 * costs[tris]:.1f} ms per frame: svkit takes {row['plain_over_ogre']:.2f}× "
