@@ -985,10 +985,16 @@ def _solve3(planes, i, j, m):
 
 
 @_jit
+def _wedge_depth(planes, h, point):
+    """g · point - c for the half-space row h of ``planes`` (g · x <= c): positive outside it."""
+    return planes[h, 0] * point[0] + planes[h, 1] * point[1] + planes[h, 2] * point[2] - planes[h, 3]
+
+
+@_jit
 def _in_wedge(planes, point, slack):
     """Whether ``point`` is within ``slack`` of the four wedge half-spaces, rows 6–9 of ``planes``."""
     for h in range(6, 10):
-        if planes[h, 0] * point[0] + planes[h, 1] * point[1] + planes[h, 2] * point[2] - planes[h, 3] > slack:
+        if _wedge_depth(planes, h, point) > slack:
             return False
     return True
 
@@ -1049,11 +1055,9 @@ def _box_wedge_vertices(planes, apexes, apex_found, normals, i, slack, result, p
     for corner in range(8):  # three box planes
         for k in range(3):
             point[k] = high[k] if (corner >> k) & 1 else low[k]
-        feasible = True
+        feasible = True  # _in_wedge, keeping the depths
         for h in range(4):
-            g = 6 + h  # the arithmetic of _in_wedge
-            depths[corner, h] = planes[g, 0] * point[0] + planes[g, 1] * point[1] + planes[g, 2] * point[2] \
-                - planes[g, 3]
+            depths[corner, h] = _wedge_depth(planes, 6 + h, point)
             feasible = feasible and not depths[corner, h] > slack
             inside = inside and depths[corner, h] < -margins[h]
         if feasible:

@@ -134,27 +134,25 @@ class Volume:
     def groups(self) -> list[Group]:
         """Contiguous ranges of ``indices``: sides by multiplicity, then dark caps, then light caps — the
         rules of ``_layout``, counted without building the indices (what the file records)."""
+        # A directional light's unclamped quad is one triangle and its unclamped dark cap is not emitted.
+        # Its volume has every object clamped (the usual case), none, or some: only the last looks objects up
+        # (with np.take: 2.6x the speed of indexing).
         clamped = self.clamped_objects
         values, counts = multiplicity_runs(self.side_multiplicity)
-        every_object = clamped is not None and clamped.all()  # the usual case under a sun: no look-ups
-        if self.directional and clamped is not None and not every_object:
-            # a directional light's unclamped quad is one triangle, a clamped one two
+        caps = int(np.count_nonzero(self.casting)) if self.has_caps else 0
+        if not self.directional or (clamped is not None and clamped.all()):
+            counts, dark = 2 * counts, caps
+        elif clamped is None:
+            dark = 0
+        else:
             rows = 1 + np.take(clamped, self.vertex_objects[self.side_edges[:, 0]])
             counts = np.add.reduceat(rows, np.cumsum(counts) - counts) if len(counts) else counts
-        elif not self.directional or every_object:
-            counts = 2 * counts
+            objects = self.vertex_objects[self.faces[:, 0]] if self.face_objects is None else self.face_objects
+            dark = int(np.count_nonzero(self.casting & np.take(clamped, objects))) if caps else 0
         groups, start = [], 0
         for value, count in zip(values.tolist(), list(counts)):
             groups.append(Group(SIDE, value, start, int(count)))
             start += int(count)
-        caps = int(np.count_nonzero(self.casting)) if self.has_caps else 0
-        if not self.directional or every_object:
-            dark = caps
-        elif caps and clamped is not None:  # a directional light's unclamped dark cap is not emitted
-            objects = self.vertex_objects[self.faces[:, 0]] if self.face_objects is None else self.face_objects
-            dark = int(np.count_nonzero(self.casting & np.take(clamped, objects)))  # take: 2.6x indexing's speed
-        else:
-            dark = 0
         if dark:
             groups.append(Group(DARK_CAP, 1, start, dark))
             start += dark
