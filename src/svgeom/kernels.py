@@ -1412,7 +1412,8 @@ def _edge_plane_value(p, q, opposite, light, x):
 def _point_crossings(x, o, light, vertices, faces, signs, face_order, chunk_starts, object_chunks, chunk_boxes,
                      alive, rough, boxes, row, first_only):
     """``crossings_by_object`` for one point x (the centre of o's box): the crossings per object added
-    into ``row`` (O,); returns their total, or with ``first_only`` stops at the first (1: x is shaded)."""
+    into ``row`` (O,); returns their total, or with ``first_only`` stops at the first and returns 1 (x is
+    shaded), leaving ``row`` (then any array, even an empty one) untouched."""
     total = 0
     for j in range(alive.shape[0]):
         if not (alive[j] and rough[j, o] and j != o):
@@ -1434,10 +1435,10 @@ def _point_crossings(x, o, light, vertices, faces, signs, face_order, chunk_star
                     continue
                 if (_edge_plane_value(a, b, d, light, x) > 0 and _edge_plane_value(b, d, a, light, x) > 0
                         and _edge_plane_value(d, a, b, light, x) > 0):
+                    if first_only:
+                        return 1
                     row[j] += 1
                     total += 1
-                    if first_only:
-                        return total
     return total
 
 
@@ -1561,7 +1562,6 @@ def _cap_meets(o, box, alive, rough, vertices, faces, signs, face_order, chunk_s
     the separating-axis test (which on its own, in rounded arithmetic, can call a corner one ulp outside
     the box inside). The runs of ``crossings_by_object`` whose boxes miss the box are skipped whole."""
     centre, half = (box[0] + box[1]) / 2, (box[1] - box[0]) / 2
-    low, high = np.empty(3), np.empty(3)
     for j in range(alive.shape[0]):
         if alive[j] and rough[j, o] and j != o:
             for k in range(object_chunks[j], object_chunks[j + 1]):
@@ -1571,15 +1571,21 @@ def _cap_meets(o, box, alive, rough, vertices, faces, signs, face_order, chunk_s
                         if signs[f] == 0:
                             continue
                         p, q, t = vertices[faces[f, 0]], vertices[faces[f, 1]], vertices[faces[f, 2]]
-                        for axis in range(3):
-                            low[axis] = min(p[axis], q[axis], t[axis])
-                            high[axis] = max(p[axis], q[axis], t[axis])
-                        if not _apart(low, high, box) and _triangle_meets_box(p, q, t, centre, half):
+                        if not _triangle_apart(p, q, t, box) and _triangle_meets_box(p, q, t, centre, half):
                             return True
     return False
 
 
 @_jit
+def _triangle_apart(p, q, t, box):
+    """``_apart`` of the triangle p, q, t's bounds and ``box``, in scalars (no array per triangle)."""
+    for axis in range(3):
+        if (min(p[axis], q[axis], t[axis]) > box[1, axis] or max(p[axis], q[axis], t[axis]) < box[0, axis]):
+            return True
+    return False
+
+
+@_parallel
 def decided_by_caps(order, centres, light, alive, rough, boxes, vertices, faces, signs, face_order, chunk_starts,
                     object_chunks, chunk_boxes):
     """The first, cheap half of ``occlusion_verdicts``: how many of the candidates ``order``, from the first,
@@ -1587,18 +1593,28 @@ def decided_by_caps(order, centres, light, alive, rough, boxes, vertices, faces,
     surface: its light cap) or their box's centre (``centres``) is lit by the others — decided without the
     truncated sides, and since none of them is culled, ``alive`` stays as it is for the candidates after
     them. The caps are tested first (only the runs near the box), the centre's segment only then, and only
-    up to its first crossing. The casting triangles come in the runs of ``crossings_by_object``."""
-    row = np.zeros(alive.shape[0], np.int64)  # the crossings found, not needed: only whether there is one
-    for c in range(order.shape[0]):
-        o = order[c]
-        if _cap_meets(o, boxes[o], alive, rough, vertices, faces, signs, face_order, chunk_starts, object_chunks,
-                      chunk_boxes):
-            continue
-        if _point_crossings(centres[c], o, light, vertices, faces, signs, face_order, chunk_starts, object_chunks,
-                            chunk_boxes, alive, rough, boxes, row, True) == 0:
-            continue  # the box's centre is lit by the others
-        return c
-    return order.shape[0]
+    up to its first crossing. The casting triangles come in the runs of ``crossings_by_object``.
+
+    The candidates are independent until the first undecided one, so they are decided over the threads in
+    blocks that double in size (16, 32, ...): a block's launch is paid a few times, not per candidate, and
+    the work done past the first undecided candidate is at most about the work before it."""
+    count = order.shape[0]
+    decided = np.empty(count, np.bool_)
+    no_row = np.zeros(0, np.int64)  # the crossings are not counted: only whether there is one
+    start, block = 0, 16
+    while start < count:
+        stop = min(start + block, count)
+        for c in numba.prange(start, stop):
+            o = order[c]
+            decided[c] = _cap_meets(o, boxes[o], alive, rough, vertices, faces, signs, face_order, chunk_starts,
+                                    object_chunks, chunk_boxes) or _point_crossings(
+                centres[c], o, light, vertices, faces, signs, face_order, chunk_starts, object_chunks, chunk_boxes,
+                alive, rough, boxes, no_row, True) == 0  # the box's centre is lit by the others
+        for c in range(start, stop):
+            if not decided[c]:
+                return c
+        start, block = stop, 2 * block
+    return count
 
 
 @_parallel
