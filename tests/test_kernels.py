@@ -25,9 +25,9 @@ from svgeom.intake import (
     weld,
     weld_reference,
 )
-from svgeom.kernels import triangle_normals
+from svgeom.kernels import triangle_planes
 from svgeom.options import BakeOptions
-from svgeom.prepared import prepare, triangle_normals_reference
+from svgeom.prepared import prepare, triangle_planes_reference
 from svgeom.volumes import Volume
 
 
@@ -87,7 +87,6 @@ def test_cast_weights_decide_triangles_at_the_edge_on_threshold_as_the_reference
     millionth of it) give the reference's weights, triangle by triangle."""
     from svgeom.bake import casting_weights
     from svgeom.counters import EDGE_ON_COSINE, facing
-    from svgeom.kernels import cast_weights
 
     tilts = EDGE_ON_COSINE * (1 + spread * np.arange(-30, 31))
     tilts = np.concatenate([tilts, -tilts])
@@ -97,9 +96,8 @@ def test_cast_weights_decide_triangles_at_the_edge_on_threshold_as_the_reference
                          np.stack([np.ones_like(tilts), -tilts, np.zeros_like(tilts)], axis=1)], axis=1).reshape(-1, 3)
     faces = np.arange(len(vertices)).reshape(-1, 3)
     light = np.array([1.0, 0.0, 0.0, 0.0])
-    normals = np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]])
     labels, modes = np.zeros(len(faces), np.int32), np.zeros(1, np.int8)
-    fast = cast_weights(vertices, faces[:, 0].astype(np.int32), normals, light, labels, modes)
+    fast = kernel_weights(vertices, faces, light, labels, modes)
     values = facing(vertices, faces, light)
     assert np.array_equal(fast, casting_weights(values, modes, labels))
     near = np.abs(np.abs(values) - EDGE_ON_COSINE) <= 1e-6 * EDGE_ON_COSINE
@@ -113,7 +111,6 @@ def test_cast_weights_match_the_reference_on_random_triangles_near_the_threshold
     no longer decides a triangle differently (with numpy's einsum order, 1,086 of these 20,000 did)."""
     from svgeom.bake import casting_weights
     from svgeom.counters import EDGE_ON_COSINE, facing
-    from svgeom.kernels import cast_weights
 
     rng = np.random.default_rng(0)
     count = 20000
@@ -127,11 +124,50 @@ def test_cast_weights_match_the_reference_on_random_triangles_near_the_threshold
     tilt *= rng.choice([-1, 1], count)
     vertices = np.stack([corner, corner + across, corner + toward + tilt[:, None] * side], 1).reshape(-1, 3)
     faces = np.arange(len(vertices)).reshape(-1, 3)
-    normals = np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]])
     labels, modes = np.zeros(count, np.int32), np.zeros(1, np.int8)
-    fast = cast_weights(vertices, faces[:, 0].astype(np.int32), normals, light, labels, modes)
+    fast = kernel_weights(vertices, faces, light, labels, modes)
     reference = casting_weights(facing(vertices, faces, light), modes, labels)
     assert np.array_equal(fast, reference) and (fast == 0).any() and (fast != 0).any()
+
+
+def kernel_weights(vertices, faces, light, labels, modes):
+    """``kernels.cast_weights`` as ``bake.light_weights`` calls it, for triangles made up by a test."""
+    from svgeom.counters import facing_certainty
+    from svgeom.kernels import cast_weights
+
+    normals, offsets = triangle_planes(vertices, faces)
+    certain = facing_certainty(vertices.min(axis=0), vertices.max(axis=0), light)
+    return cast_weights(vertices, faces[:, 0].astype(np.int32), normals, offsets, light, certain, labels, modes)
+
+
+@pytest.mark.parametrize("offset", [0.0, 1e3, 1e6])
+@pytest.mark.parametrize("directional", [False, True])
+def test_the_plane_shortcut_decides_as_the_reference_either_side_of_its_margin(offset, directional):
+    """Triangles at random, ``offset`` from the origin (where n · L - w (n · a) cancels most), with
+    cosines to the light spread from 1e-13 to 1e-2 either way: those the plane shortcut decides and those
+    it leaves to the reference's arithmetic both get the reference's weights, and both kinds occur."""
+    from svgeom.bake import casting_weights
+    from svgeom.counters import facing, facing_certainty
+
+    rng = np.random.default_rng(int(offset) + directional)
+    count = 20000
+    corner, across = offset + rng.normal(size=(count, 3)), rng.normal(size=(count, 3))
+    light = np.array([*rng.normal(size=3), 0.0]) if directional else np.array([*(offset + rng.normal(size=3)), 1.0])
+    toward = np.broadcast_to(light[:3], (count, 3)) if directional else light[:3] - corner
+    toward = toward / np.linalg.norm(toward, axis=1, keepdims=True)
+    side = np.cross(toward, across)
+    side /= np.linalg.norm(side, axis=1, keepdims=True)
+    tilt = rng.choice([-1, 1], count) * 10.0 ** rng.uniform(-13, -2, count)
+    vertices = np.stack([corner, corner + across, corner + toward + tilt[:, None] * side], 1).reshape(-1, 3)
+    faces = np.arange(len(vertices)).reshape(-1, 3)
+    labels, modes = np.zeros(count, np.int32), np.zeros(1, np.int8)
+    fast = kernel_weights(vertices, faces, light, labels, modes)
+    assert np.array_equal(fast, casting_weights(facing(vertices, faces, light), modes, labels))
+    normals, offsets = triangle_planes(vertices, faces)
+    planar = normals @ light[:3] - light[3] * offsets
+    shortcut = np.abs(planar) > facing_certainty(vertices.min(axis=0), vertices.max(axis=0), light) * np.abs(
+        normals).sum(axis=1)
+    assert shortcut.any() and (~shortcut).any() and (fast[shortcut] != 0).all()
 
 
 def test_a_point_light_at_a_casters_box_centre():
@@ -194,8 +230,9 @@ def test_intake_kernels_match_their_references(shipped):
     reference = build_edge_table_reference(shipped.faces)
     for name in TABLE_FIELDS:
         assert np.array_equal(getattr(table, name), getattr(reference, name)), name
-    assert np.array_equal(triangle_normals(shipped.vertices, shipped.faces),
-                          triangle_normals_reference(shipped.vertices, shipped.faces))
+    for fast, reference in zip(triangle_planes(shipped.vertices, shipped.faces),
+                               triangle_planes_reference(shipped.vertices, shipped.faces)):
+        assert np.array_equal(fast, reference)
     assert count_duplicate_triangles(shipped.faces) == count_duplicate_triangles_reference(shipped.faces)
     fast = classify_components(shipped.vertices, shipped.faces, table, 0.01)
     slow = classify_components_reference(shipped.vertices, shipped.faces, table, 0.01)

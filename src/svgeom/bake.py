@@ -17,7 +17,7 @@ from . import compiled
 from .bakefile import Bake
 from .certificate import certify, certify_reference
 from .components import GENERAL, ONE_SIDED, component_modes, schemes_for_light
-from .counters import edge_counters, facing, facing_signs
+from .counters import edge_counters, facing, facing_certainty, facing_signs
 from .cull import BOX_PAD, reduce_for_receivers
 from .errors import BadInput
 from .intake import CASTER, RECEIVER, SceneMesh
@@ -49,7 +49,10 @@ def light_weights(prepared: PreparedScene, light: Light, modes: np.ndarray, obje
     from .kernels import NO_CAST, cast_weights  # noqa: PLC0415  (numba loads only when a bake needs it)
 
     modes = np.where(object_casts[prepared.component_objects], modes, NO_CAST).astype(np.int8)
-    return cast_weights(scene.vertices, prepared.first_corners, prepared.normals, light.homogeneous, labels, modes)
+    bounds = prepared.geometry.bounds
+    certain = facing_certainty(bounds[:, 0].min(axis=0), bounds[:, 1].max(axis=0), light.homogeneous)
+    return cast_weights(scene.vertices, prepared.first_corners, prepared.normals, prepared.plane_offsets,
+                        light.homogeneous, certain, labels, modes)
 
 
 def light_counters(prepared: PreparedScene, weights: np.ndarray, reference: bool) -> np.ndarray:

@@ -37,6 +37,20 @@ def facing(vertices: np.ndarray, faces: np.ndarray, light) -> np.ndarray:
         return np.where(scale > 0, dot / scale, 0.0)
 
 
+def facing_certainty(low: np.ndarray, high: np.ndarray, light) -> float:
+    """The coefficient K of the plane shortcut of ``kernels.cast_weights`` for a scene inside the box
+    ``low``-``high``: a triangle of normal n and first corner a whose n · L - w (n · a), however rounded,
+    exceeds K |n|₁ faces the light with that sign in ``facing`` too, far from edge-on. Why: that rounding
+    and ``facing``'s each err by less than 1e-15 |n|₁ (|L|∞ + |w| R), R the scene's largest coordinate
+    (allowed for a hundred times over), and the edge-on threshold EDGE_ON_COSINE |n| |L - w a| is below
+    EDGE_ON_COSINE |n|₁ times the box's farthest point from the light (allowed for twice over)."""
+    light = as_vector(light)
+    low, high = np.asarray(low, float), np.asarray(high, float)
+    farthest = np.sqrt(np.sum(np.maximum(np.abs(light[:3] - light[3] * low), np.abs(light[:3] - light[3] * high)) ** 2))
+    largest = max(np.abs(low).max(), np.abs(high).max())
+    return float(2 * EDGE_ON_COSINE * farthest + 1e-13 * (np.abs(light[:3]).max() + abs(light[3]) * largest))
+
+
 def facing_signs(facing_values: np.ndarray) -> np.ndarray:
     """+1 / -1 per triangle facing toward / away from the light, 0 for edge-on triangles."""
     signs = np.sign(facing_values).astype(np.int8)

@@ -7,7 +7,7 @@
 | ``cap_balance`` | ``certificate.open_edge_count`` on the expanded triangles |
 | ``edge_table_arrays`` | ``edges.build_edge_table_reference`` (``np.unique`` over packed pairs) |
 | ``edge_ids`` | ``edges.EdgeTable.ids_of_reference`` |
-| ``triangle_normals`` | ``prepared.triangle_normals_reference`` (``np.cross``) |
+| ``triangle_planes`` | ``prepared.triangle_planes_reference`` (``np.cross``) |
 | ``duplicate_triangle_count`` | ``intake.count_duplicate_triangles_reference`` |
 | ``triangle_components`` | ``edges.edge_connected_components`` (scipy connected components) |
 | ``group_boxes`` | ``intake.group_boxes_reference`` (``np.minimum.at`` / ``np.maximum.at``) |
@@ -27,9 +27,10 @@ numba compiles them on first use and caches the machine code beside this file (`
 first run on a machine pays the compile (``bench/perlight.py`` reports that cold start apart). The tests
 compare every kernel with its reference on every shipped mesh and on hypothesis soups.
 
-``cast_weights`` decides a triangle by squares where its cosine is clearly off the edge-on threshold, and
-within a millionth of it computes the cosine in the same order as the reference's numpy expressions, bit
-for bit: the two never disagree about which triangles are edge-on.
+``cast_weights`` decides most triangles from their planes, where the bound of ``counters.facing_certainty``
+says that no rounding can change the sign or make them edge-on; the rest by squares where their cosine is
+clearly off the edge-on threshold, and within a millionth of it by the cosine computed in the same order as
+the reference's numpy expressions, bit for bit: the two never disagree about which triangles are edge-on.
 """
 
 import sys
@@ -123,13 +124,20 @@ _EDGE_ON_SQUARED = EDGE_ON_COSINE * EDGE_ON_COSINE
 
 
 @_parallel
-def cast_weights(vertices, first_corners, normals, light, face_components, component_modes):
+def cast_weights(vertices, first_corners, normals, offsets, light, certain, face_components, component_modes):
     """(F,) int8: each triangle's orientation toward the light (±1) where it casts, 0 where it does not.
 
     ``component_modes`` (C,) int8 is 0 for a component baked with the general scheme (every triangle casts,
     reversed where it faces away), its outward sign (±1) for a one-sided one (only the triangles whose
     outward side faces the light cast), and ``NO_CAST`` for a component of an object that casts nothing.
-    Only each triangle's first corner (``first_corners``) is read: the facing test needs one point of it.
+
+    Most triangles are decided from their plane alone (``normals``, ``offsets``: n · a for the first
+    corner a): n · L - w (n · a) is the facing dot product rounded another way, and where it exceeds
+    ``certain`` · |n|₁ (``counters.facing_certainty``: both roundings' error and twice the edge-on
+    threshold over the whole scene) the reference's dot product has its sign and is far from edge-on. The
+    rest — near edge-on, or of magnitudes where the bound could fail — take the reference's arithmetic
+    from the first corner (``first_corners``), which is then the only vertex read: the common case streams
+    the planes and gathers no vertex.
     """
     count = first_corners.shape[0]
     weights = np.zeros(count, np.int8)
@@ -138,33 +146,45 @@ def cast_weights(vertices, first_corners, normals, light, face_components, compo
         mode = component_modes[face_components[t]]
         if mode == NO_CAST:
             continue
-        a = first_corners[t]
-        tx = lx - vertices[a, 0] * lw
-        ty = ly - vertices[a, 1] * lw
-        tz = lz - vertices[a, 2] * lw
         nx, ny, nz = normals[t, 0], normals[t, 1], normals[t, 2]
-        dot = nx * tx + ny * ty + nz * tz
-        squares = nx * nx + ny * ny + nz * nz
-        distances = tx * tx + ty * ty + tz * tz
-        # |cosine| against the threshold as squares first: only a triangle within a millionth of it (or
-        # out of the squares' range) pays for the reference's two roots and division, which decide it
-        bound = _EDGE_ON_SQUARED * (squares * distances)
-        if 1e-290 < bound < 1e290 and abs(dot * dot - bound) > 1e-6 * bound:
-            if dot * dot < bound:
-                continue  # edge-on: casts nothing
-            sign = 1 if dot > 0 else -1
+        planar = nx * lx + ny * ly + nz * lz - lw * offsets[t]
+        margin = certain * (abs(nx) + abs(ny) + abs(nz))
+        if margin > 1e-280 and abs(planar) > margin:
+            sign = 1 if planar > 0 else -1
         else:
-            scale = np.sqrt(squares) * np.sqrt(distances)
-            if not scale > 0:
+            sign = _facing_sign(vertices, first_corners[t], nx, ny, nz, lx, ly, lz, lw)
+            if sign == 0:
                 continue
-            value = dot / scale
-            if abs(value) <= EDGE_ON_COSINE:
-                continue  # edge-on: casts nothing
-            sign = 1 if value > 0 else -1
         if mode != 0 and sign != mode:
             continue  # the unlit half of a one-sided component
         weights[t] = sign
     return weights
+
+
+@_jit
+def _facing_sign(vertices, a, nx, ny, nz, lx, ly, lz, lw):
+    """±1 as the triangle of normal n and first corner ``a`` faces toward / away from the light, 0 where it
+    is edge-on, in the reference's arithmetic (``counters.facing``, ``counters.facing_signs``)."""
+    tx = lx - vertices[a, 0] * lw
+    ty = ly - vertices[a, 1] * lw
+    tz = lz - vertices[a, 2] * lw
+    dot = nx * tx + ny * ty + nz * tz
+    squares = nx * nx + ny * ny + nz * nz
+    distances = tx * tx + ty * ty + tz * tz
+    # |cosine| against the threshold as squares first: only a triangle within a millionth of it (or out of
+    # the squares' range) pays for the reference's two roots and division, which decide it
+    bound = _EDGE_ON_SQUARED * (squares * distances)
+    if 1e-290 < bound < 1e290 and abs(dot * dot - bound) > 1e-6 * bound:
+        if dot * dot < bound:
+            return 0
+        return 1 if dot > 0 else -1
+    scale = np.sqrt(squares) * np.sqrt(distances)
+    if not scale > 0:
+        return 0
+    value = dot / scale
+    if abs(value) <= EDGE_ON_COSINE:
+        return 0
+    return 1 if value > 0 else -1
 
 
 @_parallel
@@ -172,10 +192,15 @@ def edge_counters(edge_offsets, edge_faces, edge_directions, weights):
     """(E,) int32 c_e, edge by edge: the sum over the edge's half-edges (``edge_offsets`` CSR into
     ``edge_faces``/``edge_directions``) of direction × the triangle's weight."""
     edges = edge_offsets.shape[0] - 1
-    counters = np.zeros(edges, np.int32)
+    counters = np.empty(edges, np.int32)
     for e in numba.prange(edges):
+        start, stop = edge_offsets[e], edge_offsets[e + 1]
+        if stop - start == 2:  # most edges (every edge of a closed mesh): no loop to branch on, 20% faster
+            counters[e] = (edge_directions[start] * weights[edge_faces[start]]
+                           + edge_directions[start + 1] * weights[edge_faces[start + 1]])
+            continue
         total = 0
-        for k in range(edge_offsets[e], edge_offsets[e + 1]):
+        for k in range(start, stop):
             total += edge_directions[k] * weights[edge_faces[k]]
         counters[e] = total
     return counters
@@ -517,14 +542,19 @@ def _normal(vertices, faces, t):
 
 
 @_parallel
-def triangle_normals(vertices, faces):
-    """(F, 3) (b - a) × (c - a) per triangle: the same arithmetic, in the same order, as ``np.cross``
-    (reference: ``prepared.triangle_normals_reference``)."""
+def triangle_planes(vertices, faces):
+    """(normals (F, 3), offsets (F,)): (b - a) × (c - a) per triangle, in the same arithmetic and order as
+    ``np.cross``, and its dot product with the first corner a, summed x, y, z in turn (reference:
+    ``prepared.triangle_planes_reference``)."""
     count = faces.shape[0]
     normals = np.empty((count, 3))
+    offsets = np.empty(count)
     for t in numba.prange(count):
-        normals[t, 0], normals[t, 1], normals[t, 2] = _normal(vertices, faces, t)
-    return normals
+        nx, ny, nz = _normal(vertices, faces, t)
+        normals[t, 0], normals[t, 1], normals[t, 2] = nx, ny, nz
+        a = faces[t, 0]
+        offsets[t] = nx * vertices[a, 0] + ny * vertices[a, 1] + nz * vertices[a, 2]
+    return normals, offsets
 
 
 @_jit

@@ -26,6 +26,7 @@ class PreparedScene(OfScene):
     options: BakeOptions
     table: EdgeTable
     normals: np.ndarray  # (F, 3) (b - a) × (c - a) of each triangle (lengths are taken where needed)
+    plane_offsets: np.ndarray  # (F,) n · a: with the normal, the triangle's plane (the facing shortcut's)
     components: Components
     geometry: ObjectGeometry
     first_corners: np.ndarray  # (F,) int32 first vertex of each triangle: the point the facing test uses
@@ -33,11 +34,13 @@ class PreparedScene(OfScene):
     timings: dict = field(default_factory=dict)  # seconds per stage: intake, edge table, components
 
 
-def triangle_normals_reference(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(F, 3) unnormalised normals as ``counters.facing`` computes them: the definition
-    ``kernels.triangle_normals`` reproduces bit for bit."""
+def triangle_planes_reference(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(normals (F, 3), offsets (F,)): the unnormalised normals as ``counters.facing`` computes them and
+    their dot product with the first corner, summed x, y, z in turn — the definition ``kernels.triangle_planes``
+    reproduces bit for bit."""
     a, b, c = (vertices[faces[:, k]] for k in range(3))
-    return np.cross(b - a, c - a)
+    normals = np.cross(b - a, c - a)
+    return normals, normals[:, 0] * a[:, 0] + normals[:, 1] * a[:, 1] + normals[:, 2] * a[:, 2]
 
 
 def prepare(meshes: Sequence | SceneMesh, options: BakeOptions | None = None, roles=None,
@@ -60,11 +63,11 @@ def prepare(meshes: Sequence | SceneMesh, options: BakeOptions | None = None, ro
     timings["edge_table_s"] = time.perf_counter() - started
     started = time.perf_counter()
     if compiled.wanted(len(scene.faces)):
-        from .kernels import triangle_normals  # noqa: PLC0415  (numba loads only for large scenes)
+        from .kernels import triangle_planes  # noqa: PLC0415  (numba loads only for large scenes)
 
-        normals = triangle_normals(scene.vertices, scene.faces)
+        normals, offsets = triangle_planes(scene.vertices, scene.faces)
     else:
-        normals = triangle_normals_reference(scene.vertices, scene.faces)
+        normals, offsets = triangle_planes_reference(scene.vertices, scene.faces)
     pad = BOX_PAD * diagonal(scene.vertices)
     components = classify_components(scene.vertices, scene.faces, table, pad)
     geometry = object_geometry(scene.vertices, scene.faces, scene.object_ids, scene.object_roles, indexed=True)
@@ -72,5 +75,5 @@ def prepare(meshes: Sequence | SceneMesh, options: BakeOptions | None = None, ro
     component_objects[components.labels] = scene.object_ids
     timings["components_s"] = time.perf_counter() - started
     report("components", 1, 1)
-    return PreparedScene(scene, options, table, normals, components, geometry,
+    return PreparedScene(scene, options, table, normals, offsets, components, geometry,
                          scene.faces[:, 0].astype(np.int32), component_objects, timings)
