@@ -403,6 +403,31 @@ def test_occlusion_on_triangles_listed_out_of_object_order():
         assert_same_volume(fast, bake_light(prepared, light, reference=True))
 
 
+def test_objects_casting_walks_each_objects_runs_in_either_order():
+    """The casting objects found object by object through the face runs (stopping at the first casting
+    triangle) are those of the definition, for masks from none to all, with triangles listed object by
+    object and interleaved."""
+    from conftest import MESHES
+    from svgeom.cull import objects_casting_reference
+    from svgeom.intake import load_scene
+    from svgeom.kernels import objects_casting
+
+    scene = load_scene([MESHES / "zdm2.obj"])
+    shuffle = np.random.default_rng(5).permutation(len(scene.faces))
+    mixed = replace(scene, faces=scene.faces[shuffle], object_ids=scene.object_ids[shuffle])
+    rng = np.random.default_rng(6)
+    some = 0
+    for prepared in (prepare(scene), prepare(mixed)):
+        runs, geometry = prepared.geometry.runs, prepared.geometry
+        for density in (0.0, 1e-4, 1e-2, 0.5, 1.0):
+            casting = rng.random(len(geometry.face_objects)) < density
+            found = objects_casting(casting, runs.order, runs.starts, runs.object_runs)
+            expected = objects_casting_reference(casting, geometry.face_objects, len(geometry.roles))
+            assert np.array_equal(found, expected) and found.any() == (density > 0)
+            some += found.any() and not found.all()
+    assert some  # masks where some objects cast and others do not
+
+
 @pytest.mark.parametrize("light", [(0.6, 1.2, 0.9, 1.0), (0.3, 1.0, 0.2, 0.0)], ids=["point", "directional"])
 def test_reach_and_extents_match_the_programmes_solved_in_full(light):
     """``kernels.reach_extents`` skips the programmes of pairs that are separated by a wedge plane or cannot

@@ -49,8 +49,7 @@ def light_weights(prepared: PreparedScene, light: Light, modes: np.ndarray, obje
     from .kernels import NO_CAST, cast_weights  # noqa: PLC0415  (numba loads only when a bake needs it)
 
     modes = np.where(object_casts[prepared.component_objects], modes, NO_CAST).astype(np.int8)
-    bounds = prepared.geometry.bounds
-    certain = facing_certainty(bounds[:, 0].min(axis=0), bounds[:, 1].max(axis=0), light.homogeneous)
+    certain = facing_certainty(*prepared.geometry.scene_box, light.homogeneous)
     return cast_weights(scene.vertices, prepared.first_corners, prepared.normals, prepared.plane_offsets,
                         light.homogeneous, certain, labels, modes)
 
@@ -165,12 +164,13 @@ def bake_of(prepared: PreparedScene, volumes: list[Volume]) -> Bake:
 def light_statistics(volume, schemes, components, build_seconds, certificate_seconds) -> dict:
     multiplicities, counts = multiplicity_runs(volume.side_multiplicity)
     sizes = components.sizes
+    one_sided, general = schemes == ONE_SIDED, schemes == GENERAL
     return {
         "schemes": {
-            "one_sided_components": int((schemes == ONE_SIDED).sum()),
-            "general_components": int((schemes == GENERAL).sum()),
-            "one_sided_triangles": int(sizes[schemes == ONE_SIDED].sum()),
-            "general_triangles": int(sizes[schemes == GENERAL].sum()),
+            "one_sided_components": int(np.count_nonzero(one_sided)),
+            "general_components": int(np.count_nonzero(general)),
+            "one_sided_triangles": int(sizes[one_sided].sum()),
+            "general_triangles": int(sizes[general].sum()),
         },
         "casting_triangles": int(np.count_nonzero(volume.casting)),
         "silhouette_edges": int(len(volume.side_edges)),

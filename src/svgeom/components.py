@@ -10,6 +10,7 @@ that component back to the general scheme, which is exact for any triangles.
 """
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -36,9 +37,9 @@ class Components:
     def count(self) -> int:
         return len(self.closed)
 
-    @property
+    @cached_property
     def sizes(self) -> np.ndarray:
-        """(C,) triangles per component."""
+        """(C,) triangles per component (every light's statistics read them)."""
         return np.diff(self.face_offsets)
 
     def faces_of(self, component: int) -> np.ndarray:

@@ -14,6 +14,9 @@ volume is flat, so no rule changes any point's count; weight 0 is chosen because
 no area (a flat dark cap would be a degenerate spherical triangle whose solid angle is ill-defined).
 """
 
+import math
+from collections.abc import Sequence
+
 import numpy as np
 
 from .edges import EdgeTable
@@ -37,18 +40,17 @@ def facing(vertices: np.ndarray, faces: np.ndarray, light) -> np.ndarray:
         return np.where(scale > 0, dot / scale, 0.0)
 
 
-def facing_certainty(low: np.ndarray, high: np.ndarray, light) -> float:
+def facing_certainty(low: Sequence[float], high: Sequence[float], light) -> float:
     """The coefficient K of the plane shortcut of ``kernels.cast_weights`` for a scene inside the box
     ``low``-``high``: a triangle of normal n and first corner a whose n · L - w (n · a), however rounded,
     exceeds K |n|₁ faces the light with that sign in ``facing`` too, far from edge-on. Why: that rounding
     and ``facing``'s each err by less than 1e-15 |n|₁ (|L|∞ + |w| R), R the scene's largest coordinate
     (allowed for a hundred times over), and the edge-on threshold EDGE_ON_COSINE |n| |L - w a| is below
     EDGE_ON_COSINE |n|₁ times the box's farthest point from the light (allowed for twice over)."""
-    light = as_vector(light)
-    low, high = np.asarray(low, float), np.asarray(high, float)
-    farthest = np.sqrt(np.sum(np.maximum(np.abs(light[:3] - light[3] * low), np.abs(light[:3] - light[3] * high)) ** 2))
-    largest = max(np.abs(low).max(), np.abs(high).max())
-    return float(2 * EDGE_ON_COSINE * farthest + 1e-13 * (np.abs(light[:3]).max() + abs(light[3]) * largest))
+    x, y, z, w = (float(value) for value in as_vector(light))  # floats: a few microseconds a light, not 50
+    farthest = math.sqrt(sum(max(abs(p - w * a), abs(p - w * b)) ** 2 for p, a, b in zip((x, y, z), low, high)))
+    largest = max(abs(value) for value in (*low, *high))
+    return 2 * EDGE_ON_COSINE * farthest + 1e-13 * (max(abs(x), abs(y), abs(z)) + abs(w) * largest)
 
 
 def facing_signs(facing_values: np.ndarray) -> np.ndarray:

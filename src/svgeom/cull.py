@@ -57,6 +57,11 @@ class ObjectGeometry:
         every light, so derived once."""
         return object_spheres(self.boxes)
 
+    @cached_property
+    def scene_box(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(lowest, highest) coordinates of the whole scene, as floats: what per-light bounds start from."""
+        return tuple(self.bounds[:, 0].min(axis=0).tolist()), tuple(self.bounds[:, 1].max(axis=0).tolist())
+
     @property
     def casters(self) -> np.ndarray:
         return (self.roles & CASTER) != 0
@@ -689,10 +694,12 @@ def reduce_for_receivers(volume, geometry: ObjectGeometry, cull: bool, clamp: bo
     light, vertices = volume.light.homogeneous, volume.vertices
     objects = geometry.vertex_objects
     if reference:
-        casting = objects_casting_reference
+        casting_objects = objects_casting_reference(volume.casting, geometry.face_objects, len(geometry.roles))
     else:
-        from .kernels import objects_casting as casting  # noqa: PLC0415  (numba loads only when needed)
-    casting_objects = casting(volume.casting, geometry.face_objects, len(geometry.roles))
+        from .kernels import objects_casting  # noqa: PLC0415  (numba loads only when needed)
+
+        runs = geometry.runs
+        casting_objects = objects_casting(volume.casting, runs.order, runs.starts, runs.object_runs)
     measured = casting_objects if clamp else np.zeros_like(casting_objects)
     reach, farthest, nearest, wedges, rough, reaching = reach_and_extents(vertices, geometry, light, measured,
                                                                           reference)

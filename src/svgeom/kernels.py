@@ -801,6 +801,7 @@ def _away(light):
 
 
 _CHUNKS = 8  # vertex chunks of the parallel per-object reductions (each with its own partial result)
+_BLOCK = 64  # vertices whose values ``wedge_footprints`` computes together before reducing them
 
 
 @_jit
@@ -871,6 +872,10 @@ def wedge_footprints(vertices, objects, origin, axis, e1, e2, light, measured, o
     and highest coordinates), read rather than recomputed. Minima and maxima per vertex chunk, then over
     the chunks: the same values in any order; within a chunk, a run of one object's vertices keeps its
     sums and bounds in registers (17% faster on icosphere(6) than updating them in memory per vertex).
+    A run goes in blocks of ``_BLOCK`` vertices: first each vertex's values into the block's rows — for a
+    point light in loops without a reduction over contiguous rows, which the compiler vectorises (its
+    square root and six divisions a vertex are most of the work: 3.8 -> 2.9 ms on icosphere(8)'s 655k
+    vertices) —, then the reductions over them in vertex order, as before: the same sums, bit for bit.
     Reference: ``cull.wedge_footprints_reference``."""
     count = origin.shape[0]
     point_light = light[3] != 0.0
@@ -885,13 +890,23 @@ def wedge_footprints(vertices, objects, origin, axis, e1, e2, light, measured, o
     inverse = np.zeros((_CHUNKS, count, 4))
     step = (vertices.shape[0] + _CHUNKS - 1) // _CHUNKS
     for chunk in numba.prange(_CHUNKS):
-        dx, dy, dz = _away(light)  # a directional light's one extrusion direction
+        dx, dy, dz = _away(light)
+        # per vertex of a block: slant, rx, ry, rz, first, second, and the four inverses
+        block = np.empty((10, _BLOCK))
+        if not point_light:  # rows 1-3 and 7-9 are the same for every vertex, rows 0 and 6 for every object
+            for i in range(_BLOCK):
+                block[1, i], block[2, i], block[3, i] = dx, dy, dz
+                block[7, i] = _inverse(dx)
+                block[8, i] = _inverse(dy)
+                block[9, i] = _inverse(dz)
         v, stop = chunk * step, min((chunk + 1) * step, vertices.shape[0])
-        while v < stop:  # object by object (an object's vertices are consecutive), sums and bounds in registers
+        while v < stop:
             o, end = objects[v], v
             while end < stop and objects[end] == o:
                 end += 1
             ox, oy, oz, a0, a1, a2 = origin[o, 0], origin[o, 1], origin[o, 2], axis[o, 0], axis[o, 1], axis[o, 2]
+            f0, f1, f2 = e1[o, 0], e1[o, 1], e1[o, 2]
+            s0, s1, s2 = e2[o, 0], e2[o, 1], e2[o, 2]
             cosine = widest[chunk, o]
             b0, b1, b2, b3 = bounds[chunk, o, 0], bounds[chunk, o, 1], bounds[chunk, o, 2], bounds[chunk, o, 3]
             h0 = own[chunk, o, 0]
@@ -899,31 +914,54 @@ def wedge_footprints(vertices, objects, origin, axis, e1, e2, light, measured, o
             l4, l5, l6 = steepest[chunk, o, 4], steepest[chunk, o, 5], steepest[chunk, o, 6]
             u0, u1, u2, u3 = inverse[chunk, o, 0], inverse[chunk, o, 1], inverse[chunk, o, 2], inverse[chunk, o, 3]
             keep = measured[o]
-            for w in range(v, end):
-                x, y, z = vertices[w, 0], vertices[w, 1], vertices[w, 2]
-                qx, qy, qz = x - ox, y - oy, z - oz
-                depth = qx * a0 + qy * a1 + qz * a2
-                per_depth = 1.0
-                rx, ry, rz = dx, dy, dz
-                if point_light:  # reciprocals, then products: three divisions a vertex fewer (the reference's too)
-                    per_length = 1.0 / max(np.sqrt(qx * qx + qy * qy + qz * qz), 1e-300)
-                    slant = depth * per_length
-                    cosine = min(cosine, slant)
-                    per_depth = 1.0 / depth if depth > 0 else 1.0
-                    rx, ry, rz = qx * per_length, qy * per_length, qz * per_length
+            if not point_light:
+                slant = dx * a0 + dy * a1 + dz * a2
+                for i in range(_BLOCK):
+                    block[0, i] = slant
+                    block[6, i] = _inverse(slant)
+            for start in range(v, end, _BLOCK):
+                size = min(_BLOCK, end - start)
+                if point_light:
+                    for i in range(size):  # the block's offsets from the origin, coordinate by coordinate
+                        w = start + i
+                        block[0, i], block[1, i], block[2, i] = (vertices[w, 0] - ox, vertices[w, 1] - oy,
+                                                                 vertices[w, 2] - oz)
+                    for i in range(size):  # no reduction, contiguous rows: vectorised (the reference's arithmetic)
+                        qx, qy, qz = block[0, i], block[1, i], block[2, i]
+                        depth = qx * a0 + qy * a1 + qz * a2
+                        length = np.sqrt(qx * qx + qy * qy + qz * qz)
+                        per_length = 1.0 / (length if length > 1e-300 else 1e-300)
+                        per_depth = 1.0 / depth if depth > 0 else 1.0
+                        rx, ry, rz = qx * per_length, qy * per_length, qz * per_length
+                        slant = depth * per_length
+                        block[4, i] = (qx * f0 + qy * f1 + qz * f2) * per_depth
+                        block[5, i] = (qx * s0 + qy * s1 + qz * s2) * per_depth
+                        block[0, i], block[1, i], block[2, i], block[3, i] = slant, rx, ry, rz
+                        block[6, i] = _inverse(slant)
+                        block[7, i] = _inverse(rx)
+                        block[8, i] = _inverse(ry)
+                        block[9, i] = _inverse(rz)
                 else:
-                    slant = rx * a0 + ry * a1 + rz * a2
-                first = (qx * e1[o, 0] + qy * e1[o, 1] + qz * e1[o, 2]) * per_depth
-                second = (qx * e2[o, 0] + qy * e2[o, 1] + qz * e2[o, 2]) * per_depth
-                b0, b1, b2, b3 = min(b0, first), max(b1, first), min(b2, second), max(b3, second)
-                if keep:
-                    h0 = max(h0, x * a0 + y * a1 + z * a2)
-                    l0, l1, l2, l3 = min(l0, slant), min(l1, rx), min(l2, ry), min(l3, rz)
-                    l4, l5, l6 = min(l4, -rx), min(l5, -ry), min(l6, -rz)
-                    u0 += _inverse(slant)
-                    u1 += _inverse(rx)
-                    u2 += _inverse(ry)
-                    u3 += _inverse(rz)
+                    for i in range(size):  # one direction: only the footprint coordinates change
+                        w = start + i
+                        qx, qy, qz = vertices[w, 0] - ox, vertices[w, 1] - oy, vertices[w, 2] - oz
+                        block[4, i] = qx * f0 + qy * f1 + qz * f2
+                        block[5, i] = qx * s0 + qy * s1 + qz * s2
+                for i in range(size):  # the reductions, in vertex order
+                    slant, rx, ry, rz = block[0, i], block[1, i], block[2, i], block[3, i]
+                    first, second = block[4, i], block[5, i]
+                    if point_light:
+                        cosine = min(cosine, slant)
+                    b0, b1, b2, b3 = min(b0, first), max(b1, first), min(b2, second), max(b3, second)
+                    if keep:
+                        w = start + i
+                        h0 = max(h0, vertices[w, 0] * a0 + vertices[w, 1] * a1 + vertices[w, 2] * a2)
+                        l0, l1, l2, l3 = min(l0, slant), min(l1, rx), min(l2, ry), min(l3, rz)
+                        l4, l5, l6 = min(l4, -rx), min(l5, -ry), min(l6, -rz)
+                        u0 += block[6, i]
+                        u1 += block[7, i]
+                        u2 += block[8, i]
+                        u3 += block[9, i]
             widest[chunk, o] = cosine
             bounds[chunk, o, 0], bounds[chunk, o, 1], bounds[chunk, o, 2], bounds[chunk, o, 3] = b0, b1, b2, b3
             if keep:
@@ -958,19 +996,19 @@ def wedge_footprints(vertices, objects, origin, axis, e1, e2, light, measured, o
 
 
 @_parallel
-def objects_casting(casting, face_objects, count):
-    """(count,) bool: the objects with at least one casting triangle (``casting`` (F,) bool) — reference:
+def objects_casting(casting, face_order, run_starts, object_runs):
+    """(O,) bool: the objects with at least one casting triangle (``casting`` (F,) bool), their triangles
+    read object by object in the runs of ``cull.FaceRuns`` (``face_order`` empty: the identity) up to the
+    first that casts — usually one of the first few: an object is rarely all in its own shadow. Reference:
     ``cull.objects_casting_reference``."""
-    found = np.zeros((_CHUNKS, count), np.bool_)
-    step = (casting.shape[0] + _CHUNKS - 1) // _CHUNKS
-    for chunk in numba.prange(_CHUNKS):
-        for t in range(chunk * step, min((chunk + 1) * step, casting.shape[0])):
-            if casting[t] and not found[chunk, face_objects[t]]:  # written once: the chunks' flags share a
-                found[chunk, face_objects[t]] = True  # cache line, which every write would take from the others
-    result = found[0].copy()
-    for chunk in range(1, _CHUNKS):
-        result |= found[chunk]
-    return result
+    count = object_runs.shape[0] - 1
+    found = np.zeros(count, np.bool_)
+    for o in numba.prange(count):
+        for r in range(run_starts[object_runs[o]], run_starts[object_runs[o + 1]]):
+            if casting[face_order[r] if face_order.shape[0] else r]:
+                found[o] = True
+                break
+    return found
 
 
 @_jit

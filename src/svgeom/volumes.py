@@ -207,9 +207,14 @@ class Volume:
 def multiplicity_runs(multiplicity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(values, counts) of the runs of sorted multiplicities (a volume's sides come sorted by multiplicity):
     what ``np.unique(..., return_counts=True)`` gives, in one pass instead of a sort."""
-    starts = np.flatnonzero(np.r_[True, multiplicity[1:] != multiplicity[:-1]]) if len(multiplicity) \
-        else np.zeros(0, np.int64)
-    return multiplicity[starts], np.diff(np.r_[starts, len(multiplicity)])
+    if not len(multiplicity):
+        return multiplicity[:0], np.zeros(0, np.int64)
+    ends = np.flatnonzero(multiplicity[1:] != multiplicity[:-1])  # the last index of each run but the last
+    starts = np.empty(len(ends) + 1, np.int64)
+    starts[0], starts[1:] = 0, ends + 1
+    counts = np.empty(len(starts), np.int64)  # filled in place: np.r_ and np.diff cost twice the time here
+    counts[:-1], counts[-1] = starts[1:] - starts[:-1], len(multiplicity) - starts[-1]
+    return multiplicity[starts], counts
 
 
 def plane_is_set(planes: np.ndarray) -> np.ndarray:
