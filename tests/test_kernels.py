@@ -403,6 +403,24 @@ def test_occlusion_on_triangles_listed_out_of_object_order():
         assert_same_volume(fast, bake_light(prepared, light, reference=True))
 
 
+@pytest.mark.parametrize("size", [0, 1, 63, 1000, 100_000])
+def test_silhouette_sides_match_the_definition(size):
+    """Counters with zeros, both signs and multiplicities 1-6 (a fin's): the compiled silhouette lists,
+    orients and orders the sides as the definition's stable argsort does, for edge lists shorter and
+    longer than its parts."""
+    from svgeom.kernels import silhouette_sides
+    from svgeom.volumes import silhouette_reference
+
+    rng = np.random.default_rng(size)
+    edges = np.sort(rng.integers(0, 10 * size + 2, (size, 2)), axis=1).astype(np.int32)
+    for counters in (rng.choice([0, 0, 0, 1, -1, 2, -2, 3, -6], size), np.zeros(size), np.ones(size)):
+        counters = counters.astype(np.int32)
+        fast, reference = silhouette_sides(edges, counters), silhouette_reference(edges, counters)
+        for a, b in zip(fast, reference):
+            assert a.dtype == b.dtype and np.array_equal(a, b)
+        assert len(fast[0]) == np.count_nonzero(counters)
+
+
 def test_objects_casting_walks_each_objects_runs_in_either_order():
     """The casting objects found object by object through the face runs (stopping at the first casting
     triangle) are those of the definition, for masks from none to all, with triangles listed object by

@@ -4,6 +4,7 @@
 |---|---|
 | ``cast_weights`` | ``counters.facing`` + ``facing_signs`` + ``bake.casting_weights`` |
 | ``edge_counters`` | ``counters.edge_counters`` (one ``bincount`` over half-edges) |
+| ``silhouette_sides`` | ``volumes.silhouette_reference`` |
 | ``cap_balance`` | ``certificate.open_edge_count`` on the expanded triangles |
 | ``edge_table_arrays`` | ``edges.build_edge_table_reference`` (``np.unique`` over packed pairs) |
 | ``edge_ids`` | ``edges.EdgeTable.ids_of_reference`` |
@@ -204,6 +205,58 @@ def edge_counters(edge_offsets, edge_faces, edge_directions, weights):
             total += edge_directions[k] * weights[edge_faces[k]]
         counters[e] = total
     return counters
+
+
+#: Parts of the edge list ``silhouette_sides`` scans, each in one thread: enough for any core count.
+_EDGE_PARTS = 64
+
+
+@_parallel
+def silhouette_sides(edges, counters):
+    """``volumes.silhouette_reference`` (the definition) in two passes over the counters, a part of the edges
+    per thread: the edges with c_e ≠ 0 counted, then listed in edge order; then, serially over those few,
+    each oriented (reversed where c_e < 0) and put in place by a stable counting sort on |c_e| — the
+    reference's stable argsort, without the sort. Returns (oriented edges (S, 2), multiplicities (S,),
+    edge ids (S,))."""
+    count = counters.shape[0]
+    step = (count + _EDGE_PARTS - 1) // _EDGE_PARTS
+    found = np.zeros(_EDGE_PARTS + 1, np.int64)
+    for part in numba.prange(_EDGE_PARTS):
+        n = 0
+        for e in range(part * step, min((part + 1) * step, count)):
+            if counters[e] != 0:
+                n += 1
+        found[part + 1] = n
+    for part in range(_EDGE_PARTS):
+        found[part + 1] += found[part]
+    sides = found[_EDGE_PARTS]
+    kept = np.empty(sides, np.int64)
+    for part in numba.prange(_EDGE_PARTS):
+        k = found[part]
+        for e in range(part * step, min((part + 1) * step, count)):
+            if counters[e] != 0:
+                kept[k] = e
+                k += 1
+    largest = 0
+    for s in range(sides):
+        largest = max(largest, abs(counters[kept[s]]))
+    first_slot = np.zeros(largest + 2, np.int64)  # by multiplicity: where its sides start
+    for s in range(sides):
+        first_slot[abs(counters[kept[s]]) + 1] += 1
+    for m in range(largest + 1):
+        first_slot[m + 1] += first_slot[m]
+    oriented = np.empty((sides, 2), np.int64)
+    multiplicity = np.empty(sides, np.int64)
+    ids = np.empty(sides, np.int64)
+    for s in range(sides):
+        e = kept[s]
+        c = counters[e]
+        m = abs(c)
+        slot = first_slot[m]
+        first_slot[m] += 1
+        oriented[slot, 0], oriented[slot, 1] = (edges[e, 0], edges[e, 1]) if c > 0 else (edges[e, 1], edges[e, 0])
+        multiplicity[slot], ids[slot] = m, e
+    return oriented, multiplicity, ids
 
 
 @_jit

@@ -243,13 +243,23 @@ def extended_vertices(vertices: np.ndarray, light, vertex_clamp: np.ndarray | No
     return np.concatenate([near, far])
 
 
-def silhouette(edges: np.ndarray, counters: np.ndarray):
+def silhouette(edges: np.ndarray, counters: np.ndarray, reference: bool = False):
     """Side edges from c_e: (oriented edges (S, 2), multiplicities |c_e| (S,), edge ids (S,)).
 
     Only edges with c_e ≠ 0 are kept; each is oriented the way its light caps traverse it on balance (the
     stored pair where c_e > 0, reversed where c_e < 0), and they are sorted by multiplicity, stably, so that
-    equal multiplicities stay in edge order and form one contiguous group per value.
+    equal multiplicities stay in edge order and form one contiguous group per value. Compiled
+    (``kernels.silhouette_sides``) unless ``reference``: ``silhouette_reference`` is the definition.
     """
+    if reference:
+        return silhouette_reference(edges, counters)
+    from .kernels import silhouette_sides  # noqa: PLC0415  (numba loads only when a bake needs it)
+
+    return silhouette_sides(edges, counters)
+
+
+def silhouette_reference(edges: np.ndarray, counters: np.ndarray):
+    """The numpy definition of ``silhouette``."""
     kept = np.flatnonzero(counters != 0)  # on a bool array numpy's nonzero is ~3x faster (2M edges: 1.7 vs 4.9 ms)
     # np.take, a column-wise where and 16-bit sort keys (numpy's stable sort is then a radix sort): 3.0 ->
     # 1.9 ms for the 52k sides of the 2,000-object level, against row indexing and a 64-bit merge sort
