@@ -405,20 +405,39 @@ def test_occlusion_on_triangles_listed_out_of_object_order():
 
 @pytest.mark.parametrize("size", [0, 1, 63, 1000, 100_000])
 def test_silhouette_sides_match_the_definition(size):
-    """Counters with zeros, both signs and multiplicities 1-6 (a fin's): the compiled silhouette lists,
-    orients and orders the sides as the definition's stable argsort does, for edge lists shorter and
-    longer than its parts."""
+    """Counters with zeros, both signs and multiplicities 1-6 (a fin's), 8 and 32 bits: the compiled
+    silhouette lists, orients and orders the sides as the definition's stable argsort does, for edge lists
+    shorter and longer than its parts."""
     from svgeom.kernels import silhouette_sides
     from svgeom.volumes import silhouette_reference
 
     rng = np.random.default_rng(size)
     edges = np.sort(rng.integers(0, 10 * size + 2, (size, 2)), axis=1).astype(np.int32)
     for counters in (rng.choice([0, 0, 0, 1, -1, 2, -2, 3, -6], size), np.zeros(size), np.ones(size)):
-        counters = counters.astype(np.int32)
-        fast, reference = silhouette_sides(edges, counters), silhouette_reference(edges, counters)
-        for a, b in zip(fast, reference):
-            assert a.dtype == b.dtype and np.array_equal(a, b)
-        assert len(fast[0]) == np.count_nonzero(counters)
+        for dtype in (np.int8, np.int32):  # EdgeTable.balance_dtype's smallest and largest
+            counters = counters.astype(dtype)
+            fast, reference = silhouette_sides(edges, counters), silhouette_reference(edges, counters)
+            for a, b in zip(fast, reference):
+                assert a.dtype == b.dtype and np.array_equal(a, b)
+            assert len(fast[0]) == np.count_nonzero(counters)
+
+
+@pytest.mark.parametrize("blades", [2, 63, 64, 200])
+def test_a_fin_of_many_blades_on_one_edge(blades):
+    """``blades`` triangles on one edge (a fin): its valence picks the balance type (8 bits up to 63
+    blades, 16 beyond), and the compiled bake — c_e, silhouette, certificate — gives the reference's
+    volume under lights from all round."""
+    angles = np.linspace(0.1, 1.2, blades)  # a quarter turn: from -y every blade shows the light its back
+    tips = np.stack([np.cos(angles), np.sin(angles), np.full(blades, 0.5)], axis=1)
+    vertices = np.concatenate([[[0.0, 0.0, 0.0], [0.0, 0.0, 1.0]], tips])
+    faces = np.stack([np.zeros(blades, int), np.ones(blades, int), 2 + np.arange(blades)], axis=1)
+    prepared = prepare([trimesh.Trimesh(vertices, faces, process=False)], BakeOptions(cull=False, clamp=False))
+    assert prepared.table.balance_dtype == (np.int8 if blades <= 63 else np.int16)
+    for light in [(0.0, -5.0, 0.5, 1.0), (3.0, 0.5, 0.2, 1.0), (-1.0, 2.0, 0.7, 1.0), (0.3, -0.2, 1.0, 0.0)]:
+        fast = bake_light(prepared, light)
+        assert_same_volume(fast, bake_light(prepared, light, reference=True))
+        if light[1] == -5.0:
+            assert fast.side_multiplicity.max() == blades  # the spine: every blade's side on it
 
 
 def test_objects_casting_walks_each_objects_runs_in_either_order():
@@ -533,11 +552,13 @@ def test_occlusion_pieces_match_their_references(light):
 
 
 def broken_copies(volume: Volume):
-    """Volumes with one fault each: a side dropped, a side reversed, a multiplicity changed, a cap dropped."""
+    """Volumes with one fault each: a side dropped, a side reversed, a multiplicity changed (by 1, and by
+    256 and 65536: what an 8- or 16-bit balance would wrap round to 0), a cap dropped."""
     sides, multiplicity = volume.side_edges, volume.side_multiplicity
     yield replace(volume, side_edges=sides[1:], side_multiplicity=multiplicity[1:])
     yield replace(volume, side_edges=np.concatenate([sides[:1, ::-1], sides[1:]]))
-    yield replace(volume, side_multiplicity=np.concatenate([multiplicity[:1] + 1, multiplicity[1:]]))
+    for change in (1, 256, 65536):
+        yield replace(volume, side_multiplicity=np.concatenate([multiplicity[:1] + change, multiplicity[1:]]))
     casting = volume.casting.copy()
     casting[np.flatnonzero(casting)[0]] = False
     yield replace(volume, casting=casting)
@@ -548,6 +569,7 @@ def test_compact_certificate_agrees_with_the_definition(light):
     from conftest import MESHES
 
     prepared = prepare([MESHES / "bunny.ply", MESHES / "floor.ply"])
+    assert prepared.table.balance_dtype == np.int8  # an ordinary mesh's balances fit 8 bits
     volume = bake_light(prepared, light)
     assert compact_open_edges(volume, prepared.table) == 0 and volume_open_edges(volume) == 0
     for broken in broken_copies(volume):

@@ -60,7 +60,8 @@ def light_counters(prepared: PreparedScene, weights: np.ndarray, reference: bool
         return edge_counters(table, weights)
     from .kernels import edge_counters as edge_counters_kernel  # noqa: PLC0415  (numba loads only when needed)
 
-    return edge_counters_kernel(table.edge_offsets, table.edge_faces, table.edge_directions, weights)
+    return edge_counters_kernel(table.edge_offsets, table.edge_faces, table.edge_directions, weights,
+                                np.zeros(0, table.balance_dtype))
 
 
 def bake_light(prepared: PreparedScene, light, *, reference: bool = False) -> Volume:

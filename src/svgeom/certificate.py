@@ -57,7 +57,8 @@ def compact_open_edges(volume, table) -> int:
     signed = np.where(forward, volume.side_multiplicity, -volume.side_multiplicity).astype(np.int32)
     return int(cap_balance(table.halfedge_edge, table.halfedge_direction, volume.casting, volume.flipped, ids, signed,
                            sides[:, 0].astype(np.int64), sides[:, 1].astype(np.int64),
-                           volume.side_multiplicity.astype(np.int32), len(table.edges), len(volume.vertices)))
+                           volume.side_multiplicity.astype(np.int32), len(table.edges), len(volume.vertices),
+                           np.zeros(0, table.balance_dtype)))
 
 
 def _raise_if_open(volume, bad: int) -> None:

@@ -7,6 +7,7 @@ pass over the half-edges (a ``bincount`` in the reference, an edge-major gather 
 """
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -49,6 +50,15 @@ class EdgeTable:
     def valence(self) -> np.ndarray:
         """(E,) incident triangles per edge: the lengths of the edge-major lists (not stored twice)."""
         return np.diff(self.edge_offsets)
+
+    @cached_property
+    def balance_dtype(self) -> np.dtype:
+        """The smallest signed integer type that holds twice the largest valence. No c_e exceeds an edge's
+        valence, nor does the certificate's balance of an edge (its caps' half-edges less its sides, each
+        at most the valence, or the side is counted unbalanced outright): so the per-light edge arrays can
+        be int8 — a quarter of int32's bytes (icosphere(8): 2 MB, which stays in cache, instead of 8)."""
+        most = 2 * int(self.valence.max()) if len(self.edge_offsets) > 1 else 0
+        return np.dtype(np.int8 if most <= 127 else np.int16 if most <= 32767 else np.int32)
 
     def ids_of(self, pairs: np.ndarray) -> np.ndarray:
         """Edge id of each (unordered) vertex pair, -1 for a pair that is no edge, looked up among the edges

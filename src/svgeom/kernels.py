@@ -188,12 +188,17 @@ def _facing_sign(vertices, a, nx, ny, nz, lx, ly, lz, lw):
     return 1 if value > 0 else -1
 
 
+#: Parts of the edge list ``silhouette_sides`` scans, each in one thread: enough for any core count.
+_EDGE_PARTS = 64
+
+
 @_parallel
-def edge_counters(edge_offsets, edge_faces, edge_directions, weights):
-    """(E,) int32 c_e, edge by edge: the sum over the edge's half-edges (``edge_offsets`` CSR into
-    ``edge_faces``/``edge_directions``) of direction × the triangle's weight."""
+def edge_counters(edge_offsets, edge_faces, edge_directions, weights, like):
+    """(E,) c_e of ``like``'s dtype (``EdgeTable.balance_dtype``: int8 for ordinary meshes, a quarter of the
+    bytes to write and for the silhouette to read), edge by edge: the sum over the edge's half-edges
+    (``edge_offsets`` CSR into ``edge_faces``/``edge_directions``) of direction × the triangle's weight."""
     edges = edge_offsets.shape[0] - 1
-    counters = np.empty(edges, np.int32)
+    counters = np.empty(edges, like.dtype)
     for e in numba.prange(edges):
         start, stop = edge_offsets[e], edge_offsets[e + 1]
         if stop - start == 2:  # most edges (every edge of a closed mesh): no loop to branch on, 20% faster
@@ -205,10 +210,6 @@ def edge_counters(edge_offsets, edge_faces, edge_directions, weights):
             total += edge_directions[k] * weights[edge_faces[k]]
         counters[e] = total
     return counters
-
-
-#: Parts of the edge list ``silhouette_sides`` scans, each in one thread: enough for any core count.
-_EDGE_PARTS = 64
 
 
 @_parallel
@@ -239,10 +240,10 @@ def silhouette_sides(edges, counters):
                 k += 1
     largest = 0
     for s in range(sides):
-        largest = max(largest, abs(counters[kept[s]]))
+        largest = max(largest, abs(np.int64(counters[kept[s]])))
     first_slot = np.zeros(largest + 2, np.int64)  # by multiplicity: where its sides start
     for s in range(sides):
-        first_slot[abs(counters[kept[s]]) + 1] += 1
+        first_slot[abs(np.int64(counters[kept[s]])) + 1] += 1
     for m in range(largest + 1):
         first_slot[m + 1] += first_slot[m]
     oriented = np.empty((sides, 2), np.int64)
@@ -250,7 +251,7 @@ def silhouette_sides(edges, counters):
     ids = np.empty(sides, np.int64)
     for s in range(sides):
         e = kept[s]
-        c = counters[e]
+        c = np.int64(counters[e])  # int8 counters: abs(-128) must not wrap
         m = abs(c)
         slot = first_slot[m]
         first_slot[m] += 1
@@ -261,7 +262,7 @@ def silhouette_sides(edges, counters):
 
 @_jit
 def cap_balance(halfedge_edge, halfedge_direction, casting, flipped, side_ids, side_signed, side_a, side_b,
-                side_multiplicity, edge_count, vertex_count):
+                side_multiplicity, edge_count, vertex_count, like):
     """Number of unbalanced edges of a volume in compact form (0 for a closed one).
 
     Walks the *emitted* geometry triangle by triangle — the caps (the ``casting`` triangles, reversed where
@@ -272,8 +273,15 @@ def cap_balance(halfedge_edge, halfedge_direction, casting, flipped, side_ids, s
     light cap reversed and each quad's far edge its near edge shifted, so their balance is the near one
     negated (and for a directional light's unclamped sides they collapse to the one point at infinity).
     ``side_ids`` is -1 for a side whose endpoints are no scene edge: always unbalanced.
+
+    The near sums are of ``like``'s dtype (``EdgeTable.balance_dtype``: twice the largest valence fits,
+    so a closed volume's sums always do): a side that would take its edge's sum out of that range is more
+    than the edge's caps can balance, so it is counted unbalanced instead of summed, and no sum wraps
+    round to a false 0. (Only sides of one edge that cancel each other could be called open wrongly by
+    this; the silhouette emits one side per edge.)
     """
-    near = np.zeros(edge_count, np.int32)
+    limit = np.iinfo(like.dtype).max
+    near = np.zeros(edge_count, like.dtype)
     for t in range(casting.shape[0]):
         if casting[t]:
             o = -1 if flipped[t] else 1
@@ -284,8 +292,12 @@ def cap_balance(halfedge_edge, halfedge_direction, casting, flipped, side_ids, s
     for s in range(side_ids.shape[0]):
         if side_ids[s] < 0:
             unbalanced += 1
+            continue
+        value = np.int64(near[side_ids[s]]) - side_signed[s]
+        if abs(value) > limit:
+            unbalanced += 1
         else:
-            near[side_ids[s]] -= side_signed[s]
+            near[side_ids[s]] = value
     extrusion = np.zeros(vertex_count, np.int32)
     for s in range(side_a.shape[0]):
         extrusion[side_a[s]] += side_multiplicity[s]

@@ -269,7 +269,7 @@ def silhouette_reference(edges: np.ndarray, counters: np.ndarray):
     oriented = np.empty((len(kept), 2), np.int64)
     oriented[:, 0] = np.where(forward, chosen[:, 0], chosen[:, 1])
     oriented[:, 1] = np.where(forward, chosen[:, 1], chosen[:, 0])
-    multiplicity = np.abs(c).astype(np.int64)
+    multiplicity = np.abs(c.astype(np.int64))
     if len(multiplicity) and multiplicity.max() > 1:
         keys = multiplicity.astype(np.uint16) if multiplicity.max() < 2**16 else multiplicity
         order = np.argsort(keys, kind="stable")
