@@ -440,6 +440,46 @@ def test_a_fin_of_many_blades_on_one_edge(blades):
             assert fast.side_multiplicity.max() == blades  # the spine: every blade's side on it
 
 
+def test_parallel_footprints_match_the_definition():
+    """A sun's per-object footprints, over the threads in vertex chunks, are the definition's."""
+    from svgeom.cull import parallel_footprints_reference
+    from svgeom.kernels import parallel_footprints
+
+    prepared = prepare(hidden_caster_level())
+    geometry, vertices = prepared.geometry, prepared.scene.vertices
+    centres = geometry.spheres[0]
+    for direction in ([0.3, 0.5, -1.0], [-1.0, 0.0, 0.0], [0.2, -0.9, -0.4]):
+        away = np.asarray(direction) / np.linalg.norm(direction)
+        fast = parallel_footprints(vertices, geometry.vertex_objects, centres, away)
+        reference = parallel_footprints_reference(vertices, geometry.vertex_objects, centres, away)
+        for a, b in zip(fast, reference):
+            np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-12)
+
+
+def test_pairs_of_reads_listed_rows_and_scans_the_rest():
+    """The pairs of a sparse matrix, its rows' True columns listed out of order (as ``tree_reach`` finds
+    them) or not listed (-1): the pairs and runs ``np.argwhere`` gives, row by row in column order."""
+    from svgeom.kernels import _HITS, pairs_of
+
+    rng = np.random.default_rng(8)
+    count = 300
+    matrix = rng.random((count, count)) < 0.02
+    matrix[:5] = rng.random((5, count)) < 0.5  # rows with more than a list holds
+    rows, columns = rng.random(count) < 0.8, rng.random(count) < 0.7
+    hits = np.zeros((count, _HITS), np.int32)
+    counts = np.full(count, -1)
+    for i in range(count):
+        found = rng.permutation(np.flatnonzero(matrix[i]))
+        if len(found) <= _HITS and rng.random() < 0.9:
+            hits[i, :len(found)], counts[i] = found, len(found)
+    assert (counts >= 0).sum() > 200 and (counts < 0).sum() >= 5
+    pairs, runs = pairs_of(matrix, rows, columns, hits, counts)
+    expected = np.argwhere(matrix & rows[:, None] & columns[None, :])
+    assert np.array_equal(pairs, expected)
+    starts = np.flatnonzero(np.r_[True, expected[1:, 0] != expected[:-1, 0]])
+    assert np.array_equal(runs, np.r_[starts, len(expected)])
+
+
 def test_objects_casting_walks_each_objects_runs_in_either_order():
     """The casting objects found object by object through the face runs (stopping at the first casting
     triangle) are those of the definition, for masks from none to all, with triangles listed object by

@@ -61,9 +61,13 @@ def test_reach_through_the_tree_keeps_every_pair_of_the_all_pairs_form(seed):
     for light in lights:
         measured = np.zeros(120, bool)
         wedges = caster_wedges(vertices, geometry, light, measured, reference=True)
-        slow = rough_reach(geometry, light, wedges, vertices, reference=True)
-        fast = rough_reach(geometry, light, wedges, vertices)
+        slow, _ = rough_reach(geometry, light, wedges, vertices, reference=True)
+        fast, (hits, counts) = rough_reach(geometry, light, wedges, vertices)
         assert np.all(fast[slow]), "the tree dropped a pair the definition keeps"
+        listed = np.flatnonzero(counts >= 0)
+        assert len(listed) > 60  # most casters' few objects come listed, the rest are scanned
+        for i in listed:
+            assert sorted(hits[i, :counts[i]]) == list(np.flatnonzero(fast[i]))
         assert slow.sum() > 120 and (fast & ~slow).sum() <= 0.01 * slow.sum()  # and adds next to none
 
 

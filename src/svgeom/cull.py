@@ -304,7 +304,7 @@ def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, mea
     which on 2,000 objects took a millisecond each."""
     count = len(geometry.boxes)
     wedges = caster_wedges(vertices, geometry, light, measured, reference)
-    rough = rough_reach(geometry, light, wedges, vertices, reference)
+    rough, listed = rough_reach(geometry, light, wedges, vertices, reference)
     unusable = np.flatnonzero(~wedges.usable)  # no wedge: reach is the rough reach
     reach = np.zeros_like(rough)
     reach[unusable] = rough[unusable]
@@ -323,7 +323,7 @@ def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, mea
     else:
         from .kernels import pairs_of, reach_extents  # noqa: PLC0415  (numba loads only when needed)
 
-        pairs, runs = pairs_of(rough, wedges.usable, geometry.receivers)  # caster by caster
+        pairs, runs = pairs_of(rough, wedges.usable, geometry.receivers, *listed)  # caster by caster
         farthest, nearest, reaching = reach_extents(pairs, runs, geometry.boxes, wedges.planes, wedges.normals, scale,
                                                     reach)
         reaching[unusable] = (rough[unusable] & geometry.receivers[None, :]).any(axis=1)
@@ -332,11 +332,12 @@ def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, mea
 
 
 def rough_reach(geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, vertices=None,
-                reference: bool = False) -> np.ndarray:
-    """(O, O) bool: caster i's volume may meet box j, by bounding spheres (conservative). A point light uses
-    the wedges' half-angles; a directional light needs each caster's parallel footprint (``vertices``).
-    Compiled, the pairs come from the sphere tree (``kernels.tree_reach``: caster by caster, only the
-    nodes its wedge may meet); ``reference=True`` runs the all-pairs numpy definitions below."""
+                reference: bool = False):
+    """(rough, listed): (O, O) bool, caster i's volume may meet box j, by bounding spheres (conservative),
+    and each caster's list of those j (``kernels.tree_reach``'s hits and their counts; None from the
+    reference). A point light uses the wedges' half-angles; a directional light needs each caster's
+    parallel footprint (``vertices``). Compiled, the pairs come from the sphere tree (caster by caster,
+    only the nodes its wedge may meet); ``reference=True`` runs the all-pairs numpy definitions below."""
     if not reference:
         from .kernels import parallel_footprints, tree_reach  # noqa: PLC0415  (numba loads only when needed)
     boxes = geometry.boxes
@@ -348,13 +349,15 @@ def rough_reach(geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, ver
         footprints = parallel_footprints_reference if reference else parallel_footprints
         footprint, nearest = footprints(vertices, geometry.vertex_objects, centres, u)
         if not reference:
-            return tree_reach(tree.centres, tree.radii, tree.child, tree.start, tree.stop, tree.order, centres, radii,
-                              light, u, none.astype(bool), wedges.depth_axis, none, none, footprint, nearest)
+            rough, *listed = tree_reach(tree.centres, tree.radii, tree.child, tree.start, tree.stop, tree.order,
+                                        centres, radii, light, u, none.astype(bool), wedges.depth_axis, none, none,
+                                        footprint, nearest)
+            return rough, listed
         gap = centres[None, :, :] - centres[:, None, :]  # caster i -> receiver j
         axis_distance = np.linalg.norm(gap - (gap @ u)[..., None] * u, axis=2)
         beside = axis_distance > footprint[:, None] + radii[None, :]
         in_front = (centres @ u + radii)[None, :] < nearest[:, None]
-        return ~(beside | in_front)
+        return ~(beside | in_front), None
     position = light[:3]
     axis = wedges.depth_axis
     half_angle = wedges.half_angle
@@ -362,8 +365,9 @@ def rough_reach(geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, ver
     box_distance = np.linalg.norm(np.maximum(np.maximum(boxes[:, 0] - position, position - boxes[:, 1]), 0), axis=1)
     unsure = inside_own_box | (half_angle >= np.pi / 2)
     if not reference:
-        return tree_reach(tree.centres, tree.radii, tree.child, tree.start, tree.stop, tree.order, centres, radii,
-                          light, np.zeros(3), unsure, axis, half_angle, box_distance, none, none)
+        rough, *listed = tree_reach(tree.centres, tree.radii, tree.child, tree.start, tree.stop, tree.order, centres,
+                                    radii, light, np.zeros(3), unsure, axis, half_angle, box_distance, none, none)
+        return rough, listed
     to_receiver = centres - position
     receiver_distance = np.linalg.norm(to_receiver, axis=1)
     light_in_sphere = receiver_distance <= radii
@@ -372,7 +376,7 @@ def rough_reach(geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, ver
     between = np.arccos(np.clip(axis @ direction.T, -1.0, 1.0))  # (caster, receiver)
     outside_cone = between > half_angle[:, None] + angular_radius[None, :]
     in_front = (receiver_distance + radii)[None, :] < box_distance[:, None]
-    return unsure[:, None] | light_in_sphere[None, :] | ~(outside_cone | in_front)
+    return unsure[:, None] | light_in_sphere[None, :] | ~(outside_cone | in_front), None
 
 
 def parallel_footprints_reference(vertices, objects, centres, away):

@@ -1076,22 +1076,43 @@ def objects_casting(casting, face_order, run_starts, object_runs):
     return found
 
 
-@_jit
+@_parallel
 def parallel_footprints(vertices, objects, centres, away):
     """Per object, for a directional light (``away``: its unit direction away from the light): (the largest
     distance of a vertex from the line through the object's centre along ``away``, the smallest depth
-    along ``away``) — reference: ``cull.parallel_footprints_reference``."""
+    along ``away``) — reference: ``cull.parallel_footprints_reference``. In vertex chunks over the threads,
+    a run of one object's vertices in registers (``wedge_footprints``' pattern), and the largest squared
+    distance's root taken once per object: the root is monotone, so it is the largest root, bit for bit."""
     count = centres.shape[0]
-    footprint = np.zeros(count)
-    nearest = np.full(count, np.inf)
-    for v in range(vertices.shape[0]):
-        o = objects[v]
-        ox, oy, oz = vertices[v, 0] - centres[o, 0], vertices[v, 1] - centres[o, 1], vertices[v, 2] - centres[o, 2]
-        along = ox * away[0] + oy * away[1] + oz * away[2]
-        px, py, pz = ox - along * away[0], oy - along * away[1], oz - along * away[2]
-        footprint[o] = max(footprint[o], np.sqrt(px * px + py * py + pz * pz))
-        nearest[o] = min(nearest[o], vertices[v, 0] * away[0] + vertices[v, 1] * away[1] + vertices[v, 2] * away[2])
-    return footprint, nearest
+    widest = np.zeros((_CHUNKS, count))
+    nearest = np.full((_CHUNKS, count), np.inf)
+    step = (vertices.shape[0] + _CHUNKS - 1) // _CHUNKS
+    ux, uy, uz = away[0], away[1], away[2]
+    for chunk in numba.prange(_CHUNKS):
+        v, stop = chunk * step, min((chunk + 1) * step, vertices.shape[0])
+        while v < stop:
+            o, end = objects[v], v
+            while end < stop and objects[end] == o:
+                end += 1
+            cx, cy, cz = centres[o, 0], centres[o, 1], centres[o, 2]
+            squared, depth = widest[chunk, o], nearest[chunk, o]
+            for w in range(v, end):
+                x, y, z = vertices[w, 0], vertices[w, 1], vertices[w, 2]
+                ox, oy, oz = x - cx, y - cy, z - cz
+                along = ox * ux + oy * uy + oz * uz
+                px, py, pz = ox - along * ux, oy - along * uy, oz - along * uz
+                squared = max(squared, px * px + py * py + pz * pz)
+                depth = min(depth, x * ux + y * uy + z * uz)
+            widest[chunk, o], nearest[chunk, o] = squared, depth
+            v = end
+    footprint = np.empty(count)
+    smallest = np.empty(count)
+    for o in range(count):
+        squared, depth = widest[0, o], nearest[0, o]
+        for chunk in range(1, _CHUNKS):
+            squared, depth = max(squared, widest[chunk, o]), min(depth, nearest[chunk, o])
+        footprint[o], smallest[o] = np.sqrt(squared), depth
+    return footprint, smallest
 
 
 #: The triples of wedge planes (rows 6–9) that meet in the wedge's corners.
@@ -1442,14 +1463,21 @@ def tree_reach(tree_centres, tree_radii, tree_child, tree_start, tree_stop, tree
     (``spatial.SphereTree``) caster by caster. A point light's casters are cones (``axis``, ``half_angle``,
     beyond ``box_distance``; ``unsure`` ones may meet anything), a directional light's prisms (``footprint``
     around the line along ``away``, beyond ``nearest``). A node whose sphere the caster misses, tested with
-    a wider margin, holds no object it meets; the leaves test each object as the all-pairs form does."""
+    a wider margin, holds no object it meets; the leaves test each object as the all-pairs form does.
+
+    Also (hits (O, ``_HITS``) int32, hit counts (O,)): each caster's objects met, in the order found, so that
+    ``pairs_of`` need not scan the caster's row of the (O, O) matrix for its few pairs (on 2,000 objects
+    that scan was a millisecond a light); a count of -1 where a row met more than ``_HITS`` (then scanned)."""
     count = centres.shape[0]
     result = np.zeros((count, count), np.bool_)
+    hits = np.empty((count, _HITS), np.int32)
+    hit_counts = np.zeros(count, np.int64)
     point_light = light[3] != 0.0
     position = light[:3].copy()
     for i in numba.prange(count):
         if point_light and unsure[i]:
             result[i, :] = True
+            hit_counts[i] = -1
             continue
         stack = np.empty(128, np.int64)  # depth-first: at most one pending sibling per level
         stack[0] = 0
@@ -1472,35 +1500,59 @@ def tree_reach(tree_centres, tree_radii, tree_child, tree_start, tree_stop, tree
             for k in range(tree_start[n], tree_stop[n]):
                 j = tree_order[k]
                 if point_light:
-                    result[i, j] = _cone_may_meet(i, centres, radii, j, axis, cos_half, sin_half, box_distance,
-                                                  position, 1e-12)
+                    met = _cone_may_meet(i, centres, radii, j, axis, cos_half, sin_half, box_distance, position,
+                                         1e-12)
                 else:
-                    result[i, j] = _prism_may_meet(i, centres, radii, j, centres, away, footprint, nearest)
-    return result
+                    met = _prism_may_meet(i, centres, radii, j, centres, away, footprint, nearest)
+                result[i, j] = met
+                if met and hit_counts[i] >= 0:
+                    if hit_counts[i] < _HITS:
+                        hits[i, hit_counts[i]] = j
+                        hit_counts[i] += 1
+                    else:
+                        hit_counts[i] = -1
+    return result, hits, hit_counts
+
+
+#: Objects per caster that ``tree_reach`` lists for ``pairs_of`` (more: the caster's row is scanned).
+_HITS = 32
 
 
 @_parallel
-def pairs_of(matrix, rows, columns):
+def pairs_of(matrix, rows, columns, hits, hit_counts):
     """(pairs, runs): (P, 2) int64 the (i, j) where ``matrix[i, j]`` and ``rows[i]`` and ``columns[j]``, row
     by row — what ``np.argwhere(matrix & rows[:, None] & columns[None, :])`` gives, without the three (O, O)
-    passes —, and (R + 1,) int64 where each row's run of pairs starts, then P (R: the rows with a pair)."""
+    passes —, and (R + 1,) int64 where each row's run of pairs starts, then P (R: the rows with a pair).
+    A row with a list of its True columns (``hits``, ``hit_counts`` ≥ 0: ``tree_reach``'s) is read from the
+    list, sorted into column order; the others (-1) are scanned."""
     count = matrix.shape[0]
     per_row = np.zeros(count + 1, np.int64)
     for i in numba.prange(count):
         if rows[i]:
             total = 0
-            for j in range(matrix.shape[1]):
-                total += matrix[i, j] & columns[j]  # branch-free: the compiler's vector loop
+            if hit_counts[i] >= 0:
+                _sort_hits(hits, i, hit_counts[i])
+                for k in range(hit_counts[i]):
+                    total += columns[hits[i, k]]
+            else:
+                for j in range(matrix.shape[1]):
+                    total += matrix[i, j] & columns[j]  # branch-free: the compiler's vector loop
             per_row[i + 1] = total
     offsets = np.cumsum(per_row)
     pairs = np.empty((offsets[count], 2), np.int64)
     for i in numba.prange(count):
         if rows[i]:
             at = offsets[i]
-            for j in range(matrix.shape[1]):
-                if matrix[i, j] and columns[j]:
-                    pairs[at, 0], pairs[at, 1] = i, j
-                    at += 1
+            if hit_counts[i] >= 0:
+                for k in range(hit_counts[i]):
+                    if columns[hits[i, k]]:
+                        pairs[at, 0], pairs[at, 1] = i, hits[i, k]
+                        at += 1
+            else:
+                for j in range(matrix.shape[1]):
+                    if matrix[i, j] and columns[j]:
+                        pairs[at, 0], pairs[at, 1] = i, j
+                        at += 1
     starts = 0
     for i in range(count):
         starts += per_row[i + 1] > 0
@@ -1512,6 +1564,18 @@ def pairs_of(matrix, rows, columns):
             r += 1
     runs[starts] = offsets[count]
     return pairs, runs
+
+
+@_jit
+def _sort_hits(hits, i, count):
+    """Row i's first ``count`` hits into increasing order, in place (an insertion sort: a handful of them)."""
+    for k in range(1, count):
+        value = hits[i, k]
+        m = k - 1
+        while m >= 0 and hits[i, m] > value:
+            hits[i, m + 1] = hits[i, m]
+            m -= 1
+        hits[i, m + 1] = value
 
 
 @_parallel
