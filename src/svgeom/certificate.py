@@ -48,17 +48,13 @@ def volume_open_edges(volume) -> int:
 
 def compact_open_edges(volume, table) -> int:
     """Unbalanced topological edges of ``volume`` (``kernels.cap_balance``): near edges by scene edge id,
-    extrusion edges by scene vertex. Linear time; 0 for a closed volume."""
+    looked up from each side's vertices in the table, extrusion edges by scene vertex. Linear time; 0 for
+    a closed volume."""
     from .kernels import cap_balance  # noqa: PLC0415  (numba loads only when a bake needs it)
 
-    sides = volume.side_edges
-    ids = table.ids_of(sides)
-    forward = np.where(ids >= 0, table.edges[np.maximum(ids, 0), 0] == sides[:, 0], True)
-    signed = np.where(forward, volume.side_multiplicity, -volume.side_multiplicity).astype(np.int32)
-    return int(cap_balance(table.halfedge_edge, table.halfedge_direction, volume.casting, volume.flipped, ids, signed,
-                           sides[:, 0].astype(np.int64), sides[:, 1].astype(np.int64),
-                           volume.side_multiplicity.astype(np.int32), len(table.edges), len(volume.vertices),
-                           np.zeros(0, table.balance_dtype)))
+    return int(cap_balance(table.halfedge_edge, table.halfedge_direction, volume.casting, volume.flipped,
+                           volume.side_edges, volume.side_multiplicity, table.edges, table.vertex_edges,
+                           len(volume.vertices), np.zeros(0, table.balance_dtype)))
 
 
 def _raise_if_open(volume, bad: int) -> None:

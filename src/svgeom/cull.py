@@ -350,8 +350,7 @@ def rough_reach(geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, ver
         footprint, nearest = footprints(vertices, geometry.vertex_objects, centres, u)
         if not reference:
             rough, *listed = tree_reach(tree.centres, tree.radii, tree.child, tree.start, tree.stop, tree.order,
-                                        centres, radii, light, u, none.astype(bool), wedges.depth_axis, none, none,
-                                        footprint, nearest)
+                                        centres, radii, light, u, boxes, wedges.depth_axis, none, footprint, nearest)
             return rough, listed
         gap = centres[None, :, :] - centres[:, None, :]  # caster i -> receiver j
         axis_distance = np.linalg.norm(gap - (gap @ u)[..., None] * u, axis=2)
@@ -361,13 +360,13 @@ def rough_reach(geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, ver
     position = light[:3]
     axis = wedges.depth_axis
     half_angle = wedges.half_angle
+    if not reference:
+        rough, *listed = tree_reach(tree.centres, tree.radii, tree.child, tree.start, tree.stop, tree.order, centres,
+                                    radii, light, np.zeros(3), boxes, axis, half_angle, none, none)
+        return rough, listed
     inside_own_box = np.all((boxes[:, 0] <= position) & (position <= boxes[:, 1]), axis=1)
     box_distance = np.linalg.norm(np.maximum(np.maximum(boxes[:, 0] - position, position - boxes[:, 1]), 0), axis=1)
     unsure = inside_own_box | (half_angle >= np.pi / 2)
-    if not reference:
-        rough, *listed = tree_reach(tree.centres, tree.radii, tree.child, tree.start, tree.stop, tree.order, centres,
-                                    radii, light, np.zeros(3), unsure, axis, half_angle, box_distance, none, none)
-        return rough, listed
     to_receiver = centres - position
     receiver_distance = np.linalg.norm(to_receiver, axis=1)
     light_in_sphere = receiver_distance <= radii

@@ -261,8 +261,8 @@ def silhouette_sides(edges, counters):
 
 
 @_jit
-def cap_balance(halfedge_edge, halfedge_direction, casting, flipped, side_ids, side_signed, side_a, side_b,
-                side_multiplicity, edge_count, vertex_count, like):
+def cap_balance(halfedge_edge, halfedge_direction, casting, flipped, side_edges, side_multiplicity, edges,
+                vertex_edges, vertex_count, like):
     """Number of unbalanced edges of a volume in compact form (0 for a closed one).
 
     Walks the *emitted* geometry triangle by triangle — the caps (the ``casting`` triangles, reversed where
@@ -272,7 +272,8 @@ def cap_balance(halfedge_edge, halfedge_direction, casting, flipped, side_ids, s
     c_e, so a fault in one is not repeated in the other. Far edges need no second sum: each dark cap is its
     light cap reversed and each quad's far edge its near edge shifted, so their balance is the near one
     negated (and for a directional light's unclamped sides they collapse to the one point at infinity).
-    ``side_ids`` is -1 for a side whose endpoints are no scene edge: always unbalanced.
+    Each side's scene edge is looked up from its two vertices in the table (``edges``, ``vertex_edges``:
+    ``_edge_id``); a side whose endpoints are no scene edge is always unbalanced.
 
     The near sums are of ``like``'s dtype (``EdgeTable.balance_dtype``: twice the largest valence fits,
     so a closed volume's sums always do): a side that would take its edge's sum out of that range is more
@@ -281,6 +282,7 @@ def cap_balance(halfedge_edge, halfedge_direction, casting, flipped, side_ids, s
     this; the silhouette emits one side per edge.)
     """
     limit = np.iinfo(like.dtype).max
+    edge_count = edges.shape[0]
     near = np.zeros(edge_count, like.dtype)
     for t in range(casting.shape[0]):
         if casting[t]:
@@ -289,19 +291,20 @@ def cap_balance(halfedge_edge, halfedge_direction, casting, flipped, side_ids, s
                 h = 3 * t + k
                 near[halfedge_edge[h]] += o * halfedge_direction[h]
     unbalanced = 0
-    for s in range(side_ids.shape[0]):
-        if side_ids[s] < 0:
+    extrusion = np.zeros(vertex_count, np.int32)
+    for s in range(side_edges.shape[0]):
+        a, b, m = side_edges[s, 0], side_edges[s, 1], side_multiplicity[s]
+        extrusion[a] += m
+        extrusion[b] -= m
+        e = _edge_id(edges, vertex_edges, a, b)
+        if e < 0:
             unbalanced += 1
             continue
-        value = np.int64(near[side_ids[s]]) - side_signed[s]
+        value = np.int64(near[e]) - (m if edges[e, 0] == a else -m)  # the side runs a -> b
         if abs(value) > limit:
             unbalanced += 1
         else:
-            near[side_ids[s]] = value
-    extrusion = np.zeros(vertex_count, np.int32)
-    for s in range(side_a.shape[0]):
-        extrusion[side_a[s]] += side_multiplicity[s]
-        extrusion[side_b[s]] -= side_multiplicity[s]
+            near[e] = value
     for e in range(edge_count):
         if near[e] != 0:
             unbalanced += 1
@@ -316,18 +319,22 @@ def edge_ids(edges, vertex_edges, pairs):
     """(P,) the edge id of each vertex pair (either order), -1 where it is no edge: a scan of the lower
     vertex's row of edges (``vertex_edges``; a handful, sorted by upper vertex) — reference:
     ``edges.EdgeTable.ids_of_reference``."""
-    rows = vertex_edges.shape[0] - 1
-    ids = np.full(pairs.shape[0], -1, np.int64)
+    ids = np.empty(pairs.shape[0], np.int64)
     for i in numba.prange(pairs.shape[0]):
-        low, high = min(pairs[i, 0], pairs[i, 1]), max(pairs[i, 0], pairs[i, 1])
-        if low < 0 or low >= rows:
-            continue
-        for e in range(vertex_edges[low], vertex_edges[low + 1]):
-            if edges[e, 1] >= high:
-                if edges[e, 1] == high:
-                    ids[i] = e
-                break
+        ids[i] = _edge_id(edges, vertex_edges, pairs[i, 0], pairs[i, 1])
     return ids
+
+
+@_jit
+def _edge_id(edges, vertex_edges, a, b):
+    """The id of the edge a-b (either order), -1 where it is no edge (``edge_ids``)."""
+    low, high = min(a, b), max(a, b)
+    if low < 0 or low >= vertex_edges.shape[0] - 1:
+        return -1
+    for e in range(vertex_edges[low], vertex_edges[low + 1]):
+        if edges[e, 1] >= high:
+            return e if edges[e, 1] == high else -1
+    return -1
 
 
 @_jit
@@ -1457,13 +1464,14 @@ def _prism_may_meet(i, spheres, radii, n, centres, away, footprint, nearest):
 
 @_parallel
 def tree_reach(tree_centres, tree_radii, tree_child, tree_start, tree_stop, tree_order, centres, radii, light,
-               away, unsure, axis, half_angle, box_distance, footprint, nearest):
+               away, boxes, axis, half_angle, footprint, nearest):
     """(O, O) bool: caster i's volume may meet object j's bounding sphere (``centres``, ``radii``) — the
     pair test of ``cull.rough_reach`` (its numpy form is the reference), asked of the sphere tree
     (``spatial.SphereTree``) caster by caster. A point light's casters are cones (``axis``, ``half_angle``,
-    beyond ``box_distance``; ``unsure`` ones may meet anything), a directional light's prisms (``footprint``
-    around the line along ``away``, beyond ``nearest``). A node whose sphere the caster misses, tested with
-    a wider margin, holds no object it meets; the leaves test each object as the all-pairs form does.
+    beyond the light's distance to their box — ``boxes`` —; one whose box holds the light, or whose cone
+    is a half-space or wider, may meet anything), a directional light's prisms (``footprint`` around the
+    line along ``away``, beyond ``nearest``). A node whose sphere the caster misses, tested with a wider
+    margin, holds no object it meets; the leaves test each object as the all-pairs form does.
 
     Also (hits (O, ``_HITS``) int32, hit counts (O,)): each caster's objects met, in the order found, so that
     ``pairs_of`` need not scan the caster's row of the (O, O) matrix for its few pairs (on 2,000 objects
@@ -1474,11 +1482,20 @@ def tree_reach(tree_centres, tree_radii, tree_child, tree_start, tree_stop, tree
     hit_counts = np.zeros(count, np.int64)
     point_light = light[3] != 0.0
     position = light[:3].copy()
+    box_distance = np.zeros(count)  # row i: this thread's alone
     for i in numba.prange(count):
-        if point_light and unsure[i]:
-            result[i, :] = True
-            hit_counts[i] = -1
-            continue
+        if point_light:
+            inside, squares = True, 0.0  # np.linalg.norm's order: the reference's bits
+            for k in range(3):
+                low, high = boxes[i, 0, k], boxes[i, 1, k]
+                inside = inside and low <= position[k] <= high
+                gap = max(max(low - position[k], position[k] - high), 0.0)
+                squares += gap * gap
+            box_distance[i] = np.sqrt(squares)
+            if inside or half_angle[i] >= np.pi / 2:
+                result[i, :] = True
+                hit_counts[i] = -1
+                continue
         stack = np.empty(128, np.int64)  # depth-first: at most one pending sibling per level
         stack[0] = 0
         top = 1 if tree_child.shape[0] > 0 else 0

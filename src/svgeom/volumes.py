@@ -109,12 +109,15 @@ class Volume:
     @property
     def triangle_count(self) -> int:
         """Rows of ``indices`` (each drawn with its group's multiplicity)."""
-        return sum(g.count for g in self.groups)
+        per_side, dark, light = self._rows
+        sides = per_side * len(self.side_edges) if isinstance(per_side, int) else int(per_side.sum())
+        return sides + dark + light
 
     @property
     def cap_triangle_counts(self) -> tuple[int, int]:
         """(light cap, dark cap) triangles emitted."""
-        return tuple(sum(g.count for g in self.groups if g.role == role) for role in (LIGHT_CAP, DARK_CAP))
+        _, dark, light = self._rows
+        return light, dark
 
     @property
     def cap_faces(self) -> np.ndarray:
@@ -131,24 +134,32 @@ class Volume:
         return self.light.directional
 
     @cached_property
-    def groups(self) -> list[Group]:
-        """Contiguous ranges of ``indices``: sides by multiplicity, then dark caps, then light caps — the
-        rules of ``_layout``, counted without building the indices (what the file records)."""
-        # A directional light's unclamped quad is one triangle and its unclamped dark cap is not emitted.
-        # Its volume has every object clamped (the usual case), none, or some: only the last looks objects up
-        # (with np.take: 2.6x the speed of indexing).
+    def _rows(self) -> tuple:
+        """(rows per side — an int for every side alike, else (S,) —, dark cap rows, light cap rows): the
+        rules of ``_layout``. A directional light's unclamped quad is one triangle and its unclamped dark cap
+        is not emitted; its volume has every object clamped (the usual case), none, or some, and only the
+        last looks objects up (with np.take: 2.6x the speed of indexing)."""
         clamped = self.clamped_objects
-        values, counts = multiplicity_runs(self.side_multiplicity)
         caps = int(np.count_nonzero(self.casting)) if self.has_caps else 0
         if not self.directional or (clamped is not None and clamped.all()):
-            counts, dark = 2 * counts, caps
-        elif clamped is None:
-            dark = 0
-        else:
-            rows = 1 + np.take(clamped, self.vertex_objects[self.side_edges[:, 0]])
-            counts = np.add.reduceat(rows, np.cumsum(counts) - counts) if len(counts) else counts
-            objects = self.vertex_objects[self.faces[:, 0]] if self.face_objects is None else self.face_objects
-            dark = int(np.count_nonzero(self.casting & np.take(clamped, objects))) if caps else 0
+            return 2, caps, caps
+        if clamped is None:
+            return 1, 0, caps
+        rows = 1 + np.take(clamped, self.vertex_objects[self.side_edges[:, 0]])
+        objects = self.vertex_objects[self.faces[:, 0]] if self.face_objects is None else self.face_objects
+        dark = int(np.count_nonzero(self.casting & np.take(clamped, objects))) if caps else 0
+        return rows, dark, caps
+
+    @cached_property
+    def groups(self) -> list[Group]:
+        """Contiguous ranges of ``indices``: sides by multiplicity, then dark caps, then light caps — the
+        rules of ``_layout`` (``_rows``), counted without building the indices (what the file records)."""
+        per_side, dark, caps = self._rows
+        values, counts = multiplicity_runs(self.side_multiplicity)
+        if isinstance(per_side, int):
+            counts = per_side * counts
+        elif len(counts):
+            counts = np.add.reduceat(per_side, np.cumsum(counts) - counts)
         groups, start = [], 0
         for value, count in zip(values.tolist(), list(counts)):
             groups.append(Group(SIDE, value, start, int(count)))
