@@ -239,8 +239,8 @@ def test_a_killed_jobs_worker_is_one_line_not_a_hang(tmp_path):
         "from svcli.main import cli",
         "parallel.compiled.policy = 'never'  # the references: no kernel to compile in a fresh checkout",
         "baked = parallel._bake_inherited",
-        "def dying(index, light):",
-        "    if index == 3:",
+        "def dying(index, light):",  # light 0: always a worker's (this process bakes from the end)
+        "    if index == 0:",
         "        os.kill(os.getpid(), signal.SIGKILL)",
         "    return baked(index, light)",
         "parallel._bake_inherited = dying",

@@ -156,26 +156,60 @@ def _bake_here(prepared, lights, parts: list, total: int, report) -> float:
 
 
 def _in_processes(prepared, lights, jobs, report) -> list[dict]:
+    """The lights over ``jobs`` cores: ``jobs - 1`` forked workers, and this process, which bakes lights too
+    (its kernels on one thread) instead of waiting for them — from the end of the list, while the workers
+    get them from the front, two at a time each (submitted as they finish: a light submitted to the pool
+    cannot be taken back, as cancelling one breaks CPython 3.11's pool when a worker dies). This process
+    needs no start, so the workers' own (a fork, then loading the kernels' twins) overlaps its first
+    lights."""
     parts = [None] * len(lights)
     _inherited["prepared"] = prepared
-    pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork"), initializer=_become_worker)
+    workers = jobs - 1
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"), initializer=_become_worker)
+    threads = _kernel_threads(1)
+    front, back, done, running = 0, len(lights), 0, {}
     try:
-        with warnings.catch_warnings():
-            # CPython >= 3.12 warns of a fork while other threads run: here only OpenMP's idle threads, which
-            # hold nothing the workers need (they never enter OpenMP: ``_become_worker``)
-            warnings.filterwarnings("ignore", "This process .* is multi-threaded", DeprecationWarning)
-            futures = [pool.submit(_bake_inherited, index, light) for index, light in enumerate(lights)]
-        for done, future in enumerate(as_completed(futures), 1):
-            index, part = future.result()  # a light's BadInput or CertificateError surfaces here
-            parts[index] = part
+        while front < back or running:
+            while front < back and len(running) < 2 * workers:
+                with warnings.catch_warnings():
+                    # CPython >= 3.12 warns of a fork while other threads run: here only OpenMP's idle threads,
+                    # which hold nothing the workers need (they never enter OpenMP: ``_become_worker``)
+                    warnings.filterwarnings("ignore", "This process .* is multi-threaded", DeprecationWarning)
+                    running[pool.submit(_bake_inherited, front, lights[front])] = front
+                front += 1
+            if front < back:
+                back -= 1
+                parts[back] = bake_light_parts(prepared, lights[back])
+                finished = [future for future in running if future.done()]
+                done += 1
+            else:
+                finished = [next(as_completed(running))]
+            for future in finished:
+                index, part = future.result()  # a light's BadInput or CertificateError surfaces here
+                parts[index] = part
+                del running[future]
+            done += len(finished)
             report("lights", done, len(lights))
     except BrokenProcessPool:
         raise WorkerLost(f"a --jobs worker process died before its lights were baked (killed, or out of "
                          f"memory?): {len(lights)} lights on {len(prepared.scene.faces)} triangles") from None
     finally:
+        _kernel_threads(threads)
         pool.shutdown(wait=True, cancel_futures=True)  # after an error: the lights not started are dropped
         _inherited.clear()
     return parts
+
+
+def _kernel_threads(count: int | None) -> int | None:
+    """Set the compiled kernels' thread count in this process (None: leave it); returns the one before (None
+    where the kernels are not loaded, when there is nothing to set)."""
+    if count is None or "numba" not in sys.modules or "svgeom.kernels" not in sys.modules:
+        return None
+    import numba  # noqa: PLC0415  (loaded already: see above)
+
+    before = numba.get_num_threads()
+    numba.set_num_threads(count)
+    return before
 
 
 def dask_client(scheduler: str, timeout_s: float = 5.0):
