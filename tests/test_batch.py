@@ -218,6 +218,30 @@ def test_the_default_stays_serial_for_small_work(monkeypatch):
         b"".join(map(bytes, _encode(svgeom.bake_of(prepared, measured))))
 
 
+def test_a_small_scene_takes_the_kernels_when_its_culling_would_pay_for_them(monkeypatch):
+    """A scene under ``compiled.MIN_TRIANGLES`` bakes with the numpy references unless it culls enough
+    object pairs for its lights (``KERNEL_PAIR_LIGHTS``); then every light takes the kernels, and with
+    culling off none does."""
+    from svgeom import compiled, parallel
+
+    used = []
+    baked = parallel.bake_light_parts
+    monkeypatch.setattr(parallel, "bake_light_parts",
+                        lambda prepared, light: used.append(compiled.wanted(0)) or baked(prepared, light))
+    meshes = [DATA / "bunny.ply", DATA / "floor.ply"]
+    prepared = svgeom.prepare(meshes)
+    assert not compiled.wanted(len(prepared.faces))
+    parallel.bake_lights(prepared, LIGHTS, jobs=1)
+    assert used == [False] * len(LIGHTS)  # 2 objects: 20 pairs × lights
+    used.clear()
+    monkeypatch.setattr(parallel, "KERNEL_PAIR_LIGHTS", 4 * len(LIGHTS))
+    parallel.bake_lights(prepared, LIGHTS, jobs=1)
+    assert used == [True] * len(LIGHTS)
+    used.clear()
+    parallel.bake_lights(svgeom.prepare(meshes, svgeom.BakeOptions(cull=False, clamp=False)), LIGHTS, jobs=1)
+    assert used == [False] * len(LIGHTS)
+
+
 def test_lights_are_grouped_into_tasks_in_order():
     """Up to eight tasks per worker thread, every light in exactly one, in order; few lights, or no worker
     joined yet: a task each."""

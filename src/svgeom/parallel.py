@@ -21,6 +21,7 @@ import warnings
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import ExitStack
 
 import numpy as np
 
@@ -43,6 +44,14 @@ PLAIN_PARTS = ("light", "has_caps", "stats", "clamp_planes", "near_planes", "rea
 #: kernels' one-thread twins: 0.18–0.34 s for a 2-light ``--jobs 2`` bake in ``bench/batch.py`` runs) costs
 #: about what two workers save on 2 cores, where they were at best ~1.3x the serial bake.
 PARALLEL_MIN_SECONDS = 0.5
+
+#: A bake of a scene below ``compiled.MIN_TRIANGLES`` uses the numpy references (loading numba and the
+#: kernels costs ~1 s) — unless it culls or clamps for at least this many (objects² × lights): the
+#: references' culling grows with the objects squared (26 / 176 / 652 ms a light on generated levels of
+#: 30 / 100 / 200 objects, 7k–41k triangles, against 0.7 / 1.5 / 2.2 ms compiled: ~16 µs an object pair,
+#: so from about this many the kernels' second of loading pays). Decided from the scene and the lights,
+#: not from timings, so that the same bake gives the same file on any machine.
+KERNEL_PAIR_LIGHTS = 60_000
 
 
 def volume_parts(volume: Volume) -> dict:
@@ -110,7 +119,8 @@ def bake_lights(prepared: PreparedScene, lights: Sequence, jobs: int | None = No
     """Every light's volume, in order: serially for ``jobs=1`` (or one light), in ``jobs`` worker processes,
     or on the Dask cluster at ``scheduler`` (``tcp://HOST:PORT``). ``jobs=None``: the first two lights
     here, then every core for the rest if they would take at least ``PARALLEL_MIN_SECONDS`` serially, else
-    serially on."""
+    serially on. A scene small enough for the numpy references takes the kernels if its culling would pay
+    for them (``KERNEL_PAIR_LIGHTS``: many objects, many lights)."""
     report = progress or (lambda stage, done, total: None)
     lights = [Light.parse(light) for light in lights]
     if scheduler is not None:
@@ -119,17 +129,28 @@ def bake_lights(prepared: PreparedScene, lights: Sequence, jobs: int | None = No
         if jobs is not None and jobs < 1:
             raise BadInput(f"--jobs {jobs}: must be at least 1")
         parts = []
-        if jobs is None:
-            jobs = _measured_jobs(prepared, lights, parts, report)
-        rest = lights[len(parts):]
-        workers = min(jobs, len(rest))
-        if workers <= 1:
-            _bake_here(prepared, rest, parts, len(lights), report)
-        else:
-            parts += _in_processes(prepared, rest, workers,
-                                   lambda stage, done, total: report(stage, len(parts) + done, len(lights)))
+        with ExitStack() as kernels:
+            if _kernels_pay(prepared, len(lights)):
+                kernels.enter_context(compiled.for_scene(compiled.MIN_TRIANGLES))
+            if jobs is None:
+                jobs = _measured_jobs(prepared, lights, parts, report)
+            rest = lights[len(parts):]
+            workers = min(jobs, len(rest))
+            if workers <= 1:
+                _bake_here(prepared, rest, parts, len(lights), report)
+            else:
+                parts += _in_processes(prepared, rest, workers,
+                                       lambda stage, done, total: report(stage, len(parts) + done, len(lights)))
     report("lights", len(lights), len(lights))
     return [volume_from_parts(part, prepared) for part in parts]
+
+
+def _kernels_pay(prepared, lights: int) -> bool:
+    """Whether a scene the references would bake (``compiled.wanted``; ``policy`` "auto") culls or clamps
+    enough object pairs for ``lights`` lights to pay for loading the kernels (``KERNEL_PAIR_LIGHTS``)."""
+    options, objects = prepared.options, len(prepared.geometry.boxes)
+    return (compiled.policy == "auto" and not compiled.wanted(len(prepared.scene.faces))
+            and (options.cull or options.clamp) and objects * objects * lights >= KERNEL_PAIR_LIGHTS)
 
 
 def _measured_jobs(prepared, lights, parts: list, report) -> int:
