@@ -199,13 +199,14 @@ def test_a_worker_killed_mid_batch_is_survived(cluster, tmp_path):
 
 def test_the_default_stays_serial_for_small_work(monkeypatch):
     """jobs=None bakes the first two lights itself and starts workers for the rest only when, at the
-    second light's pace, they would take long enough to pay for them — and the file stays the same."""
+    second light's pace, they would take long enough to pay for them, and there are more than two cores
+    — and the file stays the same."""
     from svgeom import parallel
 
     started = []
     in_processes = parallel._in_processes
     monkeypatch.setattr(parallel, "_in_processes", lambda *args: started.append(args) or in_processes(*args))
-    monkeypatch.setattr(parallel, "available_cores", lambda: 2)  # the same on any machine
+    monkeypatch.setattr(parallel, "available_cores", lambda: 4)  # the same on any machine
     prepared = svgeom.prepare([DATA / "bunny.ply"])
     serial = parallel.bake_lights(prepared, LIGHTS, jobs=1)
     assert not started
@@ -214,6 +215,10 @@ def test_the_default_stays_serial_for_small_work(monkeypatch):
     monkeypatch.setattr(parallel, "PARALLEL_MIN_SECONDS", 0.0)
     measured = parallel.bake_lights(prepared, LIGHTS, jobs=None)
     assert len(started) == 1 and len(started[0][1]) == len(LIGHTS) - 2  # the first two baked here
+    started.clear()
+    monkeypatch.setattr(parallel, "available_cores", lambda: 2)
+    parallel.bake_lights(prepared, LIGHTS, jobs=None)
+    assert not started  # two cores: the serial bake's kernels use both already
     assert b"".join(map(bytes, _encode(svgeom.bake_of(prepared, serial)))) == \
         b"".join(map(bytes, _encode(svgeom.bake_of(prepared, measured))))
 

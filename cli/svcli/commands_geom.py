@@ -123,9 +123,10 @@ def _meshes_and_roles(meshes, casters, receivers):
               help="A scene file (docs/SCENES.md): its meshes, roles, transforms, lights and [bake] settings; "
                    "options given here override its settings, --light and --spot add lights.")
 @click.option("--jobs", type=click.IntRange(1), default=None,
-              help="Bake the lights in N worker processes, one core each [default: the first two lights in "
-                   "this process, then every core if the rest would take 0.5 s or more at that pace, else 1: "
-                   "one process, its kernels on every core]; the file is the same for any N.")
+              help="Bake the lights on N cores: N - 1 worker processes and this one, one core each "
+                   "[default: the first two lights in this process, then, on 3 or more cores, every core if "
+                   "the rest would take 0.5 s or more at that pace, else 1: one process, its kernels on every "
+                   "core]; the file is the same for any N.")
 @click.option("--scheduler", metavar="tcp://HOST:PORT",
               help="Bake the lights on this Dask cluster instead (started with dask scheduler / dask worker).")
 @click.option("--json", "as_json", is_flag=True, help="Print the statistics as JSON.")

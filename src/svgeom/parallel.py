@@ -45,6 +45,12 @@ PLAIN_PARTS = ("light", "has_caps", "stats", "clamp_planes", "near_planes", "rea
 #: about what two workers save on 2 cores, where they were at best ~1.3x the serial bake.
 PARALLEL_MIN_SECONDS = 0.5
 
+#: ``jobs=None`` uses worker processes only with at least this many cores: on 2, the serial bake's kernels
+#: already use both (1.35x over one thread), and every parallel configuration lost to it in
+#: ``bench/batch.py`` (zdm2's 64 lights: ``--jobs 2`` 0.90x, Dask 0.80–0.86x; the 2,000-object level:
+#: ``--jobs 2`` 0.72x).
+MIN_PARALLEL_CORES = 3
+
 #: A bake of a scene below ``compiled.MIN_TRIANGLES`` uses the numpy references (loading numba and the
 #: kernels costs ~1 s) — unless it culls or clamps for at least this many (objects² × lights): the
 #: references' culling grows with the objects squared (26 / 176 / 652 ms a light on generated levels of
@@ -118,9 +124,9 @@ def bake_lights(prepared: PreparedScene, lights: Sequence, jobs: int | None = No
                 progress: Progress | None = None) -> list[Volume]:
     """Every light's volume, in order: serially for ``jobs=1`` (or one light), in ``jobs`` worker processes,
     or on the Dask cluster at ``scheduler`` (``tcp://HOST:PORT``). ``jobs=None``: the first two lights
-    here, then every core for the rest if they would take at least ``PARALLEL_MIN_SECONDS`` serially, else
-    serially on. A scene small enough for the numpy references takes the kernels if its culling would pay
-    for them (``KERNEL_PAIR_LIGHTS``: many objects, many lights)."""
+    here, then, given ``MIN_PARALLEL_CORES``, every core for the rest if they would take at least
+    ``PARALLEL_MIN_SECONDS`` serially, else serially on. A scene small enough for the numpy references
+    takes the kernels if its culling would pay for them (``KERNEL_PAIR_LIGHTS``: many objects, lights)."""
     report = progress or (lambda stage, done, total: None)
     lights = [Light.parse(light) for light in lights]
     if scheduler is not None:
@@ -158,7 +164,7 @@ def _measured_jobs(prepared, lights, parts: list, report) -> int:
     processes the rest want — every core if, at the second light's pace, they would take at least
     ``PARALLEL_MIN_SECONDS`` serially; else 1."""
     cores = available_cores()
-    if cores < 2 or len(lights) < 3:
+    if cores < MIN_PARALLEL_CORES or len(lights) < 3:
         return 1
     pace = _bake_here(prepared, lights[:2], parts, len(lights), report)
     return cores if pace * (len(lights) - 2) >= PARALLEL_MIN_SECONDS else 1
