@@ -225,8 +225,8 @@ def test_the_default_stays_serial_for_small_work(monkeypatch):
 
 def test_a_small_scene_takes_the_kernels_when_its_culling_would_pay_for_them(monkeypatch):
     """A scene under ``compiled.MIN_TRIANGLES`` bakes with the numpy references unless it culls enough
-    object pairs for its lights (``KERNEL_PAIR_LIGHTS``); then every light takes the kernels, and with
-    culling off none does."""
+    object pairs for its lights (``KERNEL_PAIR_LIGHTS``); then every light takes the kernels — in this
+    process and in a Dask task's group alike —, and with culling off none does."""
     from svgeom import compiled, parallel
 
     used = []
@@ -243,6 +243,14 @@ def test_a_small_scene_takes_the_kernels_when_its_culling_would_pay_for_them(mon
     parallel.bake_lights(prepared, LIGHTS, jobs=1)
     assert used == [True] * len(LIGHTS)
     used.clear()
+    monkeypatch.setattr(parallel, "bake_light_parts",
+                        lambda prepared, light, threads: used.append(compiled.wanted(0)) or baked(prepared, light))
+    parallel.bake_light_group(prepared, LIGHTS[:2], 1, len(LIGHTS))  # a Dask task: two of the bake's lights
+    parallel.bake_light_group(prepared, LIGHTS[:2], 1)  # two lights alone: 4 pairs × 2, below the bound
+    assert used == [True, True, False, False]
+    used.clear()
+    monkeypatch.setattr(parallel, "bake_light_parts",
+                        lambda prepared, light: used.append(compiled.wanted(0)) or baked(prepared, light))
     parallel.bake_lights(svgeom.prepare(meshes, svgeom.BakeOptions(cull=False, clamp=False)), LIGHTS, jobs=1)
     assert used == [False] * len(LIGHTS)
 

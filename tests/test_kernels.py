@@ -170,6 +170,24 @@ def test_the_plane_shortcut_decides_as_the_reference_either_side_of_its_margin(o
     assert shortcut.any() and (~shortcut).any() and (fast[shortcut] != 0).all()
 
 
+@pytest.mark.parametrize("scale, light", [(1e-82, [0.3, 0.2, 1.0, 1.0]), (1e78, [0.3, 0.2, 1e78, 1.0]),
+                                          (1e78, [0.3, 0.2, 1.0, 0.0]), (1.0, [0.3, 0.2, 1e160, 1.0]),
+                                          (1e-170, [0.3, 0.2, 1.0, 1.0])])
+def test_the_plane_shortcut_leaves_squares_out_of_range_to_the_reference(scale, light):
+    """Normals or distances to the light whose squares underflow or overflow (the reference then calls the
+    triangle edge-on): the shortcut does not decide them — found by an independent review, beyond what
+    intake and light parsing let through."""
+    from svgeom.bake import casting_weights
+    from svgeom.counters import facing
+
+    vertices = scale * np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    faces, light = np.array([[0, 1, 2]]), np.array(light)
+    labels, modes = np.zeros(1, np.int32), np.zeros(1, np.int8)
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+        expected = casting_weights(facing(vertices, faces, light), modes, labels)
+    assert np.array_equal(kernel_weights(vertices, faces, light, labels, modes), expected)
+
+
 def test_a_point_light_at_a_casters_box_centre():
     """A lamp's bulb: the light at the centre of its shade's box, where the wedge's axis has no length. The
     kernels divided by it (ZeroDivisionError); now both take +z there, and the volumes agree."""

@@ -133,8 +133,9 @@ def prepare_task(scene: Scene):
     return _task(lambda: prepare(scene.load(), scene.options))
 
 
-def lights_task(prepared, lights):
-    return _task(lambda value: bake_light_group(value, lights, threads=1), prepared)
+def lights_task(prepared, lights, bake_lights: int):
+    """Some of the ``bake_lights`` lights of one scene (``parallel.bake_light_group``)."""
+    return _task(lambda value: bake_light_group(value, lights, 1, bake_lights), prepared)
 
 
 def _assemble(output, prepared, *groups):
@@ -192,8 +193,8 @@ def run_batch(scenes: list[BatchScene], outdir, client, stale: dict[str, str], o
             continue
         prepared = client.submit(prepare_task, item.scene, pure=False)
         groups = light_groups(len(item.scene.lights), slots)
-        lights = [client.submit(lights_task, prepared, [item.scene.lights[i] for i in group], pure=False)
-                  for group in groups]
+        lights = [client.submit(lights_task, prepared, [item.scene.lights[i] for i in group],
+                                len(item.scene.lights), pure=False) for group in groups]
         assembled = client.submit(assemble_task, str(outdir / f"{item.name}.svb"), groups, prepared, *lights,
                                   pure=False)
         pending.append((item, key, assembled))

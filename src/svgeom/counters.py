@@ -46,9 +46,14 @@ def facing_certainty(low: Sequence[float], high: Sequence[float], light) -> floa
     exceeds K |n|₁ faces the light with that sign in ``facing`` too, far from edge-on. Why: that rounding
     and ``facing``'s each err by less than 1e-15 |n|₁ (|L|∞ + |w| R), R the scene's largest coordinate
     (allowed for a hundred times over), and the edge-on threshold EDGE_ON_COSINE |n| |L - w a| is below
-    EDGE_ON_COSINE |n|₁ times the box's farthest point from the light (allowed for twice over)."""
+    EDGE_ON_COSINE |n|₁ times the box's farthest point from the light (allowed for twice over). The
+    kernel also leaves to the reference's arithmetic every normal whose squares could under- or overflow."""
     x, y, z, w = (float(value) for value in as_vector(light))  # floats: a few microseconds a light, not 50
-    farthest = math.sqrt(sum(max(abs(p - w * a), abs(p - w * b)) ** 2 for p, a, b in zip((x, y, z), low, high)))
+    farthest = math.hypot(*(max(abs(p - w * a), abs(p - w * b)) for p, a, b in zip((x, y, z), low, high)))
+    if not 1e-140 < farthest < 1e150:
+        # the reference's squared distances to the light could underflow or overflow (it then calls the
+        # triangle edge-on), where the bound assumes neither: no shortcut (the kernel compares with inf)
+        return math.inf
     largest = max(abs(value) for value in (*low, *high))
     return 2 * EDGE_ON_COSINE * farthest + 1e-13 * (max(abs(x), abs(y), abs(z)) + abs(w) * largest)
 

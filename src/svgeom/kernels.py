@@ -149,8 +149,11 @@ def cast_weights(vertices, first_corners, normals, offsets, light, certain, face
             continue
         nx, ny, nz = normals[t, 0], normals[t, 1], normals[t, 2]
         planar = nx * lx + ny * ly + nz * lz - lw * offsets[t]
-        margin = certain * (abs(nx) + abs(ny) + abs(nz))
-        if margin > 1e-280 and abs(planar) > margin:
+        size = abs(nx) + abs(ny) + abs(nz)
+        margin = certain * size
+        # the bound holds while the reference's squares neither underflow nor overflow (it calls such a
+        # triangle edge-on: a scale of 0 or inf)
+        if 1e-150 < size < 1e150 and margin > 1e-280 and abs(planar) > margin:
             sign = 1 if planar > 0 else -1
         else:
             sign = _facing_sign(vertices, first_corners[t], nx, ny, nz, lx, ly, lz, lw)

@@ -136,7 +136,7 @@ def bake_lights(prepared: PreparedScene, lights: Sequence, jobs: int | None = No
             raise BadInput(f"--jobs {jobs}: must be at least 1")
         parts = []
         with ExitStack() as kernels:
-            if _kernels_pay(prepared, len(lights)):
+            if kernels_pay(prepared, len(lights)):
                 kernels.enter_context(compiled.for_scene(compiled.MIN_TRIANGLES))
             if jobs is None:
                 jobs = _measured_jobs(prepared, lights, parts, report)
@@ -151,9 +151,11 @@ def bake_lights(prepared: PreparedScene, lights: Sequence, jobs: int | None = No
     return [volume_from_parts(part, prepared) for part in parts]
 
 
-def _kernels_pay(prepared, lights: int) -> bool:
+def kernels_pay(prepared, lights: int) -> bool:
     """Whether a scene the references would bake (``compiled.wanted``; ``policy`` "auto") culls or clamps
-    enough object pairs for ``lights`` lights to pay for loading the kernels (``KERNEL_PAIR_LIGHTS``)."""
+    enough object pairs for its ``lights`` lights to pay for loading the kernels (``KERNEL_PAIR_LIGHTS``):
+    asked of the whole bake, wherever its lights run, since the kernels' clamp planes may differ from the
+    references' in the last bits."""
     options, objects = prepared.options, len(prepared.geometry.boxes)
     return (compiled.policy == "auto" and not compiled.wanted(len(prepared.scene.faces))
             and (options.cull or options.clamp) and objects * objects * lights >= KERNEL_PAIR_LIGHTS)
@@ -273,9 +275,15 @@ def light_groups(count: int, slots: int) -> list[range]:
     return [range(start, min(start + size, count)) for start in range(0, count, size)]
 
 
-def bake_light_group(prepared: PreparedScene, lights: Sequence, threads: int | None = None) -> list[dict]:
-    """``bake_light_parts`` for each of ``lights``: one Dask task."""
-    return [bake_light_parts(prepared, light, threads) for light in lights]
+def bake_light_group(prepared: PreparedScene, lights: Sequence, threads: int | None = None,
+                     bake_lights: int | None = None) -> list[dict]:
+    """``bake_light_parts`` for each of ``lights``, some of the ``bake_lights`` of their bake (default:
+    these alone): one Dask task. The kernels run where they would for the whole bake (``kernels_pay``),
+    so a bake gives the same file on a cluster as here."""
+    with ExitStack() as kernels:
+        if kernels_pay(prepared, len(lights) if bake_lights is None else bake_lights):
+            kernels.enter_context(compiled.for_scene(compiled.MIN_TRIANGLES))
+        return [bake_light_parts(prepared, light, threads) for light in lights]
 
 
 def _on_dask(prepared, lights, scheduler, report) -> list[dict]:
@@ -286,8 +294,8 @@ def _on_dask(prepared, lights, scheduler, report) -> list[dict]:
         shared = client.scatter(prepared, broadcast=True, hash=False)
         groups = light_groups(len(lights), task_slots(client))
         # one kernel thread per task: Dask workers run one task per thread (docs/BATCH.md: --nthreads 1)
-        futures = {client.submit(bake_light_group, shared, [lights[i] for i in group], 1, pure=False): group
-                   for group in groups}
+        futures = {client.submit(bake_light_group, shared, [lights[i] for i in group], 1, len(lights), pure=False):
+                   group for group in groups}
         parts, done = [None] * len(lights), 0
         for future in dask_completed(futures):
             for index, part in zip(futures[future], future.result()):
