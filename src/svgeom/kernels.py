@@ -191,10 +191,6 @@ def _facing_sign(vertices, a, nx, ny, nz, lx, ly, lz, lw):
     return 1 if value > 0 else -1
 
 
-#: Parts of the edge list ``silhouette_sides`` scans, each in one thread: enough for any core count.
-_EDGE_PARTS = 64
-
-
 @_parallel
 def edge_counters(edge_offsets, edge_faces, edge_directions, weights, like):
     """(E,) c_e of ``like``'s dtype (``EdgeTable.balance_dtype``: int8 for ordinary meshes, a quarter of the
@@ -213,6 +209,10 @@ def edge_counters(edge_offsets, edge_faces, edge_directions, weights, like):
             total += edge_directions[k] * weights[edge_faces[k]]
         counters[e] = total
     return counters
+
+
+#: Parts of the edge list ``silhouette_sides`` scans, each in one thread: enough for any core count.
+_EDGE_PARTS = 64
 
 
 @_parallel

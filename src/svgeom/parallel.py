@@ -21,7 +21,7 @@ import warnings
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
-from contextlib import ExitStack
+from contextlib import nullcontext
 
 import numpy as np
 
@@ -135,9 +135,7 @@ def bake_lights(prepared: PreparedScene, lights: Sequence, jobs: int | None = No
         if jobs is not None and jobs < 1:
             raise BadInput(f"--jobs {jobs}: must be at least 1")
         parts = []
-        with ExitStack() as kernels:
-            if kernels_pay(prepared, len(lights)):
-                kernels.enter_context(compiled.for_scene(compiled.MIN_TRIANGLES))
+        with _kernels_if_they_pay(prepared, len(lights)):
             if jobs is None:
                 jobs = _measured_jobs(prepared, lights, parts, report)
             rest = lights[len(parts):]
@@ -149,6 +147,11 @@ def bake_lights(prepared: PreparedScene, lights: Sequence, jobs: int | None = No
                                        lambda stage, done, total: report(stage, len(parts) + done, len(lights)))
     report("lights", len(lights), len(lights))
     return [volume_from_parts(part, prepared) for part in parts]
+
+
+def _kernels_if_they_pay(prepared, lights: int):
+    """A context in which the bake's steps take the kernels if ``kernels_pay`` says so (else nothing)."""
+    return compiled.for_scene(compiled.MIN_TRIANGLES) if kernels_pay(prepared, lights) else nullcontext()
 
 
 def kernels_pay(prepared, lights: int) -> bool:
@@ -280,9 +283,7 @@ def bake_light_group(prepared: PreparedScene, lights: Sequence, threads: int | N
     """``bake_light_parts`` for each of ``lights``, some of the ``bake_lights`` of their bake (default:
     these alone): one Dask task. The kernels run where they would for the whole bake (``kernels_pay``),
     so a bake gives the same file on a cluster as here."""
-    with ExitStack() as kernels:
-        if kernels_pay(prepared, len(lights) if bake_lights is None else bake_lights):
-            kernels.enter_context(compiled.for_scene(compiled.MIN_TRIANGLES))
+    with _kernels_if_they_pay(prepared, len(lights) if bake_lights is None else bake_lights):
         return [bake_light_parts(prepared, light, threads) for light in lights]
 
 

@@ -271,18 +271,12 @@ def silhouette(edges: np.ndarray, counters: np.ndarray, reference: bool = False)
 
 def silhouette_reference(edges: np.ndarray, counters: np.ndarray):
     """The numpy definition of ``silhouette``."""
-    kept = np.flatnonzero(counters != 0)  # on a bool array numpy's nonzero is ~3x faster (2M edges: 1.7 vs 4.9 ms)
-    # np.take, a column-wise where and 16-bit sort keys (numpy's stable sort is then a radix sort): 3.0 ->
-    # 1.9 ms for the 52k sides of the 2,000-object level, against row indexing and a 64-bit merge sort
-    c = counters[kept]
-    chosen = np.take(edges, kept, axis=0)
-    forward = c > 0
-    oriented = np.empty((len(kept), 2), np.int64)
-    oriented[:, 0] = np.where(forward, chosen[:, 0], chosen[:, 1])
-    oriented[:, 1] = np.where(forward, chosen[:, 1], chosen[:, 0])
-    multiplicity = np.abs(c.astype(np.int64))
+    kept = np.flatnonzero(counters != 0)
+    c = counters[kept].astype(np.int64)
+    chosen = edges[kept].astype(np.int64)
+    oriented = np.where((c > 0)[:, None], chosen, chosen[:, ::-1])
+    multiplicity = np.abs(c)
     if len(multiplicity) and multiplicity.max() > 1:
-        keys = multiplicity.astype(np.uint16) if multiplicity.max() < 2**16 else multiplicity
-        order = np.argsort(keys, kind="stable")
-        oriented, multiplicity, kept = np.take(oriented, order, axis=0), multiplicity[order], kept[order]
+        order = np.argsort(multiplicity, kind="stable")
+        oriented, multiplicity, kept = oriented[order], multiplicity[order], kept[order]
     return oriented, multiplicity, kept
