@@ -561,6 +561,64 @@ def test_reach_and_extents_match_the_programmes_solved_in_full(light):
         assert np.array_equal(a, b)
 
 
+def pair_planes(wedges, boxes, i, j, scale):
+    """The 10 pushed-out half-spaces ``kernels.reach_extents`` gives the programme of caster i and box j,
+    the wedge planes' margins and the wedge's corners: what its vertex searches take."""
+    from svgeom import kernels
+
+    inflate, slack = 1e-9 * scale, 2e-9 * scale
+    planes, margins = np.zeros((10, 4)), np.empty(4)
+    for k in range(3):
+        planes[k, k], planes[k, 3] = 1.0, boxes[j, 1, k] + inflate
+        planes[3 + k, k], planes[3 + k, 3] = -1.0, -boxes[j, 0, k] + inflate
+    for h in range(4):
+        g = wedges.planes[i, h]
+        planes[6 + h, :3], planes[6 + h, 3] = g[:3], g[3] + inflate * np.sqrt(g[:3] @ g[:3])
+        margins[h] = 4 * slack * np.abs(g[:3]).sum()
+    apexes, found = np.empty((4, 3)), np.zeros(4, bool)
+    for t, (a, b, c) in enumerate(kernels._WEDGE_TRIPLES):
+        found[t], *apexes[t] = kernels._solve3(planes, a, b, c)
+    return planes, margins, apexes, found
+
+
+def test_vertex_search_shortcuts_give_the_full_enumeration():
+    """The two shortcuts of a pair's vertex search on a level with a floor, pair by pair under its lights:
+    a slab — the floor under a caster — whose 8 edge crossings ``_slab_vertices`` accepts has the
+    extents of the full enumeration bit for bit, and the full search (which stops after the corners of a
+    box whose best corners are vertices) finds the pairs that meet and their extents as the reference's
+    programmes (``cull.farthest_extents``, solved with numpy) do, to rounding; both shortcuts are taken."""
+    from svgeom import kernels
+    from svgeom.cull import caster_wedges, farthest_extents
+
+    prepared = prepare(hidden_caster_level())
+    geometry = prepared.geometry
+    scale, boxes = geometry.scale, geometry.boxes
+    slack = 2e-9 * scale
+    margin = 1e-9 * scale + slack + 1e-9 * scale
+    slabs = settled = 0
+    for light in np.asarray(LEVEL_LIGHTS, float):
+        wedges = caster_wedges(prepared.vertices, geometry, light, np.ones(len(geometry.roles), bool))
+        for i in np.flatnonzero(wedges.usable):
+            normals = np.ascontiguousarray(wedges.normals[i])
+            for j in range(len(boxes)):
+                planes, margins, apexes, apex_found = pair_planes(wedges, boxes, i, j, scale)
+                full = np.tile([-np.inf, np.inf], (7, 1))
+                met = kernels._box_wedge_vertices(planes, apexes, apex_found, normals, slack, full, np.empty(3),
+                                                  np.empty((2, 3)), np.empty((8, 4)), margins, False)
+                slab = np.tile([-np.inf, np.inf], (7, 1))
+                if kernels._slab_vertices(planes, normals, slab, np.empty(3), margins, margin):
+                    slabs += 1
+                    assert met and np.array_equal(slab, full), (i, j)
+                reference = farthest_extents(wedges, boxes, np.array([i]), np.array([j]), scale)[0]
+                assert met == (reference[0, 0] > -np.inf), (i, j)
+                if met:
+                    assert np.allclose(full, reference, rtol=0, atol=1e-9 * scale), (i, j)
+                    low, high = boxes[j, 0] - 1e-9 * scale, boxes[j, 1] + 1e-9 * scale
+                    supports = np.array([kernels._box_support(normals, k, low, high) for k in range(7)])
+                    settled += bool(np.array_equal(full, supports))
+    assert slabs > 5 and settled > 5
+
+
 @pytest.mark.parametrize("light", [(0.6, 1.2, 0.9, 1.0), (0.3, 1.0, 0.2, 0.0)], ids=["point", "directional"])
 def test_occlusion_pieces_match_their_references(light):
     """The truncated volume surface, the run boxes and the centre crossings that occlusion culling is built

@@ -808,51 +808,53 @@ def occlusion_testable(boxes, light, alive, candidates, rough, tree_centres, tre
     """
     count = boxes.shape[0]
     testable = np.zeros(count, np.bool_)
-    for o in numba.prange(count):
-        if not candidates[o]:
-            continue
+    per_chunk = (count + _CHUNKS - 1) // _CHUNKS
+    for chunk in numba.prange(_CHUNKS):  # scratch allocated once a chunk, not once an object
         corner = np.empty(3)
         stack = np.empty(128, np.int64)
-        every_corner = True
-        # The corners nearest the light first: the likeliest to be lit, which ends the search.
         keys, order = np.empty(8), np.empty(8, np.int64)
-        for index in range(8):
-            x, y, z = boxes[o, (index >> 2) & 1, 0], boxes[o, (index >> 1) & 1, 1], boxes[o, index & 1, 2]
-            if light[3] != 0.0:
-                keys[index] = (x - light[0]) ** 2 + (y - light[1]) ** 2 + (z - light[2]) ** 2
-            else:  # along the light's direction of travel, -d
-                keys[index] = -(x * light[0] + y * light[1] + z * light[2])
-            position = index
-            while position > 0 and keys[order[position - 1]] > keys[index]:
-                order[position] = order[position - 1]
-                position -= 1
-            order[position] = index
-        for rank in range(8):
-            index = order[rank]
-            corner[0] = boxes[o, (index >> 2) & 1, 0]
-            corner[1] = boxes[o, (index >> 1) & 1, 1]
-            corner[2] = boxes[o, index & 1, 2]
-            covered = False
-            stack[0] = 0
-            top = 1 if tree_child.shape[0] > 0 else 0
-            while top > 0 and not covered:
-                top -= 1
-                n = stack[top]
-                if not _segment_meets_sphere(corner, light, tree_centres, tree_radii, n):
-                    continue
-                pushed = _expand(stack, top, n, tree_child)
-                if pushed >= 0:
-                    top = pushed
-                    continue
-                for k in range(tree_start[n], tree_stop[n]):
-                    j = tree_order[k]
-                    if j != o and alive[j] and rough[j, o] and _segment_meets_box(corner, light, boxes, j):
-                        covered = True
-                        break
-            if not covered:
-                every_corner = False
-                break
-        testable[o] = every_corner
+        for o in range(chunk * per_chunk, min((chunk + 1) * per_chunk, count)):
+            if not candidates[o]:
+                continue
+            every_corner = True
+            # The corners nearest the light first: the likeliest to be lit, which ends the search.
+            for index in range(8):
+                x, y, z = boxes[o, (index >> 2) & 1, 0], boxes[o, (index >> 1) & 1, 1], boxes[o, index & 1, 2]
+                if light[3] != 0.0:
+                    keys[index] = (x - light[0]) ** 2 + (y - light[1]) ** 2 + (z - light[2]) ** 2
+                else:  # along the light's direction of travel, -d
+                    keys[index] = -(x * light[0] + y * light[1] + z * light[2])
+                position = index
+                while position > 0 and keys[order[position - 1]] > keys[index]:
+                    order[position] = order[position - 1]
+                    position -= 1
+                order[position] = index
+            for rank in range(8):
+                index = order[rank]
+                corner[0] = boxes[o, (index >> 2) & 1, 0]
+                corner[1] = boxes[o, (index >> 1) & 1, 1]
+                corner[2] = boxes[o, index & 1, 2]
+                covered = False
+                stack[0] = 0
+                top = 1 if tree_child.shape[0] > 0 else 0
+                while top > 0 and not covered:
+                    top -= 1
+                    n = stack[top]
+                    if not _segment_meets_sphere(corner, light, tree_centres, tree_radii, n):
+                        continue
+                    pushed = _expand(stack, top, n, tree_child)
+                    if pushed >= 0:
+                        top = pushed
+                        continue
+                    for k in range(tree_start[n], tree_stop[n]):
+                        j = tree_order[k]
+                        if j != o and alive[j] and rough[j, o] and _segment_meets_box(corner, light, boxes, j):
+                            covered = True
+                            break
+                if not covered:
+                    every_corner = False
+                    break
+            testable[o] = every_corner
     return testable
 
 
@@ -1174,11 +1176,11 @@ def _in_box(bounds, point, slack, skip):
 
 
 @_jit
-def _visit(result, normals, i, point):
-    """Widen the extents ``result`` (K, 2) over caster i's ``normals`` (O, K, 3) to the polytope vertex
+def _visit(result, normals, point):
+    """Widen the extents ``result`` (K, 2) over the caster's ``normals`` (K, 3) to the polytope vertex
     ``point``."""
-    for k in range(normals.shape[1]):
-        value = normals[i, k, 0] * point[0] + normals[i, k, 1] * point[1] + normals[i, k, 2] * point[2]
+    for k in range(normals.shape[0]):
+        value = normals[k, 0] * point[0] + normals[k, 1] * point[1] + normals[k, 2] * point[2]
         result[k, 0] = max(result[k, 0], value)
         result[k, 1] = min(result[k, 1], value)
 
@@ -1193,7 +1195,7 @@ def _one_side(depths, c0, c1, c2, c3, h, margins):
 
 
 @_jit
-def _box_wedge_vertices(planes, apexes, apex_found, normals, i, slack, result, point, bounds, depths, margins,
+def _box_wedge_vertices(planes, apexes, apex_found, normals, slack, result, point, bounds, depths, margins,
                         any_only):
     """The vertices of (box ∩ wedge): ``planes`` (10, 4) are the box's six half-spaces (x_k <= high_k, then
     -x_k <= -low_k) and the wedge's four, all pushed out already. Every vertex where three planes meet —
@@ -1201,16 +1203,22 @@ def _box_wedge_vertices(planes, apexes, apex_found, normals, i, slack, result, p
     planes, the wedge's own 4 corners (``apexes``, found once per caster) — kept when regular and within
     ``slack`` of every half-space: the enumeration of ``cull.farthest_extents`` (the reference), each kind
     solved in the few operations its unit box rows leave. With ``any_only``, returns at the first vertex;
-    else widens ``result`` (K, 2) over caster i's ``normals`` (O, K, 3) at each. Returns whether there is
+    else widens ``result`` (K, 2) over the caster's ``normals`` (K, 3) at each. Returns whether there is
     one.
 
     A vertex on wedge plane w lies within the slack of the box only if the box's corners are not all on
     one side of w, farther than ``margins`` (4, per plane: 4 slack |g|_1, more than the slack can move
     g · x over): an edge whose two ends, a face whose four corners, lie so have no vertex on w, and a box
     whose corners all lie so inside every plane has its corners for vertices. Those are skipped, with the
-    same answers. ``point`` (3,), ``bounds`` (2, 3) and ``depths`` (8, 4) are the caller's scratch, and shared
-    arrays are indexed, not sliced: in a thread, each allocation or view of a shared array is a lock or
-    an atomic reference count that the other threads contend for."""
+    same answers. And where, for every objective, the box corner that is best over the whole box is a
+    vertex, no other vertex can do better than the box itself, so the search stops after the corners —
+    exact, where the full enumeration could still accept a vertex up to ``slack`` outside the box (its
+    rounding allowance): the extents then differ from the reference's by at most |n|_1 slack, a
+    conservative bound either way (a caster's own box usually ends so: 147 of the 199 on the
+    200-object level under its first point light).
+    ``point`` (3,), ``bounds`` (2, 3) and ``depths`` (8, 4) are the caller's scratch, and shared arrays are
+    indexed, not sliced: in a thread, each allocation or view of a shared array is a lock or an atomic
+    reference count that the other threads contend for."""
     low, high = bounds[0], bounds[1]
     for k in range(3):
         low[k], high[k] = -planes[3 + k, 3], planes[k, 3]
@@ -1228,9 +1236,18 @@ def _box_wedge_vertices(planes, apexes, apex_found, normals, i, slack, result, p
             found = True
             if any_only:
                 return True
-            _visit(result, normals, i, point)
+            _visit(result, normals, point)
     if inside:
         return found
+    if found and not any_only:
+        settled = True  # every objective's best corner of the box is a vertex: no other can beat it
+        for k in range(normals.shape[0]):
+            largest, smallest = _box_support(normals, k, low, high)
+            if result[k, 0] < largest or result[k, 1] > smallest:
+                settled = False
+                break
+        if settled:
+            return True
     for a in range(3):  # two box planes (an edge along axis a) and a wedge plane
         b, c = (a + 1) % 3, (a + 2) % 3
         for side in range(4):
@@ -1249,7 +1266,7 @@ def _box_wedge_vertices(planes, apexes, apex_found, normals, i, slack, result, p
                     found = True
                     if any_only:
                         return True
-                    _visit(result, normals, i, point)
+                    _visit(result, normals, point)
     for a in range(3):  # a box plane (x_a at a bound) and two wedge planes
         b, c = (a + 1) % 3, (a + 2) % 3
         for side in range(2):
@@ -1274,7 +1291,7 @@ def _box_wedge_vertices(planes, apexes, apex_found, normals, i, slack, result, p
                         found = True
                         if any_only:
                             return True
-                        _visit(result, normals, i, point)
+                        _visit(result, normals, point)
     for t in range(4):  # three wedge planes
         if apex_found[t]:
             for k in range(3):
@@ -1283,8 +1300,48 @@ def _box_wedge_vertices(planes, apexes, apex_found, normals, i, slack, result, p
                 found = True
                 if any_only:
                     return True
-                _visit(result, normals, i, point)
+                _visit(result, normals, point)
     return found
+
+
+@_jit
+def _slab_vertices(planes, normals, result, point, margins, margin):
+    """Whether (box ∩ wedge) is the wedge between two opposite faces of the box — a floor under a caster:
+    then its vertices are where the wedge's four edges (the lines of adjacent wedge planes) cross those
+    faces, and this widens ``result`` (K, 2) over the caster's ``normals`` (K, 3) at those 8 points alone
+    instead of enumerating every triple of planes. ``planes`` as in ``_box_wedge_vertices``.
+
+    The faces are those across the box's thinnest axis a. Each crossing is solved as the enumeration
+    solves a face against two wedge planes (the same bits), and must lie inside the face by more than
+    ``margin`` and inside the other two wedge planes by more than their ``margins``: on the wedge's
+    edge, not on the line's far side of the light. When all 8 do, the light lies outside the slab, the
+    wedge's section by each face is the quadrilateral of its 4 crossings, and the wedge inside the slab
+    is the hull of the two, within the box's other four faces: exactly the 8 vertices. Returns False as
+    soon as one crossing fails (the points widened so far are vertices the enumeration also finds)."""
+    low0, low1, low2 = -planes[3, 3], -planes[4, 3], -planes[5, 3]
+    size0, size1, size2 = planes[0, 3] - low0, planes[1, 3] - low1, planes[2, 3] - low2
+    a = 0 if size0 <= size1 and size0 <= size2 else (1 if size1 <= size2 else 2)
+    b, c = (a + 1) % 3, (a + 2) % 3
+    for side in range(2):
+        point[a] = planes[a, 3] if side else -planes[3 + a, 3]
+        for edge in range(4):
+            p, q = 6 + (edge >> 1), 8 + (edge & 1)  # adjacent: one plane of each pair of opposites
+            largest = max(1.0, abs(planes[p, 0]), abs(planes[p, 1]), abs(planes[p, 2]), abs(planes[q, 0]),
+                          abs(planes[q, 1]), abs(planes[q, 2]))
+            determinant = planes[p, b] * planes[q, c] - planes[p, c] * planes[q, b]
+            if not abs(determinant) > 1e-12 * largest ** 3:
+                return False
+            rg, rh = planes[p, 3] - planes[p, a] * point[a], planes[q, 3] - planes[q, a] * point[a]
+            point[b] = (rg * planes[q, c] - planes[p, c] * rh) / determinant
+            point[c] = (planes[p, b] * rh - rg * planes[q, b]) / determinant
+            if not (-planes[3 + b, 3] + margin < point[b] < planes[b, 3] - margin
+                    and -planes[3 + c, 3] + margin < point[c] < planes[c, 3] - margin):
+                return False
+            if not (_wedge_depth(planes, 13 - p, point) < -margins[7 - p]
+                    and _wedge_depth(planes, 17 - q, point) < -margins[11 - q]):
+                return False  # 13 - p, 17 - q: the planes opposite p and q
+            _visit(result, normals, point)
+    return True
 
 
 @_jit
@@ -1320,65 +1377,74 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale, reach):
     needs only whether it meets, which the first vertex found answers; and a box deep inside the wedge
     has its corners for vertices (``_box_wedge_vertices``). On the generated 2,000-object level with a
     point light, a quarter of the pairs are separated and an eighth bounded; on zdm2 under its sun, a
-    quarter of the pairs lie inside."""
+    quarter of the pairs lie inside. A fourth, a box whose best corner for every objective is a vertex,
+    gives the box's own extents, within the slack of what the full enumeration gives."""
     casters, objectives = normals.shape[0], normals.shape[1]
     reaching = np.zeros(casters, np.bool_)
     farthest = np.full((casters, objectives), -np.inf)
     nearest = np.full((casters, objectives), np.inf)
     inflate, slack = 1e-9 * scale, 2e-9 * scale
     margin = inflate + slack + 1e-9 * scale
-    for run in numba.prange(runs.shape[0] - 1):
+    run_count = runs.shape[0] - 1
+    per_chunk = (run_count + _CHUNKS - 1) // _CHUNKS
+    for chunk in numba.prange(_CHUNKS):  # a chunk of runs, its scratch allocated once: see _box_wedge_vertices
         planes = np.empty((10, 4))
         extents = np.empty((objectives, 2))
         low, high, point, bounds = np.empty(3), np.empty(3), np.empty(3), np.empty((2, 3))
         depths, margins = np.empty((8, 4)), np.empty(4)
         apexes, apex_found = np.empty((4, 3)), np.zeros(4, np.bool_)
-        i = pairs[runs[run], 0]
-        caster_normals = normals[i].copy()  # this thread's own: see _box_wedge_vertices
-        for h in range(4):
-            g = wedge_planes[i, h]
-            planes[6 + h, :3] = g[:3]
-            planes[6 + h, 3] = g[3] + inflate * np.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
-            margins[h] = 4 * slack * (abs(g[0]) + abs(g[1]) + abs(g[2]))
-        for t in range(4):  # the wedge's own corners: the planes other than 6 + t
-            i0, i1, i2 = _WEDGE_TRIPLES[t, 0], _WEDGE_TRIPLES[t, 1], _WEDGE_TRIPLES[t, 2]
-            apex_found[t], apexes[t, 0], apexes[t, 1], apexes[t, 2] = _solve3(planes, i0, i1, i2)
-        for p in range(runs[run], runs[run + 1]):
-            j = pairs[p, 1]
-            for k in range(3):
-                low[k], high[k] = boxes[j, 0, k] - margin, boxes[j, 1, k] + margin
-            separated = False
-            for h in range(6, 10):
-                if _box_support(planes, h, low, high)[1] - planes[h, 3] > 2 * slack:
-                    separated = True
-            if separated:
-                continue
-            bounded = True
+        caster_normals = np.empty((objectives, 3))  # this thread's own
+        for k in range(3):  # the box's six normals: x_k <= high_k, then -x_k <= -low_k
+            for axis in range(3):
+                planes[k, axis] = 1.0 if axis == k else 0.0
+                planes[3 + k, axis] = -1.0 if axis == k else 0.0
+        for run in range(chunk * per_chunk, min((chunk + 1) * per_chunk, run_count)):
+            i = pairs[runs[run], 0]
             for k in range(objectives):
-                largest, smallest = _box_support(caster_normals, k, low, high)
-                if largest > farthest[i, k] or smallest < nearest[i, k]:
-                    bounded = False
-                    break
-            for k in range(3):
-                planes[k, :3] = 0.0
-                planes[k, k] = 1.0
-                planes[k, 3] = boxes[j, 1, k] + inflate
-                planes[3 + k, :3] = 0.0
-                planes[3 + k, k] = -1.0
-                planes[3 + k, 3] = -boxes[j, 0, k] + inflate
-            if bounded:
-                if _box_wedge_vertices(planes, apexes, apex_found, normals, i, slack, extents, point, bounds, depths,
-                                       margins, True):
-                    reach[i, j] = reaching[i] = True  # row i is this thread's alone
-                continue
-            for k in range(objectives):
-                extents[k, 0], extents[k, 1] = -np.inf, np.inf
-            if _box_wedge_vertices(planes, apexes, apex_found, normals, i, slack, extents, point, bounds, depths,
-                                   margins, False):
-                reach[i, j] = reaching[i] = True
+                for axis in range(3):
+                    caster_normals[k, axis] = normals[i, k, axis]
+            for h in range(4):
+                g0, g1, g2 = wedge_planes[i, h, 0], wedge_planes[i, h, 1], wedge_planes[i, h, 2]
+                g3 = wedge_planes[i, h, 3]
+                planes[6 + h, 0], planes[6 + h, 1], planes[6 + h, 2] = g0, g1, g2
+                planes[6 + h, 3] = g3 + inflate * np.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+                margins[h] = 4 * slack * (abs(g0) + abs(g1) + abs(g2))
+            for t in range(4):  # the wedge's own corners: the planes other than 6 + t
+                i0, i1, i2 = _WEDGE_TRIPLES[t, 0], _WEDGE_TRIPLES[t, 1], _WEDGE_TRIPLES[t, 2]
+                apex_found[t], apexes[t, 0], apexes[t, 1], apexes[t, 2] = _solve3(planes, i0, i1, i2)
+            for p in range(runs[run], runs[run + 1]):
+                j = pairs[p, 1]
+                for k in range(3):
+                    low[k], high[k] = boxes[j, 0, k] - margin, boxes[j, 1, k] + margin
+                separated = False
+                for h in range(6, 10):
+                    if _box_support(planes, h, low, high)[1] - planes[h, 3] > 2 * slack:
+                        separated = True
+                if separated:
+                    continue
+                bounded = True
                 for k in range(objectives):
-                    farthest[i, k] = max(farthest[i, k], extents[k, 0])
-                    nearest[i, k] = min(nearest[i, k], extents[k, 1])
+                    largest, smallest = _box_support(caster_normals, k, low, high)
+                    if largest > farthest[i, k] or smallest < nearest[i, k]:
+                        bounded = False
+                        break
+                for k in range(3):  # the box's offsets (its normals are the chunk's: set once)
+                    planes[k, 3] = boxes[j, 1, k] + inflate
+                    planes[3 + k, 3] = -boxes[j, 0, k] + inflate
+                if bounded:
+                    if _box_wedge_vertices(planes, apexes, apex_found, caster_normals, slack, extents, point, bounds,
+                                           depths, margins, True):
+                        reach[i, j] = reaching[i] = True  # row i is this thread's alone
+                    continue
+                for k in range(objectives):
+                    extents[k, 0], extents[k, 1] = -np.inf, np.inf
+                if _slab_vertices(planes, caster_normals, extents, point, margins, margin) or _box_wedge_vertices(
+                        planes, apexes, apex_found, caster_normals, slack, extents, point, bounds, depths, margins,
+                        False):
+                    reach[i, j] = reaching[i] = True
+                    for k in range(objectives):
+                        farthest[i, k] = max(farthest[i, k], extents[k, 0])
+                        nearest[i, k] = min(nearest[i, k], extents[k, 1])
     return farthest, nearest, reaching
 
 
@@ -1486,51 +1552,54 @@ def tree_reach(tree_centres, tree_radii, tree_child, tree_start, tree_stop, tree
     point_light = light[3] != 0.0
     position = light[:3].copy()
     box_distance = np.zeros(count)  # row i: this thread's alone
-    for i in numba.prange(count):
-        if point_light:
-            inside, squares = True, 0.0  # np.linalg.norm's order: the reference's bits
-            for k in range(3):
-                low, high = boxes[i, 0, k], boxes[i, 1, k]
-                inside = inside and low <= position[k] <= high
-                gap = max(max(low - position[k], position[k] - high), 0.0)
-                squares += gap * gap
-            box_distance[i] = np.sqrt(squares)
-            if inside or half_angle[i] >= np.pi / 2:
-                result[i, :] = True
-                hit_counts[i] = -1
-                continue
+    per_chunk = (count + _CHUNKS - 1) // _CHUNKS
+    for chunk in numba.prange(_CHUNKS):  # the stack allocated once a chunk, not once a caster
         stack = np.empty(128, np.int64)  # depth-first: at most one pending sibling per level
-        stack[0] = 0
-        top = 1 if tree_child.shape[0] > 0 else 0
-        cos_half, sin_half = np.cos(half_angle[i]), np.sin(half_angle[i])
-        while top > 0:
-            top -= 1
-            n = stack[top]
+        for i in range(chunk * per_chunk, min((chunk + 1) * per_chunk, count)):
             if point_light:
-                meets = _cone_may_meet(i, tree_centres, tree_radii, n, axis, cos_half, sin_half, box_distance,
-                                       position, 1e-9)
-            else:
-                meets = _prism_may_meet(i, tree_centres, tree_radii, n, centres, away, footprint, nearest)
-            if not meets:
-                continue
-            pushed = _expand(stack, top, n, tree_child)
-            if pushed >= 0:
-                top = pushed
-                continue
-            for k in range(tree_start[n], tree_stop[n]):
-                j = tree_order[k]
+                inside, squares = True, 0.0  # np.linalg.norm's order: the reference's bits
+                for k in range(3):
+                    low, high = boxes[i, 0, k], boxes[i, 1, k]
+                    inside = inside and low <= position[k] <= high
+                    gap = max(max(low - position[k], position[k] - high), 0.0)
+                    squares += gap * gap
+                box_distance[i] = np.sqrt(squares)
+                if inside or half_angle[i] >= np.pi / 2:
+                    for j in range(count):  # a loop: a slice of the shared matrix is an atomic reference count
+                        result[i, j] = True
+                    hit_counts[i] = -1
+                    continue
+            stack[0] = 0
+            top = 1 if tree_child.shape[0] > 0 else 0
+            cos_half, sin_half = np.cos(half_angle[i]), np.sin(half_angle[i])
+            while top > 0:
+                top -= 1
+                n = stack[top]
                 if point_light:
-                    met = _cone_may_meet(i, centres, radii, j, axis, cos_half, sin_half, box_distance, position,
-                                         1e-12)
+                    meets = _cone_may_meet(i, tree_centres, tree_radii, n, axis, cos_half, sin_half, box_distance,
+                                           position, 1e-9)
                 else:
-                    met = _prism_may_meet(i, centres, radii, j, centres, away, footprint, nearest)
-                result[i, j] = met
-                if met and hit_counts[i] >= 0:
-                    if hit_counts[i] < _HITS:
-                        hits[i, hit_counts[i]] = j
-                        hit_counts[i] += 1
+                    meets = _prism_may_meet(i, tree_centres, tree_radii, n, centres, away, footprint, nearest)
+                if not meets:
+                    continue
+                pushed = _expand(stack, top, n, tree_child)
+                if pushed >= 0:
+                    top = pushed
+                    continue
+                for k in range(tree_start[n], tree_stop[n]):
+                    j = tree_order[k]
+                    if point_light:
+                        met = _cone_may_meet(i, centres, radii, j, axis, cos_half, sin_half, box_distance, position,
+                                             1e-12)
                     else:
-                        hit_counts[i] = -1
+                        met = _prism_may_meet(i, centres, radii, j, centres, away, footprint, nearest)
+                    result[i, j] = met
+                    if met and hit_counts[i] >= 0:
+                        if hit_counts[i] < _HITS:
+                            hits[i, hit_counts[i]] = j
+                            hit_counts[i] += 1
+                        else:
+                            hit_counts[i] = -1
     return result, hits, hit_counts
 
 
