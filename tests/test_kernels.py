@@ -645,10 +645,9 @@ def test_occlusion_pieces_match_their_references(light):
     assert np.array_equal(boxes, run_boxes_reference(volume.vertices, volume.faces, used, starts, 1e-6))
     centres = geometry.boxes.mean(axis=1)
     everyone = np.ones(count, bool)
-    signs = np.where(volume.flipped, -1, 1).astype(np.int8) * volume.casting
     crossed = crossings_by_object(centres, np.arange(count), np.asarray(light, float), volume.vertices,
-                                  volume.faces, signs, used, starts, object_runs, boxes, everyone,
-                                  np.ones((count, count), bool), geometry.boxes)
+                                  volume.faces, volume.casting, volume.flipped, used, starts, object_runs, boxes,
+                                  everyone, np.ones((count, count), bool), geometry.boxes)
     per_object = np.zeros((len(used), count))
     per_object[np.arange(len(used)), face_objects[used]] = 1
     expected, ties, decided = segment_crossings(centres, light, volume.vertices, volume.faces[used],
@@ -661,6 +660,7 @@ def test_occlusion_pieces_match_their_references(light):
     assert np.array_equal(crossed[~grazing], expected[~grazing])
     # and the numpy definition the compiled count replaces (its sums in numpy's order: the grazing centres
     # may go either way here too)
+    signs = np.where(volume.flipped, -1, 1).astype(np.int8) * volume.casting
     definition = crossings_by_object_reference(centres, np.asarray(light, float), volume.vertices,
                                                volume.faces[used], signs[used], face_objects[used], count)
     definition[np.arange(count), np.arange(count)] = 0

@@ -36,6 +36,8 @@ BOX_PAD = 1e-3
 #: A point light's wedge (and so culling by reach and clamping) exists only if every vertex of the caster lies
 #: within this angle of its axis (a caster that surrounds the light cannot be bounded by one pyramid).
 MAX_CLAMP_ANGLE_DEG = 80.0
+#: Its cosine: what the per-light tests compare cosines with.
+CLAMP_COSINE = float(np.cos(np.radians(MAX_CLAMP_ANGLE_DEG)))
 
 
 @dataclass
@@ -168,7 +170,7 @@ def caster_wedges(vertices, geometry: ObjectGeometry, light: np.ndarray, measure
     axis, origin, e1, e2 = frames(geometry.boxes, light)
     widest, bounds, own, steepest, inverse_cosines = footprints(vertices, objects, origin, axis, e1, e2, light,
                                                                 measured, geometry.bounds)
-    usable = widest > np.cos(np.radians(MAX_CLAMP_ANGLE_DEG)) if light[3] else np.ones(len(axis), bool)
+    usable = widest > CLAMP_COSINE if light[3] else np.ones(len(axis), bool)
     return Wedges(axis, origin, planes_of(axis, origin, e1, e2, bounds, light), usable,
                   np.arccos(np.clip(widest, -1.0, 1.0)), own, steepest, inverse_cosines)
 
@@ -305,11 +307,11 @@ def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, mea
     count = len(geometry.boxes)
     wedges = caster_wedges(vertices, geometry, light, measured, reference)
     rough, listed = rough_reach(geometry, light, wedges, vertices, reference)
-    unusable = np.flatnonzero(~wedges.usable)  # no wedge: reach is the rough reach
     reach = np.zeros_like(rough)
-    reach[unusable] = rough[unusable]
     scale = geometry.scale
     if reference:
+        unusable = np.flatnonzero(~wedges.usable)  # no wedge: reach is the rough reach
+        reach[unusable] = rough[unusable]
         pairs = np.argwhere(rough & wedges.usable[:, None] & geometry.receivers[None, :])
         farthest, nearest = np.full((count, 7), -np.inf), np.full((count, 7), np.inf)
         for start in range(0, len(pairs), 2048):  # bounded memory: 96 candidate vertices per pair
@@ -320,14 +322,14 @@ def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, mea
             np.maximum.at(farthest, block[:, 0], extents[:, :, 0])
             np.minimum.at(nearest, block[:, 0], extents[:, :, 1])
         reaching = (reach & geometry.receivers[None, :]).any(axis=1)
+        farthest[unusable], nearest[unusable] = np.inf, -np.inf  # no wedge: it may reach anything
     else:
         from .kernels import pairs_of, reach_extents  # noqa: PLC0415  (numba loads only when needed)
 
-        pairs, runs = pairs_of(rough, wedges.usable, geometry.receivers, *listed)  # caster by caster
+        receivers = geometry.receivers
+        pairs, runs = pairs_of(rough, wedges.usable, receivers, *listed)  # caster by caster
         farthest, nearest, reaching = reach_extents(pairs, runs, geometry.boxes, wedges.planes, wedges.normals, scale,
-                                                    reach)
-        reaching[unusable] = (rough[unusable] & geometry.receivers[None, :]).any(axis=1)
-    farthest[~wedges.usable], nearest[~wedges.usable] = np.inf, -np.inf  # no wedge: it may reach anything
+                                                    reach, rough, wedges.usable, receivers)
     return reach, farthest, nearest, wedges, rough, reaching
 
 
@@ -567,10 +569,10 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     farthest_first = np.argsort(-np.linalg.norm(centres - light[:3] * light[3], axis=1))
     order, centres = order[farthest_first], centres[farthest_first]
     tested = len(order)
-    casting = volume.casting.view(np.int8)
-    signs = (casting - 2 * volume.flipped.view(np.int8)) * casting  # -1 flipped, 1 not, 0: not casting
     if reference:  # the casting triangles of the objects that may shadow a candidate
         face_objects = geometry.face_objects
+        casting = volume.casting.view(np.int8)
+        signs = (casting - 2 * volume.flipped.view(np.int8)) * casting  # -1 flipped, 1 not, 0: not casting
         used = np.flatnonzero(volume.casting & (alive & rough[:, candidates].any(axis=1))[face_objects])
         crossed = crossings_by_object_reference(centres, light, volume.vertices, volume.faces[used], signs[used],
                                                 face_objects[used], len(boxes))
@@ -580,13 +582,14 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
         # triangles) meets the box, or because their centre is lit: decided in the same order from the
         # triangles themselves, before any crossing is counted or any side built; only the candidates from
         # the first one that neither decides go further.
-        first = decided_by_caps(order, centres, light, alive, rough, boxes, volume.vertices, volume.faces, signs,
-                                runs.order, runs.starts, runs.object_runs, runs.boxes)
+        first = decided_by_caps(order, centres, light, alive, rough, boxes, volume.vertices, volume.faces,
+                                volume.casting, volume.flipped, runs.order, runs.starts, runs.object_runs, runs.boxes)
         if first == len(order):
             return alive, tested
         order, centres = order[first:], centres[first:]
-        crossed = crossings_by_object(centres, order, light, volume.vertices, volume.faces, signs, runs.order,
-                                      runs.starts, runs.object_runs, runs.boxes, alive, rough, boxes)  # (C, O)
+        crossed = crossings_by_object(centres, order, light, volume.vertices, volume.faces, volume.casting,
+                                      volume.flipped, runs.order, runs.starts, runs.object_runs, runs.boxes, alive,
+                                      rough, boxes)  # (C, O)
     # A centre the live casters do not shadow now stays lit as casters are culled: drop those candidates
     # before building the truncated surface, which only the remaining ones need.
     shaded = shaded_by_others(crossed, order, alive, rough)
@@ -652,7 +655,7 @@ def clamp_planes(geometry: ObjectGeometry, wedges: Wedges, reach: np.ndarray, fa
     count = len(geometry.boxes)
     normals = wedges.normals
     own, steepest = wedges.own, wedges.steepest  # measured for every casting object, a superset of ``wanted``
-    limit = np.cos(np.radians(MAX_CLAMP_ANGLE_DEG))
+    limit = CLAMP_COSINE
     if not reference:
         from .kernels import clamp_choice  # noqa: PLC0415  (numba loads only when needed)
 

@@ -1360,12 +1360,14 @@ def _box_support(n, row, low, high):
 
 
 @_parallel
-def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale, reach):
+def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale, reach, rough, usable, receivers):
     """The compiled ``cull.reach_and_extents`` after its pairs: for each (caster i, receiver j) pair,
     whether the caster's wedge meets the receiver's box (then ``reach[i, j]`` (O, O) is set, in place), and
     per caster the largest and smallest n · x over (wedge ∩ box) of its pairs' boxes for each of its
     ``normals`` (O, K, 3): (farthest (O, K), nearest (O, K), reaching (O,) bool: a pair of the caster's met),
-    -inf / inf for a caster without such a pair.
+    -inf / inf for a caster without such a pair. A caster without a wedge (``usable`` False) may reach what
+    its rough reach says (``rough`` (O, O): its row is copied into ``reach``; it reaches if that holds a
+    ``receivers`` box) and anything along any normal (inf / -inf).
     The 10 half-spaces of a pair are those of ``cull.farthest_extents`` (the box's six, the wedge's four,
     each pushed out by 1e-9 ``scale``); the pairs come caster by caster, ``runs`` (R + 1,) cutting them into
     one run per caster, each reduced by one thread.
@@ -1445,6 +1447,13 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale, reach):
                     for k in range(objectives):
                         farthest[i, k] = max(farthest[i, k], extents[k, 0])
                         nearest[i, k] = min(nearest[i, k], extents[k, 1])
+    for i in range(casters):  # no wedge: its pairs were not listed
+        if not usable[i]:
+            for j in range(casters):
+                reach[i, j] = rough[i, j]
+                reaching[i] = reaching[i] or (rough[i, j] and receivers[j])
+            for k in range(objectives):
+                farthest[i, k], nearest[i, k] = np.inf, -np.inf
     return farthest, nearest, reaching
 
 
@@ -1695,8 +1704,8 @@ def _edge_plane_value(p, q, opposite, light, x):
 
 
 @_jit
-def _point_crossings(x, o, light, vertices, faces, signs, face_order, chunk_starts, object_chunks, chunk_boxes,
-                     alive, rough, boxes, row, first_only):
+def _point_crossings(x, o, light, vertices, faces, casting, flipped, face_order, chunk_starts, object_chunks,
+                     chunk_boxes, alive, rough, boxes, row, first_only):
     """``crossings_by_object`` for one point x (the centre of o's box): the crossings per object added
     into ``row`` (O,); returns their total, or with ``first_only`` stops at the first and returns 1 (x is
     shaded), leaving ``row`` (then any array, even an empty one) untouched."""
@@ -1711,9 +1720,9 @@ def _point_crossings(x, o, light, vertices, faces, signs, face_order, chunk_star
                 continue
             for r in range(chunk_starts[k], chunk_starts[k + 1]):
                 f = face_order[r] if face_order.shape[0] else r  # empty: the identity
-                s = signs[f]
-                if s == 0:
+                if not casting[f]:
                     continue
+                s = -1 if flipped[f] else 1
                 a, b, d = vertices[faces[f, 0]], vertices[faces[f, 1]], vertices[faces[f, 2]]
                 nx, ny, nz = _normal(vertices, faces, f)
                 beyond = -s * (nx * (x[0] - a[0]) + ny * (x[1] - a[1]) + nz * (x[2] - a[2]))
@@ -1729,13 +1738,13 @@ def _point_crossings(x, o, light, vertices, faces, signs, face_order, chunk_star
 
 
 @_parallel
-def crossings_by_object(points, point_objects, light, vertices, faces, signs, face_order, chunk_starts,
+def crossings_by_object(points, point_objects, light, vertices, faces, casting, flipped, face_order, chunk_starts,
                         object_chunks, chunk_boxes, alive, rough, boxes):
     """(P, O) int: for point p (the centre of object ``point_objects[p]``'s box), how many casting
     triangles of each live object j that may reach that box (``rough[j, o]``) its segment to the light
-    crosses. ``signs`` (F,) is each triangle's orientation toward the light (0: edge-on, never crossed).
-    ``face_order`` lists the triangles object by object (empty: in their own order; those of ``signs`` 0
-    are skipped), cut into runs: run k is
+    crosses. ``casting`` and ``flipped`` (F,) bool are the volume's: a casting triangle is oriented toward the
+    light (reversed where flipped); the others are never crossed. ``face_order`` lists the triangles object
+    by object (empty: in their own order; those not casting are skipped), cut into runs: run k is
     ``face_order[chunk_starts[k]:chunk_starts[k + 1]]``, object j owns runs ``object_chunks[j]`` to
     ``object_chunks[j + 1]``, and ``chunk_boxes[k]`` (2, 3) is a padded box around run k's triangles.
     Crossed where the point is strictly beyond the triangle's plane and inside its light cone: the four
@@ -1743,8 +1752,8 @@ def crossings_by_object(points, point_objects, light, vertices, faces, signs, fa
     box, that the segment misses holds no crossed triangle, so its triangles are never looked at."""
     result = np.zeros((points.shape[0], alive.shape[0]), np.int64)
     for c in numba.prange(points.shape[0]):
-        _point_crossings(points[c], point_objects[c], light, vertices, faces, signs, face_order, chunk_starts,
-                         object_chunks, chunk_boxes, alive, rough, boxes, result[c], False)
+        _point_crossings(points[c], point_objects[c], light, vertices, faces, casting, flipped, face_order,
+                         chunk_starts, object_chunks, chunk_boxes, alive, rough, boxes, result[c], False)
     return result
 
 
@@ -1842,8 +1851,8 @@ def occlusion_verdicts(order, crossed, alive, rough, boxes, triangles, low, high
 
 
 @_jit
-def _cap_meets(o, box, alive, rough, vertices, faces, signs, face_order, chunk_starts, object_chunks, chunk_boxes):
-    """Whether a casting triangle (``signs`` ≠ 0) of a live caster other than o that may reach o's ``box``
+def _cap_meets(o, box, alive, rough, vertices, faces, casting, face_order, chunk_starts, object_chunks, chunk_boxes):
+    """Whether a casting triangle of a live caster other than o that may reach o's ``box``
     meets it, decided as the reference decides a surface triangle: its bounds against the box exactly, then
     the separating-axis test (which on its own, in rounded arithmetic, can call a corner one ulp outside
     the box inside). The runs of ``crossings_by_object`` whose boxes miss the box are skipped whole."""
@@ -1854,7 +1863,7 @@ def _cap_meets(o, box, alive, rough, vertices, faces, signs, face_order, chunk_s
                 if not _apart(chunk_boxes[k, 0], chunk_boxes[k, 1], box):
                     for r in range(chunk_starts[k], chunk_starts[k + 1]):
                         f = face_order[r] if face_order.shape[0] else r
-                        if signs[f] == 0:
+                        if not casting[f]:
                             continue
                         p, q, t = vertices[faces[f, 0]], vertices[faces[f, 1]], vertices[faces[f, 2]]
                         if not _triangle_apart(p, q, t, box) and _triangle_meets_box(p, q, t, centre, half):
@@ -1872,8 +1881,8 @@ def _triangle_apart(p, q, t, box):
 
 
 @_parallel
-def decided_by_caps(order, centres, light, alive, rough, boxes, vertices, faces, signs, face_order, chunk_starts,
-                    object_chunks, chunk_boxes):
+def decided_by_caps(order, centres, light, alive, rough, boxes, vertices, faces, casting, flipped, face_order,
+                    chunk_starts, object_chunks, chunk_boxes):
     """The first, cheap half of ``occlusion_verdicts``: how many of the candidates ``order``, from the first,
     keep their volume because their box meets a casting triangle of the others (part of the others' volume
     surface: its light cap) or their box's centre (``centres``) is lit by the others — decided without the
@@ -1892,10 +1901,10 @@ def decided_by_caps(order, centres, light, alive, rough, boxes, vertices, faces,
         stop = min(start + block, count)
         for c in numba.prange(start, stop):
             o = order[c]
-            decided[c] = _cap_meets(o, boxes[o], alive, rough, vertices, faces, signs, face_order, chunk_starts,
+            decided[c] = _cap_meets(o, boxes[o], alive, rough, vertices, faces, casting, face_order, chunk_starts,
                                     object_chunks, chunk_boxes) or _point_crossings(
-                centres[c], o, light, vertices, faces, signs, face_order, chunk_starts, object_chunks, chunk_boxes,
-                alive, rough, boxes, no_row, True) == 0  # the box's centre is lit by the others
+                centres[c], o, light, vertices, faces, casting, flipped, face_order, chunk_starts, object_chunks,
+                chunk_boxes, alive, rough, boxes, no_row, True) == 0  # the box's centre is lit by the others
         for c in range(start, stop):
             if not decided[c]:
                 return c
