@@ -581,42 +581,53 @@ def pair_planes(wedges, boxes, i, j, scale):
     return planes, margins, apexes, found
 
 
-def test_vertex_search_shortcuts_give_the_full_enumeration():
-    """The two shortcuts of a pair's vertex search on a level with a floor, pair by pair under its lights:
-    a slab — the floor under a caster — whose 8 edge crossings ``_slab_vertices`` accepts has the
-    extents of the full enumeration bit for bit, and the full search (which stops after the corners of a
-    box whose best corners are vertices) finds the pairs that meet and their extents as the reference's
-    programmes (``cull.farthest_extents``, solved with numpy) do, to rounding; both shortcuts are taken."""
+@pytest.mark.parametrize("scene", ["level", "zdm2"])
+def test_clipped_vertices_give_the_enumeration_and_the_programmes(scene):
+    """A pair's vertex search, pair by pair under several lights, on a level with a floor and on a
+    many-object mesh: clipping (``_clipped_vertices``) finds a vertex only where the enumeration of triples
+    of planes (``_box_wedge_vertices``) does, and then the same extents to rounding; the enumeration finds
+    the pairs that meet and their extents as the reference's numpy programmes (``cull.farthest_extents``)
+    do; clipping and the corner shortcut (a box whose best corners are vertices) are both taken. (A pair
+    that clipping finds empty and the enumeration does not — a touch within the slack — occurs in neither
+    scene; ``reach_extents`` then takes the enumeration's answer.)"""
+    from conftest import MESHES
     from svgeom import kernels
     from svgeom.cull import caster_wedges, farthest_extents
 
-    prepared = prepare(hidden_caster_level())
+    if scene == "level":
+        prepared, lights = prepare(hidden_caster_level()), LEVEL_LIGHTS
+    else:
+        prepared, lights = prepare([MESHES / "zdm2.obj"]), [(0.6, 1.2, 0.9, 1.0), (0.3, 1.0, 0.2, 0.0)]
     geometry = prepared.geometry
     scale, boxes = geometry.scale, geometry.boxes
     slack = 2e-9 * scale
-    margin = 1e-9 * scale + slack + 1e-9 * scale
-    slabs = settled = 0
-    for light in np.asarray(LEVEL_LIGHTS, float):
+    clipped = settled = 0
+    for light in np.asarray(lights, float):
         wedges = caster_wedges(prepared.vertices, geometry, light, np.ones(len(geometry.roles), bool))
         for i in np.flatnonzero(wedges.usable):
             normals = np.ascontiguousarray(wedges.normals[i])
+            lines, limits = np.empty((6, 6)), np.empty((6, 2))
+            clippable = kernels._wedge_lines(pair_planes(wedges, boxes, i, i, scale)[0], lines, limits)
             for j in range(len(boxes)):
                 planes, margins, apexes, apex_found = pair_planes(wedges, boxes, i, j, scale)
                 full = np.tile([-np.inf, np.inf], (7, 1))
                 met = kernels._box_wedge_vertices(planes, apexes, apex_found, normals, slack, full, np.empty(3),
                                                   np.empty((2, 3)), np.empty((8, 4)), margins, False)
-                slab = np.tile([-np.inf, np.inf], (7, 1))
-                if kernels._slab_vertices(planes, normals, slab, np.empty(3), margins, margin):
-                    slabs += 1
-                    assert met and np.array_equal(slab, full), (i, j)
                 reference = farthest_extents(wedges, boxes, np.array([i]), np.array([j]), scale)[0]
                 assert met == (reference[0, 0] > -np.inf), (i, j)
-                if met:
-                    assert np.allclose(full, reference, rtol=0, atol=1e-9 * scale), (i, j)
-                    low, high = boxes[j, 0] - 1e-9 * scale, boxes[j, 1] + 1e-9 * scale
-                    supports = np.array([kernels._box_support(normals, k, low, high) for k in range(7)])
-                    settled += bool(np.array_equal(full, supports))
-    assert slabs > 5 and settled > 5
+                if not met:
+                    continue
+                assert np.allclose(full, reference, rtol=0, atol=1e-9 * scale), (i, j)
+                low, high = boxes[j, 0] - 1e-9 * scale, boxes[j, 1] + 1e-9 * scale
+                supports = np.array([kernels._box_support(normals, k, low, high) for k in range(7)])
+                settled += bool(np.array_equal(full, supports))
+                cut = np.tile([-np.inf, np.inf], (7, 1))
+                if clippable and kernels._clipped_vertices(planes, apexes, apex_found, lines, limits, normals, slack,
+                                                           cut, np.empty(3), np.empty((2, 3)), np.empty((8, 4)),
+                                                           margins):
+                    clipped += 1
+                    assert np.allclose(cut, full, rtol=0, atol=1e-12 * scale), (i, j)
+    assert clipped > 20 and settled > 5
 
 
 @pytest.mark.parametrize("light", [(0.6, 1.2, 0.9, 1.0), (0.3, 1.0, 0.2, 0.0)], ids=["point", "directional"])

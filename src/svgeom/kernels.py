@@ -1195,30 +1195,17 @@ def _one_side(depths, c0, c1, c2, c3, h, margins):
 
 
 @_jit
-def _box_wedge_vertices(planes, apexes, apex_found, normals, slack, result, point, bounds, depths, margins,
-                        any_only):
-    """The vertices of (box ∩ wedge): ``planes`` (10, 4) are the box's six half-spaces (x_k <= high_k, then
-    -x_k <= -low_k) and the wedge's four, all pushed out already. Every vertex where three planes meet —
-    the box's 8 corners, its 12 edges against each wedge plane, its 6 faces against each line of two wedge
-    planes, the wedge's own 4 corners (``apexes``, found once per caster) — kept when regular and within
-    ``slack`` of every half-space: the enumeration of ``cull.farthest_extents`` (the reference), each kind
-    solved in the few operations its unit box rows leave. With ``any_only``, returns at the first vertex;
-    else widens ``result`` (K, 2) over the caster's ``normals`` (K, 3) at each. Returns whether there is
-    one.
-
-    A vertex on wedge plane w lies within the slack of the box only if the box's corners are not all on
-    one side of w, farther than ``margins`` (4, per plane: 4 slack |g|_1, more than the slack can move
-    g · x over): an edge whose two ends, a face whose four corners, lie so have no vertex on w, and a box
-    whose corners all lie so inside every plane has its corners for vertices. Those are skipped, with the
-    same answers. And where, for every objective, the box corner that is best over the whole box is a
-    vertex, no other vertex can do better than the box itself, so the search stops after the corners —
-    exact, where the full enumeration could still accept a vertex up to ``slack`` outside the box (its
-    rounding allowance): the extents then differ from the reference's by at most |n|_1 slack, a
-    conservative bound either way (a caster's own box usually ends so: 147 of the 199 on the
-    200-object level under its first point light).
-    ``point`` (3,), ``bounds`` (2, 3) and ``depths`` (8, 4) are the caller's scratch, and shared arrays are
-    indexed, not sliced: in a thread, each allocation or view of a shared array is a lock or an atomic
-    reference count that the other threads contend for."""
+def _corner_vertices(planes, normals, slack, result, point, bounds, depths, margins, any_only):
+    """The box's 8 corners within ``slack`` of the wedge (``planes`` as in ``_box_wedge_vertices``), each
+    widening ``result`` (K, 2) over ``normals`` (K, 3) unless ``any_only``; keeps each corner's depth
+    beyond each wedge plane in ``depths`` (8, 4) and the box's bounds in ``bounds`` (2, 3). Returns
+    (found, complete): complete where no other vertex can change the answer — with ``any_only``, one was
+    found; a box whose corners all lie inside every wedge plane by more than ``margins`` has its corners
+    for vertices (the enumeration's own answer); and where, for every objective, the corner that is best
+    over the whole box is a vertex, no other vertex does better than the box itself (exact, where the
+    enumeration could still accept a vertex up to ``slack`` outside the box, its rounding allowance; a
+    caster's own box usually ends so: 147 of the 199 on the 200-object level under its first point
+    light)."""
     low, high = bounds[0], bounds[1]
     for k in range(3):
         low[k], high[k] = -planes[3 + k, 3], planes[k, 3]
@@ -1235,19 +1222,42 @@ def _box_wedge_vertices(planes, apexes, apex_found, normals, slack, result, poin
         if feasible:
             found = True
             if any_only:
-                return True
+                return True, True
             _visit(result, normals, point)
     if inside:
-        return found
-    if found and not any_only:
-        settled = True  # every objective's best corner of the box is a vertex: no other can beat it
+        return found, True
+    if found:
         for k in range(normals.shape[0]):
             largest, smallest = _box_support(normals, k, low, high)
             if result[k, 0] < largest or result[k, 1] > smallest:
-                settled = False
-                break
-        if settled:
-            return True
+                return True, False
+        return True, True  # every objective's best corner of the box is a vertex
+    return False, False
+
+
+@_jit
+def _box_wedge_vertices(planes, apexes, apex_found, normals, slack, result, point, bounds, depths, margins,
+                        any_only):
+    """The vertices of (box ∩ wedge): ``planes`` (10, 4) are the box's six half-spaces (x_k <= high_k, then
+    -x_k <= -low_k) and the wedge's four, all pushed out already. Every vertex where three planes meet —
+    the box's 8 corners (``_corner_vertices``), its 12 edges against each wedge plane, its 6 faces against
+    each line of two wedge planes, the wedge's own 4 corners (``apexes``, found once per caster) — kept
+    when regular and within ``slack`` of every half-space: the enumeration of ``cull.farthest_extents``
+    (the reference), each kind solved in the few operations its unit box rows leave. With ``any_only``,
+    returns at the first vertex; else widens ``result`` (K, 2) over the caster's ``normals`` (K, 3) at
+    each. Returns whether there is one.
+
+    A vertex on wedge plane w lies within the slack of the box only if the box's corners are not all on
+    one side of w, farther than ``margins`` (4, per plane: 4 slack |g|_1, more than the slack can move
+    g · x over): an edge whose two ends, a face whose four corners, lie so have no vertex on w. Those are
+    skipped, with the same answers.
+    ``point`` (3,), ``bounds`` (2, 3) and ``depths`` (8, 4) are the caller's scratch, and shared arrays are
+    indexed, not sliced: in a thread, each allocation or view of a shared array is a lock or an atomic
+    reference count that the other threads contend for."""
+    found, complete = _corner_vertices(planes, normals, slack, result, point, bounds, depths, margins, any_only)
+    if complete:
+        return found
+    low, high = bounds[0], bounds[1]
     for a in range(3):  # two box planes (an edge along axis a) and a wedge plane
         b, c = (a + 1) % 3, (a + 2) % 3
         for side in range(4):
@@ -1305,43 +1315,122 @@ def _box_wedge_vertices(planes, apexes, apex_found, normals, slack, result, poin
 
 
 @_jit
-def _slab_vertices(planes, normals, result, point, margins, margin):
-    """Whether (box ∩ wedge) is the wedge between two opposite faces of the box — a floor under a caster:
-    then its vertices are where the wedge's four edges (the lines of adjacent wedge planes) cross those
-    faces, and this widens ``result`` (K, 2) over the caster's ``normals`` (K, 3) at those 8 points alone
-    instead of enumerating every triple of planes. ``planes`` as in ``_box_wedge_vertices``.
-
-    The faces are those across the box's thinnest axis a. Each crossing is solved as the enumeration
-    solves a face against two wedge planes (the same bits), and must lie inside the face by more than
-    ``margin`` and inside the other two wedge planes by more than their ``margins``: on the wedge's
-    edge, not on the line's far side of the light. When all 8 do, the light lies outside the slab, the
-    wedge's section by each face is the quadrilateral of its 4 crossings, and the wedge inside the slab
-    is the hull of the two, within the box's other four faces: exactly the 8 vertices. Returns False as
-    soon as one crossing fails (the points widened so far are vertices the enumeration also finds)."""
-    low0, low1, low2 = -planes[3, 3], -planes[4, 3], -planes[5, 3]
-    size0, size1, size2 = planes[0, 3] - low0, planes[1, 3] - low1, planes[2, 3] - low2
-    a = 0 if size0 <= size1 and size0 <= size2 else (1 if size1 <= size2 else 2)
-    b, c = (a + 1) % 3, (a + 2) % 3
-    for side in range(2):
-        point[a] = planes[a, 3] if side else -planes[3 + a, 3]
-        for edge in range(4):
-            p, q = 6 + (edge >> 1), 8 + (edge & 1)  # adjacent: one plane of each pair of opposites
-            largest = max(1.0, abs(planes[p, 0]), abs(planes[p, 1]), abs(planes[p, 2]), abs(planes[q, 0]),
-                          abs(planes[q, 1]), abs(planes[q, 2]))
-            determinant = planes[p, b] * planes[q, c] - planes[p, c] * planes[q, b]
-            if not abs(determinant) > 1e-12 * largest ** 3:
+def _wedge_lines(planes, lines, limits):
+    """The lines where the wedge's planes (rows 6–9 of ``planes``, pushed out) meet two by two, for
+    ``_clipped_vertices``: per pair p < q, a point on both planes and their direction g_p × g_q (``lines``
+    (6, 6)), and the part of the line inside the other two planes, as the line's parameters from and to
+    (``limits`` (6, 2); from > to where no part is). Pairs of exactly parallel planes (a prism's opposite
+    sides) have no line and are left empty. Returns False where two planes are nearly but not exactly
+    parallel: their line is ill-conditioned, and the caster's pairs are enumerated instead."""
+    pair = 0
+    for p in range(6, 10):
+        for q in range(p + 1, 10):
+            gx, gy, gz, hp = planes[p, 0], planes[p, 1], planes[p, 2], planes[p, 3]
+            kx, ky, kz, hq = planes[q, 0], planes[q, 1], planes[q, 2], planes[q, 3]
+            dx, dy, dz = gy * kz - gz * ky, gz * kx - gx * kz, gx * ky - gy * kx
+            dd = dx * dx + dy * dy + dz * dz
+            gg, kk, gk = gx * gx + gy * gy + gz * gz, kx * kx + ky * ky + kz * kz, gx * kx + gy * ky + gz * kz
+            limits[pair, 0], limits[pair, 1] = 1.0, 0.0
+            if dd == 0.0:
+                pair += 1
+                continue
+            if not dd > 1e-20 * gg * kk:
                 return False
-            rg, rh = planes[p, 3] - planes[p, a] * point[a], planes[q, 3] - planes[q, a] * point[a]
-            point[b] = (rg * planes[q, c] - planes[p, c] * rh) / determinant
-            point[c] = (planes[p, b] * rh - rg * planes[q, b]) / determinant
-            if not (-planes[3 + b, 3] + margin < point[b] < planes[b, 3] - margin
-                    and -planes[3 + c, 3] + margin < point[c] < planes[c, 3] - margin):
-                return False
-            if not (_wedge_depth(planes, 13 - p, point) < -margins[7 - p]
-                    and _wedge_depth(planes, 17 - q, point) < -margins[11 - q]):
-                return False  # 13 - p, 17 - q: the planes opposite p and q
-            _visit(result, normals, point)
+            a, b = (hp * kk - hq * gk) / dd, (hq * gg - hp * gk) / dd  # a g + b k is on both planes
+            lines[pair, 0], lines[pair, 1], lines[pair, 2] = a * gx + b * kx, a * gy + b * ky, a * gz + b * kz
+            lines[pair, 3], lines[pair, 4], lines[pair, 5] = dx, dy, dz
+            start, stop = -np.inf, np.inf
+            for r in range(6, 10):
+                if r == p or r == q:
+                    continue
+                offset = (planes[r, 0] * lines[pair, 0] + planes[r, 1] * lines[pair, 1]
+                          + planes[r, 2] * lines[pair, 2] - planes[r, 3])
+                slope = planes[r, 0] * dx + planes[r, 1] * dy + planes[r, 2] * dz
+                if slope > 0.0:
+                    stop = min(stop, -offset / slope)
+                elif slope < 0.0:
+                    start = max(start, -offset / slope)
+                elif offset > 0.0:
+                    start, stop = 1.0, 0.0
+            limits[pair, 0], limits[pair, 1] = start, stop
+            pair += 1
     return True
+
+
+@_jit
+def _clipped_vertices(planes, apexes, apex_found, lines, limits, normals, slack, result, point, bounds, depths,
+                      margins):
+    """(box ∩ wedge)'s vertices by clipping instead of by enumerating triples of planes: the box's corners within
+    ``slack`` of the wedge (``_corner_vertices``, with its shortcuts and ``margins``), its 12 edges clipped to the
+    wedge's four planes (the ends inside an edge lie on a wedge plane), and the wedge's lines (``_wedge_lines``:
+    each already cut to the part inside the wedge) clipped to the box (their ends lie on a box face, or are the
+    wedge's own corners). Every vertex of the polytope is one of those: where three box planes, two and a wedge
+    plane, one and two wedge planes, or three wedge planes meet. Widens ``result`` (K, 2) over the caster's
+    ``normals`` (K, 3) at each, and returns whether there was one; where there is none the caller enumerates, so
+    that a box the wedge only touches within the slack is decided as the enumeration decides it. A few operations
+    per candidate where the enumeration solves and checks ten planes: the extents are the polytope's to rounding,
+    where the enumeration's may reach up to ``slack`` outside it — except at the wedge's own corners (``apexes``),
+    which it takes as the enumeration does, within the slack: near the light of a thin wedge, a corner of three
+    planes can lie within the slack of the fourth yet far from the polytope (4.7e-5 on zdm2, whose slack is 3e-6).
+    ``bounds`` (2, 3) and ``depths`` (8, 4) are scratch, and the box is ``planes``' rows 0–5."""
+    found, complete = _corner_vertices(planes, normals, slack, result, point, bounds, depths, margins, False)
+    if complete:
+        return found
+    for t in range(4):
+        if apex_found[t]:
+            for k in range(3):
+                point[k] = apexes[t, k]
+            if _in_box(bounds, point, slack, -1) and _in_wedge(planes, point, slack):
+                found = True
+                _visit(result, normals, point)
+    for a in range(3):  # an edge along axis a, from its low corner c0 to its high corner c1
+        b, c = (a + 1) % 3, (a + 2) % 3
+        low, high = -planes[3 + a, 3], planes[a, 3]
+        for side in range(4):
+            c0 = ((side & 1) << b) | (((side >> 1) & 1) << c)
+            c1 = c0 | (1 << a)
+            start, stop = 0.0, 1.0
+            for h in range(4):
+                d0, d1 = depths[c0, h], depths[c1, h]
+                if d0 > 0.0 and d1 > 0.0:
+                    start = 2.0
+                    break
+                if d0 > 0.0:
+                    start = max(start, d0 / (d0 - d1))
+                elif d1 > 0.0:
+                    stop = min(stop, d0 / (d0 - d1))
+            if not start <= stop:
+                continue
+            point[b] = planes[b, 3] if side & 1 else -planes[3 + b, 3]
+            point[c] = planes[c, 3] if side & 2 else -planes[3 + c, 3]
+            for t in (start, stop):
+                if 0.0 < t < 1.0:
+                    point[a] = low + t * (high - low)
+                    found = True
+                    _visit(result, normals, point)
+    for pair in range(6):
+        start, stop = limits[pair, 0], limits[pair, 1]
+        for k in range(3):
+            if not start <= stop:
+                break
+            origin, direction = lines[pair, k], lines[pair, 3 + k]
+            low, high = -planes[3 + k, 3], planes[k, 3]
+            if direction == 0.0:
+                if origin < low or origin > high:
+                    start = np.inf
+            else:
+                enter, leave = (low - origin) / direction, (high - origin) / direction
+                if enter > leave:
+                    enter, leave = leave, enter
+                start, stop = max(start, enter), min(stop, leave)
+        if not start <= stop:
+            continue
+        for t in (start, stop):
+            for k in range(3):
+                point[k] = lines[pair, k] + t * lines[pair, 3 + k]
+            found = True
+            _visit(result, normals, point)
+    return found
 
 
 @_jit
@@ -1372,15 +1461,17 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale, reach, rough
     each pushed out by 1e-9 ``scale``); the pairs come caster by caster, ``runs`` (R + 1,) cutting them into
     one run per caster, each reduced by one thread.
 
-    Three shortcuts give the same answers as solving every programme. Every vertex the enumeration can
-    accept lies in the box widened by ``margin`` (its push plus the feasibility slack, and a hair more for
-    rounding), so a pair whose widened box lies beyond one wedge plane (by more than the slack) meets
-    nothing; a pair whose widened box cannot move its caster's extents past the values already found
-    needs only whether it meets, which the first vertex found answers; and a box deep inside the wedge
-    has its corners for vertices (``_box_wedge_vertices``). On the generated 2,000-object level with a
-    point light, a quarter of the pairs are separated and an eighth bounded; on zdm2 under its sun, a
-    quarter of the pairs lie inside. A fourth, a box whose best corner for every objective is a vertex,
-    gives the box's own extents, within the slack of what the full enumeration gives."""
+    A pair's programme is solved by listing the vertices of (wedge ∩ box), after three shortcuts. Every
+    vertex the enumeration can accept lies in the box widened by ``margin`` (its push plus the feasibility
+    slack, and a hair more for rounding), so a pair whose widened box lies beyond one wedge plane (by more
+    than the slack) meets nothing; a pair whose widened box cannot move its caster's extents past the
+    values already found needs only whether it meets, which the first vertex found answers; and the box's
+    corners may settle the rest (``_corner_vertices``). The vertices are then found by clipping the box's
+    edges to the wedge and the wedge's edges to the box (``_clipped_vertices``), and only where that finds
+    none by enumerating every triple of planes within the slack (``_box_wedge_vertices``, the reference's
+    method), so that which pairs meet is the reference's answer and the extents are the reference's to
+    rounding (and no wider than the polytope's). In one process on the same pairs, one thread: clipping
+    took zdm2's point light from 2.3 to 1.1 ms and the 200-object level's from 0.6-0.8 to 0.27 ms."""
     casters, objectives = normals.shape[0], normals.shape[1]
     reaching = np.zeros(casters, np.bool_)
     farthest = np.full((casters, objectives), -np.inf)
@@ -1396,6 +1487,7 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale, reach, rough
         depths, margins = np.empty((8, 4)), np.empty(4)
         apexes, apex_found = np.empty((4, 3)), np.zeros(4, np.bool_)
         caster_normals = np.empty((objectives, 3))  # this thread's own
+        lines, limits = np.empty((6, 6)), np.empty((6, 2))
         for k in range(3):  # the box's six normals: x_k <= high_k, then -x_k <= -low_k
             for axis in range(3):
                 planes[k, axis] = 1.0 if axis == k else 0.0
@@ -1414,6 +1506,7 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale, reach, rough
             for t in range(4):  # the wedge's own corners: the planes other than 6 + t
                 i0, i1, i2 = _WEDGE_TRIPLES[t, 0], _WEDGE_TRIPLES[t, 1], _WEDGE_TRIPLES[t, 2]
                 apex_found[t], apexes[t, 0], apexes[t, 1], apexes[t, 2] = _solve3(planes, i0, i1, i2)
+            clippable = _wedge_lines(planes, lines, limits)
             for p in range(runs[run], runs[run + 1]):
                 j = pairs[p, 1]
                 for k in range(3):
@@ -1440,9 +1533,10 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale, reach, rough
                     continue
                 for k in range(objectives):
                     extents[k, 0], extents[k, 1] = -np.inf, np.inf
-                if _slab_vertices(planes, caster_normals, extents, point, margins, margin) or _box_wedge_vertices(
-                        planes, apexes, apex_found, caster_normals, slack, extents, point, bounds, depths, margins,
-                        False):
+                met = clippable and _clipped_vertices(planes, apexes, apex_found, lines, limits, caster_normals,
+                                                      slack, extents, point, bounds, depths, margins)
+                if met or _box_wedge_vertices(planes, apexes, apex_found, caster_normals, slack, extents, point,
+                                              bounds, depths, margins, False):
                     reach[i, j] = reaching[i] = True
                     for k in range(objectives):
                         farthest[i, k] = max(farthest[i, k], extents[k, 0])
