@@ -553,7 +553,7 @@ def test_reach_and_extents_match_the_programmes_solved_in_full(light):
     assert np.allclose(wedge_planes(*frames, bounds, light), wedge_planes_reference(*frames, bounds, light),
                        rtol=1e-12, atol=1e-12 * geometry.scale)
     # and the clamp planes chosen from them, compiled and in numpy, bit for bit
-    reach, farthest, nearest, wedges, _, _ = fast
+    reach, farthest, nearest, wedges, *_ = fast
     alive = np.arange(len(geometry.roles)) % 5 != 0
     planes = clamp_planes(geometry, wedges, reach, farthest, nearest, alive)
     assert plane_is_set(planes[0]).sum() > 40

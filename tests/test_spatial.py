@@ -71,9 +71,25 @@ def test_reach_through_the_tree_keeps_every_pair_of_the_all_pairs_form(seed):
         assert slow.sum() > 120 and (fast & ~slow).sum() <= 0.01 * slow.sum()  # and adds next to none
 
 
-def test_occlusion_filter_through_the_tree_matches_the_all_pairs_loop():
-    """``kernels.occlusion_testable`` asks the tree which boxes a corner's segment meets; the plain loop
-    over every caster, written here, must find the same candidates testable."""
+def caster_lists(rough, rng):
+    """``tree_reach``'s lists of a reach matrix: each row's True columns (shuffled: the tree's order is its
+    own), or -1 for a row of more than ``kernels._HITS``."""
+    from svgeom.kernels import _HITS
+
+    hits, counts = np.zeros((len(rough), _HITS), np.int32), np.zeros(len(rough), np.int64)
+    for i, row in enumerate(rough):
+        columns = rng.permutation(np.flatnonzero(row))
+        counts[i] = len(columns) if len(columns) <= _HITS else -1
+        hits[i, :max(counts[i], 0)] = columns[:max(counts[i], 0)]
+    return hits, counts
+
+
+@pytest.mark.parametrize("density", [0.03, 0.7], ids=["listed", "through the tree"])
+def test_occlusion_filter_matches_the_all_pairs_loop(density):
+    """``kernels.occlusion_testable`` reads which casters may reach a box from the casters' lists
+    (``tree_reach``'s), or, where many casters have none (a dense reach), asks the tree which boxes a
+    corner's segment meets; the plain loop over every caster, written here, must find the same candidates
+    testable."""
     from svgeom.kernels import _segment_meets_box, occlusion_testable
 
     rng = np.random.default_rng(7)
@@ -82,9 +98,10 @@ def test_occlusion_filter_through_the_tree_matches_the_all_pairs_loop():
     boxes, tree = geometry.boxes, geometry.tree
     for light in (np.array([0.5, 0.2, 14.0, 1.0]), np.array([0.1, 0.3, 1.0, 0.0])):
         alive = rng.random(150) < 0.8
-        rough = rng.random((150, 150)) < 0.7
-        fast = occlusion_testable(boxes, light, alive, alive, rough, tree.centres, tree.radii, tree.child,
-                                  tree.start, tree.stop, tree.order)
+        rough = rng.random((150, 150)) < density
+        rough[np.arange(150), np.arange(150)] = True  # a caster's volume may meet its own box
+        fast = occlusion_testable(boxes, light, alive, alive, rough, *caster_lists(rough, rng), tree.centres,
+                                  tree.radii, tree.child, tree.start, tree.stop, tree.order)
         slow = np.zeros(150, bool)
         for o in np.flatnonzero(alive):
             corners = [np.array([boxes[o, i, 0], boxes[o, j, 1], boxes[o, k, 2]]) for i in (0, 1) for j in (0, 1)

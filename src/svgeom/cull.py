@@ -295,7 +295,8 @@ def farthest_extents(wedges: Wedges, boxes: np.ndarray, casters: np.ndarray, rec
 
 def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, measured: np.ndarray,
                       reference: bool = False):
-    """(reach (O, O) bool, farthest (O, 7), nearest (O, 7), wedges, rough (O, O) bool, reaching (O,) bool):
+    """(reach (O, O) bool, farthest (O, 7), nearest (O, 7), wedges, rough (O, O) bool, reaching (O,) bool,
+    listed: ``rough_reach``'s):
     caster i's volume may meet receiver j's box (exactly bounded; ``rough``: any box j, by bounding spheres;
     ``reaching``: it may meet some receiver's box — what culling by reach keeps); and per caster,
     over the receiver boxes it may meet, the largest and smallest n · x at which it can for each candidate
@@ -330,7 +331,7 @@ def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, mea
         pairs, runs = pairs_of(rough, wedges.usable, receivers, *listed)  # caster by caster
         farthest, nearest, reaching = reach_extents(pairs, runs, geometry.boxes, wedges.planes, wedges.normals, scale,
                                                     reach, rough, wedges.usable, receivers)
-    return reach, farthest, nearest, wedges, rough, reaching
+    return reach, farthest, nearest, wedges, rough, reaching, listed
 
 
 def rough_reach(geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, vertices=None,
@@ -530,21 +531,21 @@ def shaded_by_others(crossed: np.ndarray, order: np.ndarray, alive: np.ndarray, 
 
 
 def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, alive: np.ndarray,
-                   rough: np.ndarray, reference: bool = False):
+                   rough: np.ndarray, listed, reference: bool = False):
     """Cull the candidate casters whose box lies wholly inside the other remaining casters' volume.
 
-    ``alive`` (O,) marks casters whose volumes are present; ``rough`` (O, O) says which casters' volumes
-    may meet which boxes (``rough_reach``). Returns (the updated ``alive``, how many candidates needed the
-    exact test). Candidates one of whose box corners sees no other live caster's box on its way to the
-    light are lit there and skipped before any exact test (``kernels.occlusion_testable``). Each exact
-    test looks only at the casters whose volumes may meet the tested box: the others can neither cover it
-    nor cross its centre, so leaving them out changes no verdict. The centre crossings and the verdicts are
-    compiled (``kernels.crossings_by_object``, ``kernels.decided_by_caps``, ``kernels.occlusion_verdicts``): a
-    candidate whose box meets one of the others' casting triangles, or whose centre is lit, is decided
-    before any crossing is counted or any of their truncated sides built, which happens only for the
-    candidates from the first one neither decides. ``reference=True`` skips the
-    filter — every candidate gets the exact test, which must reach the same verdicts — and counts crossings
-    with ``crossings_by_object_reference``.
+    ``alive`` (O,) marks casters whose volumes are present; ``rough`` (O, O) says which casters' volumes may meet
+    which boxes (``rough_reach``; ``listed``: its lists of them, None from the reference). Returns (the updated
+    ``alive``, how many candidates needed the exact test). Candidates one of whose box corners sees no other live
+    caster's box on its way to the light are lit there and skipped before any exact test
+    (``kernels.occlusion_testable``). Each exact test looks only at the casters whose volumes may meet the tested
+    box: the others can neither cover it nor cross its centre, so leaving them out changes no verdict. The centre
+    crossings and the verdicts are compiled (``kernels.crossings_by_object``, ``kernels.decided_by_caps``,
+    ``kernels.occlusion_verdicts``): a candidate whose box meets one of the others' casting triangles, or whose
+    centre is lit, is decided before any crossing is counted or any of their truncated sides built, which happens
+    only for the candidates from the first one neither decides. ``reference=True`` skips the filter — every
+    candidate gets the exact test, which must reach the same verdicts — and counts crossings with
+    ``crossings_by_object_reference``.
     """
     if not reference:
         from .kernels import (  # noqa: PLC0415  (numba loads only when needed)
@@ -560,8 +561,8 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     boxes = geometry.boxes
     if not reference:
         tree = geometry.tree
-        candidates = candidates & occlusion_testable(boxes, light, alive, candidates, rough, tree.centres, tree.radii,
-                                                     tree.child, tree.start, tree.stop, tree.order)
+        candidates = candidates & occlusion_testable(boxes, light, alive, candidates, rough, *listed, tree.centres,
+                                                     tree.radii, tree.child, tree.start, tree.stop, tree.order)
     if not candidates.any():
         return alive, 0
     order = np.flatnonzero(candidates)
@@ -707,15 +708,15 @@ def reduce_for_receivers(volume, geometry: ObjectGeometry, cull: bool, clamp: bo
         runs = geometry.runs
         casting_objects = objects_casting(volume.casting, runs.order, runs.starts, runs.object_runs)
     measured = casting_objects if clamp else np.zeros_like(casting_objects)
-    reach, farthest, nearest, wedges, rough, reaching = reach_and_extents(vertices, geometry, light, measured,
-                                                                          reference)
+    reach, farthest, nearest, wedges, rough, reaching, listed = reach_and_extents(vertices, geometry, light,
+                                                                                  measured, reference)
     alive = casting_objects.copy()
     counts = {}
     if cull:
         alive &= reaching
         counts["culled_by_reach"] = int((casting_objects & ~alive).sum())
         before = alive.sum()
-        alive, counts["occlusion_tests"] = occlusion_cull(volume, geometry, alive, alive, rough, reference)
+        alive, counts["occlusion_tests"] = occlusion_cull(volume, geometry, alive, alive, rough, listed, reference)
         counts["culled_by_occlusion"] = int(before - alive.sum())
     planes, near = clamp_planes(geometry, wedges, reach, farthest, nearest, alive, reference) if clamp \
         else (None, None)

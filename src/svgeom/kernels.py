@@ -794,21 +794,84 @@ def _segment_meets_sphere(point, light, spheres, radii, n):
     return np.sqrt(ex * ex + ey * ey + ez * ez) <= radius * (1 + 1e-9) + 1e-12
 
 
+@_jit
+def _casters_by_box(alive, hits, hit_counts):
+    """(offsets (O + 1,), casters, unlisted): for each box o, the live casters whose lists (``hits``,
+    ``hit_counts``: ``tree_reach``'s) hold it, ``casters[offsets[o]:offsets[o + 1]]``; and the live casters
+    without a list (more than ``_HITS`` boxes), whose rows of ``rough`` must be read instead."""
+    count = alive.shape[0]
+    offsets = np.zeros(count + 1, np.int64)
+    unlisted_count = 0
+    for j in range(count):
+        if alive[j]:
+            if hit_counts[j] < 0:
+                unlisted_count += 1
+            for k in range(max(hit_counts[j], 0)):
+                offsets[hits[j, k] + 1] += 1
+    for o in range(count):
+        offsets[o + 1] += offsets[o]
+    casters, fill = np.empty(offsets[count], np.int64), offsets[:count].copy()
+    unlisted = np.empty(unlisted_count, np.int64)
+    unlisted_count = 0
+    for j in range(count):
+        if alive[j]:
+            if hit_counts[j] < 0:
+                unlisted[unlisted_count] = j
+                unlisted_count += 1
+            for k in range(max(hit_counts[j], 0)):
+                o = hits[j, k]
+                casters[fill[o]] = j
+                fill[o] += 1
+    return offsets, casters, unlisted
+
+
+@_jit
+def _corners_covered(boxes, light, rough, o, offsets, casters, unlisted, corner):
+    """Whether each of box o's 8 corners has its segment to the light meet the box of a live caster other
+    than o that may reach o (``_casters_by_box``'s lists, and the ``unlisted`` casters whose ``rough``
+    row says so); ``corner`` (3,) is scratch."""
+    for index in range(8):
+        corner[0] = boxes[o, (index >> 2) & 1, 0]
+        corner[1] = boxes[o, (index >> 1) & 1, 1]
+        corner[2] = boxes[o, index & 1, 2]
+        covered = False
+        for k in range(offsets[o], offsets[o + 1] + unlisted.shape[0]):
+            j = casters[k] if k < offsets[o + 1] else unlisted[k - offsets[o + 1]]
+            if j != o and rough[j, o] and _segment_meets_box(corner, light, boxes, j):
+                covered = True
+                break
+        if not covered:
+            return False
+    return True
+
+
 @_parallel
-def occlusion_testable(boxes, light, alive, candidates, rough, tree_centres, tree_radii, tree_child, tree_start,
-                       tree_stop, tree_order):
+def occlusion_testable(boxes, light, alive, candidates, rough, hits, hit_counts, tree_centres, tree_radii,
+                       tree_child, tree_start, tree_stop, tree_order):
     """(O,) bool: the candidate's box may lie wholly in the others' shadow.
 
     A point is in the shadow of caster j only if its segment to the light meets j's box, so a box can be
     wholly in the others' shadow only if each of its 8 corners sees some other live caster's box on its
     way to the light. Candidates failing this are lit somewhere and need no exact test; this is a
     conservative filter in front of the exact one, never a substitute for it. Only casters j whose volume
-    may meet the box at all (``rough[j, o]``) are looked at, found through the sphere tree
-    (``spatial.SphereTree``: a node whose sphere the segment misses holds no box it meets).
+    may meet the box at all (``rough[j, o]``) are looked at: read from the casters' lists of the boxes
+    they may meet (``hits``, ``hit_counts``: ``tree_reach``'s), turned into each box's list of casters —
+    a handful, where the segment of a lit corner crosses a long way of the sphere tree on a large level
+    (2,000 objects: 1.7 ms a light through the tree) —, or, where more than ``_HITS`` live casters have no
+    list, found through the sphere tree (``spatial.SphereTree``: a node whose sphere the segment misses
+    holds no box it meets).
     """
     count = boxes.shape[0]
     testable = np.zeros(count, np.bool_)
+    offsets, casters, unlisted = _casters_by_box(alive, hits, hit_counts)
     per_chunk = (count + _CHUNKS - 1) // _CHUNKS
+    if unlisted.shape[0] <= _HITS:
+        for chunk in numba.prange(_CHUNKS):
+            corner = np.empty(3)
+            for o in range(chunk * per_chunk, min((chunk + 1) * per_chunk, count)):
+                if candidates[o]:
+                    testable[o] = _corners_covered(boxes, light, rough, o, offsets, casters, unlisted, corner)
+        return testable
     for chunk in numba.prange(_CHUNKS):  # scratch allocated once a chunk, not once an object
         corner = np.empty(3)
         stack = np.empty(128, np.int64)
