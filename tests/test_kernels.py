@@ -581,6 +581,32 @@ def pair_planes(wedges, boxes, i, j, scale):
     return planes, margins, apexes, found
 
 
+@pytest.mark.parametrize("width, clippable", [(0.5, True), (1e-3, True), (1e-7, False)])
+def test_wedge_lines_refuse_a_thin_wedge_they_cannot_place(width, clippable):
+    """A point light's wedge of the given angular width (its opposite planes e ± width / 2 · axis through
+    the light): the lines of its planes lie on both their planes within a tenth of the slack, or, where the
+    opposite planes are so nearly parallel that their line cannot be placed that well, ``_wedge_lines``
+    says so (the caster is then enumerated)."""
+    from svgeom import kernels
+
+    scale = 10.0
+    slack, light = 2e-9 * scale, np.array([3.0, 4.0, 5.0])
+    axis, e1, e2 = np.eye(3)[2], np.eye(3)[0], np.eye(3)[1]
+    planes = np.zeros((10, 4))
+    for row, (e, sign) in enumerate([(e1, 1), (e1, -1), (e2, 1), (e2, -1)]):
+        g = sign * e - width / 2 * axis
+        planes[6 + row, :3], planes[6 + row, 3] = g, g @ light + 1e-9 * scale * np.linalg.norm(g)
+    lines, limits = np.empty((6, 6)), np.empty((6, 2))
+    assert kernels._wedge_lines(planes, lines, limits, slack) == clippable
+    if clippable:
+        pairs = [(p, q) for p in range(6, 10) for q in range(p + 1, 10)]
+        for (p, q), line in zip(pairs, lines):
+            for plane in (p, q):
+                assert abs(planes[plane, :3] @ line[:3] - planes[plane, 3]) <= 0.1 * slack
+        # the pyramid's four edges (adjacent planes) each run to infinity one way, from a corner near the light
+        assert all(np.isinf(limits[pair]).sum() == 1 for pair in (1, 2, 3, 4))
+
+
 @pytest.mark.parametrize("scene", ["level", "zdm2"])
 def test_clipped_vertices_give_the_enumeration_and_the_programmes(scene):
     """A pair's vertex search, pair by pair under several lights, on a level with a floor and on a
@@ -607,7 +633,7 @@ def test_clipped_vertices_give_the_enumeration_and_the_programmes(scene):
         for i in np.flatnonzero(wedges.usable):
             normals = np.ascontiguousarray(wedges.normals[i])
             lines, limits = np.empty((6, 6)), np.empty((6, 2))
-            clippable = kernels._wedge_lines(pair_planes(wedges, boxes, i, i, scale)[0], lines, limits)
+            clippable = kernels._wedge_lines(pair_planes(wedges, boxes, i, i, scale)[0], lines, limits, slack)
             for j in range(len(boxes)):
                 planes, margins, apexes, apex_found = pair_planes(wedges, boxes, i, j, scale)
                 full = np.tile([-np.inf, np.inf], (7, 1))

@@ -798,7 +798,8 @@ def _segment_meets_sphere(point, light, spheres, radii, n):
 def _casters_by_box(alive, hits, hit_counts):
     """(offsets (O + 1,), casters, unlisted): for each box o, the live casters whose lists (``hits``,
     ``hit_counts``: ``tree_reach``'s) hold it, ``casters[offsets[o]:offsets[o + 1]]``; and the live casters
-    without a list (more than ``_HITS`` boxes), whose rows of ``rough`` must be read instead."""
+    without a list (more than ``_HITS`` boxes, or a whole row: ``tree_reach``'s count -1), whose rows of
+    ``rough`` must be read instead."""
     count = alive.shape[0]
     offsets = np.zeros(count + 1, np.int64)
     unlisted_count = 0
@@ -1378,13 +1379,15 @@ def _box_wedge_vertices(planes, apexes, apex_found, normals, slack, result, poin
 
 
 @_jit
-def _wedge_lines(planes, lines, limits):
+def _wedge_lines(planes, lines, limits, slack):
     """The lines where the wedge's planes (rows 6–9 of ``planes``, pushed out) meet two by two, for
     ``_clipped_vertices``: per pair p < q, a point on both planes and their direction g_p × g_q (``lines``
     (6, 6)), and the part of the line inside the other two planes, as the line's parameters from and to
     (``limits`` (6, 2); from > to where no part is). Pairs of exactly parallel planes (a prism's opposite
-    sides) have no line and are left empty. Returns False where two planes are nearly but not exactly
-    parallel: their line is ill-conditioned, and the caster's pairs are enumerated instead."""
+    sides) have no line and are left empty. Returns False where a line's point misses its two planes by
+    more than a tenth of ``slack``: two nearly parallel planes (the opposite sides of a point light's
+    thin wedge: the point's error grows as 1 / width², 7e-7 at a width of 1e-4 on a scene of size 10)
+    make it ill-conditioned, and the caster's pairs are then enumerated instead."""
     pair = 0
     for p in range(6, 10):
         for q in range(p + 1, 10):
@@ -1397,10 +1400,12 @@ def _wedge_lines(planes, lines, limits):
             if dd == 0.0:
                 pair += 1
                 continue
-            if not dd > 1e-20 * gg * kk:
-                return False
             a, b = (hp * kk - hq * gk) / dd, (hq * gg - hp * gk) / dd  # a g + b k is on both planes
-            lines[pair, 0], lines[pair, 1], lines[pair, 2] = a * gx + b * kx, a * gy + b * ky, a * gz + b * kz
+            px, py, pz = a * gx + b * kx, a * gy + b * ky, a * gz + b * kz
+            if not (abs(gx * px + gy * py + gz * pz - hp) <= 0.1 * slack
+                    and abs(kx * px + ky * py + kz * pz - hq) <= 0.1 * slack):
+                return False  # (a nan, from a dd that underflows, fails too)
+            lines[pair, 0], lines[pair, 1], lines[pair, 2] = px, py, pz
             lines[pair, 3], lines[pair, 4], lines[pair, 5] = dx, dy, dz
             start, stop = -np.inf, np.inf
             for r in range(6, 10):
@@ -1431,10 +1436,11 @@ def _clipped_vertices(planes, apexes, apex_found, lines, limits, normals, slack,
     plane, one and two wedge planes, or three wedge planes meet. Widens ``result`` (K, 2) over the caster's
     ``normals`` (K, 3) at each, and returns whether there was one; where there is none the caller enumerates, so
     that a box the wedge only touches within the slack is decided as the enumeration decides it. A few operations
-    per candidate where the enumeration solves and checks ten planes: the extents are the polytope's to rounding,
-    where the enumeration's may reach up to ``slack`` outside it — except at the wedge's own corners (``apexes``),
-    which it takes as the enumeration does, within the slack: near the light of a thin wedge, a corner of three
-    planes can lie within the slack of the fourth yet far from the polytope (4.7e-5 on zdm2, whose slack is 3e-6).
+    per candidate where the enumeration solves and checks ten planes. The points are the polytope's vertices to
+    rounding, besides the box's corners and the wedge's own corners (``apexes``), taken within the slack as the
+    enumeration takes them (near the light of a thin wedge, a corner of three planes can lie within the slack of the
+    fourth yet far from the polytope: 4.7e-5 on zdm2, whose slack is 3e-6); the enumeration also takes edge and face
+    points up to the slack outside, so the extents lie between the polytope's and the enumeration's, to rounding.
     ``bounds`` (2, 3) and ``depths`` (8, 4) are scratch, and the box is ``planes``' rows 0–5."""
     found, complete = _corner_vertices(planes, normals, slack, result, point, bounds, depths, margins, False)
     if complete:
@@ -1532,8 +1538,9 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale, reach, rough
     corners may settle the rest (``_corner_vertices``). The vertices are then found by clipping the box's
     edges to the wedge and the wedge's edges to the box (``_clipped_vertices``), and only where that finds
     none by enumerating every triple of planes within the slack (``_box_wedge_vertices``, the reference's
-    method), so that which pairs meet is the reference's answer and the extents are the reference's to
-    rounding (and no wider than the polytope's). In one process on the same pairs, one thread: clipping
+    method), so that which pairs meet is the reference's answer, and the extents lie between the
+    polytope's own and the reference's (which takes points up to the slack outside it), to rounding. In one
+    process on the same pairs, one thread: clipping
     took zdm2's point light from 2.3 to 1.1 ms and the 200-object level's from 0.6-0.8 to 0.27 ms."""
     casters, objectives = normals.shape[0], normals.shape[1]
     reaching = np.zeros(casters, np.bool_)
@@ -1569,7 +1576,7 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale, reach, rough
             for t in range(4):  # the wedge's own corners: the planes other than 6 + t
                 i0, i1, i2 = _WEDGE_TRIPLES[t, 0], _WEDGE_TRIPLES[t, 1], _WEDGE_TRIPLES[t, 2]
                 apex_found[t], apexes[t, 0], apexes[t, 1], apexes[t, 2] = _solve3(planes, i0, i1, i2)
-            clippable = _wedge_lines(planes, lines, limits)
+            clippable = _wedge_lines(planes, lines, limits, slack)
             for p in range(runs[run], runs[run + 1]):
                 j = pairs[p, 1]
                 for k in range(3):
@@ -1710,7 +1717,8 @@ def tree_reach(tree_centres, tree_radii, tree_child, tree_start, tree_stop, tree
 
     Also (hits (O, ``_HITS``) int32, hit counts (O,)): each caster's objects met, in the order found, so that
     ``pairs_of`` need not scan the caster's row of the (O, O) matrix for its few pairs (on 2,000 objects
-    that scan was a millisecond a light); a count of -1 where a row met more than ``_HITS`` (then scanned)."""
+    that scan was a millisecond a light); a count of -1 where a row met more than ``_HITS``, or is True
+    throughout (a caster whose box holds the light, or whose cone is a half-space): then scanned."""
     count = centres.shape[0]
     result = np.zeros((count, count), np.bool_)
     hits = np.empty((count, _HITS), np.int32)
