@@ -215,6 +215,18 @@ def edge_counters(edge_offsets, edge_faces, edge_directions, weights, like):
 _EDGE_PARTS = 64
 
 
+#: Chunks a threaded kernel cuts its vertices or casters into (``_chunk``): per-object reductions keep a
+#: partial result per chunk, and per-caster loops allocate their scratch once per chunk, not once per item.
+_CHUNKS = 8
+
+
+@_jit
+def _chunk(index, count, parts=_CHUNKS):
+    """(start, stop): the items of part ``index`` of ``parts`` contiguous parts of ``count`` items."""
+    step = (count + parts - 1) // parts
+    return index * step, min((index + 1) * step, count)
+
+
 @_parallel
 def silhouette_sides(edges, counters):
     """``volumes.silhouette_reference`` (the definition) in two passes over the counters, a part of the edges
@@ -223,11 +235,10 @@ def silhouette_sides(edges, counters):
     reference's stable argsort, without the sort. Returns (oriented edges (S, 2), multiplicities (S,),
     edge ids (S,))."""
     count = counters.shape[0]
-    step = (count + _EDGE_PARTS - 1) // _EDGE_PARTS
     found = np.zeros(_EDGE_PARTS + 1, np.int64)
     for part in numba.prange(_EDGE_PARTS):
         n = 0
-        for e in range(part * step, min((part + 1) * step, count)):
+        for e in range(*_chunk(part, count, _EDGE_PARTS)):
             if counters[e] != 0:
                 n += 1
         found[part + 1] = n
@@ -237,7 +248,7 @@ def silhouette_sides(edges, counters):
     kept = np.empty(sides, np.int64)
     for part in numba.prange(_EDGE_PARTS):
         k = found[part]
-        for e in range(part * step, min((part + 1) * step, count)):
+        for e in range(*_chunk(part, count, _EDGE_PARTS)):
             if counters[e] != 0:
                 kept[k] = e
                 k += 1
@@ -865,11 +876,10 @@ def occlusion_testable(boxes, light, alive, candidates, rough, hits, hit_counts,
     count = boxes.shape[0]
     testable = np.zeros(count, np.bool_)
     offsets, casters, unlisted = _casters_by_box(alive, hits, hit_counts)
-    per_chunk = (count + _CHUNKS - 1) // _CHUNKS
     if unlisted.shape[0] <= _HITS:
         for chunk in numba.prange(_CHUNKS):
             corner = np.empty(3)
-            for o in range(chunk * per_chunk, min((chunk + 1) * per_chunk, count)):
+            for o in range(*_chunk(chunk, count)):
                 if candidates[o]:
                     testable[o] = _corners_covered(boxes, light, rough, o, offsets, casters, unlisted, corner)
         return testable
@@ -877,7 +887,7 @@ def occlusion_testable(boxes, light, alive, candidates, rough, hits, hit_counts,
         corner = np.empty(3)
         stack = np.empty(128, np.int64)
         keys, order = np.empty(8), np.empty(8, np.int64)
-        for o in range(chunk * per_chunk, min((chunk + 1) * per_chunk, count)):
+        for o in range(*_chunk(chunk, count)):
             if not candidates[o]:
                 continue
             every_corner = True
@@ -941,7 +951,6 @@ def _away(light):
     return _unit(-light[0], -light[1], -light[2])
 
 
-_CHUNKS = 8  # vertex chunks of the parallel per-object reductions (each with its own partial result)
 _BLOCK = 64  # vertices whose values ``wedge_footprints`` computes together before reducing them
 
 
@@ -1029,7 +1038,6 @@ def wedge_footprints(vertices, objects, origin, axis, e1, e2, light, measured, o
     own = np.full((_CHUNKS, count, 7), -np.inf)
     steepest = np.full((_CHUNKS, count, 7), np.inf)
     inverse = np.zeros((_CHUNKS, count, 4))
-    step = (vertices.shape[0] + _CHUNKS - 1) // _CHUNKS
     for chunk in numba.prange(_CHUNKS):
         dx, dy, dz = _away(light)
         # per vertex of a block: slant, rx, ry, rz, first, second, and the four inverses
@@ -1040,7 +1048,7 @@ def wedge_footprints(vertices, objects, origin, axis, e1, e2, light, measured, o
                 block[7, i] = _inverse(dx)
                 block[8, i] = _inverse(dy)
                 block[9, i] = _inverse(dz)
-        v, stop = chunk * step, min((chunk + 1) * step, vertices.shape[0])
+        v, stop = _chunk(chunk, vertices.shape[0])
         while v < stop:
             o, end = objects[v], v
             while end < stop and objects[end] == o:
@@ -1162,10 +1170,9 @@ def parallel_footprints(vertices, objects, centres, away):
     count = centres.shape[0]
     widest = np.zeros((_CHUNKS, count))
     nearest = np.full((_CHUNKS, count), np.inf)
-    step = (vertices.shape[0] + _CHUNKS - 1) // _CHUNKS
     ux, uy, uz = away[0], away[1], away[2]
     for chunk in numba.prange(_CHUNKS):
-        v, stop = chunk * step, min((chunk + 1) * step, vertices.shape[0])
+        v, stop = _chunk(chunk, vertices.shape[0])
         while v < stop:
             o, end = objects[v], v
             while end < stop and objects[end] == o:
@@ -1300,6 +1307,24 @@ def _corner_vertices(planes, normals, slack, result, point, bounds, depths, marg
 
 
 @_jit
+def _apex_vertices(planes, apexes, apex_found, normals, slack, result, point, bounds, any_only):
+    """The wedge's own corners (``apexes`` where ``apex_found``: three of its planes meet) within ``slack``
+    of the box ``bounds`` (2, 3) and of the fourth plane: whether there is one; each widens ``result`` (K, 2)
+    over ``normals`` (K, 3), or with ``any_only`` the first ends the search."""
+    found = False
+    for t in range(4):
+        if apex_found[t]:
+            for k in range(3):
+                point[k] = apexes[t, k]
+            if _in_box(bounds, point, slack, -1) and _in_wedge(planes, point, slack):
+                found = True
+                if any_only:
+                    return True
+                _visit(result, normals, point)
+    return found
+
+
+@_jit
 def _box_wedge_vertices(planes, apexes, apex_found, normals, slack, result, point, bounds, depths, margins,
                         any_only):
     """The vertices of (box ∩ wedge): ``planes`` (10, 4) are the box's six half-spaces (x_k <= high_k, then
@@ -1366,16 +1391,7 @@ def _box_wedge_vertices(planes, apexes, apex_found, normals, slack, result, poin
                         if any_only:
                             return True
                         _visit(result, normals, point)
-    for t in range(4):  # three wedge planes
-        if apex_found[t]:
-            for k in range(3):
-                point[k] = apexes[t, k]
-            if _in_box(bounds, point, slack, -1) and _in_wedge(planes, point, slack):
-                found = True
-                if any_only:
-                    return True
-                _visit(result, normals, point)
-    return found
+    return _apex_vertices(planes, apexes, apex_found, normals, slack, result, point, bounds, any_only) or found
 
 
 @_jit
@@ -1445,13 +1461,7 @@ def _clipped_vertices(planes, apexes, apex_found, lines, limits, normals, slack,
     found, complete = _corner_vertices(planes, normals, slack, result, point, bounds, depths, margins, False)
     if complete:
         return found
-    for t in range(4):
-        if apex_found[t]:
-            for k in range(3):
-                point[k] = apexes[t, k]
-            if _in_box(bounds, point, slack, -1) and _in_wedge(planes, point, slack):
-                found = True
-                _visit(result, normals, point)
+    found = _apex_vertices(planes, apexes, apex_found, normals, slack, result, point, bounds, False) or found
     for a in range(3):  # an edge along axis a, from its low corner c0 to its high corner c1
         b, c = (a + 1) % 3, (a + 2) % 3
         low, high = -planes[3 + a, 3], planes[a, 3]
@@ -1540,16 +1550,14 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale, reach, rough
     none by enumerating every triple of planes within the slack (``_box_wedge_vertices``, the reference's
     method), so that which pairs meet is the reference's answer, and the extents lie between the
     polytope's own and the reference's (which takes points up to the slack outside it), to rounding. In one
-    process on the same pairs, one thread: clipping
-    took zdm2's point light from 2.3 to 1.1 ms and the 200-object level's from 0.6-0.8 to 0.27 ms."""
+    process on the same pairs, one thread, clipping took zdm2's point light from 2.3 to 1.1 ms and the
+    200-object level's from 0.6-0.8 to 0.27 ms."""
     casters, objectives = normals.shape[0], normals.shape[1]
     reaching = np.zeros(casters, np.bool_)
     farthest = np.full((casters, objectives), -np.inf)
     nearest = np.full((casters, objectives), np.inf)
     inflate, slack = 1e-9 * scale, 2e-9 * scale
     margin = inflate + slack + 1e-9 * scale
-    run_count = runs.shape[0] - 1
-    per_chunk = (run_count + _CHUNKS - 1) // _CHUNKS
     for chunk in numba.prange(_CHUNKS):  # a chunk of runs, its scratch allocated once: see _box_wedge_vertices
         planes = np.empty((10, 4))
         extents = np.empty((objectives, 2))
@@ -1562,7 +1570,7 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale, reach, rough
             for axis in range(3):
                 planes[k, axis] = 1.0 if axis == k else 0.0
                 planes[3 + k, axis] = -1.0 if axis == k else 0.0
-        for run in range(chunk * per_chunk, min((chunk + 1) * per_chunk, run_count)):
+        for run in range(*_chunk(chunk, runs.shape[0] - 1)):
             i = pairs[runs[run], 0]
             for k in range(objectives):
                 for axis in range(3):
@@ -1726,10 +1734,9 @@ def tree_reach(tree_centres, tree_radii, tree_child, tree_start, tree_stop, tree
     point_light = light[3] != 0.0
     position = light[:3].copy()
     box_distance = np.zeros(count)  # row i: this thread's alone
-    per_chunk = (count + _CHUNKS - 1) // _CHUNKS
     for chunk in numba.prange(_CHUNKS):  # the stack allocated once a chunk, not once a caster
         stack = np.empty(128, np.int64)  # depth-first: at most one pending sibling per level
-        for i in range(chunk * per_chunk, min((chunk + 1) * per_chunk, count)):
+        for i in range(*_chunk(chunk, count)):
             if point_light:
                 inside, squares = True, 0.0  # np.linalg.norm's order: the reference's bits
                 for k in range(3):
