@@ -60,6 +60,11 @@ def _load_numba_without_blas_probe() -> None:
 _load_numba_without_blas_probe()
 
 _jit = numba.njit(cache=True, nogil=True)
+#: The decorator of the small helpers the kernels call in their inner loops (a sphere test, a box corner, an
+#: edge lookup): numba inlines them into each caller's own code. Left to LLVM, a helper was sometimes kept
+#: as a call, its array arguments passed as structures: ``tree_reach`` on the 2,000-object level took
+#: 4.4 ms a point light so and 2.2 ms with its two sphere tests inlined.
+_inlined = numba.njit(cache=True, nogil=True, inline="always")
 
 
 def _threaded(function):
@@ -339,7 +344,7 @@ def edge_ids(edges, vertex_edges, pairs):
     return ids
 
 
-@_jit
+@_inlined
 def _edge_id(edges, vertex_edges, a, b):
     """The id of the edge a-b (either order), -1 where it is no edge (``edge_ids``)."""
     low, high = min(a, b), max(a, b)
@@ -445,7 +450,7 @@ def edge_table_arrays(faces, vertex_count):
     return pairs, halfedge_edge, direction, edge_offsets, edge_faces, edge_directions, first_edge.astype(np.int32)
 
 
-@_jit
+@_inlined
 def _find(parent, i):
     root = i
     while parent[root] != root:
@@ -455,7 +460,7 @@ def _find(parent, i):
     return root
 
 
-@_jit
+@_inlined
 def _mix(a, b, c):
     """A 64-bit hash of three integers (splitmix64's finaliser over a combination)."""
     key = np.uint64(a) * np.uint64(0x9E3779B97F4A7C15)
@@ -591,7 +596,7 @@ _HALF_NEIGHBOURS = np.array([(0, 0, 0)] + [(dx, dy, dz) for dx in (-1, 0, 1) for
                                              for dz in (-1, 0, 1) if (dx, dy, dz) > (0, 0, 0)], np.int64)
 
 
-@_jit
+@_inlined
 def _cell_key(x, y, z):
     """One int64 per grid cell: 21 bits per (non-negative) cell coordinate."""
     return (x << 42) | (y << 21) | z
@@ -606,7 +611,7 @@ def _merge_if_within(parent, points, i, j, limit):
             parent[max(ri, rj)] = min(ri, rj)
 
 
-@_jit
+@_inlined
 def _within(points, i, j, limit):
     dx = points[i, 0] - points[j, 0]
     dy = points[i, 1] - points[j, 1]
@@ -614,7 +619,7 @@ def _within(points, i, j, limit):
     return dx * dx + dy * dy + dz * dz <= limit
 
 
-@_jit
+@_inlined
 def _normal(vertices, faces, t):
     """(b - a) × (c - a) of triangle t, in ``np.cross``'s order of operations."""
     a, b, c = faces[t, 0], faces[t, 1], faces[t, 2]
@@ -758,7 +763,7 @@ def counting_order(labels, group_count):
     return order, offsets
 
 
-@_jit
+@_inlined
 def _segment_meets_box(point, light, boxes, j):
     """Whether the segment from ``point`` to a point light (the ray toward a directional light) meets the
     closed box j of ``boxes`` (B, 2, 3; [low, high]): the slab test."""
@@ -778,7 +783,7 @@ def _segment_meets_box(point, light, boxes, j):
     return True
 
 
-@_jit
+@_inlined
 def _expand(stack, top, node, tree_child):
     """One step of a depth-first walk of the sphere tree at ``node``: an inner node's two children go on
     ``stack``; returns the new top, or -1 for a leaf (whose objects the caller tests)."""
@@ -788,7 +793,7 @@ def _expand(stack, top, node, tree_child):
     return top + 2
 
 
-@_jit
+@_inlined
 def _segment_meets_sphere(point, light, spheres, radii, n):
     """Whether the segment from ``point`` to a point light (the ray toward a directional light) comes
     within ``radii[n]`` of ``spheres[n]``, a hair inclusive."""
@@ -932,20 +937,20 @@ def occlusion_testable(boxes, light, alive, candidates, rough, hits, hit_counts,
     return testable
 
 
-@_jit
+@_inlined
 def _inverse(cosine):
     """1 / cosine, ±inf for ±0 (a ray square to the normal, which makes that normal unusable anyway), as
     numpy gives it: said here, since numba's error model outside a parallel loop would raise instead."""
     return 1.0 / cosine if cosine != 0.0 else np.copysign(np.inf, cosine)
 
 
-@_jit
+@_inlined
 def _unit(x, y, z):
     length = max(np.sqrt(x * x + y * y + z * z), 1e-300)
     return x / length, y / length, z / length
 
 
-@_jit
+@_inlined
 def _away(light):
     """A directional light's unit direction of travel, -d."""
     return _unit(-light[0], -light[1], -light[2])
@@ -1221,13 +1226,13 @@ def _solve3(planes, i, j, m):
     return True, x, y, z
 
 
-@_jit
+@_inlined
 def _wedge_depth(planes, h, point):
     """g · point - c for the half-space row h of ``planes`` (g · x <= c): positive outside it."""
     return planes[h, 0] * point[0] + planes[h, 1] * point[1] + planes[h, 2] * point[2] - planes[h, 3]
 
 
-@_jit
+@_inlined
 def _in_wedge(planes, point, slack):
     """Whether ``point`` is within ``slack`` of the four wedge half-spaces, rows 6–9 of ``planes``."""
     for h in range(6, 10):
@@ -1236,7 +1241,7 @@ def _in_wedge(planes, point, slack):
     return True
 
 
-@_jit
+@_inlined
 def _in_box(bounds, point, slack, skip):
     """Whether ``point`` is within ``slack`` of the box ``bounds`` (2, 3: low, high) along every axis but
     ``skip``."""
@@ -1246,7 +1251,7 @@ def _in_box(bounds, point, slack, skip):
     return True
 
 
-@_jit
+@_inlined
 def _visit(result, normals, point):
     """Widen the extents ``result`` (K, 2) over the caster's ``normals`` (K, 3) to the polytope vertex
     ``point``."""
@@ -1256,7 +1261,7 @@ def _visit(result, normals, point):
         result[k, 1] = min(result[k, 1], value)
 
 
-@_jit
+@_inlined
 def _one_side(depths, c0, c1, c2, c3, h, margins):
     """Whether the box corners c0–c3 (indices into ``depths`` (8, 4): each corner's g · x - h per wedge plane)
     all lie on one side of wedge plane 6 + h, farther than ``margins[h]`` from it."""
@@ -1512,7 +1517,7 @@ def _clipped_vertices(planes, apexes, apex_found, lines, limits, normals, slack,
     return found
 
 
-@_jit
+@_inlined
 def _box_support(n, row, low, high):
     """(largest, smallest) of n · x over the box ``low``–``high``, n the first three numbers of ``n[row]``
     ((R, >= 3); indexed, not sliced: see ``_box_wedge_vertices``)."""
@@ -1676,7 +1681,7 @@ def clamp_choice(alive, reach, receivers, own, steepest, farthest, nearest, inve
     return far_planes, near_planes
 
 
-@_jit
+@_inlined
 def _cone_may_meet(i, spheres, radii, n, axis, cos_half, sin_half, box_distance, position, margin):
     """Whether caster i's cone from the point light at ``position`` (``axis``, half-angle h given as its
     cosine and sine, beyond ``box_distance``) may meet sphere n (centre ``spheres[n]``, radius ``radii[n]``;
@@ -1699,7 +1704,7 @@ def _cone_may_meet(i, spheres, radii, n, axis, cos_half, sin_half, box_distance,
     return not cosine < cos_half * np.sqrt(1.0 - sin_a * sin_a) - sin_half * sin_a - margin
 
 
-@_jit
+@_inlined
 def _prism_may_meet(i, spheres, radii, n, centres, away, footprint, nearest):
     """Whether caster i's prism under a directional light (``footprint`` around its centre's line along
     ``away``, beyond ``nearest``) may meet sphere n (``spheres[n]``, ``radii[n]``)."""
@@ -1860,7 +1865,7 @@ def doubled_areas(vertices, faces):
     return lengths
 
 
-@_jit
+@_inlined
 def _edge_plane_value(p, q, opposite, light, x):
     """Value at x of the plane through the edge p-q and the light, oriented positive toward ``opposite``
     (0 where degenerate) — reference: ``cull.edge_plane_values``."""
@@ -1984,7 +1989,7 @@ def _lit_by_others(crossings, o, alive, rough):
     return total <= 0
 
 
-@_jit
+@_inlined
 def _apart(low, high, box):
     """Whether the box ``low``–``high`` and ``box`` (2, 3) are disjoint along one of the axes."""
     return (low[0] > box[1, 0] or high[0] < box[0, 0] or low[1] > box[1, 1] or high[1] < box[0, 1]
@@ -2043,7 +2048,7 @@ def _cap_meets(o, box, alive, rough, vertices, faces, casting, face_order, chunk
     return False
 
 
-@_jit
+@_inlined
 def _triangle_apart(p, q, t, box):
     """``_apart`` of the triangle p, q, t's bounds and ``box``, in scalars (no array per triangle)."""
     for axis in range(3):
