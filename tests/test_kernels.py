@@ -708,7 +708,7 @@ def broken_copies(volume: Volume):
     """Volumes with one fault each: a side dropped, a side reversed, a multiplicity changed (by 1, and by
     256 and 65536: what an 8- or 16-bit balance would wrap round to 0), a cap dropped."""
     sides, multiplicity = volume.side_edges, volume.side_multiplicity
-    yield replace(volume, side_edges=sides[1:], side_multiplicity=multiplicity[1:])
+    yield replace(volume, side_edges=sides[1:], side_multiplicity=multiplicity[1:], side_ids=volume.side_ids[1:])
     yield replace(volume, side_edges=np.concatenate([sides[:1, ::-1], sides[1:]]))
     for change in (1, 256, 65536):
         yield replace(volume, side_multiplicity=np.concatenate([multiplicity[:1] + change, multiplicity[1:]]))
@@ -724,10 +724,19 @@ def test_compact_certificate_agrees_with_the_definition(light):
     prepared = prepare([MESHES / "bunny.ply", MESHES / "floor.ply"])
     assert prepared.table.balance_dtype == np.int8  # an ordinary mesh's balances fit 8 bits
     volume = bake_light(prepared, light)
-    assert compact_open_edges(volume, prepared.table) == 0 and volume_open_edges(volume) == 0
+    unknown = replace(volume, side_ids=None)  # as read from a file: each side's edge looked up
+    assert volume.side_ids is not None
+    assert compact_open_edges(volume, prepared.table) == compact_open_edges(unknown, prepared.table) == 0
+    assert volume_open_edges(volume) == 0
     for broken in broken_copies(volume):
         assert compact_open_edges(broken, prepared.table) > 0
+        assert compact_open_edges(replace(broken, side_ids=None), prepared.table) > 0
         assert volume_open_edges(broken) > 0
+    wrong = volume.side_ids.copy()
+    wrong[0] = volume.side_ids[1]  # an id that is not the side's edge is never taken for it
+    assert compact_open_edges(replace(volume, side_ids=wrong), prepared.table) > 0
+    with pytest.raises(ValueError, match="side ids"):
+        replace(volume, side_ids=volume.side_ids[1:])
 
 
 def test_small_scenes_do_not_load_numba():

@@ -75,10 +75,11 @@ def bake_light(prepared: PreparedScene, light, *, reference: bool = False) -> Vo
     started = time.perf_counter()
     schemes = schemes_for_light(scene.vertices, scene.faces, components, light, options.general)
     weights = light_weights(prepared, light, component_modes(components, schemes), geometry.casters, reference)
-    side_edges, multiplicity, _ = silhouette(prepared.table.edges, light_counters(prepared, weights, reference),
-                                             reference)
+    side_edges, multiplicity, side_ids = silhouette(prepared.table.edges, light_counters(prepared, weights, reference),
+                                                    reference)
     volume = Volume(light, scene.vertices, scene.faces, side_edges, multiplicity, weights != 0, weights < 0,
-                    options.caps, vertex_objects=geometry.vertex_objects, face_objects=geometry.face_objects)
+                    options.caps, vertex_objects=geometry.vertex_objects, face_objects=geometry.face_objects,
+                    side_ids=side_ids)
     reduction = {"culled_by_cone": outside_cone, "culled_by_reach": 0, "culled_by_occlusion": 0,
                  "clamped_casters": 0, "near_clamped_casters": 0,
                  "volume_triangles_plain": volume.with_caps().triangle_count}

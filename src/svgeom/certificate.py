@@ -47,13 +47,15 @@ def volume_open_edges(volume) -> int:
 
 
 def compact_open_edges(volume, table) -> int:
-    """Unbalanced topological edges of ``volume`` (``kernels.cap_balance``): near edges by scene edge id,
-    looked up from each side's vertices in the table, extrusion edges by scene vertex. Linear time; 0 for
-    a closed volume."""
+    """Unbalanced topological edges of ``volume`` (``kernels.cap_balance``): near edges by scene edge id —
+    each side's id as the silhouette found it (``Volume.side_ids``), checked against the side's two
+    vertices, or looked up from them in the table where the volume has none —, extrusion edges by scene
+    vertex. Linear time; 0 for a closed volume."""
     from .kernels import cap_balance  # noqa: PLC0415  (numba loads only when a bake needs it)
 
+    ids = np.zeros(0, np.int64) if volume.side_ids is None else volume.side_ids
     return int(cap_balance(table.halfedge_edge, table.halfedge_direction, volume.casting, volume.flipped,
-                           volume.side_edges, volume.side_multiplicity, table.edges, table.vertex_edges,
+                           volume.side_edges, volume.side_multiplicity, ids, table.edges, table.vertex_edges,
                            len(volume.vertices), np.zeros(0, table.balance_dtype)))
 
 

@@ -280,8 +280,8 @@ def silhouette_sides(edges, counters):
 
 
 @_jit
-def cap_balance(halfedge_edge, halfedge_direction, casting, flipped, side_edges, side_multiplicity, edges,
-                vertex_edges, vertex_count, like):
+def cap_balance(halfedge_edge, halfedge_direction, casting, flipped, side_edges, side_multiplicity, side_ids,
+                edges, vertex_edges, vertex_count, like):
     """Number of unbalanced edges of a volume in compact form (0 for a closed one).
 
     Walks the *emitted* geometry triangle by triangle — the caps (the ``casting`` triangles, reversed where
@@ -291,8 +291,10 @@ def cap_balance(halfedge_edge, halfedge_direction, casting, flipped, side_edges,
     c_e, so a fault in one is not repeated in the other. Far edges need no second sum: each dark cap is its
     light cap reversed and each quad's far edge its near edge shifted, so their balance is the near one
     negated (and for a directional light's unclamped sides they collapse to the one point at infinity).
-    Each side's scene edge is looked up from its two vertices in the table (``edges``, ``vertex_edges``:
-    ``_edge_id``); a side whose endpoints are no scene edge is always unbalanced.
+    Each side's scene edge is its entry of ``side_ids`` (the silhouette's), taken only if that edge's two
+    vertices are the side's, or, where ``side_ids`` is empty, looked up from its two vertices in the table
+    (``edges``, ``vertex_edges``: ``_edge_id``; a lookup cost 30 ns a side, 1.5 ms on the 2,000-object
+    level); a side whose endpoints are no scene edge, or not its id's, is always unbalanced.
 
     The near sums are of ``like``'s dtype (``EdgeTable.balance_dtype``: twice the largest valence fits,
     so a closed volume's sums always do): a side that would take its edge's sum out of that range is more
@@ -315,7 +317,7 @@ def cap_balance(halfedge_edge, halfedge_direction, casting, flipped, side_edges,
         a, b, m = side_edges[s, 0], side_edges[s, 1], side_multiplicity[s]
         extrusion[a] += m
         extrusion[b] -= m
-        e = _edge_id(edges, vertex_edges, a, b)
+        e = _checked_edge_id(side_ids[s], edges, a, b) if side_ids.shape[0] else _edge_id(edges, vertex_edges, a, b)
         if e < 0:
             unbalanced += 1
             continue
@@ -342,6 +344,15 @@ def edge_ids(edges, vertex_edges, pairs):
     for i in numba.prange(pairs.shape[0]):
         ids[i] = _edge_id(edges, vertex_edges, pairs[i, 0], pairs[i, 1])
     return ids
+
+
+@_inlined
+def _checked_edge_id(e, edges, a, b):
+    """``e`` if it is the id of the edge a-b (either order), else -1."""
+    if e < 0 or e >= edges.shape[0]:
+        return -1
+    low, high = min(a, b), max(a, b)
+    return e if edges[e, 0] == low and edges[e, 1] == high else -1
 
 
 @_inlined

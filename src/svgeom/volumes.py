@@ -61,9 +61,12 @@ class Volume:
     reach: np.ndarray | None = None  # (O, O) bool: caster i's volume may meet receiver j's box
     vertex_objects: np.ndarray | None = None  # (N,) object of each vertex; required with planes
     face_objects: np.ndarray | None = None  # (F,) object of each triangle (else read off its first vertex)
+    side_ids: np.ndarray | None = None  # (S,) each side's scene edge, as the silhouette found it; None: unknown
 
     def __post_init__(self):
         object.__setattr__(self, "light", Light.parse(self.light))  # a 4-vector or string becomes a Light
+        if self.side_ids is not None and len(self.side_ids) != len(self.side_edges):
+            raise ValueError(f"{len(self.side_ids)} side ids for {len(self.side_edges)} sides")
 
     def to_trimesh(self, distance: float | None = None):
         """The volume as a ``trimesh.Trimesh`` of finite triangles, for inspection: corners at infinity
@@ -78,8 +81,9 @@ class Volume:
         object's part is closed on its own): for skipping the volumes of receivers out of view."""
         sides = keep_vertices[self.side_edges[:, 0]]
         casting = self.casting & keep_vertices[self.faces[:, 0]]
+        ids = None if self.side_ids is None else self.side_ids[sides]
         return replace(self, side_edges=self.side_edges[sides], side_multiplicity=self.side_multiplicity[sides],
-                       casting=casting, flipped=self.flipped & casting)
+                       side_ids=ids, casting=casting, flipped=self.flipped & casting)
 
     @cached_property
     def vertex_clamp(self) -> np.ndarray | None:
