@@ -458,22 +458,6 @@ def test_a_fin_of_many_blades_on_one_edge(blades):
             assert fast.side_multiplicity.max() == blades  # the spine: every blade's side on it
 
 
-def test_parallel_footprints_match_the_definition():
-    """A sun's per-object footprints, over the threads in vertex chunks, are the definition's."""
-    from svgeom.cull import parallel_footprints_reference
-    from svgeom.kernels import parallel_footprints
-
-    prepared = prepare(hidden_caster_level())
-    geometry, vertices = prepared.geometry, prepared.scene.vertices
-    centres = geometry.spheres[0]
-    for direction in ([0.3, 0.5, -1.0], [-1.0, 0.0, 0.0], [0.2, -0.9, -0.4]):
-        away = np.asarray(direction) / np.linalg.norm(direction)
-        fast = parallel_footprints(vertices, geometry.vertex_objects, centres, away)
-        reference = parallel_footprints_reference(vertices, geometry.vertex_objects, centres, away)
-        for a, b in zip(fast, reference):
-            np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-12)
-
-
 def test_pairs_of_reads_listed_rows_and_scans_the_rest():
     """The pairs of a sparse matrix, its rows' True columns listed out of order (as ``tree_reach`` finds
     them) or not listed (-1): the pairs and runs ``np.argwhere`` gives, row by row in column order."""

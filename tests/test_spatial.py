@@ -61,14 +61,40 @@ def test_reach_through_the_tree_keeps_every_pair_of_the_all_pairs_form(seed):
     for light in lights:
         measured = np.zeros(120, bool)
         wedges = caster_wedges(vertices, geometry, light, measured, reference=True)
-        slow, _ = rough_reach(geometry, light, wedges, vertices, reference=True)
-        fast, (hits, counts) = rough_reach(geometry, light, wedges, vertices)
+        slow, _ = rough_reach(geometry, light, wedges, reference=True)
+        fast, (hits, counts) = rough_reach(geometry, light, wedges)
         assert np.all(fast[slow]), "the tree dropped a pair the definition keeps"
         listed = np.flatnonzero(counts >= 0)
         assert len(listed) > 60  # most casters' few objects come listed, the rest are scanned
         for i in listed:
             assert sorted(hits[i, :counts[i]]) == list(np.flatnonzero(fast[i]))
         assert slow.sum() > 120 and (fast & ~slow).sum() <= 0.01 * slow.sum()  # and adds next to none
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_rough_reach_keeps_every_box_its_volume_meets(seed):
+    """The sphere tests drop only boxes a caster's volume cannot meet: points of each volume — on rays
+    from the light through random points of the caster's triangles, beyond them — lie only in boxes the
+    rough reach keeps for that caster (compiled and reference), and many such points are inside boxes."""
+    rng = np.random.default_rng(10 + seed)
+    vertices, faces, object_ids = boxes_scene(rng, 60)
+    geometry = object_geometry(vertices, faces, object_ids, np.full(60, 3, np.uint8), indexed=True)
+    for light in (np.array([*rng.uniform(-12, 12, 3), 1.0]), np.array([*rng.normal(size=3), 0.0])):
+        wedges = caster_wedges(vertices, geometry, light, np.zeros(60, bool), reference=True)
+        triangles = rng.integers(len(faces), size=20000)
+        weights = rng.dirichlet(np.ones(3), size=len(triangles))
+        on_caster = np.einsum("tk,tkd->td", weights, vertices[faces[triangles]])
+        ray = on_caster - light[:3] if light[3] else np.broadcast_to(-light[:3], on_caster.shape)
+        points = on_caster + rng.uniform(0, 40, (len(triangles), 1)) * ray / np.linalg.norm(ray, axis=1)[:, None]
+        low, high = geometry.boxes[None, :, 0], geometry.boxes[None, :, 1]
+        inside = np.all((low <= points[:, None]) & (points[:, None] <= high), axis=2)  # (points, boxes)
+        hits, boxes = np.nonzero(inside)
+        casters = object_ids[triangles[hits]]
+        keep = wedges.usable[casters] & (casters != boxes)
+        assert keep.sum() > 200
+        for reference in (True, False):
+            rough, _ = rough_reach(geometry, light, wedges, reference=reference)
+            assert rough[casters[keep], boxes[keep]].all()
 
 
 def caster_lists(rough, rng):

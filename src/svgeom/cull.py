@@ -307,7 +307,7 @@ def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, mea
     which on 2,000 objects took a millisecond each."""
     count = len(geometry.boxes)
     wedges = caster_wedges(vertices, geometry, light, measured, reference)
-    rough, listed = rough_reach(geometry, light, wedges, vertices, reference)
+    rough, listed = rough_reach(geometry, light, wedges, reference)
     reach = np.zeros_like(rough)
     scale = geometry.scale
     if reference:
@@ -334,30 +334,32 @@ def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, mea
     return reach, farthest, nearest, wedges, rough, reaching, listed
 
 
-def rough_reach(geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, vertices=None,
-                reference: bool = False):
+def rough_reach(geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, reference: bool = False):
     """(rough, listed): (O, O) bool, caster i's volume may meet box j, by bounding spheres (conservative),
     and each caster's list of those j (``kernels.tree_reach``'s hits and their counts; None from the
-    reference). A point light uses the wedges' half-angles; a directional light needs each caster's
-    parallel footprint (``vertices``). Compiled, the pairs come from the sphere tree (caster by caster,
-    only the nodes its wedge may meet); ``reference=True`` runs the all-pairs numpy definitions below."""
+    reference). A point light uses the wedges' half-angles; a directional light the wedges' four planes
+    themselves (its prism's sides) and where each caster's box starts along the light (``prism_starts``).
+    Compiled, the pairs come from the sphere tree (caster by caster, only the nodes its wedge may meet);
+    ``reference=True`` runs the all-pairs numpy definitions below."""
     if not reference:
-        from .kernels import parallel_footprints, tree_reach  # noqa: PLC0415  (numba loads only when needed)
+        from .kernels import tree_reach  # noqa: PLC0415  (numba loads only when needed)
     boxes = geometry.boxes
     centres, radii = geometry.spheres
     tree = geometry.tree
     none = np.zeros(len(boxes))
     if light[3] == 0.0:
         u = -light[:3] / np.linalg.norm(light[:3])  # away from the light
-        footprints = parallel_footprints_reference if reference else parallel_footprints
-        footprint, nearest = footprints(vertices, geometry.vertex_objects, centres, u)
+        nearest = prism_starts(boxes, u)
+        margin = PRISM_MARGIN * geometry.scale
         if not reference:
             rough, *listed = tree_reach(tree.centres, tree.radii, tree.child, tree.start, tree.stop, tree.order,
-                                        centres, radii, light, u, boxes, wedges.depth_axis, none, footprint, nearest)
+                                        centres, radii, light, u, boxes, wedges.depth_axis, none, wedges.planes,
+                                        nearest, margin)
             return rough, listed
-        gap = centres[None, :, :] - centres[:, None, :]  # caster i -> receiver j
-        axis_distance = np.linalg.norm(gap - (gap @ u)[..., None] * u, axis=2)
-        beside = axis_distance > footprint[:, None] + radii[None, :]
+        planes = wedges.planes[:, None, :, :]  # (caster, 1, side, 4) against (1, receiver, 1) centres
+        x, y, z = (centres[None, :, None, k] for k in range(3))
+        beyond = planes[..., 0] * x + planes[..., 1] * y + planes[..., 2] * z - planes[..., 3]  # the kernel's order
+        beside = (beyond > radii[None, :, None] + margin).any(axis=2)
         in_front = (centres @ u + radii)[None, :] < nearest[:, None]
         return ~(beside | in_front), None
     position = light[:3]
@@ -365,7 +367,7 @@ def rough_reach(geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, ver
     half_angle = wedges.half_angle
     if not reference:
         rough, *listed = tree_reach(tree.centres, tree.radii, tree.child, tree.start, tree.stop, tree.order, centres,
-                                    radii, light, np.zeros(3), boxes, axis, half_angle, none, none)
+                                    radii, light, np.zeros(3), boxes, axis, half_angle, wedges.planes, none, 0.0)
         return rough, listed
     inside_own_box = np.all((boxes[:, 0] <= position) & (position <= boxes[:, 1]), axis=1)
     box_distance = np.linalg.norm(np.maximum(np.maximum(boxes[:, 0] - position, position - boxes[:, 1]), 0), axis=1)
@@ -381,16 +383,15 @@ def rough_reach(geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, ver
     return unsure[:, None] | light_in_sphere[None, :] | ~(outside_cone | in_front), None
 
 
-def parallel_footprints_reference(vertices, objects, centres, away):
-    """The definition of ``kernels.parallel_footprints``."""
-    count = len(centres)
-    offset = vertices - centres[objects]
-    perpendicular = np.linalg.norm(offset - np.outer(offset @ away, away), axis=1)
-    footprint = np.zeros(count)
-    np.maximum.at(footprint, objects, perpendicular)
-    nearest = np.full(count, np.inf)
-    np.minimum.at(nearest, objects, vertices @ away)
-    return footprint, nearest
+#: A sphere is beside a directional light's prism where it lies beyond one of its sides by more than this
+#: fraction of the scene's scale (rounding: the sides are unit normals and offsets from the vertices).
+PRISM_MARGIN = 1e-9
+
+
+def prism_starts(boxes: np.ndarray, away: np.ndarray) -> np.ndarray:
+    """(O,) the smallest ``x · away`` over each box: under a directional light, no part of a caster's volume
+    lies nearer the light than its box's nearest corner (its prism's start)."""
+    return np.minimum(boxes[:, 0] * away, boxes[:, 1] * away).sum(axis=1)
 
 
 def triangles_meet_box(triangles: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:

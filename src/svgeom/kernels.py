@@ -17,7 +17,6 @@
 | ``objects_casting`` | ``cull.objects_casting_reference`` |
 | ``clamp_choice`` | ``cull.clamp_planes(reference=True)`` |
 | ``wedge_frames``, ``wedge_footprints`` (+ clamp extents), ``wedge_planes`` | their ``cull.*_reference`` |
-| ``parallel_footprints`` | ``cull.parallel_footprints_reference`` |
 | ``reach_extents`` | ``cull.reach_and_extents(reference=True)`` (``farthest_extents``' numpy path) |
 | ``tree_reach``, ``pairs_of`` | the numpy path of ``cull.rough_reach``, ``np.argwhere`` |
 | ``occlusion_testable``, ``crossings_by_object`` | ``cull.occlusion_cull(reference=True)`` |
@@ -1176,44 +1175,6 @@ def objects_casting(casting, face_order, run_starts, object_runs):
     return found
 
 
-@_parallel
-def parallel_footprints(vertices, objects, centres, away):
-    """Per object, for a directional light (``away``: its unit direction away from the light): (the largest
-    distance of a vertex from the line through the object's centre along ``away``, the smallest depth
-    along ``away``) — reference: ``cull.parallel_footprints_reference``. In vertex chunks over the threads,
-    a run of one object's vertices in registers (``wedge_footprints``' pattern), and the largest squared
-    distance's root taken once per object: the root is monotone, so it is the largest root, bit for bit."""
-    count = centres.shape[0]
-    widest = np.zeros((_CHUNKS, count))
-    nearest = np.full((_CHUNKS, count), np.inf)
-    ux, uy, uz = away[0], away[1], away[2]
-    for chunk in numba.prange(_CHUNKS):
-        v, stop = _chunk(chunk, vertices.shape[0])
-        while v < stop:
-            o, end = objects[v], v
-            while end < stop and objects[end] == o:
-                end += 1
-            cx, cy, cz = centres[o, 0], centres[o, 1], centres[o, 2]
-            squared, depth = widest[chunk, o], nearest[chunk, o]
-            for w in range(v, end):
-                x, y, z = vertices[w, 0], vertices[w, 1], vertices[w, 2]
-                ox, oy, oz = x - cx, y - cy, z - cz
-                along = ox * ux + oy * uy + oz * uz
-                px, py, pz = ox - along * ux, oy - along * uy, oz - along * uz
-                squared = max(squared, px * px + py * py + pz * pz)
-                depth = min(depth, x * ux + y * uy + z * uz)
-            widest[chunk, o], nearest[chunk, o] = squared, depth
-            v = end
-    footprint = np.empty(count)
-    smallest = np.empty(count)
-    for o in range(count):
-        squared, depth = widest[0, o], nearest[0, o]
-        for chunk in range(1, _CHUNKS):
-            squared, depth = max(squared, widest[chunk, o]), min(depth, nearest[chunk, o])
-        footprint[o], smallest[o] = np.sqrt(squared), depth
-    return footprint, smallest
-
-
 #: The triples of wedge planes (rows 6–9) that meet in the wedge's corners.
 _WEDGE_TRIPLES = np.array([[7, 8, 9], [6, 8, 9], [6, 7, 9], [6, 7, 8]])
 
@@ -1716,27 +1677,27 @@ def _cone_may_meet(i, spheres, radii, n, axis, cos_half, sin_half, box_distance,
 
 
 @_inlined
-def _prism_may_meet(i, spheres, radii, n, centres, away, footprint, nearest):
-    """Whether caster i's prism under a directional light (``footprint`` around its centre's line along
-    ``away``, beyond ``nearest``) may meet sphere n (``spheres[n]``, ``radii[n]``)."""
+def _prism_may_meet(i, spheres, radii, n, planes, away, nearest, margin):
+    """Whether caster i's prism under a directional light (its wedge's four sides ``planes[i]``, unit
+    normals; beyond ``nearest`` along ``away``) may meet sphere n (``spheres[n]``, ``radii[n]``): not beyond
+    a side by more than ``margin``, nor wholly in front of the caster."""
     radius = radii[n]
-    gx, gy, gz = spheres[n, 0] - centres[i, 0], spheres[n, 1] - centres[i, 1], spheres[n, 2] - centres[i, 2]
-    along = gx * away[0] + gy * away[1] + gz * away[2]
-    px, py, pz = gx - along * away[0], gy - along * away[1], gz - along * away[2]
-    if np.sqrt(px * px + py * py + pz * pz) > footprint[i] + radius:
-        return False
-    return not spheres[n, 0] * away[0] + spheres[n, 1] * away[1] + spheres[n, 2] * away[2] + radius < nearest[i]
+    sx, sy, sz = spheres[n, 0], spheres[n, 1], spheres[n, 2]
+    for h in range(4):
+        if planes[i, h, 0] * sx + planes[i, h, 1] * sy + planes[i, h, 2] * sz - planes[i, h, 3] > radius + margin:
+            return False
+    return not sx * away[0] + sy * away[1] + sz * away[2] + radius < nearest[i]
 
 
 @_parallel
 def tree_reach(tree_centres, tree_radii, tree_child, tree_start, tree_stop, tree_order, centres, radii, light,
-               away, boxes, axis, half_angle, footprint, nearest):
+               away, boxes, axis, half_angle, planes, nearest, margin):
     """(O, O) bool: caster i's volume may meet object j's bounding sphere (``centres``, ``radii``) — the
     pair test of ``cull.rough_reach`` (its numpy form is the reference), asked of the sphere tree
     (``spatial.SphereTree``) caster by caster. A point light's casters are cones (``axis``, ``half_angle``,
     beyond the light's distance to their box — ``boxes`` —; one whose box holds the light, or whose cone
-    is a half-space or wider, may meet anything), a directional light's prisms (``footprint`` around the
-    line along ``away``, beyond ``nearest``). A node whose sphere the caster misses, tested with a wider
+    is a half-space or wider, may meet anything), a directional light's prisms (the wedges' four sides
+    ``planes``, beyond ``nearest`` along ``away``). A node whose sphere the caster misses, tested with a wider
     margin, holds no object it meets; the leaves test each object as the all-pairs form does.
 
     Also (hits (O, ``_HITS``) int32, hit counts (O,)): each caster's objects met, in the order found, so that
@@ -1776,7 +1737,7 @@ def tree_reach(tree_centres, tree_radii, tree_child, tree_start, tree_stop, tree
                     meets = _cone_may_meet(i, tree_centres, tree_radii, n, axis, cos_half, sin_half, box_distance,
                                            position, 1e-9)
                 else:
-                    meets = _prism_may_meet(i, tree_centres, tree_radii, n, centres, away, footprint, nearest)
+                    meets = _prism_may_meet(i, tree_centres, tree_radii, n, planes, away, nearest, margin)
                 if not meets:
                     continue
                 pushed = _expand(stack, top, n, tree_child)
@@ -1789,7 +1750,7 @@ def tree_reach(tree_centres, tree_radii, tree_child, tree_start, tree_stop, tree
                         met = _cone_may_meet(i, centres, radii, j, axis, cos_half, sin_half, box_distance, position,
                                              1e-12)
                     else:
-                        met = _prism_may_meet(i, centres, radii, j, centres, away, footprint, nearest)
+                        met = _prism_may_meet(i, centres, radii, j, planes, away, nearest, margin)
                     result[i, j] = met
                     if met and hit_counts[i] >= 0:
                         if hit_counts[i] < _HITS:
