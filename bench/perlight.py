@@ -110,22 +110,31 @@ def level_lights(objects: int) -> list[tuple]:
             (-0.2, 0.4, 1.0, 0.0)]
 
 
+#: Each scene's passes over its lights go on past ``--repeats`` until they have taken this long: a
+#: millisecond scene (the 200-object level, 12 lights in 3 passes) would otherwise get its medians from a
+#: few dozen milliseconds of a noisy machine.
+MIN_MEASURED_S = 2.0
+
+
 def per_light(prepared_by_label: dict, lights, repeats: int) -> dict:
     """Per configuration (plain, default): the median and all per-light times, and the last volume's
     reduction counts. The configurations take turns light by light (after one warm-up light each), so that
-    the machine's slow spells — it is shared — fall on both alike and their ratio stays fair."""
+    the machine's slow spells — it is shared — fall on both alike and their ratio stays fair; at least
+    ``repeats`` passes over the lights, and more until ``MIN_MEASURED_S`` has gone by."""
     for prepared in prepared_by_label.values():
         bake_light(prepared, lights[0])
     times = {label: [] for label in prepared_by_label}
     last = {}
-    for _ in range(repeats):
+    passes, started_all = 0, time.perf_counter()
+    while passes < repeats or time.perf_counter() - started_all < MIN_MEASURED_S:
+        passes += 1
         for light in lights:
             for label, prepared in prepared_by_label.items():
                 started = time.perf_counter()
                 last[label] = bake_light(prepared, light)
                 times[label].append(time.perf_counter() - started)
-    return {label: {"median_s": float(np.median(values)), "min_s": float(np.min(values)), "times_s": values,
-                    "reduction": last[label].stats["reduction"],
+    return {label: {"median_s": float(np.median(values)), "min_s": float(np.min(values)), "passes": passes,
+                    "times_s": values, "reduction": last[label].stats["reduction"],
                     "silhouette_edges": last[label].stats["silhouette_edges"]} for label, values in times.items()}
 
 
