@@ -97,6 +97,43 @@ def test_rough_reach_keeps_every_box_its_volume_meets(seed):
             assert rough[casters[keep], boxes[keep]].all()
 
 
+def test_the_prism_test_keeps_and_drops_spheres_at_its_margin():
+    """Spheres a hair (1e-4) either side of where a directional light's prism stops keeping them — past
+    each of its four sides by the radius plus the margin, and wholly before its start — are kept and
+    dropped exactly so, by the kernel's test and by its reference."""
+    from svgeom.cull import prism_may_meet_reference
+    from svgeom.kernels import _prism_may_meet
+
+    rng = np.random.default_rng(7)
+    away = rng.normal(size=3)
+    away /= np.linalg.norm(away)
+    e1 = np.cross(away, [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(away, e1)
+    centre, low, high, start, margin, hair = rng.normal(size=3), -1.5, 2.0, -0.5, 1e-3, 1e-4
+    planes = np.array([[[*e1, high + e1 @ centre], [*-e1, -low - e1 @ centre], [*e2, high + e2 @ centre],
+                        [*-e2, -low - e2 @ centre]]])
+    nearest = np.array([centre @ away + start])
+    centres, radii, expected = [], [], []
+    for side in planes[0]:
+        g, h = side[:3], side[3]
+        on_side = centre + (h - g @ centre) * g  # on the side, between the other two's
+        for step, kept in ((-hair, True), (hair, False)):
+            radius = rng.uniform(0.1, 1.0)
+            centres.append(on_side + (radius + margin + step) * g)
+            radii.append(radius)
+            expected.append(kept)
+    for step, kept in ((hair, True), (-hair, False)):  # the sphere's far side a hair past / short of the start
+        radius = rng.uniform(0.1, 1.0)
+        centres.append(centre + (start - radius + step) * away)
+        radii.append(radius)
+        expected.append(kept)
+    centres, radii = np.array(centres), np.array(radii)
+    compiled_kept = [_prism_may_meet(0, centres, radii, j, planes, away, nearest, margin) for j in range(len(radii))]
+    assert compiled_kept == expected
+    assert list(prism_may_meet_reference(planes, away, nearest, centres, radii, margin)[0]) == expected
+
+
 def caster_lists(rough, rng):
     """``tree_reach``'s lists of a reach matrix: each row's True columns (shuffled: the tree's order is its
     own), or -1 for a row of more than ``kernels._HITS``."""

@@ -356,12 +356,7 @@ def rough_reach(geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, ref
                                         centres, radii, light, u, boxes, wedges.depth_axis, none, wedges.planes,
                                         nearest, margin)
             return rough, listed
-        planes = wedges.planes[:, None, :, :]  # (caster, 1, side, 4) against (1, receiver, 1) centres
-        x, y, z = (centres[None, :, None, k] for k in range(3))
-        beyond = planes[..., 0] * x + planes[..., 1] * y + planes[..., 2] * z - planes[..., 3]  # the kernel's order
-        beside = (beyond > radii[None, :, None] + margin).any(axis=2)
-        in_front = (centres @ u + radii)[None, :] < nearest[:, None]
-        return ~(beside | in_front), None
+        return prism_may_meet_reference(wedges.planes, u, nearest, centres, radii, margin), None
     position = light[:3]
     axis = wedges.depth_axis
     half_angle = wedges.half_angle
@@ -386,6 +381,19 @@ def rough_reach(geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, ref
 #: A sphere is beside a directional light's prism where it lies beyond one of its sides by more than this
 #: fraction of the scene's scale (rounding: the sides are unit normals and offsets from the vertices).
 PRISM_MARGIN = 1e-9
+
+
+def prism_may_meet_reference(planes, away, nearest, centres, radii, margin):
+    """(casters, spheres) bool: the definition of ``kernels._prism_may_meet`` over all pairs — sphere j is
+    kept for caster i unless it lies beyond one of the prism's sides ``planes[i]`` (unit normals) by more
+    than ``margin`` or wholly before ``nearest[i]`` along ``away``; both sums in the kernel's order."""
+    planes = planes[:, None, :, :]  # (caster, 1, side, 4) against (1, sphere, 1) centres
+    x, y, z = (centres[None, :, None, k] for k in range(3))
+    beyond = planes[..., 0] * x + planes[..., 1] * y + planes[..., 2] * z - planes[..., 3]
+    beside = (beyond > radii[None, :, None] + margin).any(axis=2)
+    along = centres[:, 0] * away[0] + centres[:, 1] * away[1] + centres[:, 2] * away[2]
+    in_front = (along + radii)[None, :] < nearest[:, None]
+    return ~(beside | in_front)
 
 
 def prism_starts(boxes: np.ndarray, away: np.ndarray) -> np.ndarray:

@@ -62,7 +62,7 @@ _jit = numba.njit(cache=True, nogil=True)
 #: The decorator of the small helpers the kernels call in their inner loops (a sphere test, a box corner, an
 #: edge lookup): numba inlines them into each caller's own code. Left to LLVM, a helper was sometimes kept
 #: as a call, its array arguments passed as structures: ``tree_reach`` on the 2,000-object level took
-#: 4.4 ms a point light so and 2.2 ms with its two sphere tests inlined.
+#: 4.1 ms a point light so and 1.8 ms with its two sphere tests inlined.
 _inlined = numba.njit(cache=True, nogil=True, inline="always")
 
 
@@ -1680,7 +1680,8 @@ def _cone_may_meet(i, spheres, radii, n, axis, cos_half, sin_half, box_distance,
 def _prism_may_meet(i, spheres, radii, n, planes, away, nearest, margin):
     """Whether caster i's prism under a directional light (its wedge's four sides ``planes[i]``, unit
     normals; beyond ``nearest`` along ``away``) may meet sphere n (``spheres[n]``, ``radii[n]``): not beyond
-    a side by more than ``margin``, nor wholly in front of the caster."""
+    a side by more than ``margin``, nor wholly in front of the caster (reference:
+    ``cull.prism_may_meet_reference``)."""
     radius = radii[n]
     sx, sy, sz = spheres[n, 0], spheres[n, 1], spheres[n, 2]
     for h in range(4):
@@ -1697,8 +1698,9 @@ def tree_reach(tree_centres, tree_radii, tree_child, tree_start, tree_stop, tree
     (``spatial.SphereTree``) caster by caster. A point light's casters are cones (``axis``, ``half_angle``,
     beyond the light's distance to their box — ``boxes`` —; one whose box holds the light, or whose cone
     is a half-space or wider, may meet anything), a directional light's prisms (the wedges' four sides
-    ``planes``, beyond ``nearest`` along ``away``). A node whose sphere the caster misses, tested with a wider
-    margin, holds no object it meets; the leaves test each object as the all-pairs form does.
+    ``planes``, beyond ``nearest`` along ``away``). A node whose sphere the caster misses (a cone tested with
+    a wider margin; a node's sphere reaches past its objects' by the tree's slack) holds no object it meets;
+    the leaves test each object as the all-pairs form does.
 
     Also (hits (O, ``_HITS``) int32, hit counts (O,)): each caster's objects met, in the order found, so that
     ``pairs_of`` need not scan the caster's row of the (O, O) matrix for its few pairs (on 2,000 objects
