@@ -31,6 +31,56 @@ def test_round_trip_preserves_everything(baked, tmp_path):
         assert np.array_equal(ta, tb) and np.array_equal(ma, mb) and np.array_equal(ra, rb)
 
 
+def with_arrays(path, change):
+    """Rewrite the bake file at ``path`` with its arrays passed through ``change`` (a dict of name -> array
+    in, one out), offsets and CRC-32s recomputed: a file as another writer would have laid it out."""
+    import zlib
+
+    from svgeom.bakefile import _PREAMBLE, _read_arrays, _read_header
+
+    data = path.read_bytes()
+    header, start = _read_header(path, data)
+    arrays = change(_read_arrays(path, data, header, start))
+    blobs, table, offset = [], {}, 0
+    for name, array in arrays.items():
+        raw = np.ascontiguousarray(array).tobytes()
+        table[name] = {"dtype": array.dtype.str, "shape": list(array.shape), "offset": offset,
+                       "nbytes": len(raw), "crc32": zlib.crc32(raw)}
+        blobs.append(raw + b"\0" * ((-len(raw)) % 8))
+        offset += len(blobs[-1])
+    header["arrays"] = table
+    body = json.dumps(header).encode()
+    body += b" " * ((-(len(body) + _PREAMBLE)) % 8)
+    path.write_bytes(data[:12] + np.uint64(len(body)).astype("<u8").tobytes()
+                     + np.uint32(zlib.crc32(body)).astype("<u4").tobytes() + body + b"".join(blobs))
+
+
+def test_reach_lists_round_trip_and_the_old_bitset_still_loads(baked, tmp_path):
+    """Each light's reach is stored as per-caster lists; a file written before them, with the O × O bitset
+    instead, loads to the same lists; lists that do not fit the objects are refused."""
+    from svgeom.bakefile import pack_bits
+
+    assert all(volume.reach is not None for volume in baked.volumes)
+    path = tmp_path / "b.svb"
+    baked.save(path)
+    for loaded, volume in zip(svgeom.load_bake(path).volumes, baked.volumes):
+        assert loaded.reach.same_as(volume.reach)
+
+    def as_bitsets(arrays):
+        out = {k: v for k, v in arrays.items() if ".reach_" not in k}
+        for i, volume in enumerate(baked.volumes):
+            out[f"light{i}.reach"] = pack_bits(volume.reach.matrix().reshape(-1))
+        return out
+
+    with_arrays(path, as_bitsets)
+    for loaded, volume in zip(svgeom.load_bake(path).volumes, baked.volumes):
+        assert loaded.reach.same_as(volume.reach)
+    baked.save(path)
+    with_arrays(path, lambda arrays: {**arrays, "light0.reach_boxes": arrays["light0.reach_boxes"] + 7})
+    with pytest.raises(BadFile, match="light 0 reach lists do not match the objects"):
+        svgeom.load_bake(path)
+
+
 def test_file_stores_no_cap_geometry(baked, tmp_path):
     """Per light only side edges and two bitsets: far smaller than explicit cap triangles would be."""
     path = tmp_path / "b.svb"

@@ -161,3 +161,18 @@ def test_z_pass_only_bake_gets_no_near_plane(tmp_path):
     truth = ground_truth(plain, camera)
     keep = ((truth.classes == LIT) | (truth.classes == SHADOWED)) & ~truth.band
     assert np.array_equal(render(plain, camera, "zpass").mask[keep], render(reduced, camera, "zpass").mask[keep])
+
+
+def test_reach_lists_answer_as_their_matrix():
+    """``Reach`` keeps each caster's boxes as a list: it gives back the matrix it was made from, and the
+    casters that may meet some wanted box are the matrix's rows that hold one (none for empty lists)."""
+    from svgeom.reach import Reach
+
+    rng = np.random.default_rng(3)
+    matrix = rng.random((40, 40)) < 0.1
+    matrix[5] = False  # a caster that meets nothing
+    reach = Reach.from_matrix(matrix)
+    assert np.array_equal(reach.matrix(), matrix) and reach.offsets[-1] == matrix.sum()
+    for wanted in (rng.random(40) < 0.3, np.zeros(40, bool), np.ones(40, bool)):
+        assert np.array_equal(reach.casters_meeting(wanted), (matrix & wanted[None, :]).any(axis=1))
+    assert not reach.casters_meeting(np.ones(40, bool))[5]

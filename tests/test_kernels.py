@@ -63,7 +63,7 @@ def assert_same_volume(fast: Volume, reference: Volume):
             assert np.allclose(a, b, rtol=1e-9, atol=1e-12), name
     assert (fast.reach is None) == (reference.reach is None)
     if fast.reach is not None:
-        assert np.array_equal(fast.reach, reference.reach)
+        assert fast.reach.same_as(reference.reach)
 
 
 @pytest.fixture(scope="module", params=[p.name for p in SHIPPED_MESHES])
@@ -522,8 +522,8 @@ def test_reach_and_extents_match_the_programmes_solved_in_full(light):
     measured = np.ones(len(geometry.roles), bool)
     fast = reach_and_extents(prepared.vertices, geometry, light, measured)
     slow = reach_and_extents(prepared.vertices, geometry, light, measured, reference=True)
-    assert np.array_equal(fast[0], slow[0]) and np.array_equal(fast[4], slow[4]) and np.array_equal(fast[5], slow[5])
-    assert (slow[4] & ~slow[0] & geometry.receivers[None, :]).sum() > 100  # rough pairs whose wedge misses
+    assert fast[0].same_as(slow[0]) and np.array_equal(fast[4], slow[4]) and np.array_equal(fast[5], slow[5])
+    assert (slow[4] & ~slow[0].matrix() & geometry.receivers[None, :]).sum() > 100  # rough pairs whose wedge misses
     for a, b in zip(fast[1:3], slow[1:3]):
         assert np.array_equal(np.isfinite(a), np.isfinite(b))
         assert np.allclose(a[np.isfinite(b)], b[np.isfinite(b)], rtol=0, atol=1e-9 * geometry.scale)
@@ -537,11 +537,11 @@ def test_reach_and_extents_match_the_programmes_solved_in_full(light):
     assert np.allclose(wedge_planes(*frames, bounds, light), wedge_planes_reference(*frames, bounds, light),
                        rtol=1e-12, atol=1e-12 * geometry.scale)
     # and the clamp planes chosen from them, compiled and in numpy, bit for bit
-    reach, farthest, nearest, wedges, *_ = fast
+    _, farthest, nearest, wedges, _, reaching, _ = fast
     alive = np.arange(len(geometry.roles)) % 5 != 0
-    planes = clamp_planes(geometry, wedges, reach, farthest, nearest, alive)
+    planes = clamp_planes(geometry, wedges, reaching, farthest, nearest, alive)
     assert plane_is_set(planes[0]).sum() > 40
-    for a, b in zip(planes, clamp_planes(geometry, wedges, reach, farthest, nearest, alive, reference=True)):
+    for a, b in zip(planes, clamp_planes(geometry, wedges, reaching, farthest, nearest, alive, reference=True)):
         assert np.array_equal(a, b)
 
 

@@ -21,6 +21,7 @@ import numpy as np
 from .errors import BadFile, BadInput
 from .intake import MEMORY_PREFIX, RECEIVER, OfScene, SceneMesh, Source, caster_faces, sha256_of, vertex_objects
 from .lights import Light
+from .reach import Reach
 from .volumes import Volume, multiplicity_runs
 
 MAGIC = b"SVKBAKE\x00"
@@ -151,7 +152,8 @@ def _encode(bake: Bake, where=None) -> list:
         if volume.near_planes is not None:
             arrays[f"light{i}.near_planes"] = volume.near_planes.astype("<f8")
         if volume.reach is not None:
-            arrays[f"light{i}.reach"] = pack_bits(volume.reach.reshape(-1))
+            arrays[f"light{i}.reach_offsets"] = volume.reach.offsets.astype("<u8")
+            arrays[f"light{i}.reach_boxes"] = volume.reach.boxes.astype("<u4")
         lights.append({
             **volume.light.as_record(),
             "has_caps": volume.has_caps,
@@ -309,7 +311,24 @@ def header_problem(header) -> str | None:
 ARRAY_SHAPES = {"vertices": ("f", 2, 3), "faces": ("u", 2, 3), "object_ids": ("u", 1, None),
                 "object_roles": ("u", 1, None), "side_edges": ("u", 2, 2), "casting": ("u", 1, None),
                 "flipped": ("u", 1, None), "clamp_planes": ("f", 2, 4), "near_planes": ("f", 2, 4),
-                "reach": ("u", 1, None)}
+                "reach": ("u", 1, None), "reach_offsets": ("u", 1, None), "reach_boxes": ("u", 1, None)}
+
+
+def _read_reach(path, arrays: dict, i: int, objects: int) -> Reach | None:
+    """Light i's reach: its per-caster lists, or the (O, O) bitset files before them wrote; None if absent."""
+    offsets, boxes = arrays.get(f"light{i}.reach_offsets"), arrays.get(f"light{i}.reach_boxes")
+    if offsets is not None and boxes is not None:
+        offsets, boxes = offsets.astype(np.int64), boxes.astype(np.int64)
+        if (len(offsets) != objects + 1 or offsets[0] != 0 or offsets[-1] != len(boxes)
+                or np.any(np.diff(offsets) < 0) or (len(boxes) and boxes.max() >= objects)):
+            raise BadFile(f"{path}: corrupt (light {i} reach lists do not match the objects)")
+        return Reach(offsets, boxes.astype(np.int32))
+    bits = arrays.get(f"light{i}.reach")
+    if bits is None:
+        return None
+    if bits.size != (objects * objects + 7) // 8:
+        raise BadFile(f"{path}: corrupt (light {i} reach does not match the objects)")
+    return Reach.from_matrix(unpack_bits(bits, objects * objects).reshape(objects, objects))
 
 
 def _check_array(path, name: str, array: np.ndarray) -> None:
@@ -395,11 +414,9 @@ def load_bake(path) -> Bake:
             casting, flipped = (unpack_bits(bits, f) for bits in packed)
             planes = arrays.get(f"light{i}.clamp_planes")
             near = arrays.get(f"light{i}.near_planes")
-            reach = arrays.get(f"light{i}.reach")
             if any(p is not None and p.shape != (objects, 4) for p in (planes, near)):
                 raise BadFile(f"{path}: corrupt (light {i} clamp planes do not match the objects)")
-            if reach is not None:
-                reach = unpack_bits(reach, objects * objects).reshape(objects, objects)
+            reach = _read_reach(path, arrays, i, objects)
             try:
                 light = Light.from_record(entry)
             except (BadInput, KeyError, TypeError, ValueError) as error:

@@ -27,6 +27,7 @@ import numpy as np
 
 from . import compiled
 from .intake import CASTER, RECEIVER, diagonal, group_boxes, vertex_objects
+from .reach import Reach
 from .spatial import SphereTree, object_spheres, sphere_tree
 from .volumes import plane_is_set
 
@@ -295,8 +296,8 @@ def farthest_extents(wedges: Wedges, boxes: np.ndarray, casters: np.ndarray, rec
 
 def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, measured: np.ndarray,
                       reference: bool = False):
-    """(reach (O, O) bool, farthest (O, 7), nearest (O, 7), wedges, rough (O, O) bool, reaching (O,) bool,
-    listed: ``rough_reach``'s):
+    """(reach (a ``Reach``: per caster the boxes it may meet), farthest (O, 7), nearest (O, 7), wedges,
+    rough (O, O) bool, reaching (O,) bool, listed: ``rough_reach``'s):
     caster i's volume may meet receiver j's box (exactly bounded; ``rough``: any box j, by bounding spheres;
     ``reaching``: it may meet some receiver's box — what culling by reach keeps); and per caster,
     over the receiver boxes it may meet, the largest and smallest n · x at which it can for each candidate
@@ -308,10 +309,10 @@ def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, mea
     count = len(geometry.boxes)
     wedges = caster_wedges(vertices, geometry, light, measured, reference)
     rough, listed = rough_reach(geometry, light, wedges, reference)
-    reach = np.zeros_like(rough)
     scale = geometry.scale
     if reference:
         unusable = np.flatnonzero(~wedges.usable)  # no wedge: reach is the rough reach
+        reach = np.zeros_like(rough)
         reach[unusable] = rough[unusable]
         pairs = np.argwhere(rough & wedges.usable[:, None] & geometry.receivers[None, :])
         farthest, nearest = np.full((count, 7), -np.inf), np.full((count, 7), np.inf)
@@ -324,13 +325,16 @@ def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, mea
             np.minimum.at(nearest, block[:, 0], extents[:, :, 1])
         reaching = (reach & geometry.receivers[None, :]).any(axis=1)
         farthest[unusable], nearest[unusable] = np.inf, -np.inf  # no wedge: it may reach anything
+        reach = Reach.from_matrix(reach)
     else:
         from .kernels import pairs_of, reach_extents  # noqa: PLC0415  (numba loads only when needed)
 
         receivers = geometry.receivers
         pairs, runs = pairs_of(rough, wedges.usable, receivers, *listed)  # caster by caster
-        farthest, nearest, reaching = reach_extents(pairs, runs, geometry.boxes, wedges.planes, wedges.normals, scale,
-                                                    reach, rough, wedges.usable, receivers)
+        farthest, nearest, reaching, offsets, boxes = reach_extents(pairs, runs, geometry.boxes, wedges.planes,
+                                                                    wedges.normals, scale, rough, wedges.usable,
+                                                                    receivers)
+        reach = Reach(offsets, boxes)
     return reach, farthest, nearest, wedges, rough, reaching, listed
 
 
@@ -646,7 +650,7 @@ def objects_casting_reference(casting, face_objects, count):
     return found
 
 
-def clamp_planes(geometry: ObjectGeometry, wedges: Wedges, reach: np.ndarray, farthest: np.ndarray,
+def clamp_planes(geometry: ObjectGeometry, wedges: Wedges, reaching: np.ndarray, farthest: np.ndarray,
                  nearest: np.ndarray, alive: np.ndarray, reference: bool = False):
     """(far (O, 4), near (O, 4)) world planes (n, c): caster o's volume is kept where n · x <= c_far and,
     if its near plane is set, n · x >= c_near; n = 0 where a plane is not used.
@@ -658,7 +662,7 @@ def clamp_planes(geometry: ObjectGeometry, wedges: Wedges, reach: np.ndarray, fa
     meets it at most 80° off; of the usable ones, the one with the shortest total extrusion is kept. When
     every receiver box the caster reaches lies wholly beyond the caster along n (the caster does not receive
     its own shadow), the volume also starts only at the nearest of them: the near plane. Only the casters
-    that stay and reach a receiver get planes; what they need of their vertices (extents, steepest rays,
+    that stay and reach a receiver (``reaching``) get planes; what they need of their vertices (extents, steepest rays,
     total extrusion per depth) came with the wedges, from the one vertex pass of ``caster_wedges``. This
     numpy code is the definition of ``kernels.clamp_choice``, which runs unless ``reference``.
     """
@@ -669,9 +673,9 @@ def clamp_planes(geometry: ObjectGeometry, wedges: Wedges, reach: np.ndarray, fa
     if not reference:
         from .kernels import clamp_choice  # noqa: PLC0415  (numba loads only when needed)
 
-        return clamp_choice(alive, reach, geometry.receivers, own, steepest, farthest, nearest,
+        return clamp_choice(alive, reaching, own, steepest, farthest, nearest,
                             wedges.inverse_cosines, wedges.usable, normals, limit)
-    wanted = alive & (reach & geometry.receivers[None, :]).any(axis=1)
+    wanted = alive & reaching
     far = np.maximum(farthest, own)
     far = far + 1e-9 * np.abs(far) + 1e-12 * (1 + np.abs(far))  # strictly beyond
     with np.errstate(invalid="ignore"):  # inf - inf where no receiver is reached: discarded below
@@ -727,7 +731,7 @@ def reduce_for_receivers(volume, geometry: ObjectGeometry, cull: bool, clamp: bo
         before = alive.sum()
         alive, counts["occlusion_tests"] = occlusion_cull(volume, geometry, alive, alive, rough, listed, reference)
         counts["culled_by_occlusion"] = int(before - alive.sum())
-    planes, near = clamp_planes(geometry, wedges, reach, farthest, nearest, alive, reference) if clamp \
+    planes, near = clamp_planes(geometry, wedges, reaching, farthest, nearest, alive, reference) if clamp \
         else (None, None)
     if not volume.has_caps:
         near = None  # a near plane's caps float in space: a z-pass-only bake has no caps to draw there

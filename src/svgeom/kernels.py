@@ -1505,14 +1505,15 @@ def _box_support(n, row, low, high):
 
 
 @_parallel
-def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale, reach, rough, usable, receivers):
+def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale, rough, usable, receivers):
     """The compiled ``cull.reach_and_extents`` after its pairs: for each (caster i, receiver j) pair,
-    whether the caster's wedge meets the receiver's box (then ``reach[i, j]`` (O, O) is set, in place), and
-    per caster the largest and smallest n · x over (wedge ∩ box) of its pairs' boxes for each of its
-    ``normals`` (O, K, 3): (farthest (O, K), nearest (O, K), reaching (O,) bool: a pair of the caster's met),
-    -inf / inf for a caster without such a pair. A caster without a wedge (``usable`` False) may reach what
-    its rough reach says (``rough`` (O, O): its row is copied into ``reach``; it reaches if that holds a
-    ``receivers`` box) and anything along any normal (inf / -inf).
+    whether the caster's wedge meets the receiver's box, and per caster the largest and smallest n · x over
+    (wedge ∩ box) of its pairs' boxes for each of its ``normals`` (O, K, 3): (farthest (O, K), nearest
+    (O, K), reaching (O,) bool: a pair of the caster's met, and the boxes each caster may meet as lists —
+    offsets (O + 1,) into boxes (M,) int32, ``reach.Reach``'s), -inf / inf for a caster without such a
+    pair. A caster without a wedge (``usable`` False) may reach what its rough reach says (``rough``
+    (O, O): its row's boxes are its list; it reaches if that holds a ``receivers`` box) and anything along
+    any normal (inf / -inf).
     The 10 half-spaces of a pair are those of ``cull.farthest_extents`` (the box's six, the wedge's four,
     each pushed out by 1e-9 ``scale``); the pairs come caster by caster, ``runs`` (R + 1,) cutting them into
     one run per caster, each reduced by one thread.
@@ -1531,6 +1532,7 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale, reach, rough
     200-object level's from 0.6-0.8 to 0.27 ms."""
     casters, objectives = normals.shape[0], normals.shape[1]
     reaching = np.zeros(casters, np.bool_)
+    met = np.zeros(pairs.shape[0], np.bool_)
     farthest = np.full((casters, objectives), -np.inf)
     nearest = np.full((casters, objectives), np.inf)
     inflate, slack = 1e-9 * scale, 2e-9 * scale
@@ -1584,31 +1586,48 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale, reach, rough
                 if bounded:
                     if _box_wedge_vertices(planes, apexes, apex_found, caster_normals, slack, extents, point, bounds,
                                            depths, margins, True):
-                        reach[i, j] = reaching[i] = True  # row i is this thread's alone
+                        met[p] = reaching[i] = True  # caster i is this thread's alone
                     continue
                 for k in range(objectives):
                     extents[k, 0], extents[k, 1] = -np.inf, np.inf
-                met = clippable and _clipped_vertices(planes, apexes, apex_found, lines, limits, caster_normals,
-                                                      slack, extents, point, bounds, depths, margins)
-                if met or _box_wedge_vertices(planes, apexes, apex_found, caster_normals, slack, extents, point,
-                                              bounds, depths, margins, False):
-                    reach[i, j] = reaching[i] = True
+                clipped = clippable and _clipped_vertices(planes, apexes, apex_found, lines, limits, caster_normals,
+                                                          slack, extents, point, bounds, depths, margins)
+                if clipped or _box_wedge_vertices(planes, apexes, apex_found, caster_normals, slack, extents, point,
+                                                  bounds, depths, margins, False):
+                    met[p] = reaching[i] = True
                     for k in range(objectives):
                         farthest[i, k] = max(farthest[i, k], extents[k, 0])
                         nearest[i, k] = min(nearest[i, k], extents[k, 1])
-    for i in range(casters):  # no wedge: its pairs were not listed
+    offsets = np.zeros(casters + 1, np.int64)  # the lists: the pairs met, in their (caster, box) order
+    for p in range(pairs.shape[0]):
+        offsets[pairs[p, 0] + 1] += met[p]
+    for i in range(casters):  # no wedge: its pairs were not listed; its rough row is its list
         if not usable[i]:
             for j in range(casters):
-                reach[i, j] = rough[i, j]
                 reaching[i] = reaching[i] or (rough[i, j] and receivers[j])
+                offsets[i + 1] += rough[i, j]
             for k in range(objectives):
                 farthest[i, k], nearest[i, k] = np.inf, -np.inf
-    return farthest, nearest, reaching
+    for i in range(casters):
+        offsets[i + 1] += offsets[i]
+    boxes = np.empty(offsets[casters], np.int32)
+    at = offsets[:-1].copy()  # where each caster's next box goes
+    for p in range(pairs.shape[0]):
+        if met[p]:
+            i = pairs[p, 0]
+            boxes[at[i]] = pairs[p, 1]
+            at[i] += 1
+    for i in range(casters):
+        if not usable[i]:
+            for j in range(casters):
+                if rough[i, j]:
+                    boxes[at[i]] = j
+                    at[i] += 1
+    return farthest, nearest, reaching, offsets, boxes
 
 
 @_jit
-def clamp_choice(alive, reach, receivers, own, steepest, farthest, nearest, inverse_cosines, wedge_usable, normals,
-                 cos_limit):
+def clamp_choice(alive, reaching, own, steepest, farthest, nearest, inverse_cosines, wedge_usable, normals, cos_limit):
     """``cull.clamp_planes`` (the numpy reference) caster by caster, in its arithmetic: the far and near
     planes (O, 4) each, of the normal with the shortest total extrusion among the usable ones. Serial: a
     few operations per caster, where a parallel kernel would cost more to start (and to load) than it
@@ -1617,14 +1636,7 @@ def clamp_choice(alive, reach, receivers, own, steepest, farthest, nearest, inve
     far_planes = np.zeros((count, 4))
     near_planes = np.zeros((count, 4))
     for o in range(count):
-        if not alive[o]:
-            continue
-        wanted = False
-        for j in range(count):
-            if reach[o, j] and receivers[j]:
-                wanted = True
-                break
-        if not wanted:
+        if not (alive[o] and reaching[o]):  # culled, or it meets no receiver box: no plane
             continue
         best, best_length = 0, np.inf
         best_far = best_near = 0.0

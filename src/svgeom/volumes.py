@@ -26,6 +26,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .lights import Light, as_vector, extrude
+from .reach import Reach
 
 SIDE, LIGHT_CAP, DARK_CAP = 0, 1, 2
 ROLE_NAMES = {SIDE: "side", LIGHT_CAP: "light cap", DARK_CAP: "dark cap"}
@@ -58,7 +59,7 @@ class Volume:
     stats: dict = field(default_factory=dict)
     clamp_planes: np.ndarray | None = None  # (O, 4) far plane (n, c) per object, n = 0 where unclamped
     near_planes: np.ndarray | None = None  # (O, 4) near plane per object: the volume starts there
-    reach: np.ndarray | None = None  # (O, O) bool: caster i's volume may meet receiver j's box
+    reach: Reach | None = None  # per caster, the object boxes its volume may meet (``reach.Reach``)
     vertex_objects: np.ndarray | None = None  # (N,) object of each vertex; required with planes
     face_objects: np.ndarray | None = None  # (F,) object of each triangle (else read off its first vertex)
     side_ids: np.ndarray | None = None  # (S,) each side's scene edge, as the silhouette found it; None: unknown

@@ -65,7 +65,7 @@ class VolumeShadows:
         if reach is None:
             return None
         visible = boxes_in_view(camera, self.receiver_boxes) & self.receivers
-        keep = (reach & visible[None, :]).any(axis=1)
+        keep = reach.casters_meeting(visible)
         return None if keep.all() else keep
 
     def render(self, camera: Camera | None = None, lights=None, clip=None, *, method: str | None = None,
