@@ -737,6 +737,28 @@ def test_small_scenes_do_not_load_numba():
     assert out == "False"
 
 
+def test_large_files_start_loading_the_kernels_before_they_are_read():
+    """Input files of ``compiled.PREFETCH_BYTES`` or more start loading numba and the weld's kernels in a
+    background thread (``compiled.prefetch``) before they are read; the scene is the same either way, and
+    smaller files start nothing."""
+    import subprocess
+    import sys
+
+    from conftest import MESHES
+
+    path = MESHES / "spot.obj"
+    code = ("import sys, hashlib, svgeom.compiled as c; c.PREFETCH_BYTES = int(sys.argv[2]); "
+            "from svgeom.intake import load_scene; scene = load_scene([sys.argv[1]]); "
+            "[t.join() for t in c._prefetching]; "
+            "print([t.name for t in c._prefetching], 'svgeom.kernels' in sys.modules, "
+            "hashlib.sha256(scene.vertices.tobytes() + scene.faces.tobytes()).hexdigest())")
+    outputs = [subprocess.run([sys.executable, "-c", code, str(path), str(threshold)], capture_output=True,
+                              text=True, check=True) for threshold in (path.stat().st_size, path.stat().st_size + 1)]
+    (started, loaded, scene), (none, unloaded, same) = (out.stdout.split() for out in outputs)
+    assert (started, loaded, none, unloaded) == ("['svkit-kernels']", "True", "[]", "False")
+    assert scene == same and not outputs[0].stderr and not outputs[1].stderr
+
+
 def test_a_large_scene_loads_no_scipy_for_its_small_objects_or_numba(tmp_path):
     """A bake from files that runs the kernels, of a large object beside a small one, imports neither
     scipy.linalg (numba's BLAS probe is answered "absent": no kernel uses BLAS) nor scipy.sparse or

@@ -38,3 +38,33 @@ def for_scene(size: int):
         yield
     finally:
         _scene_size.reset(token)
+
+
+#: Input files of at least this many bytes in all hold well over ``MIN_TRIANGLES`` triangles in any format
+#: svkit reads (an ASCII STL, the most verbose, takes ~250 bytes a triangle), so their scene will load the
+#: kernels: ``intake.load_scene`` starts loading them before it reads such files (``prefetch``).
+PREFETCH_BYTES = 16 * 2**20
+
+_prefetching = []
+
+
+def prefetch(warm) -> None:
+    """Start loading numba and the kernels in a background thread, once per process: ``warm()`` runs
+    there (it imports the kernels and calls the first ones on a tiny input, which loads them from the
+    cache), while the caller reads its input files. Loading costs a process ~0.5–1 s (numba's import, its
+    JIT's set-up, each kernel's cache) that reading a large file can partly hide: ``svkit bake`` of
+    icosphere(8) + floor (a 25 MB PLY) took 1.50 -> 1.41 s (medians of ten runs each, taking turns).
+    Nothing waits for the thread: a kernel called before it is done waits for numba's own compile lock.
+    Not under ``policy = "never"``."""
+    if policy == "never" or _prefetching:
+        return
+    import threading  # noqa: PLC0415  (only a large scene needs it)
+
+    def quietly():
+        try:
+            warm()
+        except Exception:  # noqa: BLE001  (whatever failed fails again, reported, where the bake needs it)
+            pass
+
+    _prefetching.append(threading.Thread(target=quietly, name="svkit-kernels", daemon=True))
+    _prefetching[0].start()

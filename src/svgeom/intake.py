@@ -308,15 +308,26 @@ def weld(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> tuple[np.
     cell_size = max(tolerance, extent / np.sqrt(max(len(positions), 1)))
     if tolerance > 0 and extent / cell_size > GRID_WELD_MAX_CELLS:
         return weld_reference(vertices, faces, tolerance)
-    from .kernels import first_use_numbering, grid_weld_labels  # noqa: PLC0415  (numba loads only when needed)
-
-    positions += 0.0  # in place (a copy already): -0.0 becomes 0.0, so equal positions have equal bits
-    bits = positions.view(np.int64)
-    labels = grid_weld_labels(positions, bits, float(tolerance), float(cell_size))
-    new_of_used, first = first_use_numbering(labels, len(labels))
+    new_of_used, first = _weld_labels(positions, tolerance, cell_size)
     remap = np.full(len(vertices), -1, np.int64)
     remap[used] = new_of_used
     return positions[first], remap[faces]
+
+
+def _weld_labels(positions: np.ndarray, tolerance: float, cell_size: float):
+    """The weld's kernels on ``positions`` (a C-contiguous copy, changed in place): each one's new
+    vertex, and the first position of each new vertex."""
+    from .kernels import first_use_numbering, grid_weld_labels  # noqa: PLC0415  (numba loads only when needed)
+
+    positions += 0.0  # -0.0 becomes 0.0, so equal positions have equal bits
+    labels = grid_weld_labels(positions, positions.view(np.int64), float(tolerance), float(cell_size))
+    return first_use_numbering(labels, len(labels))
+
+
+def _load_weld_kernels() -> None:
+    """Load numba and the weld's kernels (the first a large scene calls) by welding one triangle:
+    ``compiled.prefetch``'s work while ``load_scene`` reads the files."""
+    _weld_labels(np.eye(3), 0.0, 1.0)
 
 
 def weld_reference(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
@@ -463,6 +474,9 @@ def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None, max_trian
     if len(roles) != len(meshes) or any(role not in ROLE_FLAGS for role in roles):
         raise BadInput(f"roles {roles}: one of 'both', 'caster', 'receiver' per mesh")
     raw, sources, polygons, non_convex = [], [], 0, 0
+    files = [Path(item) for item in meshes if isinstance(item, (str, Path))]
+    if sum(path.stat().st_size for path in files if path.is_file()) >= compiled.PREFETCH_BYTES:
+        compiled.prefetch(_load_weld_kernels)  # the kernels load while the files are read
     transforms = [None] * len(meshes) if transforms is None else list(transforms)
     names = [None] * len(meshes) if names is None else list(names)
     for index, (item, role) in enumerate(zip(meshes, roles)):
