@@ -44,7 +44,9 @@ DEPTHS = ("rasterised", "snapped")
 
 
 def count_pass_ms(result) -> float:
-    return sum(p.wall_ms for p in result.stats.passes_named("count"))
+    """The count passes' wall time, with the snapped pipeline's choice of the volume triangles in view
+    (``view_cull_ms``, on the CPU before the pass) counted in."""
+    return sum(p.wall_ms + p.figures.get("view_cull_ms", 0.0) for p in result.stats.passes_named("count"))
 
 
 def measure(name: str, bake, cameras) -> dict:

@@ -141,3 +141,25 @@ def test_light_caps_fail_against_their_own_surface(backend):
     lit, shadowed = (truth.classes == LIT) & ~truth.band, (truth.classes == SHADOWED) & ~truth.band
     assert lit.sum() > 3000 and shadowed.sum() > 200
     assert (result.counts[lit] == 0).all() and (result.counts[shadowed] == 1).all()
+
+
+@pytest.mark.parametrize("method,backend", [("zfail", "stencil"), ("zfail", "counter"), ("auto", "stencil")])
+def test_drawing_only_the_volume_triangles_in_view_changes_no_count(crowd, method, backend, monkeypatch):
+    """The snapped pipeline draws only the volume triangles that may be in view (``camera.triangles_in_view``:
+    its geometry shader costs per triangle drawn); the counts are those of drawing every triangle."""
+    import svrender.volumeshadows as volumeshadows
+
+    bake, cameras = crowd
+    dropped = 0
+    for camera in cameras[::5]:
+        with Renderer(bake, "snapped") as renderer:
+            culled = renderer.render(camera, method, backend, measure=False)
+        dropped += sum(p.figures["triangles_outside_view"] for p in culled.stats.passes_named("count"))
+        with monkeypatch.context() as patch:
+            patch.setattr(volumeshadows, "triangles_in_view", lambda mvp, positions, triangles, w_min:
+                          np.ones(len(triangles), bool))
+            with Renderer(bake, "snapped") as renderer:
+                whole = renderer.render(camera, method, backend, measure=False)
+        assert sum(p.figures["triangles_outside_view"] for p in whole.stats.passes_named("count")) == 0
+        assert np.array_equal(culled.counts, whole.counts) and np.array_equal(culled.image, whole.image)
+    assert dropped > 0

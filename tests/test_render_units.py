@@ -203,3 +203,26 @@ def test_progress_moves_pass_by_pass(measure):
         renderer.render(default_camera(bake, size=(32, 24)), measure=measure)
     total = 2 + 2 * (3 if measure else 2)
     assert calls == [("drawing", done, total) for done in range(total + 1)]
+
+
+def test_triangles_wholly_beyond_one_frustum_plane_are_out_of_view():
+    """``camera.triangles_in_view`` drops a triangle only where all three corners lie beyond one plane
+    (a side of the frustum, or w below the bound: behind the eye) by more than the margin; corners at
+    infinity (w = 0) are directions."""
+    from svrender.camera import VIEW_MARGIN, triangles_in_view
+
+    camera = Camera((0, 0, 5), (0, 0, 0), (0, 1, 0), 60, 40, 40)
+    mvp = camera.mvp()
+    edge = np.tan(np.radians(30)) * 5  # the frustum's left side crosses z = 0 at x = -edge
+    points = [[0, 0, 0], [0.5, 0, 0], [0, 0.5, 0],  # in view
+              [-edge - 1, 0, 0], [-edge - 2, 0, 0], [-edge - 1, 1, 0],  # beyond the left side
+              [-edge * (1 + VIEW_MARGIN / 10), 0, 0], [-edge - 1, 0.2, 0], [-edge - 1, -0.2, 0],  # one: in the margin
+              [-3, 0, 0], [3, 0, 0], [0, 3, 0],  # straddling the view
+              [0, 0, 6], [1, 0, 7], [0, 1, 8]]  # behind the eye
+    positions = np.concatenate([np.array(points, float), np.ones((len(points), 1))], axis=1)
+    directions = np.array([[0, 0, 1, 0], [0.1, 0, 1, 0], [0, 0.1, 1, 0],  # at infinity behind the eye
+                           [0, 0, -1, 0], [0.1, 0, -1, 0], [0, 0.1, -1, 0]], float)  # ahead, in view
+    positions = np.concatenate([positions, directions])
+    triangles = np.arange(len(positions)).reshape(-1, 3)
+    kept = triangles_in_view(mvp, positions, triangles, 1e-6 * camera.near)
+    assert kept.tolist() == [True, False, True, True, False, False, True]

@@ -71,6 +71,19 @@ class DrawList:
         roles = COUNTING[method].roles
         return [r for r in self.ranges if r.role in roles and r.count]
 
+    def in_view(self, keep: np.ndarray) -> "DrawList":
+        """The same ranges holding only the triangles ``keep`` (K,) marks, in their order: those that may
+        cover a pixel of one view (``camera.triangles_in_view``); ``stats`` counts the ones left out."""
+        ranges, start = [], 0
+        for r in self.ranges:
+            count = int(np.count_nonzero(keep[r.start:r.start + r.count]))
+            ranges.append(DrawRange(r.role, r.multiplicity, start, count, r.clockwise))
+            start += count
+        stats = {**self.stats, "triangles": start, "outside_view": len(self.indices) - start}
+        kept = np.flatnonzero(keep)  # then taken: a third of the time of boolean indexing of the rows
+        return DrawList(self.volume, np.take(self.indices, kept, axis=0), np.take(self.signed, kept), ranges, stats,
+                        self.scene_faces)
+
     @property
     def max_multiplicity(self) -> int:
         return max((r.multiplicity for r in self.ranges if r.count), default=0)

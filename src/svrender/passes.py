@@ -132,11 +132,38 @@ class GpuVolume:
         self.clamp_vbo = ctx.buffer(np.ascontiguousarray(moved, np.float32).tobytes())
         self.arrays = VertexArrays(ctx, [(scene.vbo, "4f", "in_vert"), (self.clamp_vbo, "4f", "in_moved")],
                                     self.ibo)
+        self._view = None  # (arrays, index buffer, multiplicities) for ``in_view``, made on first use
+
+    def in_view(self, keep: np.ndarray) -> "VolumeInView":
+        """The triangles ``keep`` (K,) marks (``DrawList.in_view``), written to index and multiplicity
+        buffers this volume keeps for them (rewritten by each call: the last one's view is the one drawn)."""
+        drawlist = self.drawlist.in_view(keep)
+        if self._view is None:
+            ctx, attributes = self.arrays.ctx, self.arrays.attributes
+            ibo, mult = ctx.buffer(reserve=max(self.ibo.size, 12)), ctx.buffer(reserve=max(self.mult_ssbo.size, 4))
+            self._view = VertexArrays(ctx, attributes, ibo), ibo, mult
+        arrays, ibo, mult = self._view
+        if len(drawlist.indices):
+            ibo.write(drawlist.indices.tobytes())
+            mult.write(np.ascontiguousarray(drawlist.signed, np.int32).tobytes())
+        return VolumeInView(drawlist, arrays, mult)
 
     def release(self):
         self.arrays.release()
         for obj in (self.ibo, self.mult_ssbo, self.clamp_vbo):
             obj.release()
+        for obj in self._view or ():
+            obj.release()
+        self._view = None
+
+
+@dataclass
+class VolumeInView:
+    """What the volume passes draw of a ``GpuVolume`` in one view: its draw list and buffers."""
+
+    drawlist: DrawList
+    arrays: VertexArrays
+    mult_ssbo: object
 
 
 @dataclass
@@ -157,6 +184,11 @@ class Frame:
     def snapped(self) -> bool:
         """The frame is drawn by the snapped pipeline (``shaders.SNAPPED_GEOMETRY``)."""
         return self.programs.snapped
+
+    @property
+    def w_min(self) -> float:
+        """The clip-space w below which the snapped pipeline draws nothing (``W_MIN_FRACTION``)."""
+        return W_MIN_FRACTION * self.near
 
     def query(self, name, samples=False):
         key = (name, samples)
@@ -240,7 +272,7 @@ def prepare_program(program, frame: Frame, light):
     if frame.snapped:
         set_uniform(program, "u_inverse_mvp_d", np.linalg.inv(frame.mvp))
         set_uniform(program, "u_viewport", (float(frame.targets.width), float(frame.targets.height)))
-        set_uniform(program, "u_w_min", W_MIN_FRACTION * frame.near)
+        set_uniform(program, "u_w_min", frame.w_min)
         set_uniform(program, "u_depth_clamp", 0)
 
 

@@ -17,10 +17,10 @@ import numpy as np
 
 from svgeom.cull import BOX_PAD, object_geometry
 from svgeom.errors import BadInput
-from svgeom.volumes import plane_is_set
+from svgeom.volumes import extended_vertices, plane_is_set
 
 from . import passes
-from .camera import Camera, boxes_in_view
+from .camera import Camera, boxes_in_view, triangles_in_view
 from .context import gl_info
 from .counting import COUNTING
 from .drawlist import build_drawlist
@@ -43,6 +43,7 @@ class VolumeShadows:
         self.casting = [np.bincount(bake.object_ids, weights=v.casting, minlength=len(bake.object_names)) > 0
                         for v in bake.volumes]
         self._volumes = {}
+        self._positions = {}
         self._choices = {}
 
     def volume(self, index: int, keep_objects: np.ndarray | None = None):
@@ -57,6 +58,15 @@ class VolumeShadows:
             self._volumes[key] = volume, passes.GpuVolume(self.renderer.ctx, self.renderer.scene, drawlist,
                                                           moved_positions(volume))
         return self._volumes[key]
+
+    def positions(self, index: int, volume) -> np.ndarray:
+        """(2N, 4) float32: light ``index``'s extended buffer as the vertex shader computes it (``volume``:
+        its svgeom Volume, restricted or not: the same buffer), kept for the next frame's view culling."""
+        if index not in self._positions:
+            bake = self.renderer.bake
+            self._positions[index] = extended_vertices(bake.vertices, volume.light, volume.vertex_clamp,
+                                                       volume.vertex_near).astype(np.float32)
+        return self._positions[index]
 
     def casters_in_view(self, index: int, camera: Camera):
         """Receiver culling: the casters whose volume can reach a receiver box inside the view frustum
@@ -119,6 +129,13 @@ class VolumeShadows:
                                      [float(x) for x in dl.light.homogeneous], dl.light.kind, chosen, choice["why"],
                                      choice["eye_count"], backend, dl.stats,
                                      0 if keep is None else int((~keep & self.casting[index]).sum()))
+            view_cull = {}
+            if frame.snapped:  # its geometry shader runs for every triangle drawn: only those that may be seen
+                cull_started = time.perf_counter()
+                volume = volume.in_view(triangles_in_view(frame.mvp, self.positions(index, source), dl.indices,
+                                                          frame.w_min))
+                view_cull = {"view_cull_ms": (time.perf_counter() - cull_started) * 1e3,
+                             "triangles_outside_view": volume.drawlist.stats["outside_view"]}
             fill_pass, per_pixel = (passes.fill(frame, volume, chosen, backend, index) if measure else (None, None))
             if measure:
                 advance()
@@ -136,6 +153,7 @@ class VolumeShadows:
             else:
                 count_pass, passed = passes.counter_count(frame, volume, chosen, offset, index)
             advance()
+            count_pass.figures.update(view_cull)
             count_pass.fill = _fill_figures(fill_pass, passed, entry.backend, chosen)
             if order == 0:
                 counts = (passes.read_stencil_counts(frame).astype(np.int32) if entry.backend == "stencil"
