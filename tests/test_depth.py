@@ -145,19 +145,20 @@ def test_light_caps_fail_against_their_own_surface(backend):
 
 @pytest.mark.parametrize("method,backend", [("zfail", "stencil"), ("zfail", "counter"), ("auto", "stencil")])
 def test_drawing_only_the_volume_triangles_in_view_changes_no_count(crowd, method, backend, monkeypatch):
-    """The snapped pipeline draws only the volume triangles that may be in view (``camera.triangles_in_view``:
-    its geometry shader costs per triangle drawn); the counts are those of drawing every triangle."""
+    """The snapped pipeline draws only the volume triangles that may be in view (``viewcull``: its geometry
+    shader costs per triangle drawn); the counts are those of drawing every triangle."""
+    import svrender.viewcull as viewcull
     import svrender.volumeshadows as volumeshadows
 
     bake, cameras = crowd
     dropped = 0
+    monkeypatch.setattr(viewcull, "MIN_LEFT_OUT", 0.0)  # (on these views the chunks out of view are few)
     for camera in cameras[::5]:
         with Renderer(bake, "snapped") as renderer:
             culled = renderer.render(camera, method, backend, measure=False)
         dropped += sum(p.figures["triangles_outside_view"] for p in culled.stats.passes_named("count"))
         with monkeypatch.context() as patch:
-            patch.setattr(volumeshadows, "triangles_in_view", lambda mvp, positions, triangles, w_min:
-                          np.ones(len(triangles), bool))
+            patch.setattr(volumeshadows, "triangles_to_draw", lambda bounds, mvp, w_min: None)
             with Renderer(bake, "snapped") as renderer:
                 whole = renderer.render(camera, method, backend, measure=False)
         assert sum(p.figures["triangles_outside_view"] for p in whole.stats.passes_named("count")) == 0

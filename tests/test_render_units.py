@@ -206,10 +206,11 @@ def test_progress_moves_pass_by_pass(measure):
 
 
 def test_triangles_wholly_beyond_one_frustum_plane_are_out_of_view():
-    """``camera.triangles_in_view`` drops a triangle only where all three corners lie beyond one plane
+    """``viewcull.triangles_in_view`` drops a triangle only where all three corners lie beyond one plane
     (a side of the frustum, or w below the bound: behind the eye) by more than the margin; corners at
     infinity (w = 0) are directions."""
-    from svrender.camera import VIEW_MARGIN, triangles_in_view
+    from svrender import viewcull
+    from svrender.viewcull import VIEW_MARGIN, triangles_in_view
 
     camera = Camera((0, 0, 5), (0, 0, 0), (0, 1, 0), 60, 40, 40)
     mvp = camera.mvp()
@@ -226,3 +227,39 @@ def test_triangles_wholly_beyond_one_frustum_plane_are_out_of_view():
     triangles = np.arange(len(positions)).reshape(-1, 3)
     kept = triangles_in_view(mvp, positions, triangles, 1e-6 * camera.near)
     assert kept.tolist() == [True, False, True, True, False, False, True]
+    # chunks of one triangle each: the box tests decide these cases as the corner tests do
+    ranges = [SimpleNamespace(start=0, count=len(triangles))]
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(viewcull, "CHUNK", 1)
+        bounds = viewcull.chunk_bounds(positions, triangles, ranges)
+    assert viewcull.chunks_in_view(bounds, mvp, 1e-6 * camera.near).tolist() == kept.tolist()
+
+
+def test_chunks_keep_every_triangle_their_definition_keeps():
+    """``viewcull.chunks_in_view`` (boxes of each chunk's finite corners and of its directions, bounded once)
+    keeps every triangle ``triangles_in_view`` keeps, over views from inside and outside a bake's scene,
+    and still leaves some out."""
+    from conftest import MESHES
+    from svgeom.volumes import extended_vertices
+    from svrender.drawlist import build_drawlist
+    from svrender.viewcull import chunk_bounds, chunks_in_view, triangles_in_view
+
+    lights = [(1.5, 2.0, 1.0, 1.0), (0.3, 1.0, 0.2, 0.0)]
+    bakes = [svgeom.bake([MESHES / "spot.obj"], lights), svgeom.bake([MESHES / "spot.obj"], lights, clamp=False)]
+    rng = np.random.default_rng(5)
+    dropped = partly = 0
+    for bake, volume in [(each, volume) for each in bakes for volume in each.volumes]:
+        drawlist = build_drawlist(volume, bake.faces)
+        positions = extended_vertices(bake.vertices, volume.light, volume.vertex_clamp, volume.vertex_near)
+        bounds = chunk_bounds(positions, drawlist.indices, drawlist.ranges)
+        assert bounds.sizes.sum() == len(drawlist.indices)
+        for _ in range(30):  # eyes inside and outside the volume, looking at the mesh or anywhere
+            eye = rng.normal(size=3) * rng.choice([0.3, 2.0, 6.0])
+            target = rng.normal(size=3) * 0.3 if rng.random() < 0.7 else eye + rng.normal(size=3)
+            camera = Camera(eye, target, (0, 1, 0), rng.uniform(20, 90), 64, 48, near=0.01)
+            exact = triangles_in_view(camera.mvp(), positions, drawlist.indices, 1e-6 * camera.near)
+            kept = np.repeat(chunks_in_view(bounds, camera.mvp(), 1e-6 * camera.near), bounds.sizes)
+            assert not (exact & ~kept).any()
+            dropped += int((~kept).sum())
+            partly += bool(kept.any() and not kept.all())
+    assert dropped > 0 and partly > 10

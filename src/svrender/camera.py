@@ -127,29 +127,6 @@ def boxes_in_view(camera: Camera, boxes: np.ndarray) -> np.ndarray:
     return ~np.any(np.all(values < 0, axis=1), axis=1)
 
 
-#: ``triangles_in_view`` drops a triangle only where its corners lie outside one plane by more than this
-#: fraction of the size of their clip coordinates: the GPU's float32 rounding of them (~1e-7 of it) can
-#: never bring such a triangle back into view.
-VIEW_MARGIN = 1e-5
-
-
-def triangles_in_view(mvp: np.ndarray, positions: np.ndarray, triangles: np.ndarray, w_min: float) -> np.ndarray:
-    """(K,) bool for (K, 3) triangles of (V, 4) homogeneous world positions: False only where all three
-    corners lie beyond one side of the view frustum (x or y past ±w in clip space) or have clip-space w
-    below ``w_min``, each by ``VIEW_MARGIN``. Every point of such a triangle lies beyond that plane too (it
-    is their linear combination in clip space), so it covers no pixel, however it is clipped."""
-    clip = positions @ np.asarray(mvp, np.float64).T
-    x, y, w = clip[:, 0], clip[:, 1], clip[:, 3]
-    bound = np.abs(x) + np.abs(y) + np.abs(w)  # then w plus the slack: x + w < -slack is x < -bound, ...
-    bound *= VIEW_MARGIN
-    bound += w
-    outside = np.zeros(len(clip), np.uint8)  # a bit per plane
-    for bit, beyond in enumerate((x < -bound, x > bound, y < -bound, y > bound, bound < w_min)):
-        outside |= beyond.view(np.uint8) << bit
-    corners = outside[np.asarray(triangles, np.intp)]
-    return (corners[:, 0] & corners[:, 1] & corners[:, 2]) == 0
-
-
 def camera_rays(camera: Camera):
     """(origins, directions), each (H·W, 3) float64, row-major with row 0 at the top.
 

@@ -73,7 +73,7 @@ class DrawList:
 
     def in_view(self, keep: np.ndarray) -> "DrawList":
         """The same ranges holding only the triangles ``keep`` (K,) marks, in their order: those that may
-        cover a pixel of one view (``camera.triangles_in_view``); ``stats`` counts the ones left out."""
+        cover a pixel of one view (``viewcull``); ``stats`` counts the ones left out."""
         ranges, start = [], 0
         for r in self.ranges:
             count = int(np.count_nonzero(keep[r.start:r.start + r.count]))

@@ -20,7 +20,7 @@ from svgeom.errors import BadInput
 from svgeom.volumes import extended_vertices, plane_is_set
 
 from . import passes
-from .camera import Camera, boxes_in_view, triangles_in_view
+from .camera import Camera, boxes_in_view
 from .context import gl_info
 from .counting import COUNTING
 from .drawlist import build_drawlist
@@ -28,6 +28,7 @@ from .methods import METHODS, choose_method
 from .renderer import BACKENDS, STENCIL_RANGE, Renderer, RenderResult, light_color, make_mask
 from .stats import FillFigures, LightStats, PassStats, RenderStats, record_dict
 from .techniques import register
+from .viewcull import ChunkBounds, chunk_bounds, triangles_to_draw
 
 
 @register("volumes", "exact stencil shadow volumes from the bake (default)",
@@ -43,7 +44,7 @@ class VolumeShadows:
         self.casting = [np.bincount(bake.object_ids, weights=v.casting, minlength=len(bake.object_names)) > 0
                         for v in bake.volumes]
         self._volumes = {}
-        self._positions = {}
+        self._chunk_bounds = {}
         self._choices = {}
 
     def volume(self, index: int, keep_objects: np.ndarray | None = None):
@@ -59,14 +60,15 @@ class VolumeShadows:
                                                           moved_positions(volume))
         return self._volumes[key]
 
-    def positions(self, index: int, volume) -> np.ndarray:
-        """(2N, 4) float32: light ``index``'s extended buffer as the vertex shader computes it (``volume``:
-        its svgeom Volume, restricted or not: the same buffer), kept for the next frame's view culling."""
-        if index not in self._positions:
-            bake = self.renderer.bake
-            self._positions[index] = extended_vertices(bake.vertices, volume.light, volume.vertex_clamp,
-                                                       volume.vertex_near).astype(np.float32)
-        return self._positions[index]
+    def chunk_bounds(self, index: int, keep_objects: np.ndarray | None, volume, drawlist) -> ChunkBounds:
+        """The view-culling chunks of light ``index``'s draw list restricted to ``keep_objects`` (its
+        ``volume`` and ``drawlist``), bounded once from its extended buffer and kept for the next frame."""
+        key = (index, None if keep_objects is None else keep_objects.tobytes())
+        if key not in self._chunk_bounds:
+            positions = extended_vertices(self.renderer.bake.vertices, volume.light, volume.vertex_clamp,
+                                          volume.vertex_near)
+            self._chunk_bounds[key] = chunk_bounds(positions, drawlist.indices, drawlist.ranges)
+        return self._chunk_bounds[key]
 
     def casters_in_view(self, index: int, camera: Camera):
         """Receiver culling: the casters whose volume can reach a receiver box inside the view frustum
@@ -132,10 +134,11 @@ class VolumeShadows:
             view_cull = {}
             if frame.snapped:  # its geometry shader runs for every triangle drawn: only those that may be seen
                 cull_started = time.perf_counter()
-                volume = volume.in_view(triangles_in_view(frame.mvp, self.positions(index, source), dl.indices,
-                                                          frame.w_min))
+                seen = triangles_to_draw(self.chunk_bounds(index, keep, source, dl), frame.mvp, frame.w_min)
+                if seen is not None:
+                    volume = volume.in_view(seen)
                 view_cull = {"view_cull_ms": (time.perf_counter() - cull_started) * 1e3,
-                             "triangles_outside_view": volume.drawlist.stats["outside_view"]}
+                             "triangles_outside_view": 0 if seen is None else int(len(seen) - seen.sum())}
             fill_pass, per_pixel = (passes.fill(frame, volume, chosen, backend, index) if measure else (None, None))
             if measure:
                 advance()

@@ -1,0 +1,138 @@
+"""Which triangles of a draw may be seen in one view, for the snapped pipeline: its geometry shader costs
+per triangle a draw submits, where llvmpipe's own clipper drops those outside the view cheaply after the
+vertex shader. On zdm2's view two thirds of the volume's 220,588 triangles lie wholly outside it.
+
+A triangle covers no pixel where all three of its corners lie beyond one side of the view frustum (x or y
+past ±w in clip space) or have clip-space w below the pipeline's bound (behind the eye): every point of it
+is a combination of its corners with non-negative weights in homogeneous coordinates — a point at infinity
+(w = 0) included —, so it lies beyond that plane too, however it is clipped. ``triangles_in_view`` is that
+test per triangle, the definition. Per frame the renderer tests ``chunks_in_view`` instead: runs of
+``CHUNK`` consecutive triangles of a range, each bounded once per volume by a box of its finite corners and
+one of its corners' directions at infinity (``chunk_bounds``) — a chunk is dropped only where both boxes
+lie beyond one plane, so it keeps every triangle the definition keeps, in O(chunks) a frame rather than
+O(vertices + triangles): on the crowd of ``bench/fill.py`` (336,466 volume triangles, nearly all in view)
+the per-triangle test took 35-69 ms a frame and left out 3-6%.
+
+Both test with a margin (``VIEW_MARGIN`` of the size of the values) that the GPU's float32 rounding of the
+same positions (~1e-7 of them) cannot cross.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: A triangle or chunk is dropped only where its corners lie beyond one plane by more than this fraction of
+#: the size of their clip coordinates.
+VIEW_MARGIN = 1e-5
+#: Triangles per chunk: on zdm2's view chunks of 32 leave out 47% of the volume's triangles (the per-
+#: triangle test 66%), of 64 41%, of 256 23%.
+CHUNK = 32
+#: A view leaves its chunks out only where they hold at least this fraction of the triangles: writing the
+#: rest to the view's buffers costs ~15 ns a triangle kept, the geometry shader ~130 ns a triangle drawn
+#: (zdm2's view: 113,201 left out of 220,588 saved ~15 ms; the crowd's 2-5% cost more than they saved).
+MIN_LEFT_OUT = 0.25
+
+
+def clip_planes(mvp: np.ndarray, w_min: float) -> np.ndarray:
+    """(5, 2, 4) the view's planes in world coordinates: per plane (p, q), a finite point x lies beyond it
+    where p · (x, 1) < 0 and a direction d at infinity where q · (d, 1) < 0 — the four sides (clip-space
+    x + w, w - x, y + w, w - y: for a direction the same without the translation) and w >= ``w_min``,
+    which a direction's clip-space w (the matrix's last row on it) must meet too."""
+    m = np.asarray(mvp, np.float64)
+    sides = [m[3] + m[0], m[3] - m[0], m[3] + m[1], m[3] - m[1]]
+    planes = [(p, np.append(p[:3], 0.0)) for p in sides]
+    planes.append((m[3] - [0, 0, 0, w_min], np.append(m[3, :3], -w_min)))
+    return np.array(planes)
+
+
+def triangles_in_view(mvp: np.ndarray, positions: np.ndarray, triangles: np.ndarray, w_min: float) -> np.ndarray:
+    """(K,) bool for (K, 3) triangles of (V, 4) homogeneous world positions: False only where all three
+    corners lie beyond one of the view's planes (``clip_planes``) by the margin."""
+    clip = positions @ np.asarray(mvp, np.float64).T
+    x, y, w = clip[:, 0], clip[:, 1], clip[:, 3]
+    bound = np.abs(x) + np.abs(y) + np.abs(w)  # then w plus the slack: x + w < -slack is x < -bound, ...
+    bound *= VIEW_MARGIN
+    bound += w
+    outside = np.zeros(len(clip), np.uint8)  # a bit per plane
+    for bit, beyond in enumerate((x < -bound, x > bound, y < -bound, y > bound, bound < w_min)):
+        outside |= beyond.view(np.uint8) << bit
+    corners = outside[np.asarray(triangles, np.intp)]
+    return (corners[:, 0] & corners[:, 1] & corners[:, 2]) == 0
+
+
+@dataclass(frozen=True)
+class Boxes:
+    """Axis-aligned boxes as centres and half-extents (C, 3) — a box's support along n is then
+    centre · n + half · |n|, two products a plane —, and which are empty (then centre and half are 0)."""
+
+    centres: np.ndarray
+    halves: np.ndarray
+    empty: np.ndarray  # (C,) bool
+
+    @staticmethod
+    def of(low: np.ndarray, high: np.ndarray) -> "Boxes":
+        empty = ~(low <= high).all(axis=1)
+        low, high = np.where(empty[:, None], 0.0, low), np.where(empty[:, None], 0.0, high)
+        return Boxes(np.ascontiguousarray((low + high) / 2), np.ascontiguousarray((high - low) / 2), empty)
+
+    def beyond(self, plane: np.ndarray) -> np.ndarray:
+        """(C,) the box lies beyond ``plane`` (4,) by the margin; an empty box always does."""
+        normal, offset, magnitude = plane[:3], plane[3], np.abs(plane[:3])
+        largest = self.centres @ normal + self.halves @ magnitude + offset
+        size = np.abs(self.centres) @ magnitude + self.halves @ magnitude + abs(offset)
+        return self.empty | (largest < -VIEW_MARGIN * size)
+
+
+@dataclass(frozen=True)
+class ChunkBounds:
+    """Per chunk (C,): where it starts and how many triangles it holds, the box of its finite corners and
+    the box of its corners' directions at infinity."""
+
+    starts: np.ndarray  # (C,) int64, in triangles
+    sizes: np.ndarray  # (C,) int64
+    finite: Boxes
+    directions: Boxes
+
+
+def chunk_bounds(positions: np.ndarray, triangles: np.ndarray, ranges) -> ChunkBounds:
+    """``CHUNK``-triangle chunks of each range (``DrawRange``: start, count) of (K, 3) ``triangles`` of (V, 4)
+    homogeneous positions (w = 1 finite, w = 0 a direction), and their bounds."""
+    firsts = [np.arange(r.start, r.start + r.count, CHUNK, dtype=np.int64) for r in ranges if r.count]
+    starts = np.concatenate(firsts) if firsts else np.zeros(0, np.int64)
+    ends = np.concatenate([np.minimum(first + CHUNK, r.start + r.count) for first, r in
+                           zip(firsts, [r for r in ranges if r.count])]) if firsts else np.zeros(0, np.int64)
+    positions = np.asarray(positions, np.float64)
+    corners = [np.asarray(triangles[:, k], np.intp) for k in range(3)]
+    points = [positions[c, :3] for c in corners]  # each corner's position and whether it is a direction
+    infinite = [positions[c, 3] == 0.0 for c in corners]
+    boxes = []
+    for kind in (False, True):  # the finite corners' box, then the directions'
+        if not len(starts):
+            boxes.append(Boxes.of(np.zeros((0, 3)), np.zeros((0, 3))))
+            continue
+        bounds = []
+        for fill, reduce in ((np.inf, np.minimum), (-np.inf, np.maximum)):
+            masked = [np.where((flags != kind)[:, None], fill, point) for point, flags in zip(points, infinite)]
+            per_triangle = reduce(reduce(masked[0], masked[1]), masked[2])
+            # the ranges tile the triangles in order, so chunk i runs from starts[i] to starts[i + 1]
+            bounds.append(reduce.reduceat(per_triangle, starts))
+        boxes.append(Boxes.of(*bounds))
+    return ChunkBounds(starts, ends - starts, boxes[0], boxes[1])
+
+
+def chunks_in_view(bounds: ChunkBounds, mvp: np.ndarray, w_min: float) -> np.ndarray:
+    """(C,) bool: False only where a chunk's finite corners and its directions all lie beyond one of the
+    view's planes by the margin (then so do all its triangles: it keeps what ``triangles_in_view`` keeps)."""
+    seen = np.ones(len(bounds.starts), bool)
+    for point_plane, direction_plane in clip_planes(mvp, w_min):
+        seen &= ~(bounds.finite.beyond(point_plane) & bounds.directions.beyond(direction_plane))
+    return seen
+
+
+def triangles_to_draw(bounds: ChunkBounds, mvp: np.ndarray, w_min: float) -> np.ndarray | None:
+    """(K,) bool: the triangles of the chunks in view, or None (draw them all) where the chunks out of
+    view hold fewer than ``MIN_LEFT_OUT`` of them."""
+    seen = chunks_in_view(bounds, mvp, w_min)
+    if bounds.sizes[~seen].sum() < MIN_LEFT_OUT * bounds.sizes.sum():
+        return None
+    return np.repeat(seen, bounds.sizes)
