@@ -9,7 +9,9 @@ backends, and reports per scene:
 * pixels outside the 1-px shadow-boundary band where the mask disagrees with ray casting;
 * pixels with a negative count (counter backend: the count itself; stencil: a count of 128..255, i.e. a
   negative one modulo 256) — impossible for a valid method on exact depth;
-* the count pass's wall time (glFinish-bracketed), median over the views.
+* the count pass's wall time (glFinish-bracketed, with the snapped pipeline's view culling on the CPU),
+  median over the views — both depth modes taking turns frame by frame, a single view timed ``FRAMES``
+  times.
 
 Scenes: ``bench/fill.py``'s crowd (100 cows on a ground, a low sun; the plain bake, as in the research's
 reproduction) over its 20 orbit views, and ``bench/compare.py``'s three views (demo, zdm2 point light,
@@ -49,29 +51,48 @@ def count_pass_ms(result) -> float:
     return sum(p.wall_ms + p.figures.get("view_cull_ms", 0.0) for p in result.stats.passes_named("count"))
 
 
+#: Frames timed per view and setting: a scene of one view is timed this many times, the crowd's 20 once each.
+FRAMES = 10
+
+
 def measure(name: str, bake, cameras) -> dict:
+    """Both depth modes side by side (two renderers on one context, taking turns frame by frame, so the
+    machine's slow spells fall on both alike): per method and backend, the wrong and negative pixels of
+    each view and the count pass's time over ``FRAMES`` frames in all."""
     truths = [ground_truth(bake, camera) for camera in cameras]
+    repeats = max(1, FRAMES // len(cameras))
     rows = {}
-    for depth in DEPTHS:
-        with Renderer(bake, depth) as renderer:
-            for method in METHODS:
-                for backend in BACKENDS:
-                    wrong, negative, times, per_view = 0, 0, [], []
+    renderers = {depth: Renderer(bake, depth) for depth in DEPTHS}
+    try:
+        for method in METHODS:
+            for backend in BACKENDS:
+                found = {depth: {"wrong": 0, "negative": 0, "times": [], "per_view": []} for depth in DEPTHS}
+                for renderer in renderers.values():
                     renderer.render(cameras[0], method, backend, measure=False)  # warm: programs, buffers
-                    for index, (camera, truth) in enumerate(zip(cameras, truths)):
-                        result = renderer.render(camera, method, backend, measure=False)
-                        receivers = (truth.classes == LIT) | (truth.classes == SHADOWED)
-                        expected = (truth.classes == SHADOWED).astype(np.uint8)
-                        view_wrong = int((receivers & ~truth.band & (result.mask != expected)).sum())
-                        view_negative = int(negative_counts(result, backend).sum())
-                        wrong, negative = wrong + view_wrong, negative + view_negative
-                        times.append(count_pass_ms(result))
-                        if view_wrong or view_negative:
-                            per_view.append({"view": index, "wrong": view_wrong, "negative": view_negative})
+                for index, (camera, truth) in enumerate(zip(cameras, truths)):
+                    receivers = (truth.classes == LIT) | (truth.classes == SHADOWED)
+                    expected = (truth.classes == SHADOWED).astype(np.uint8)
+                    for repeat in range(repeats):
+                        for depth, renderer in renderers.items():
+                            result = renderer.render(camera, method, backend, measure=False)
+                            found[depth]["times"].append(count_pass_ms(result))
+                            if repeat:
+                                continue
+                            view_wrong = int((receivers & ~truth.band & (result.mask != expected)).sum())
+                            view_negative = int(negative_counts(result, backend).sum())
+                            found[depth]["wrong"] += view_wrong
+                            found[depth]["negative"] += view_negative
+                            if view_wrong or view_negative:
+                                found[depth]["per_view"].append({"view": index, "wrong": view_wrong,
+                                                                 "negative": view_negative})
+                for depth, row in found.items():
                     rows[f"{depth}/{method}/{backend}"] = {
-                        "depth": depth, "method": method, "backend": backend, "wrong_outside_band": wrong,
-                        "negative_counts": negative, "count_pass_ms_median": float(np.median(times)),
-                        "views_with_errors": per_view}
+                        "depth": depth, "method": method, "backend": backend, "wrong_outside_band": row["wrong"],
+                        "negative_counts": row["negative"], "count_pass_ms_median": float(np.median(row["times"])),
+                        "frames": len(row["times"]), "views_with_errors": row["per_view"]}
+    finally:
+        for renderer in renderers.values():
+            renderer.release()
     return {"scene": name, "triangles": int(len(bake.faces)), "views": len(cameras),
             "compared_pixels": int(sum((((t.classes == LIT) | (t.classes == SHADOWED)) & ~t.band).sum()
                                        for t in truths)), "rows": rows}
