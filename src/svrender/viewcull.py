@@ -24,8 +24,8 @@ import numpy as np
 #: A triangle or chunk is dropped only where its corners lie beyond one plane by more than this fraction of
 #: the size of their clip coordinates.
 VIEW_MARGIN = 1e-5
-#: Triangles per chunk: on zdm2's view chunks of 32 leave out 47% of the volume's triangles (the per-
-#: triangle test 66%), of 64 41%, of 256 23%.
+#: Triangles per chunk: on zdm2's view chunks of 32 leave out 51% of the volume's triangles (the per-
+#: triangle test 66%), of 16 57% (twice the chunks to test each frame), of 64 45%.
 CHUNK = 32
 #: A view leaves its chunks out only where they hold at least this fraction of the triangles: writing the
 #: rest to the view's buffers costs ~15 ns a triangle kept, the geometry shader ~130 ns a triangle drawn
@@ -97,19 +97,19 @@ class ChunkBounds:
 def chunk_bounds(positions: np.ndarray, triangles: np.ndarray, ranges) -> ChunkBounds:
     """``CHUNK``-triangle chunks of each range (``DrawRange``: start, count) of (K, 3) ``triangles`` of (V, 4)
     homogeneous positions (w = 1 finite, w = 0 a direction), and their bounds."""
-    firsts = [np.arange(r.start, r.start + r.count, CHUNK, dtype=np.int64) for r in ranges if r.count]
-    starts = np.concatenate(firsts) if firsts else np.zeros(0, np.int64)
-    ends = np.concatenate([np.minimum(first + CHUNK, r.start + r.count) for first, r in
-                           zip(firsts, [r for r in ranges if r.count])]) if firsts else np.zeros(0, np.int64)
+    used = [r for r in ranges if r.count]
+    if not used:
+        nothing = Boxes.of(np.zeros((0, 3)), np.zeros((0, 3)))
+        return ChunkBounds(np.zeros(0, np.int64), np.zeros(0, np.int64), nothing, nothing)
+    firsts = [np.arange(r.start, r.start + r.count, CHUNK, dtype=np.int64) for r in used]
+    starts = np.concatenate(firsts)
+    ends = np.concatenate([np.minimum(first + CHUNK, r.start + r.count) for first, r in zip(firsts, used)])
     positions = np.asarray(positions, np.float64)
     corners = [np.asarray(triangles[:, k], np.intp) for k in range(3)]
     points = [positions[c, :3] for c in corners]  # each corner's position and whether it is a direction
     infinite = [positions[c, 3] == 0.0 for c in corners]
     boxes = []
     for kind in (False, True):  # the finite corners' box, then the directions'
-        if not len(starts):
-            boxes.append(Boxes.of(np.zeros((0, 3)), np.zeros((0, 3))))
-            continue
         bounds = []
         for fill, reduce in ((np.inf, np.minimum), (-np.inf, np.maximum)):
             masked = [np.where((flags != kind)[:, None], fill, point) for point, flags in zip(points, infinite)]
