@@ -1,8 +1,8 @@
 """Where the snapped count pass spends its time on llvmpipe: the same z-fail stencil count pass of
 ``bench/compare.py``'s zdm2 view (480×270) with llvmpipe's own depth, with the snapped pipeline, and with
-pieces of the snapped pipeline taken out or swapped — the geometry shader's clipping, the fragment
-shader's float-pair depth (float32 instead, or float64 as before), its depth write, and finally
-everything but a pass-through geometry shader (with and without the fragment shader's depth write).
+pieces of the snapped pipeline taken out — the geometry shader's clipping, the fragment shader's float64
+depth (float32 instead), its depth write, and finally everything but a pass-through geometry shader (with
+and without the fragment shader's depth write).
 
 The variants draw wrong images (they exist to time the pieces, never to render): each is the snapped
 program with its GLSL source edited here, built fresh. Medians of 5 frames per variant, the variants taking
@@ -46,13 +46,10 @@ def variants() -> dict:
     clip_start, clip_end = gs.index("    if (clipped) {"), gs.index("    emit(count);")
     unclipped = "    for (int i = 0; i < 3; i++) corners[PLANES % 2][i] = corners[0][i];\n"
     no_clip = gs[:clip_start] + unclipped + gs[clip_end:]
-    paired = "    precise float depth = total + ((terms_error + total_error) + low);\n"
-    plain = "    precise float depth = g_anchor.z + g_slope.x * offset.x + g_slope.y * offset.y;\n"
-    float_depth = fs.replace(paired, plain)
-    double_depth = fs.replace(paired, """    dvec2 slope = dvec2(g_slope.xy) + dvec2(g_slope.zw);
-    precise double exact = double(g_anchor.z) + slope.x * double(offset.x) + slope.y * double(offset.y);
-    float depth = float(exact);
-""")
+    float_depth = fs.replace("dvec2 slope = dvec2(g_slope.xy) + dvec2(g_slope.zw);", "vec2 slope = g_slope.xy;")
+    float_depth = float_depth.replace(
+        "precise double exact = double(g_anchor.z) + slope.x * double(offset.x) + slope.y * double(offset.y);",
+        "precise float exact = g_anchor.z + slope.x * offset.x + slope.y * offset.y;")
     no_write = fs.replace("    gl_FragDepth = fragment_depth;\n", "")
     pass_through = gs[:gs.index("void main() {")] + """void main() {
     for (int i = 0; i < 3; i++) {
@@ -69,14 +66,12 @@ def variants() -> dict:
         copied + "    emit(count);",
         "        emit(count);\n    } else {\n"
         "        emit_unclipped(corners[0][0], corners[0][1], corners[0][2]);\n    }")
-    assert no_clip != gs and float_depth != fs and double_depth != fs and no_write != fs
-    assert fast.count("emit_unclipped") == 2
+    assert no_clip != gs and float_depth != fs and no_write != fs and fast.count("emit_unclipped") == 2
     return {"rasterised (llvmpipe's own depth)": ("rasterised", gs, fs),
             "snapped": ("snapped", gs, fs),
             "snapped, geometry shader without clipping": ("snapped", no_clip, fs),
             "snapped, unclipped triangles emitted without arrays": ("snapped", fast, fs),
             "snapped, float32 depth in the fragment shader": ("snapped", gs, float_depth),
-            "snapped, float64 depth (before float pairs)": ("snapped", gs, double_depth),
             "snapped, no gl_FragDepth write": ("snapped", gs, no_write),
             "pass-through geometry shader, depth written": ("snapped", pass_through, fs),
             "pass-through geometry shader, no depth write": ("snapped", pass_through, no_write)}

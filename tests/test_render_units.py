@@ -231,7 +231,7 @@ def test_triangles_wholly_beyond_one_frustum_plane_are_out_of_view():
     ranges = [SimpleNamespace(start=0, count=len(triangles))]
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(viewcull, "CHUNK", 1)
-        bounds = viewcull.chunk_bounds(positions, triangles, ranges)
+        bounds = viewcull.chunk_bounds(positions, triangles, ranges, np.zeros(len(positions)))
     assert viewcull.chunks_in_view(bounds, mvp, 1e-6 * camera.near).tolist() == kept.tolist()
 
 
@@ -242,7 +242,7 @@ def test_chunks_keep_every_triangle_their_definition_keeps():
     from conftest import MESHES
     from svgeom.volumes import extended_vertices
     from svrender.drawlist import build_drawlist
-    from svrender.viewcull import chunk_bounds, chunks_in_view, triangles_in_view
+    from svrender.viewcull import chunk_bounds, chunks_in_view, extrusion_slack, triangles_in_view
 
     lights = [(1.5, 2.0, 1.0, 1.0), (0.3, 1.0, 0.2, 0.0)]
     bakes = [svgeom.bake([MESHES / "spot.obj"], lights), svgeom.bake([MESHES / "spot.obj"], lights, clamp=False)]
@@ -251,7 +251,8 @@ def test_chunks_keep_every_triangle_their_definition_keeps():
     for bake, volume in [(each, volume) for each in bakes for volume in each.volumes]:
         drawlist = build_drawlist(volume, bake.faces)
         positions = extended_vertices(bake.vertices, volume.light, volume.vertex_clamp, volume.vertex_near)
-        bounds = chunk_bounds(positions, drawlist.indices, drawlist.ranges)
+        bounds = chunk_bounds(positions, drawlist.indices, drawlist.ranges,
+                              extrusion_slack(bake.vertices, volume.light.homogeneous))
         assert bounds.sizes.sum() == len(drawlist.indices)
         for _ in range(30):  # eyes inside and outside the volume, looking at the mesh or anywhere
             eye = rng.normal(size=3) * rng.choice([0.3, 2.0, 6.0])
@@ -263,3 +264,27 @@ def test_chunks_keep_every_triangle_their_definition_keeps():
             dropped += int((~kept).sum())
             partly += bool(kept.any() and not kept.all())
     assert dropped > 0 and partly > 10
+
+
+def test_the_boxes_of_directions_hold_the_gpus_float32_extrusion():
+    """The vertex shader extrudes in float32 (v · L.w - L.xyz): near a point light far from the origin
+    that direction is off by more than a relative margin of itself. The chunks' boxes of directions are
+    widened by ``extrusion_slack``, so they hold the float32 directions too."""
+    from svrender.viewcull import chunk_bounds, extrusion_slack
+
+    rng = np.random.default_rng(2)
+    light = np.array([1000.0, -700.0, 300.0, 1.0])
+    vertices = light[:3] + rng.normal(size=(96, 3)) * 1e-3  # a lamp's bulb: vertices a millimetre away
+    n = len(vertices)
+    positions = np.concatenate([np.c_[vertices, np.ones(n)], np.c_[vertices - light[:3], np.zeros(n)]])
+    triangles = n + np.arange(n).reshape(-1, 3)  # far copies only: directions
+    bounds = chunk_bounds(positions, triangles, [SimpleNamespace(start=0, count=len(triangles))],
+                          extrusion_slack(vertices, light))
+    gpu = vertices.astype(np.float32) * np.float32(light[3]) - light[:3].astype(np.float32)
+    box = bounds.directions
+    chunk = np.arange(len(triangles)) // 32
+    for k in range(3):
+        corners = gpu[triangles[:, k] - n].astype(np.float64)
+        assert (np.abs(corners - box.centres[chunk]) <= box.halves[chunk]).all()
+    exact = np.abs(positions[triangles[:, 0], :3] - box.centres[chunk])
+    assert (exact <= box.halves[chunk]).all()

@@ -140,8 +140,8 @@ void main() {
 # every corner to the rasteriser's 1/256 px grid and emits it at w = 1 with z = 0 (never clipped). The
 # fragment shader then writes the depth of the *snapped* triangle at the pixel centre: its plane's slopes
 # come from exact edge functions of the snapped corners (small dyadic numbers, whose products float64
-# holds exactly) and are evaluated in float pairs, as precisely as float64 — the value of the plane that
-# decided coverage, not an extrapolation from another one. Near-plane clipping
+# holds exactly) and are evaluated in float64 — the value of the plane that decided coverage, not an
+# extrapolation from another one. Near-plane clipping
 # becomes a per-pixel test on that depth (discard below 0), depth clamp a clamp; the scene, the light caps
 # and the lit pass go through the same code, so a light cap's depth equals its surface's bit for bit.
 
@@ -274,27 +274,14 @@ uniform int u_depth_clamp;     // 1: clamp depth to [0, 1] (GL_DEPTH_CLAMP); 0: 
 uniform dmat4 u_inverse_mvp_d;
 uniform vec2 u_viewport;
 float fragment_depth;
-void two_sum(float a, float b, out float sum, out float error) {   // Knuth: sum + error == a + b exactly
-    precise float s = a + b;
-    precise float bb = s - a;
-    precise float e = (a - (s - bb)) + (b - bb);
-    sum = s;
-    error = e;
-}
 void snapped_depth() {
-    precise vec2 offset = gl_FragCoord.xy - g_anchor.xy;   // exact: both on a 1/256 grid, under 2^13 px
-    // On a sliver the two slope terms are large and cancel; plain float32 here leaves impossible (negative)
-    // counts where a volume side meets the surface it starts on. So the plane is evaluated in float pairs:
-    // each high slope's product exactly (fma gives its rounding error), the sums by two_sum, the low
-    // slopes' products and the errors added last: the value to ~2^-46 of the largest term, as float64 gave
-    // it, at float32's vector width (llvmpipe runs float64 at half of it).
-    precise float x = g_slope.x * offset.x, y = g_slope.y * offset.y;
-    precise float x_error = fma(g_slope.x, offset.x, -x), y_error = fma(g_slope.y, offset.y, -y);
-    float terms, terms_error, total, total_error;
-    two_sum(x, y, terms, terms_error);
-    two_sum(g_anchor.z, terms, total, total_error);
-    precise float low = g_slope.z * offset.x + g_slope.w * offset.y + x_error + y_error;
-    precise float depth = total + ((terms_error + total_error) + low);
+    vec2 offset = gl_FragCoord.xy - g_anchor.xy;   // exact: both on a 1/256 grid, under 2^13 px
+    // float64: on a sliver the two slope terms are large and cancel; float32 here leaves impossible
+    // (negative) counts where a volume side meets the surface it starts on. (Not float pairs: llvmpipe
+    // lowers fma to a multiply and an add, so a product's rounding error cannot be had from it.)
+    dvec2 slope = dvec2(g_slope.xy) + dvec2(g_slope.zw);
+    precise double exact = double(g_anchor.z) + slope.x * double(offset.x) + slope.y * double(offset.y);
+    float depth = float(exact);
     if (u_depth_clamp != 0) {
         depth = clamp(depth, 0.0, 1.0);
     } else if (depth < 0.0) {

@@ -13,8 +13,11 @@ lie beyond one plane, so it keeps every triangle the definition keeps, in O(chun
 O(vertices + triangles): on the crowd of ``bench/fill.py`` (336,466 volume triangles, nearly all in view)
 the per-triangle test took 35-69 ms a frame and left out 3-6%.
 
-Both test with a margin (``VIEW_MARGIN`` of the size of the values) that the GPU's float32 rounding of the
-same positions (~1e-7 of them) cannot cross.
+The chunk test's margin (``VIEW_MARGIN`` of the size of its products) covers the GPU's float32 rounding of
+the clip transform; the extrusion the vertex shader does in float32 (v · L.w - L.xyz, whose rounding is
+~1e-7 of |v| + |L|, not of the direction, which is small for a vertex near a point light) widens each
+chunk's box of directions (``extrusion_slack``). The per-triangle definition, for the tests, has the same
+relative margin on the clip coordinates only.
 """
 
 from dataclasses import dataclass
@@ -31,6 +34,20 @@ CHUNK = 32
 #: rest to the view's buffers costs ~15 ns a triangle kept, the geometry shader ~130 ns a triangle drawn
 #: (zdm2's view: 113,201 left out of 220,588 saved ~15 ms; the crowd's 2-5% cost more than they saved).
 MIN_LEFT_OUT = 0.25
+
+
+#: A bound on the float32 extrusion's rounding, as a fraction of |v| · |L.w| + |L.xyz| (two roundings of
+#: 2^-24 each; 16 times that).
+EXTRUSION_ROUNDING = 2.0 ** -19
+
+
+def extrusion_slack(vertices: np.ndarray, light: np.ndarray) -> np.ndarray:
+    """(2N,) how far each row of the extended buffer may lie from its float64 value on the GPU, beyond the
+    relative margin: 0 for the near copies, ``EXTRUSION_ROUNDING`` of |v| · |L.w| + |L.xyz| (max norms)
+    for the far copies, which the vertex shader extrudes in float32 (``shaders._POSITION``)."""
+    light = np.asarray(light, np.float64)
+    far = EXTRUSION_ROUNDING * (np.abs(vertices).max(axis=1) * abs(light[3]) + np.abs(light[:3]).max())
+    return np.concatenate([np.zeros(len(vertices)), far])
 
 
 def clip_planes(mvp: np.ndarray, w_min: float) -> np.ndarray:
@@ -70,17 +87,19 @@ class Boxes:
     empty: np.ndarray  # (C,) bool
 
     @staticmethod
-    def of(low: np.ndarray, high: np.ndarray) -> "Boxes":
-        empty = ~(low <= high).all(axis=1)
+    def of(low: np.ndarray, high: np.ndarray, empty: np.ndarray) -> "Boxes":
+        """Boxes from their corners (an empty box's are ignored: they may be infinite)."""
         low, high = np.where(empty[:, None], 0.0, low), np.where(empty[:, None], 0.0, high)
         return Boxes(np.ascontiguousarray((low + high) / 2), np.ascontiguousarray((high - low) / 2), empty)
 
     def beyond(self, plane: np.ndarray) -> np.ndarray:
-        """(C,) the box lies beyond ``plane`` (4,) by the margin; an empty box always does."""
+        """(C,) the box lies beyond ``plane`` (4,) by the margin; an empty box always does, one with a NaN
+        or infinite corner never (its comparison fails)."""
         normal, offset, magnitude = plane[:3], plane[3], np.abs(plane[:3])
-        largest = self.centres @ normal + self.halves @ magnitude + offset
-        size = np.abs(self.centres) @ magnitude + self.halves @ magnitude + abs(offset)
-        return self.empty | (largest < -VIEW_MARGIN * size)
+        with np.errstate(invalid="ignore"):
+            largest = self.centres @ normal + self.halves @ magnitude + offset
+            size = np.abs(self.centres) @ magnitude + self.halves @ magnitude + abs(offset)
+            return self.empty | (largest < -VIEW_MARGIN * size)
 
 
 @dataclass(frozen=True)
@@ -94,29 +113,34 @@ class ChunkBounds:
     directions: Boxes
 
 
-def chunk_bounds(positions: np.ndarray, triangles: np.ndarray, ranges) -> ChunkBounds:
+def chunk_bounds(positions: np.ndarray, triangles: np.ndarray, ranges, slack: np.ndarray) -> ChunkBounds:
     """``CHUNK``-triangle chunks of each range (``DrawRange``: start, count) of (K, 3) ``triangles`` of (V, 4)
-    homogeneous positions (w = 1 finite, w = 0 a direction), and their bounds."""
+    homogeneous positions (w = 1 finite, w = 0 a direction), and their bounds, each box widened by the
+    largest ``slack`` (V,) of its corners (``extrusion_slack``)."""
     used = [r for r in ranges if r.count]
     if not used:
-        nothing = Boxes.of(np.zeros((0, 3)), np.zeros((0, 3)))
+        nothing = Boxes.of(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, bool))
         return ChunkBounds(np.zeros(0, np.int64), np.zeros(0, np.int64), nothing, nothing)
     firsts = [np.arange(r.start, r.start + r.count, CHUNK, dtype=np.int64) for r in used]
     starts = np.concatenate(firsts)
     ends = np.concatenate([np.minimum(first + CHUNK, r.start + r.count) for first, r in zip(firsts, used)])
     positions = np.asarray(positions, np.float64)
     corners = [np.asarray(triangles[:, k], np.intp) for k in range(3)]
-    points = [positions[c, :3] for c in corners]  # each corner's position and whether it is a direction
+    points = [positions[c, :3] for c in corners]  # each corner's position, slack and whether it is a direction
+    slacks = [np.asarray(slack, np.float64)[c] for c in corners]
     infinite = [positions[c, 3] == 0.0 for c in corners]
     boxes = []
+    # (the ranges tile the triangles in order, so chunk i runs from starts[i] to starts[i + 1])
     for kind in (False, True):  # the finite corners' box, then the directions'
+        other = [flags != kind for flags in infinite]
+        count = np.add.reduceat(sum(np.where(o, 0, 1) for o in other), starts)
+        widen = np.maximum.reduceat(np.maximum.reduce([np.where(o, 0.0, s) for o, s in zip(other, slacks)]), starts)
         bounds = []
-        for fill, reduce in ((np.inf, np.minimum), (-np.inf, np.maximum)):
-            masked = [np.where((flags != kind)[:, None], fill, point) for point, flags in zip(points, infinite)]
+        for fill, reduce, sign in ((np.inf, np.minimum, -1.0), (-np.inf, np.maximum, 1.0)):
+            masked = [np.where(o[:, None], fill, point) for point, o in zip(points, other)]
             per_triangle = reduce(reduce(masked[0], masked[1]), masked[2])
-            # the ranges tile the triangles in order, so chunk i runs from starts[i] to starts[i + 1]
-            bounds.append(reduce.reduceat(per_triangle, starts))
-        boxes.append(Boxes.of(*bounds))
+            bounds.append(reduce.reduceat(per_triangle, starts) + sign * widen[:, None])
+        boxes.append(Boxes.of(*bounds, count == 0))
     return ChunkBounds(starts, ends - starts, boxes[0], boxes[1])
 
 

@@ -28,7 +28,7 @@ from .methods import METHODS, choose_method
 from .renderer import BACKENDS, STENCIL_RANGE, Renderer, RenderResult, light_color, make_mask
 from .stats import FillFigures, LightStats, PassStats, RenderStats, record_dict
 from .techniques import register
-from .viewcull import ChunkBounds, chunk_bounds, triangles_to_draw
+from .viewcull import ChunkBounds, chunk_bounds, extrusion_slack, triangles_to_draw
 
 
 @register("volumes", "exact stencil shadow volumes from the bake (default)",
@@ -65,9 +65,10 @@ class VolumeShadows:
         ``volume`` and ``drawlist``), bounded once from its extended buffer and kept for the next frame."""
         key = (index, None if keep_objects is None else keep_objects.tobytes())
         if key not in self._chunk_bounds:
-            positions = extended_vertices(self.renderer.bake.vertices, volume.light, volume.vertex_clamp,
-                                          volume.vertex_near)
-            self._chunk_bounds[key] = chunk_bounds(positions, drawlist.indices, drawlist.ranges)
+            vertices = self.renderer.bake.vertices
+            positions = extended_vertices(vertices, volume.light, volume.vertex_clamp, volume.vertex_near)
+            self._chunk_bounds[key] = chunk_bounds(positions, drawlist.indices, drawlist.ranges,
+                                                   extrusion_slack(vertices, volume.light.homogeneous))
         return self._chunk_bounds[key]
 
     def casters_in_view(self, index: int, camera: Camera):
