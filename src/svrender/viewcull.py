@@ -114,23 +114,22 @@ class ChunkBounds:
 
 
 def chunk_bounds(positions: np.ndarray, triangles: np.ndarray, ranges, slack: np.ndarray) -> ChunkBounds:
-    """``CHUNK``-triangle chunks of each range (``DrawRange``: start, count) of (K, 3) ``triangles`` of (V, 4)
-    homogeneous positions (w = 1 finite, w = 0 a direction), and their bounds, each box widened by the
-    largest ``slack`` (V,) of its corners (``extrusion_slack``)."""
+    """``CHUNK``-triangle chunks of each range (``DrawRange``: start, count; the ranges tile the (K, 3)
+    ``triangles`` in order, as a draw list's do) of (V, 4) homogeneous positions (w = 1 finite, w = 0 a
+    direction), and their bounds, each box widened by the largest ``slack`` (V,) of its corners
+    (``extrusion_slack``)."""
     used = [r for r in ranges if r.count]
     if not used:
         nothing = Boxes.of(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, bool))
         return ChunkBounds(np.zeros(0, np.int64), np.zeros(0, np.int64), nothing, nothing)
-    firsts = [np.arange(r.start, r.start + r.count, CHUNK, dtype=np.int64) for r in used]
-    starts = np.concatenate(firsts)
-    ends = np.concatenate([np.minimum(first + CHUNK, r.start + r.count) for first, r in zip(firsts, used)])
+    starts = np.concatenate([np.arange(r.start, r.start + r.count, CHUNK, dtype=np.int64) for r in used])
+    sizes = np.diff(np.append(starts, len(triangles)))  # chunk i runs from starts[i] to starts[i + 1]
     positions = np.asarray(positions, np.float64)
     corners = [np.asarray(triangles[:, k], np.intp) for k in range(3)]
     points = [positions[c, :3] for c in corners]  # each corner's position, slack and whether it is a direction
     slacks = [np.asarray(slack, np.float64)[c] for c in corners]
     infinite = [positions[c, 3] == 0.0 for c in corners]
     boxes = []
-    # (the ranges tile the triangles in order, so chunk i runs from starts[i] to starts[i + 1])
     for kind in (False, True):  # the finite corners' box, then the directions'
         other = [flags != kind for flags in infinite]
         count = np.add.reduceat(sum(np.where(o, 0, 1) for o in other), starts)
@@ -141,7 +140,7 @@ def chunk_bounds(positions: np.ndarray, triangles: np.ndarray, ranges, slack: np
             per_triangle = reduce(reduce(masked[0], masked[1]), masked[2])
             bounds.append(reduce.reduceat(per_triangle, starts) + sign * widen[:, None])
         boxes.append(Boxes.of(*bounds, count == 0))
-    return ChunkBounds(starts, ends - starts, boxes[0], boxes[1])
+    return ChunkBounds(starts, sizes, boxes[0], boxes[1])
 
 
 def chunks_in_view(bounds: ChunkBounds, mvp: np.ndarray, w_min: float) -> np.ndarray:

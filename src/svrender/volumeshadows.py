@@ -47,9 +47,14 @@ class VolumeShadows:
         self._chunk_bounds = {}
         self._choices = {}
 
+    @staticmethod
+    def _key(index: int, keep_objects: np.ndarray | None):
+        """What light ``index``'s volume restricted to ``keep_objects`` is kept under."""
+        return index, None if keep_objects is None else keep_objects.tobytes()
+
     def volume(self, index: int, keep_objects: np.ndarray | None = None):
         """(Volume, GpuVolume) of light ``index``, restricted to the casters in ``keep_objects`` (None: all)."""
-        key = (index, None if keep_objects is None else keep_objects.tobytes())
+        key = self._key(index, keep_objects)
         if key not in self._volumes:
             volume = self.renderer.bake.volumes[index]
             drawlist = self.drawlists[index]
@@ -63,7 +68,7 @@ class VolumeShadows:
     def chunk_bounds(self, index: int, keep_objects: np.ndarray | None, volume, drawlist) -> ChunkBounds:
         """The view-culling chunks of light ``index``'s draw list restricted to ``keep_objects`` (its
         ``volume`` and ``drawlist``), bounded once from its extended buffer and kept for the next frame."""
-        key = (index, None if keep_objects is None else keep_objects.tobytes())
+        key = self._key(index, keep_objects)
         if key not in self._chunk_bounds:
             vertices = self.renderer.bake.vertices
             positions = extended_vertices(vertices, volume.light, volume.vertex_clamp, volume.vertex_near)
@@ -139,7 +144,7 @@ class VolumeShadows:
                 if seen is not None:
                     volume = volume.in_view(seen)
                 view_cull = {"view_cull_ms": (time.perf_counter() - cull_started) * 1e3,
-                             "triangles_outside_view": 0 if seen is None else int(len(seen) - seen.sum())}
+                             "triangles_outside_view": volume.drawlist.stats.get("outside_view", 0)}
             fill_pass, per_pixel = (passes.fill(frame, volume, chosen, backend, index) if measure else (None, None))
             if measure:
                 advance()
