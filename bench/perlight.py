@@ -116,45 +116,58 @@ def level_lights(objects: int) -> list[tuple]:
 MIN_MEASURED_S = 2.0
 
 
-def per_light(prepared_by_label: dict, lights, repeats: int) -> dict:
-    """Per configuration (plain, default): the median and all per-light times, and the last volume's
-    reduction counts. The configurations take turns light by light (after one warm-up light each), so that
-    the machine's slow spells — it is shared — fall on both alike and their ratio stays fair; at least
-    ``repeats`` passes over the lights, and more until ``MIN_MEASURED_S`` has gone by."""
-    for prepared in prepared_by_label.values():
+def per_light(scenes: dict, repeats: int) -> dict:
+    """Per (scene, configuration) of ``scenes`` — {(scene name, "plain" | "default"): (prepared, lights)}
+    —: the median and all per-light times, and the last volume's reduction counts. Each pass goes over
+    the scenes in turn and, within a scene, over its lights with its configurations taking turns light by
+    light (after one warm-up light each), so that the machine's slow spells — it is shared — fall on all
+    alike and their ratios stay fair, while each scene keeps its own data in the caches for its lights, as
+    a bake of its lights would; at least ``repeats`` passes, and more until ``MIN_MEASURED_S`` has gone by."""
+    for prepared, lights in scenes.values():
         bake_light(prepared, lights[0])
-    times = {label: [] for label in prepared_by_label}
+    times = {key: [] for key in scenes}
     last = {}
+    names = list(dict.fromkeys(name for name, _ in scenes))
     passes, started_all = 0, time.perf_counter()
     while passes < repeats or time.perf_counter() - started_all < MIN_MEASURED_S:
         passes += 1
-        for light in lights:
-            for label, prepared in prepared_by_label.items():
-                started = time.perf_counter()
-                last[label] = bake_light(prepared, light)
-                times[label].append(time.perf_counter() - started)
-    return {label: {"median_s": float(np.median(values)), "min_s": float(np.min(values)), "passes": passes,
-                    "times_s": values, "reduction": last[label].stats["reduction"],
-                    "silhouette_edges": last[label].stats["silhouette_edges"]} for label, values in times.items()}
+        for name in names:
+            keys = [key for key in scenes if key[0] == name]
+            for light in scenes[keys[0]][1]:
+                for key in keys:
+                    started = time.perf_counter()
+                    last[key] = bake_light(scenes[key][0], light)
+                    times[key].append(time.perf_counter() - started)
+    return {key: {"median_s": float(np.median(values)), "min_s": float(np.min(values)), "passes": passes,
+                  "times_s": values, "reduction": last[key].stats["reduction"],
+                  "silhouette_edges": last[key].stats["silhouette_edges"]} for key, values in times.items()}
 
 
-def measure(name, meshes, lights, repeats):
-    row = {"scene": name}
-    prepared = {}
-    for label, options in (("plain", PLAIN), ("default", DEFAULT)):
-        started = time.perf_counter()
-        prepared[label] = prepare(meshes, options)
-        row["prepare_s"] = time.perf_counter() - started
-        row["prepare_timings"] = prepared[label].timings
-    row["triangles"] = int(len(prepared["plain"].faces))
-    row["objects"] = int(len(prepared["plain"].scene.object_names))
-    row.update(per_light(prepared, lights, repeats))
-    row["default_over_plain"] = row["default"]["median_s"] / row["plain"]["median_s"]
-    row["plain_mtri_per_s"] = row["triangles"] / row["plain"]["median_s"] / 1e6
-    print(f"{name:24s} {row['triangles']:9d} {row['objects']:6d} {1e3 * row['plain']['median_s']:9.1f} "
-          f"{1e3 * row['default']['median_s']:9.1f} {row['default_over_plain']:6.2f}× {row['plain_mtri_per_s']:7.1f}",
-          flush=True)
-    return row
+def measure(named_scenes, repeats) -> list[dict]:
+    """A row per (name, meshes, lights) of ``named_scenes``, plain and default; several scenes measured
+    together take turns light by light (``per_light``): the two generated levels, whose per-light times
+    are compared with each other (growth) as well as plain with default."""
+    rows, scenes = [], {}
+    for name, meshes, lights in named_scenes:
+        row = {"scene": name}
+        for label, options in (("plain", PLAIN), ("default", DEFAULT)):
+            started = time.perf_counter()
+            scenes[name, label] = prepare(meshes, options), lights
+            row["prepare_s"] = time.perf_counter() - started
+            row["prepare_timings"] = scenes[name, label][0].timings
+        row["triangles"] = int(len(scenes[name, "plain"][0].faces))
+        row["objects"] = int(len(scenes[name, "plain"][0].scene.object_names))
+        rows.append(row)
+    measured = per_light(scenes, repeats)
+    for row in rows:
+        name = row["scene"]
+        row.update({label: measured[name, label] for label in ("plain", "default")})
+        row["default_over_plain"] = row["default"]["median_s"] / row["plain"]["median_s"]
+        row["plain_mtri_per_s"] = row["triangles"] / row["plain"]["median_s"] / 1e6
+        print(f"{name:24s} {row['triangles']:9d} {row['objects']:6d} {1e3 * row['plain']['median_s']:9.1f} "
+              f"{1e3 * row['default']['median_s']:9.1f} {row['default_over_plain']:6.2f}× "
+              f"{row['plain_mtri_per_s']:7.1f}", flush=True)
+    return rows
 
 
 def throughput(repeats: int) -> dict:
@@ -286,13 +299,15 @@ def main():
     results["cold_start"] = cold_start()
     print(f"{'scene':24s} {'triangles':>9s} {'objs':>6s} {'plain ms':>9s} {'default':>9s} {'ratio':>7s} "
           f"{'M tri/s':>7s}")
-    rows = [measure(f"icosphere({k}) + floor", sphere_scene(k), moving_lights(), args.repeats) for k in spheres]
+    rows = [row for k in spheres for row in measure([(f"icosphere({k}) + floor", sphere_scene(k), moving_lights())],
+                                                    args.repeats)]
     if not args.quick:
-        rows.append(measure("spot subdivided", subdivided_spot(1_400_000), moving_lights(), args.repeats))
-    rows.append(measure("zdm2.obj", [str(MESHES / "zdm2.obj")], [(0.6, 1.2, 0.9, 1.0), (0.3, 1.0, 0.2, 0.0)],
-                        args.repeats))
-    for count in [200] if args.quick else [200, 2000]:
-        rows.append(measure(f"level {count} objects", level(count), level_lights(count), args.repeats))
+        rows += measure([("spot subdivided", subdivided_spot(1_400_000), moving_lights())], args.repeats)
+    rows += measure([("zdm2.obj", [str(MESHES / "zdm2.obj")], [(0.6, 1.2, 0.9, 1.0), (0.3, 1.0, 0.2, 0.0)])],
+                    args.repeats)
+    # the two levels together, taking turns: their growth is a ratio of two scenes' times
+    rows += measure([(f"level {count} objects", level(count), level_lights(count))
+                     for count in ([200] if args.quick else [200, 2000])], args.repeats)
     results["rows"] = rows
     results["throughput"] = throughput(args.repeats)
     if not args.quick:

@@ -580,7 +580,9 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
         return alive, 0
     order = np.flatnonzero(candidates)
     centres = geometry.spheres[0][order]  # the boxes' centres
-    farthest_first = np.argsort(-np.linalg.norm(centres - light[:3] * light[3], axis=1))
+    offsets = centres - light[:3] * light[3]
+    # np.linalg.norm's own arithmetic (the root of the summed squares), without its per-call checks
+    farthest_first = np.argsort(-np.sqrt(np.add.reduce(offsets * offsets, axis=1)))
     order, centres = order[farthest_first], centres[farthest_first]
     tested = len(order)
     if reference:  # the casting triangles of the objects that may shadow a candidate
@@ -639,8 +641,11 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
 
 
 def clamp_normals(axes: np.ndarray) -> np.ndarray:
-    """(O, 7, 3) the candidate clamp normals of each caster: its own axis, then the six axis directions."""
-    return np.concatenate([axes[:, None, :], np.broadcast_to(AXIS_NORMALS, (len(axes), 6, 3))], axis=1)
+    """(O, 7, 3) the candidate clamp normals of each caster: its own axis, then the six axis directions
+    (filled in place: concatenating a broadcast took three times as long, per light)."""
+    normals = np.empty((len(axes), 7, 3))
+    normals[:, 0], normals[:, 1:] = axes, AXIS_NORMALS
+    return normals
 
 
 def objects_casting_reference(casting, face_objects, count):
@@ -727,16 +732,16 @@ def reduce_for_receivers(volume, geometry: ObjectGeometry, cull: bool, clamp: bo
     counts = {}
     if cull:
         alive &= reaching
-        counts["culled_by_reach"] = int((casting_objects & ~alive).sum())
-        before = alive.sum()
+        before = int(np.count_nonzero(alive))  # alive is within casting_objects: the difference was culled
+        counts["culled_by_reach"] = int(np.count_nonzero(casting_objects)) - before
         alive, counts["occlusion_tests"] = occlusion_cull(volume, geometry, alive, alive, rough, listed, reference)
-        counts["culled_by_occlusion"] = int(before - alive.sum())
+        counts["culled_by_occlusion"] = before - int(np.count_nonzero(alive))
     planes, near = clamp_planes(geometry, wedges, reaching, farthest, nearest, alive, reference) if clamp \
         else (None, None)
     if not volume.has_caps:
         near = None  # a near plane's caps float in space: a z-pass-only bake has no caps to draw there
-    counts["clamped_casters"] = 0 if planes is None else int(plane_is_set(planes).sum())
-    counts["near_clamped_casters"] = 0 if near is None else int(plane_is_set(near).sum())
+    counts["clamped_casters"] = 0 if planes is None else int(np.count_nonzero(plane_is_set(planes)))
+    counts["near_clamped_casters"] = 0 if near is None else int(np.count_nonzero(plane_is_set(near)))
     culled = casting_objects & ~alive
     if culled.any():
         volume = volume.restricted(~culled[objects])

@@ -234,8 +234,9 @@ def multiplicity_runs(multiplicity: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
 
 def plane_is_set(planes: np.ndarray) -> np.ndarray:
-    """(K,) bool for (K, 4) planes (n, c): the convention throughout is n = 0 for "no plane"."""
-    return np.any(planes[:, :3] != 0, axis=1)
+    """(K,) bool for (K, 4) planes (n, c): the convention throughout is n = 0 for "no plane" (a NaN
+    component counts as set, as it does for ``!= 0``)."""
+    return planes[:, :3].any(axis=1)
 
 
 def extended_vertices(vertices: np.ndarray, light, vertex_clamp: np.ndarray | None = None,
