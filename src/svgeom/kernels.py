@@ -1666,25 +1666,26 @@ def clamp_choice(alive, reaching, own, steepest, farthest, nearest, inverse_cosi
 
 
 @_inlined
-def _cone_may_meet(i, spheres, radii, n, axis, cos_half, sin_half, box_distance, position, margin):
-    """Whether caster i's cone from the point light at ``position`` (``axis``, half-angle h given as its
-    cosine and sine, beyond ``box_distance``) may meet sphere n (centre ``spheres[n]``, radius ``radii[n]``;
-    indexed, not sliced: see ``_box_wedge_vertices``): not wholly in front of the caster, nor outside the
-    cone — the angle to the axis above h + a, a the sphere's angular radius (sin a = radius / distance),
-    compared as cosines with ``margin`` (a hair inclusive, so that the test never rejects a pair the
-    reference's arccos form keeps): cos(h + a) = cos h cos a - sin h sin a, without an arcsin and a cosine
-    per sphere (a third of ``tree_reach``'s time). A sphere around the light meets everything."""
+def _cone_may_meet(spheres, radii, n, ax, ay, az, cos_half, sin_half, box_distance, px, py, pz, margin):
+    """Whether a caster's cone from the point light at (px, py, pz) (axis (ax, ay, az), half-angle h given as
+    its cosine and sine, beyond ``box_distance``) may meet sphere n (centre ``spheres[n]``, radius
+    ``radii[n]``; indexed, not sliced: see ``_box_wedge_vertices``): not wholly in front of the caster, nor
+    outside the cone — the angle to the axis above h + a, a the sphere's angular radius (sin a = radius /
+    distance), compared as cosines with ``margin`` (a hair inclusive, so that the test never rejects a pair
+    the reference's arccos form keeps): cos(h + a) = cos h cos a - sin h sin a, without an arcsin and a
+    cosine per sphere (a third of ``tree_reach``'s time). A sphere around the light meets everything.
+    The caster's numbers come as scalars, not as rows of arrays: see ``tree_reach``."""
     radius = radii[n]
-    gx, gy, gz = spheres[n, 0] - position[0], spheres[n, 1] - position[1], spheres[n, 2] - position[2]
+    gx, gy, gz = spheres[n, 0] - px, spheres[n, 1] - py, spheres[n, 2] - pz
     distance = np.sqrt(gx * gx + gy * gy + gz * gz)
     if distance <= radius:
         return True
-    if distance + radius < box_distance[i]:
+    if distance + radius < box_distance:
         return False
     sin_a = min(radius / distance, 1.0)
     if cos_half <= 0.0 and sin_a >= sin_half:
         return True  # h + a >= pi (a and pi - h both in [0, pi / 2], where the sine grows)
-    cosine = (axis[i, 0] * gx + axis[i, 1] * gy + axis[i, 2] * gz) / distance
+    cosine = (ax * gx + ay * gy + az * gz) / distance
     return not cosine < cos_half * np.sqrt(1.0 - sin_a * sin_a) - sin_half * sin_a - margin
 
 
@@ -1724,10 +1725,11 @@ def tree_reach(tree_centres, tree_radii, tree_child, tree_start, tree_stop, tree
     hit_counts = np.zeros(count, np.int64)
     point_light = light[3] != 0.0
     position = light[:3].copy()
-    box_distance = np.zeros(count)  # row i: this thread's alone
+    px, py, pz = light[0], light[1], light[2]
     for chunk in numba.prange(_CHUNKS):  # the stack allocated once a chunk, not once a caster
         stack = np.empty(128, np.int64)  # depth-first: at most one pending sibling per level
         for i in range(*_chunk(chunk, count)):
+            distance_to_box = 0.0
             if point_light:
                 inside, squares = True, 0.0  # np.linalg.norm's order: the reference's bits
                 for k in range(3):
@@ -1735,12 +1737,20 @@ def tree_reach(tree_centres, tree_radii, tree_child, tree_start, tree_stop, tree
                     inside = inside and low <= position[k] <= high
                     gap = max(max(low - position[k], position[k] - high), 0.0)
                     squares += gap * gap
-                box_distance[i] = np.sqrt(squares)
+                distance_to_box = np.sqrt(squares)
                 if inside or half_angle[i] >= np.pi / 2:
                     for j in range(count):  # a loop: a slice of the shared matrix is an atomic reference count
                         result[i, j] = True
                     hit_counts[i] = -1
                     continue
+            # The caster's numbers as scalars and its count of hits as a local: the walk's stores (to the
+            # stack, the matrix, the lists) could alias any array for all the compiler knows, so array
+            # elements read in the loop are read again after each store. The threaded build is told its
+            # arrays do not alias (numba's parfor functions are noalias); the one-thread twin, compiled as a
+            # plain function, is not: on the 2,000-object level its walk took 9.4 ms a point light against
+            # 5.3 ms in the threaded build on one thread, and 5.3 ms both so.
+            ax, ay, az = axis[i, 0], axis[i, 1], axis[i, 2]
+            found = 0
             stack[0] = 0
             top = 1 if tree_child.shape[0] > 0 else 0
             cos_half, sin_half = np.cos(half_angle[i]), np.sin(half_angle[i])
@@ -1748,8 +1758,8 @@ def tree_reach(tree_centres, tree_radii, tree_child, tree_start, tree_stop, tree
                 top -= 1
                 n = stack[top]
                 if point_light:
-                    meets = _cone_may_meet(i, tree_centres, tree_radii, n, axis, cos_half, sin_half, box_distance,
-                                           position, 1e-9)
+                    meets = _cone_may_meet(tree_centres, tree_radii, n, ax, ay, az, cos_half, sin_half,
+                                           distance_to_box, px, py, pz, 1e-9)
                 else:
                     meets = _prism_may_meet(i, tree_centres, tree_radii, n, planes, away, nearest, margin)
                 if not meets:
@@ -1761,17 +1771,18 @@ def tree_reach(tree_centres, tree_radii, tree_child, tree_start, tree_stop, tree
                 for k in range(tree_start[n], tree_stop[n]):
                     j = tree_order[k]
                     if point_light:
-                        met = _cone_may_meet(i, centres, radii, j, axis, cos_half, sin_half, box_distance, position,
-                                             1e-12)
+                        met = _cone_may_meet(centres, radii, j, ax, ay, az, cos_half, sin_half, distance_to_box,
+                                             px, py, pz, 1e-12)
                     else:
                         met = _prism_may_meet(i, centres, radii, j, planes, away, nearest, margin)
                     result[i, j] = met
-                    if met and hit_counts[i] >= 0:
-                        if hit_counts[i] < _HITS:
-                            hits[i, hit_counts[i]] = j
-                            hit_counts[i] += 1
+                    if met and found >= 0:
+                        if found < _HITS:
+                            hits[i, found] = j
+                            found += 1
                         else:
-                            hit_counts[i] = -1
+                            found = -1
+            hit_counts[i] = found
     return result, hits, hit_counts
 
 
