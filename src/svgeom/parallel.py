@@ -46,9 +46,9 @@ PLAIN_PARTS = ("light", "has_caps", "stats", "clamp_planes", "near_planes", "rea
 PARALLEL_MIN_SECONDS = 0.5
 
 #: ``jobs=None`` uses worker processes only with at least this many cores: on 2, the serial bake's kernels
-#: already use both (1.35x over one thread), and every parallel configuration lost to it in
-#: ``bench/batch.py`` (zdm2's 64 lights: ``--jobs 2`` 0.90x, Dask 0.80–0.86x; the 2,000-object level:
-#: ``--jobs 2`` 0.72x).
+#: already use both (1.12–1.32x over one thread), and the parallel configurations gained nothing or
+#: little over it in ``bench/batch.py`` (zdm2's 64 lights: ``--jobs 2`` 0.79x, Dask 0.89–0.97x; the
+#: 2,000-object level: ``--jobs 2`` 1.08x, Dask 1.01–1.07x).
 MIN_PARALLEL_CORES = 3
 
 #: A bake of a scene below ``compiled.MIN_TRIANGLES`` uses the numpy references (loading numba and the
