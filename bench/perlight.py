@@ -110,9 +110,9 @@ def level_lights(objects: int) -> list[tuple]:
             (-0.2, 0.4, 1.0, 0.0)]
 
 
-#: Each scene's passes over its lights go on past ``--repeats`` until they have taken this long: a
-#: millisecond scene (the 200-object level, 12 lights in 3 passes) would otherwise get its medians from a
-#: few dozen milliseconds of a noisy machine.
+#: The passes over the lights of the scenes measured together (one scene, or the two levels) go on past
+#: ``--repeats`` until they have taken this long: a millisecond scene (the 200-object level, 12 lights in
+#: 3 passes) would otherwise get its medians from a few dozen milliseconds of a noisy machine.
 MIN_MEASURED_S = 2.0
 
 
@@ -120,9 +120,11 @@ def per_light(scenes: dict, repeats: int) -> dict:
     """Per (scene, configuration) of ``scenes`` — {(scene name, "plain" | "default"): (prepared, lights)}
     —: the median and all per-light times, and the last volume's reduction counts. Each pass goes over
     the scenes in turn and, within a scene, over its lights with its configurations taking turns light by
-    light (after one warm-up light each), so that the machine's slow spells — it is shared — fall on all
-    alike and their ratios stay fair, while each scene keeps its own data in the caches for its lights, as
-    a bake of its lights would; at least ``repeats`` passes, and more until ``MIN_MEASURED_S`` has gone by."""
+    light, so that the machine's slow spells — it is shared — fall on all alike and their ratios stay
+    fair, while each scene keeps its own data in the caches for its lights, as a bake of its lights would:
+    where several scenes take turns, each configuration bakes the scene's first light once untimed when
+    the pass comes to it (else the first timed light would pay for the other scene's data in the caches).
+    At least ``repeats`` passes, and more until ``MIN_MEASURED_S`` has gone by."""
     for prepared, lights in scenes.values():
         bake_light(prepared, lights[0])
     times = {key: [] for key in scenes}
@@ -133,6 +135,9 @@ def per_light(scenes: dict, repeats: int) -> dict:
         passes += 1
         for name in names:
             keys = [key for key in scenes if key[0] == name]
+            if len(names) > 1:
+                for key in keys:
+                    bake_light(scenes[key][0], scenes[key][1][0])
             for light in scenes[keys[0]][1]:
                 for key in keys:
                     started = time.perf_counter()
