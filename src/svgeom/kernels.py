@@ -90,6 +90,12 @@ class _ParallelKernel:
     their parent instead of importing and receiving them. The twin is the same code, so it gives the same
     bits (the kernels' reductions do not depend on the thread count). It is compiled — or loaded from its
     own cache entry: numba keys a cache by the function's name, not by its flags — on first use only.
+
+    It is not always as fast: numba compiles the threaded build's loop body as a function whose arrays do
+    not alias (``noalias``), the twin as a plain function whose stores may alias any array, so an inner
+    loop that reads the same array elements again after each store (a row's values, a running count)
+    reloads them there. Hold such values in scalars (``tree_reach``: its twin took 9.4 ms a point light on
+    the 2,000-object level against 5.3 ms for the threaded build on one thread, until it did).
     """
 
     def __init__(self, function):
