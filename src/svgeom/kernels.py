@@ -1730,7 +1730,6 @@ def tree_reach(tree_centres, tree_radii, tree_child, tree_start, tree_stop, tree
     hits = np.empty((count, _HITS), np.int32)
     hit_counts = np.zeros(count, np.int64)
     point_light = light[3] != 0.0
-    position = light[:3].copy()
     px, py, pz = light[0], light[1], light[2]
     for chunk in numba.prange(_CHUNKS):  # the stack allocated once a chunk, not once a caster
         stack = np.empty(128, np.int64)  # depth-first: at most one pending sibling per level
@@ -1740,8 +1739,8 @@ def tree_reach(tree_centres, tree_radii, tree_child, tree_start, tree_stop, tree
                 inside, squares = True, 0.0  # np.linalg.norm's order: the reference's bits
                 for k in range(3):
                     low, high = boxes[i, 0, k], boxes[i, 1, k]
-                    inside = inside and low <= position[k] <= high
-                    gap = max(max(low - position[k], position[k] - high), 0.0)
+                    inside = inside and low <= light[k] <= high
+                    gap = max(max(low - light[k], light[k] - high), 0.0)
                     squares += gap * gap
                 distance_to_box = np.sqrt(squares)
                 if inside or half_angle[i] >= np.pi / 2:
@@ -1749,12 +1748,8 @@ def tree_reach(tree_centres, tree_radii, tree_child, tree_start, tree_stop, tree
                         result[i, j] = True
                     hit_counts[i] = -1
                     continue
-            # The caster's numbers as scalars and its count of hits as a local: the walk's stores (to the
-            # stack, the matrix, the lists) could alias any array for all the compiler knows, so array
-            # elements read in the loop are read again after each store. The threaded build is told its
-            # arrays do not alias (numba's parfor functions are noalias); the one-thread twin, compiled as a
-            # plain function, is not: on the 2,000-object level its walk took 9.4 ms a point light against
-            # 5.3 ms in the threaded build on one thread, and 5.3 ms both so.
+            # The caster's numbers as scalars and its count of hits as a local, for the one-thread twin:
+            # the walk stores to the stack, the matrix and the lists (see ``_ParallelKernel``).
             ax, ay, az = axis[i, 0], axis[i, 1], axis[i, 2]
             found = 0
             stack[0] = 0
