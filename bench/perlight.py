@@ -150,8 +150,8 @@ def per_light(scenes: dict, repeats: int) -> dict:
 
 def measure(named_scenes, repeats) -> list[dict]:
     """A row per (name, meshes, lights) of ``named_scenes``, plain and default; several scenes measured
-    together take turns light by light (``per_light``): the two generated levels, whose per-light times
-    are compared with each other (growth) as well as plain with default."""
+    together take turns, a pass over each in turn (``per_light``): the two generated levels, whose
+    per-light times are compared with each other (growth) as well as plain with default."""
     rows, scenes = [], {}
     for name, meshes, lights in named_scenes:
         row = {"scene": name}
