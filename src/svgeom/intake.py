@@ -35,9 +35,20 @@ ROLE_FLAGS = {"both": BOTH, "caster": CASTER, "receiver": RECEIVER}
 DEFAULT_WELD_TOL = 1e-6
 
 
+def bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The smallest and the largest coordinate on each axis of (N, D) ``points`` (N > 0), column by column:
+    numpy 2.4's ``min(axis=0)`` of an (N, 3) array walks it three values at a time, 28 ms for 655k points
+    against 5.5 ms for the three columns (the same values: a minimum is exact)."""
+    columns = range(points.shape[1])
+    return np.array([points[:, k].min() for k in columns]), np.array([points[:, k].max() for k in columns])
+
+
 def diagonal(vertices: np.ndarray) -> float:
     """Length of the bounding-box diagonal: the scale every relative tolerance in svkit is measured by."""
-    return float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0))) if len(vertices) else 0.0
+    if not len(vertices):
+        return 0.0
+    low, high = bounds(vertices)
+    return float(np.linalg.norm(high - low))
 
 
 def vertex_objects(faces: np.ndarray, object_ids: np.ndarray, vertex_count: int) -> np.ndarray:
@@ -164,8 +175,11 @@ def sha256_of(path: Path) -> str:
 
 
 def check_coordinates(name, vertices: np.ndarray, part: str) -> None:
-    bad = ~np.isfinite(vertices).all(axis=1)
-    if bad.any():
+    if np.isfinite(vertices).all():  # (flat: an (N, 3) row test costs 8x as much, and only the error needs it)
+        bad = None
+    else:
+        bad = ~np.isfinite(vertices).all(axis=1)
+    if bad is not None:
         raise BadInput(f"{name}: {int(bad.sum())} vertices have NaN or Inf coordinates ({part})")
     if vertices.size and np.abs(vertices).max() > MAX_COORDINATE:
         raise BadInput(f"{name}: coordinates larger than {MAX_COORDINATE:g} ({part})")
@@ -303,7 +317,8 @@ def weld(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> tuple[np.
         return weld_reference(vertices, faces, tolerance)
     used = used_vertices(faces, len(vertices))
     positions = np.ascontiguousarray(vertices[used])
-    extent = float(np.ptp(positions, axis=0).max()) if len(positions) else 0.0
+    low, high = bounds(positions) if len(positions) else (np.zeros(3), np.zeros(3))
+    extent = float((high - low).max())
     # Cells of about one vertex spacing on a surface (extent / sqrt(count)), never below the tolerance.
     cell_size = max(tolerance, extent / np.sqrt(max(len(positions), 1)))
     if tolerance > 0 and extent / cell_size > GRID_WELD_MAX_CELLS:
@@ -498,8 +513,8 @@ def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None, max_trian
     if total > max_triangles:
         raise BadInput(f"{paths[0]}: the inputs hold {total} triangles, more than the limit of {max_triangles} "
                        "(--max-triangles)")
-    low = np.min([obj.vertices.min(axis=0) for _, objs in raw for obj in objs], axis=0)
-    high = np.max([obj.vertices.max(axis=0) for _, objs in raw for obj in objs], axis=0)
+    boxes = [bounds(obj.vertices) for _, objs in raw for obj in objs]
+    low, high = np.min([low for low, _ in boxes], axis=0), np.max([high for _, high in boxes], axis=0)
     scale = float(np.linalg.norm(high - low))  # the diagonal of all inputs together
     largest = float(np.abs(np.concatenate([low, high])).max())
     if scale < MIN_SCENE_SIZE or scale < MIN_RELATIVE_SIZE * largest:

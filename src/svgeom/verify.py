@@ -25,7 +25,7 @@ import numpy as np
 from .certificate import volume_open_edges
 from .cull import BOX_PAD, object_geometry
 from .errors import BadInput
-from .intake import SceneMesh, caster_faces, diagonal
+from .intake import SceneMesh, bounds, caster_faces, diagonal
 from .lights import Light, extrude
 from .reference import segment_crossings, volume_crossings, winding_numbers
 
@@ -33,7 +33,7 @@ from .reference import segment_crossings, volume_crossings, winding_numbers
 def sample_points(vertices, faces, light: Light, count: int, rng, boxes=None) -> np.ndarray:
     """``count`` points: uniform in the box enlarged by 30 % of its diagonal (a spot: in its cone), just
     behind triangles, and (if ``boxes`` (B, 2, 3) are given) uniform in those boxes (a spot: in the cone)."""
-    low, high = vertices.min(axis=0), vertices.max(axis=0)
+    low, high = bounds(vertices)
     scale = diagonal(vertices) or 1.0
     parts = 3 if boxes is not None and len(boxes) else 2
     sizes = [count // parts + (1 if i < count % parts else 0) for i in range(parts)]
