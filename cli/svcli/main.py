@@ -1,9 +1,11 @@
 """The ``svkit`` command: a click group whose commands are thin over the svgeom / svrender APIs.
 
 Every SvkitError (bad input, bad file, missing GL library) and every OS error on a named file becomes one
-line on stderr and exit code 2, with no traceback.
+line on stderr and exit code 2, with no traceback. ``main`` is the installed ``svkit`` program.
 """
 
+import atexit
+import gc
 import importlib
 import os
 import signal
@@ -60,3 +62,16 @@ class SvkitGroup(click.Group):
 @click.version_option(package_name="svkit")
 def cli():
     """svkit: exact stencil shadow volumes for any triangle mesh."""
+
+
+def main():
+    """The ``svkit`` program: ``cli``, in a process that skips the cyclic garbage collector's walks at exit.
+
+    While Python shuts down it runs full collections over every object still alive, and a command that ran a
+    kernel has numba's and LLVM's hundred thousand of them: ~0.3 s of a one-light ``svkit bake`` of
+    icosphere(8) + floor that ends in ~2.5 s (``bench/perlight.py`` measures the whole bake). Freezing the
+    heap in the last exit handler (the first registered runs last, after every other one, temporary files'
+    included) leaves the objects to reference counting only; nothing still needs collecting by then. Only
+    the program does this: ``cli`` called in-process (the tests' ``CliRunner``) keeps its collector."""
+    atexit.register(gc.freeze)
+    cli(prog_name="svkit")
