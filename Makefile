@@ -11,6 +11,9 @@ $(STAMP): pyproject.toml scripts/ensure-gl.sh
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e '.[test]'
+	# Bytecode for the editable sources, as pip writes it for an installed wheel: a process started where
+	# PYTHONDONTWRITEBYTECODE is set (CI, this machine) would compile them again each time (0.2 s a command).
+	$(BIN)/python -m compileall -q src cli
 	touch $(STAMP)
 
 install: $(STAMP)
