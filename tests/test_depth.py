@@ -153,14 +153,14 @@ def test_drawing_only_the_volume_triangles_in_view_changes_no_count(crowd, metho
     bake, cameras = crowd
     dropped = 0
     monkeypatch.setattr(viewcull, "MIN_LEFT_OUT", 0.0)  # (on these views the chunks out of view are few)
-    for camera in cameras[::5]:
-        with Renderer(bake, "snapped") as renderer:
-            culled = renderer.render(camera, method, backend, measure=False)
-        dropped += sum(p.figures["triangles_outside_view"] for p in culled.stats.passes_named("count"))
-        with monkeypatch.context() as patch:
-            patch.setattr(volumeshadows, "triangles_to_draw", lambda bounds, mvp, w_min: None)
-            with Renderer(bake, "snapped") as renderer:
-                whole = renderer.render(camera, method, backend, measure=False)
-        assert sum(p.figures["triangles_outside_view"] for p in whole.stats.passes_named("count")) == 0
-        assert np.array_equal(culled.counts, whole.counts) and np.array_equal(culled.image, whole.image)
+    # One renderer for each way, over all the views: a renderer's first frame uploads the bake (~2 s here).
+    with Renderer(bake, "snapped") as culling, Renderer(bake, "snapped") as drawing_all:
+        for camera in cameras[::5]:
+            culled = culling.render(camera, method, backend, measure=False)
+            dropped += sum(p.figures["triangles_outside_view"] for p in culled.stats.passes_named("count"))
+            with monkeypatch.context() as patch:
+                patch.setattr(volumeshadows, "triangles_to_draw", lambda bounds, mvp, w_min: None)
+                whole = drawing_all.render(camera, method, backend, measure=False)
+            assert sum(p.figures["triangles_outside_view"] for p in whole.stats.passes_named("count")) == 0
+            assert np.array_equal(culled.counts, whole.counts) and np.array_equal(culled.image, whole.image)
     assert dropped > 0
