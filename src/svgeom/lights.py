@@ -40,24 +40,30 @@ def parse_numbers(value, count: int, name: str, meaning: str) -> np.ndarray:
     words = {3: "three", 4: "four"}.get(count, str(count))
     try:
         parts = value.split(",") if isinstance(value, str) else value
-        numbers = np.asarray([float(part) for part in parts], np.float64)
+        numbers = [float(part) for part in parts]
     except (TypeError, ValueError):
         raise BadInput(f"{name} {value!r}: expected {words} numbers {meaning}") from None
-    if numbers.shape != (count,):
+    if len(numbers) != count:
         raise BadInput(f"{name} {value!r}: expected {words} numbers {meaning}")
-    if not np.all(np.isfinite(numbers)) or np.abs(numbers).max() > MAX_COORDINATE:
+    # (checked as Python floats: numpy's calls on a 4-vector cost more than the numbers — a light built from
+    # a tuple took 68 µs, a whole light's bake on the 200-object level ~1.6 ms)
+    if not all(math.isfinite(x) and abs(x) <= MAX_COORDINATE for x in numbers):
         raise BadInput(f"{name} {value!r}: numbers must be finite and at most {MAX_COORDINATE:g} in size")
-    return numbers
+    return np.array(numbers)
+
+
+def _shown(light: np.ndarray) -> str:
+    return ",".join(f"{x:g}" for x in light)
 
 
 def _checked_vector(light: np.ndarray) -> np.ndarray:
-    shown = ",".join(f"{x:g}" for x in light)
-    if light[3] not in (0.0, 1.0):
-        raise BadInput(f"light {shown}: W must be 1 (point light) or 0 (directional light)")
-    if light[3] == 0.0 and not np.any(light[:3]):
+    x, y, z, w = light.tolist()
+    if w not in (0.0, 1.0):
+        raise BadInput(f"light {_shown(light)}: W must be 1 (point light) or 0 (directional light)")
+    if w == 0.0 and not (x or y or z):
         raise BadInput("directional light (0,0,0,0): the direction must not be zero")
-    if light[3] == 0.0 and np.abs(light[:3]).max() < MIN_DIRECTION:
-        raise BadInput(f"directional light {shown}: the direction's largest component must be at least "
+    if w == 0.0 and max(abs(x), abs(y), abs(z)) < MIN_DIRECTION:
+        raise BadInput(f"directional light {_shown(light)}: the direction's largest component must be at least "
                        f"{MIN_DIRECTION:g} (its squares would underflow)")
     return light
 
@@ -89,10 +95,10 @@ class Light:
     def __post_init__(self):
         vector = _checked_vector(parse_numbers(self.homogeneous, 4, "light", "X,Y,Z,W"))
         object.__setattr__(self, "homogeneous", vector)
-        color = parse_numbers(self.color, 3, "light colour", "R,G,B")
-        if color.min() < 0:
-            raise BadInput(f"light colour {tuple(color)}: components must be >= 0")
-        object.__setattr__(self, "color", tuple(float(x) for x in color))
+        color = tuple(parse_numbers(self.color, 3, "light colour", "R,G,B").tolist())
+        if min(color) < 0:
+            raise BadInput(f"light colour {color}: components must be >= 0")
+        object.__setattr__(self, "color", color)
         if not (math.isfinite(self.intensity) and self.intensity >= 0):
             raise BadInput(f"light intensity {self.intensity}: must be a finite number >= 0")
         if self.range is not None and not (math.isfinite(self.range) and self.range > 0):
