@@ -26,6 +26,9 @@ from .lights import as_vector
 from .volumes import plane_is_set
 
 _PAIRS_PER_CHUNK = 4_000_000
+#: Triangles per block of ``_inside_all``'s products: a chunk's values for one block (~8 points × 4,096
+#: float64) stay within a core's L2 cache.
+_FACES_PER_BLOCK = 4096
 
 
 def _homogeneous(points: np.ndarray) -> np.ndarray:
@@ -69,19 +72,32 @@ def _crossing_planes(vertices, faces, light):
 
 
 def _inside_all(points, planes):
-    """Yield (slice, m, values) over chunks of points: m (p, F) is the smallest of each triangle's plane
-    values (``planes`` is (k, F, 4)), so the point passes all k tests exactly where m > 0 and is on a test's
-    boundary where m ≈ 0."""
+    """Yield (slice, m) over chunks of points: m (p, F) is the smallest of each triangle's plane values
+    (``planes`` is (k, F, 4)), so the point passes all k tests exactly where m > 0 and is on a test's
+    boundary where m ≈ 0. The k products and their minimum go a block of triangles at a time, so that each
+    block's values are still in the cache for the minimum: all k × F values of a chunk first, then their
+    minimum, streamed ~5× the memory (SheenCloth's invariant test spent 10 s of 28 here)."""
     count, faces = planes.shape[0], planes.shape[1]
-    flat = planes.transpose(2, 0, 1).reshape(4, -1)  # (coeff, plane * F)
     chunk = max(1, _PAIRS_PER_CHUNK // max(1, faces))
     for start in range(0, len(points), chunk):
-        p = points[start:start + chunk]
-        values = (_homogeneous(p) @ flat).reshape(len(p), count, faces)
-        smallest = values[:, 0].copy()
-        for k in range(1, count):
-            np.minimum(smallest, values[:, k], out=smallest)
-        yield slice(start, start + len(p)), smallest, values
+        p = _homogeneous(points[start:start + chunk])
+        smallest = np.empty((len(p), faces))
+        for first in range(0, faces, _FACES_PER_BLOCK):
+            block = slice(first, first + _FACES_PER_BLOCK)
+            values = p @ planes[0, block].T
+            for k in range(1, count):
+                np.minimum(values, p @ planes[k, block].T, out=values)
+            smallest[:, block] = values
+        yield slice(start, start + len(p)), smallest
+
+
+def _near_zero(smallest: np.ndarray, margin: float, counted: np.ndarray):
+    """(point, triangle) pairs, in ``np.argwhere``'s order, whose smallest plane value is within ``margin``
+    of 0, for the ``counted`` (F,) triangles: what floating point cannot decide. Found in the flattened
+    mask, which takes a third of ``np.argwhere``'s time over (p, F)."""
+    near = np.abs(smallest) < margin
+    near &= counted
+    return zip(*np.divmod(np.flatnonzero(near), smallest.shape[1]))
 
 
 class Decided(NamedTuple):
@@ -140,14 +156,15 @@ def segment_crossings(points, light, vertices, faces, t_min: float = 0.0, weight
                 planes = np.concatenate([planes, (inside / np.where(lengths > 0, lengths, 1.0))[None]])
         scale = max(float(np.ptp(vertices, axis=0).max()), float(np.abs(points).max()), 1e-300)
         margin = 1e-9 * scale
-        for rows, smallest, values in _inside_all(points, planes):
+        for rows, smallest in _inside_all(points, planes):
             crossed = smallest > 0
             if t_min > 0:
-                crossed &= _crossing_distance(points[rows], light, values[:, 0], planes[0, :, :3]) > t_min
+                beyond = _homogeneous(points[rows]) @ planes[0].T  # each point's distance past each plane
+                crossed &= _crossing_distance(points[rows], light, beyond, planes[0, :, :3]) > t_min
             result[rows] = np.rint(np.asarray(crossed @ weights)).astype(np.int64)
             if not exact:
                 continue
-            for i, f in np.argwhere((np.abs(smallest) < margin) & ~edge_on):
+            for i, f in _near_zero(smallest, margin, ~edge_on):
                 p = rows.start + i
                 keep = () if keep_planes is None else keep_planes[:, f]
                 verdict = segment_crosses(points[p], light, vertices[faces[f]], keep)
@@ -192,9 +209,17 @@ def plane_of(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
     normal points to; a corner at infinity gives the limit of a far point along its direction, so unbounded
     triangles get the same orientation rule.
     """
-    columns = [[0, 1, 2, 3][:j] + [0, 1, 2, 3][j + 1:] for j in range(4)]
-    rows = np.stack([a, b, c], axis=-2)  # (..., 3, 4)
-    return np.stack([(-1) ** (4 + j) * np.linalg.det(rows[..., cols]) for j, cols in enumerate(columns)], axis=-1)
+    return np.stack([(-1) ** (4 + j) * _minor(a, b, c, *(k for k in range(4) if k != j)) for j in range(4)],
+                    axis=-1)
+
+
+def _minor(a: np.ndarray, b: np.ndarray, c: np.ndarray, i: int, j: int, k: int) -> np.ndarray:
+    """det[a; b; c] of the (..., 4) rows' columns i, j, k, by cofactors: ``np.linalg.det`` of the gathered
+    3×3 matrices (LAPACK, one at a time) took ~4× as long over a volume's triangles, to the same
+    rounding-level values."""
+    return (a[..., i] * (b[..., j] * c[..., k] - b[..., k] * c[..., j])
+            - a[..., j] * (b[..., i] * c[..., k] - b[..., k] * c[..., i])
+            + a[..., k] * (b[..., i] * c[..., j] - b[..., j] * c[..., i]))
 
 
 def _reference_point(volume, triangles, multiplicity, rng):
@@ -245,12 +270,12 @@ def winding_numbers(points, volume, seed: int = 12345, exact: bool = False):
     scale = max(float(np.ptp(volume.vertices, axis=0).max()), float(np.abs(points).max(initial=0.0)),
                 float(np.abs(q).max()), 1e-300)
     corners = {}
-    for rows, smallest, _ in _inside_all(points, planes):
+    for rows, smallest in _inside_all(points, planes):
         entered = smallest > 0
         winding[rows] += np.rint(entered @ weight).astype(np.int64)
         if not exact:
             continue
-        for i, t in np.argwhere((np.abs(smallest) < 1e-9 * scale) & (weight != 0)):
+        for i, t in _near_zero(smallest, 1e-9 * scale, weight != 0):
             p = rows.start + i
             for k in indices[t]:
                 if k not in corners:
