@@ -516,7 +516,6 @@ def _exact_representatives(bits):
     return representative
 
 
-@_jit
 def grid_weld_labels(points, bits, tolerance, cell_size):
     """(P,) cluster label per point: points closer than ``tolerance`` (distance <= tolerance, as the
     reference's k-d tree ``query_pairs``) are merged transitively; ``tolerance`` 0 merges exact duplicates.
@@ -528,20 +527,32 @@ def grid_weld_labels(points, bits, tolerance, cell_size):
     are visited in memory order. A point is compared with those after it in its cell and with those of the
     13 neighbour cells on one side of it (the other 13 find it in their turn) — but only with the
     neighbours it lies within ``tolerance`` of, so that with cells much larger than the tolerance almost
-    every point looks at its own cell only. Merged by union-find; labels are consistent cluster ids.
-    (Sorted rather than hashed: 226 -> 121 ms on icosphere(8)'s 655,362 vertices, same clusters.)
+    every point looks at its own cell only. Merged by union-find, each cluster's root its lowest index, so
+    the labels do not depend on the order of the merges (nor of a cell's points).
+    (Sorted rather than hashed: 226 -> 121 ms on icosphere(8)'s 655,362 vertices, same clusters. The sort
+    is numpy's, between two compiled halves: numba's ``argsort`` took 124 ms on 655k random keys, numpy's
+    47 ms.)
     """
+    representative, origin, cells, keys, members = _weld_cells(points, bits, tolerance, cell_size)
+    order = np.argsort(keys)
+    return _weld_merge(points, representative, origin, cells, keys[order], members[order], tolerance, cell_size)
+
+
+@_jit
+def _weld_cells(points, bits, tolerance, cell_size):
+    """``grid_weld_labels``' first half: each point's exact representative, and for the representatives
+    (all but exact duplicates; none where nothing is merged by distance) their cells (P, 3), the cells'
+    keys and the points they hold, unsorted."""
     count = points.shape[0]
     representative = _exact_representatives(bits)
-    parent = np.arange(count).astype(np.int32)
+    origin = np.zeros(3)
+    cells = np.empty((count, 3), np.int64)
+    keys = np.empty(count, np.int64)
+    members = np.empty(count, np.int32)
+    m = 0
     if tolerance > 0 and count > 1:
-        origin = np.empty(3)
         for k in range(3):
             origin[k] = points[:, k].min()
-        keys = np.empty(count, np.int64)
-        members = np.empty(count, np.int32)
-        cells = np.empty((count, 3), np.int64)
-        m = 0
         for i in range(count):
             if representative[i] == i:
                 for k in range(3):
@@ -549,41 +560,47 @@ def grid_weld_labels(points, bits, tolerance, cell_size):
                 keys[m] = _cell_key(cells[i, 0], cells[i, 1], cells[i, 2])
                 members[m] = i
                 m += 1
-        order = np.argsort(keys[:m])
-        sorted_keys = keys[:m][order]
-        sorted_members = members[:m][order]
-        limit = tolerance * tolerance
-        margin = tolerance * 1.001 + 1e-9 * cell_size
-        near = np.empty((3, 2), np.bool_)
-        for p in range(m):
-            i = sorted_members[p]
-            q = p + 1
-            while q < m and sorted_keys[q] == sorted_keys[p]:
-                j = sorted_members[q]
-                _merge_if_within(parent, points, i, j, limit)
-                q += 1
-            any_near = False
+    return representative, origin, cells, keys[:m], members[:m]
+
+
+@_jit
+def _weld_merge(points, representative, origin, cells, sorted_keys, sorted_members, tolerance, cell_size):
+    """``grid_weld_labels``' second half: the merges over the cells sorted by key, then the labels."""
+    count = points.shape[0]
+    parent = np.arange(count).astype(np.int32)
+    m = sorted_keys.shape[0]
+    limit = tolerance * tolerance
+    margin = tolerance * 1.001 + 1e-9 * cell_size
+    near = np.empty((3, 2), np.bool_)
+    for p in range(m):
+        i = sorted_members[p]
+        q = p + 1
+        while q < m and sorted_keys[q] == sorted_keys[p]:
+            j = sorted_members[q]
+            _merge_if_within(parent, points, i, j, limit)
+            q += 1
+        any_near = False
+        for k in range(3):
+            within = points[i, k] - origin[k] - (cells[i, k] - 1) * cell_size
+            near[k, 0] = within <= margin
+            near[k, 1] = cell_size - within <= margin
+            any_near = any_near or near[k, 0] or near[k, 1]
+        if not any_near:
+            continue
+        for offset in range(1, 14):
+            reachable = True
             for k in range(3):
-                within = points[i, k] - origin[k] - (cells[i, k] - 1) * cell_size
-                near[k, 0] = within <= margin
-                near[k, 1] = cell_size - within <= margin
-                any_near = any_near or near[k, 0] or near[k, 1]
-            if not any_near:
+                d = _HALF_NEIGHBOURS[offset, k]
+                if (d < 0 and not near[k, 0]) or (d > 0 and not near[k, 1]):
+                    reachable = False
+            if not reachable:
                 continue
-            for offset in range(1, 14):
-                reachable = True
-                for k in range(3):
-                    d = _HALF_NEIGHBOURS[offset, k]
-                    if (d < 0 and not near[k, 0]) or (d > 0 and not near[k, 1]):
-                        reachable = False
-                if not reachable:
-                    continue
-                key = _cell_key(cells[i, 0] + _HALF_NEIGHBOURS[offset, 0], cells[i, 1] + _HALF_NEIGHBOURS[offset, 1],
-                                cells[i, 2] + _HALF_NEIGHBOURS[offset, 2])
-                q = np.searchsorted(sorted_keys, key)
-                while q < m and sorted_keys[q] == key:
-                    _merge_if_within(parent, points, i, sorted_members[q], limit)
-                    q += 1
+            key = _cell_key(cells[i, 0] + _HALF_NEIGHBOURS[offset, 0], cells[i, 1] + _HALF_NEIGHBOURS[offset, 1],
+                            cells[i, 2] + _HALF_NEIGHBOURS[offset, 2])
+            q = np.searchsorted(sorted_keys, key)
+            while q < m and sorted_keys[q] == key:
+                _merge_if_within(parent, points, i, sorted_members[q], limit)
+                q += 1
     labels = np.empty(count, np.int32)
     for i in range(count):
         labels[i] = _find(parent, representative[i])
