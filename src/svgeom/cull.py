@@ -406,12 +406,30 @@ def prism_starts(boxes: np.ndarray, away: np.ndarray) -> np.ndarray:
     return np.minimum(boxes[:, 0] * away, boxes[:, 1] * away).sum(axis=1)
 
 
+def _any3(mask: np.ndarray) -> np.ndarray:
+    """``np.any(mask, axis=1)`` of an (N, 3) mask, column by column: numpy 2.4 walks a reduction over such
+    short rows three values at a time, several times as long (as ``min`` / ``max``: ``_min3``, ``_max3``)."""
+    return mask[:, 0] | mask[:, 1] | mask[:, 2]
+
+
+def _all3(mask: np.ndarray) -> np.ndarray:
+    return mask[:, 0] & mask[:, 1] & mask[:, 2]
+
+
+def _min3(x: np.ndarray) -> np.ndarray:
+    return np.minimum(np.minimum(x[:, 0], x[:, 1]), x[:, 2])
+
+
+def _max3(x: np.ndarray) -> np.ndarray:
+    return np.maximum(np.maximum(x[:, 0], x[:, 1]), x[:, 2])
+
+
 def triangles_meet_box(triangles: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
     """(T,) bool: triangle (T,3,3) overlaps the closed box [low, high] (Akenine-Möller's 13-axis SAT)."""
     centre, half = (low + high) / 2, (high - low) / 2
     v = triangles - centre
     edges = np.stack([v[:, 1] - v[:, 0], v[:, 2] - v[:, 1], v[:, 0] - v[:, 2]], axis=1)
-    separated = np.any(v.min(axis=1) > half, axis=1) | np.any(v.max(axis=1) < -half, axis=1)
+    separated = _any3(_min3(v) > half) | _any3(_max3(v) < -half)
     normal = np.cross(edges[:, 0], edges[:, 1])
     plane_radius = np.abs(normal) @ half
     plane_offset = np.einsum("ij,ij->i", normal, v[:, 0])
@@ -422,7 +440,7 @@ def triangles_meet_box(triangles: np.ndarray, low: np.ndarray, high: np.ndarray)
             a = np.cross(edges[:, k], axis)  # (T, 3)
             projections = np.einsum("tij,tj->ti", v, a)
             radius = np.abs(a) @ half
-            separated |= (projections.min(axis=1) > radius) | (projections.max(axis=1) < -radius)
+            separated |= (_min3(projections) > radius) | (_max3(projections) < -radius)
     return ~separated
 
 
@@ -632,7 +650,7 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
             continue  # the box's centre is lit by the others: O is not wholly in their shadow
         rows = np.concatenate([by_object[offsets[j]:offsets[j + 1]] for j in np.flatnonzero(others)])
         box_low, box_high = boxes[o]
-        rows = rows[np.all(low[rows] <= box_high, axis=1) & np.all(high[rows] >= box_low, axis=1)]
+        rows = rows[_all3(low[rows] <= box_high) & _all3(high[rows] >= box_low)]
         if unbounded[rows].any():
             continue
         if not any_triangle_meets_box(triangles[rows], box_low, box_high):
