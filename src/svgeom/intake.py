@@ -175,12 +175,9 @@ def sha256_of(path: Path) -> str:
 
 
 def check_coordinates(name, vertices: np.ndarray, part: str) -> None:
-    if np.isfinite(vertices).all():  # (flat: an (N, 3) row test costs 8x as much, and only the error needs it)
-        bad = None
-    else:
-        bad = ~np.isfinite(vertices).all(axis=1)
-    if bad is not None:
-        raise BadInput(f"{name}: {int(bad.sum())} vertices have NaN or Inf coordinates ({part})")
+    if not np.isfinite(vertices).all():  # flat first: the row by row test costs 8x as much, and only an error needs it
+        bad = int((~np.isfinite(vertices).all(axis=1)).sum())
+        raise BadInput(f"{name}: {bad} vertices have NaN or Inf coordinates ({part})")
     if vertices.size and np.abs(vertices).max() > MAX_COORDINATE:
         raise BadInput(f"{name}: coordinates larger than {MAX_COORDINATE:g} ({part})")
 
@@ -514,7 +511,8 @@ def load_scene(meshes, weld_tol: float = DEFAULT_WELD_TOL, roles=None, max_trian
         raise BadInput(f"{paths[0]}: the inputs hold {total} triangles, more than the limit of {max_triangles} "
                        "(--max-triangles)")
     boxes = [bounds(obj.vertices) for _, objs in raw for obj in objs]
-    low, high = np.min([low for low, _ in boxes], axis=0), np.max([high for _, high in boxes], axis=0)
+    low = np.min([box_low for box_low, _ in boxes], axis=0)
+    high = np.max([box_high for _, box_high in boxes], axis=0)
     scale = float(np.linalg.norm(high - low))  # the diagonal of all inputs together
     largest = float(np.abs(np.concatenate([low, high])).max())
     if scale < MIN_SCENE_SIZE or scale < MIN_RELATIVE_SIZE * largest:
