@@ -25,7 +25,6 @@ Prints a table and writes ``bench/results/computecost.json``.
 
 import json
 import platform
-import statistics
 import time
 from pathlib import Path
 
@@ -210,14 +209,9 @@ def main():
     for _ in range(FRAMES):
         for path in paths:
             times[path].append(count(path)[0])
-    base = statistics.median(times["rasterised"])
     print(f"zdm2 view (bench/compare.py), {width}x{height}, z-fail stencil count of all {triangles} volume "
           f"triangles ({emitted} snapped ones drawn); median of {FRAMES} frames; {gl_info()['GL_RENDERER']}")
-    rows = {}
-    for path, values in times.items():
-        median = statistics.median(values)
-        rows[path] = {"count_ms_median": median, "over_rasterised": median / base, "times_ms": values}
-        print(f"{path:28s}{median:8.1f} ms{median / base:7.2f}x")
+    rows = depth.relative_rows(times, "rasterised")
     out = ROOT / "bench/results/computecost.json"
     out.write_text(json.dumps({"machine": platform.machine(), "gl": gl_info(), "view": f"zdm2 {width}x{height}",
                                "volume_triangles": triangles, "snapped_triangles_drawn": emitted,

@@ -25,6 +25,7 @@ Prints a table and writes ``bench/results/depth.json``.
 import argparse
 import json
 import platform
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -49,6 +50,20 @@ def count_pass_ms(result) -> float:
     """The count passes' wall time, with the snapped pipeline's choice of the volume triangles in view
     (``view_cull_ms``, on the CPU before the pass) counted in."""
     return sum(p.wall_ms + p.figures.get("view_cull_ms", 0.0) for p in result.stats.passes_named("count"))
+
+
+def relative_rows(times: dict, base: str) -> dict:
+    """{name: {"count_pass_ms_median", "over_rasterised", "times_ms"}} from {name: count-pass times in
+    ms}, each median over ``base``'s, printed a line a name: the tables of ``bench/snapcost.py`` and
+    ``bench/computecost.py``."""
+    reference = statistics.median(times[base])
+    width = max(map(len, times)) + 2
+    rows = {}
+    for name, values in times.items():
+        median = statistics.median(values)
+        rows[name] = {"count_pass_ms_median": median, "over_rasterised": median / reference, "times_ms": values}
+        print(f"{name:{width}s}{median:8.1f} ms{median / reference:7.2f}x")
+    return rows
 
 
 #: Frames timed per view and setting: a scene of one view is timed this many times, the crowd's 20 once each.

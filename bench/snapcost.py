@@ -12,7 +12,6 @@ turns over 3 rounds. Run: ``.venv/bin/python bench/snapcost.py``; prints a table
 
 import json
 import platform
-import statistics
 from pathlib import Path
 
 import depth
@@ -94,13 +93,8 @@ def main():
     finally:
         shaders.SNAPPED_GEOMETRY, shaders._SNAPPED_FRAGMENT = original
         renderer._PROGRAMS.clear()
-    base = statistics.median(times["rasterised (llvmpipe's own depth)"])
     print("zdm2 view (bench/compare.py), 480x270, z-fail, stencil: the count pass, median of 15 frames")
-    rows = {}
-    for name, values in times.items():
-        median = statistics.median(values)
-        rows[name] = {"count_pass_ms_median": median, "over_rasterised": median / base, "times_ms": values}
-        print(f"{name:48s}{median:8.1f} ms{median / base:7.2f}x")
+    rows = depth.relative_rows(times, "rasterised (llvmpipe's own depth)")
     out = ROOT / "bench/results/snapcost.json"
     out.write_text(json.dumps({"machine": platform.machine(), "view": "zdm2 480x270", "rows": rows}, indent=1))
     print(f"wrote {out.relative_to(ROOT)}")
