@@ -46,22 +46,19 @@ def light_weights(prepared: PreparedScene, light: Light, modes: np.ndarray, obje
     if reference:
         weights = casting_weights(facing(scene.vertices, scene.faces, light), modes, labels)
         return np.where(object_casts[scene.object_ids], weights, 0).astype(np.int8)
-    from .kernels import NO_CAST, cast_weights  # noqa: PLC0415  (numba loads only when a bake needs it)
-
-    modes = np.where(object_casts[prepared.component_objects], modes, NO_CAST).astype(np.int8)
+    kernels = compiled.kernels()
+    modes = np.where(object_casts[prepared.component_objects], modes, kernels.NO_CAST).astype(np.int8)
     certain = facing_certainty(*prepared.geometry.scene_box, light.homogeneous)
-    return cast_weights(scene.vertices, prepared.first_corners, prepared.normals, prepared.plane_offsets,
-                        light.homogeneous, certain, labels, modes)
+    return kernels.cast_weights(scene.vertices, prepared.first_corners, prepared.normals, prepared.plane_offsets,
+                                light.homogeneous, certain, labels, modes)
 
 
 def light_counters(prepared: PreparedScene, weights: np.ndarray, reference: bool) -> np.ndarray:
     table = prepared.table
     if reference:
         return edge_counters(table, weights)
-    from .kernels import edge_counters as edge_counters_kernel  # noqa: PLC0415  (numba loads only when needed)
-
-    return edge_counters_kernel(table.edge_offsets, table.edge_faces, table.edge_directions, weights,
-                                np.zeros(0, table.balance_dtype))
+    return compiled.kernels().edge_counters(table.edge_offsets, table.edge_faces, table.edge_directions, weights,
+                                            np.zeros(0, table.balance_dtype))
 
 
 def bake_light(prepared: PreparedScene, light, *, reference: bool = False) -> Volume:

@@ -15,6 +15,7 @@ the two to the same verdict on closed and on deliberately broken volumes.
 
 import numpy as np
 
+from . import compiled
 from .edges import pair_keys
 from .errors import CertificateError
 
@@ -51,12 +52,11 @@ def compact_open_edges(volume, table) -> int:
     each side's id as the silhouette found it (``Volume.side_ids``), checked against the side's two
     vertices, or looked up from them in the table where the volume has none —, extrusion edges by scene
     vertex. Linear time; 0 for a closed volume."""
-    from .kernels import cap_balance  # noqa: PLC0415  (numba loads only when a bake needs it)
-
     ids = np.zeros(0, np.int64) if volume.side_ids is None else volume.side_ids
-    return int(cap_balance(table.halfedge_edge, table.halfedge_direction, volume.casting, volume.flipped,
-                           volume.side_edges, volume.side_multiplicity, ids, table.edges, table.vertex_edges,
-                           len(volume.vertices), np.zeros(0, table.balance_dtype)))
+    return int(compiled.kernels().cap_balance(table.halfedge_edge, table.halfedge_direction, volume.casting,
+                                              volume.flipped, volume.side_edges, volume.side_multiplicity, ids,
+                                              table.edges, table.vertex_edges, len(volume.vertices),
+                                              np.zeros(0, table.balance_dtype)))
 
 
 def _raise_if_open(volume, bad: int) -> None:

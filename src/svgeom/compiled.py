@@ -7,7 +7,8 @@ same count of elements), and numba is imported only then. Within ``for_scene``, 
 counts as large as its whole scene: a small object beside a large one takes the kernels the large one
 loads anyway (a floor welded by the reference next to a 1.3 M-triangle sphere imported scipy for it:
 0.2 s). ``policy`` overrides the choice: ``"always"`` (the kernel tests hold every kernel to its
-reference on small inputs too) or ``"never"``.
+reference on small inputs too) or ``"never"``. A step that runs a kernel reaches the module through
+``kernels()``, so that numba is imported only then.
 """
 
 from contextlib import contextmanager
@@ -15,6 +16,23 @@ from contextvars import ContextVar
 
 MIN_TRIANGLES = 50_000
 policy = "auto"  # "auto" | "always" | "never"
+
+#: ``svgeom.kernels`` once ``kernels()`` has imported it.
+_kernels = None
+
+
+def kernels():
+    """The compiled kernels (``svgeom.kernels``), imported on the first call: importing them loads numba,
+    so the steps that run one call this when they run it rather than importing the module at the top.
+    After the first call it is a global read; a ``from .kernels import`` inside each step cost 2–3 µs a
+    call, ~30 µs a light over a bake's dozen kernel calls."""
+    global _kernels
+    if _kernels is None:
+        from . import kernels as module  # noqa: PLC0415  (numba loads here; another thread's import is waited for)
+
+        _kernels = module
+    return _kernels
+
 
 #: The size of the scene whose parts are being handled (``for_scene``); 0 outside one.
 _scene_size: ContextVar[int] = ContextVar("scene_size", default=0)

@@ -51,17 +51,12 @@ def classify_components(vertices: np.ndarray, faces: np.ndarray, table: EdgeTabl
     reference for small meshes: ``compiled.wanted``)."""
     if not compiled.wanted(len(faces)):
         return classify_components_reference(vertices, faces, table, pad)
-    from .kernels import (  # noqa: PLC0415  (numba loads only when needed)
-        component_closure,
-        counting_order,
-        triangle_components,
-    )
-
-    labels = triangle_components(table.halfedge_edge, len(table.edges))
+    kernels = compiled.kernels()
+    labels = kernels.triangle_components(table.halfedge_edge, len(table.edges))
     count = int(labels.max()) + 1
-    has_bad_edge, signed_volume = component_closure(vertices, faces, table.halfedge_edge, table.halfedge_direction,
-                                                    table.valence, labels, count)
-    order, offsets = counting_order(labels, count)
+    has_bad_edge, signed_volume = kernels.component_closure(vertices, faces, table.halfedge_edge,
+                                                            table.halfedge_direction, table.valence, labels, count)
+    order, offsets = kernels.counting_order(labels, count)
     return _components(labels, has_bad_edge, signed_volume, group_boxes(vertices, faces, labels, count), pad,
                        order, offsets)
 

@@ -118,9 +118,7 @@ def face_runs(vertices, faces, face_objects, count: int, pad: float) -> FaceRuns
         order = np.zeros(0, np.int32)  # the identity, not stored: 4 bytes per triangle
         starts, object_runs = triangle_runs(face_objects, count)
     if compiled.wanted(len(faces)):
-        from .kernels import run_boxes  # noqa: PLC0415  (numba loads only for large scenes)
-
-        boxes = run_boxes(vertices, faces, order, starts, pad)
+        boxes = compiled.kernels().run_boxes(vertices, faces, order, starts, pad)
     else:
         boxes = run_boxes_reference(vertices, faces, order, starts, pad)
     return FaceRuns(order, starts, object_runs, boxes)
@@ -165,15 +163,14 @@ def caster_wedges(vertices, geometry: ObjectGeometry, light: np.ndarray, measure
     if reference:
         frames, footprints, planes_of = wedge_frames_reference, wedge_footprints_reference, wedge_planes_reference
     else:
-        from .kernels import wedge_footprints as footprints  # noqa: PLC0415  (numba loads only when needed)
-        from .kernels import wedge_frames as frames  # noqa: PLC0415  (the same)
-        from .kernels import wedge_planes as planes_of  # noqa: PLC0415  (the same)
+        kernels = compiled.kernels()
+        frames, footprints, planes_of = kernels.wedge_frames, kernels.wedge_footprints, kernels.wedge_planes
     axis, origin, e1, e2 = frames(geometry.boxes, light)
     widest, bounds, own, steepest, inverse_cosines = footprints(vertices, objects, origin, axis, e1, e2, light,
                                                                 measured, geometry.bounds)
     usable = widest > CLAMP_COSINE if light[3] else np.ones(len(axis), bool)
     return Wedges(axis, origin, planes_of(axis, origin, e1, e2, bounds, light), usable,
-                  np.arccos(np.clip(widest, -1.0, 1.0)), own, steepest, inverse_cosines)
+                  np.arccos(np.minimum(np.maximum(widest, -1.0), 1.0)), own, steepest, inverse_cosines)
 
 
 def wedge_frames_reference(boxes, light):
@@ -327,13 +324,12 @@ def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, mea
         farthest[unusable], nearest[unusable] = np.inf, -np.inf  # no wedge: it may reach anything
         reach = Reach.from_matrix(reach)
     else:
-        from .kernels import pairs_of, reach_extents  # noqa: PLC0415  (numba loads only when needed)
-
+        kernels = compiled.kernels()
         receivers = geometry.receivers
-        pairs, runs = pairs_of(rough, wedges.usable, receivers, *listed)  # caster by caster
-        farthest, nearest, reaching, offsets, boxes = reach_extents(pairs, runs, geometry.boxes, wedges.planes,
-                                                                    wedges.normals, scale, rough, wedges.usable,
-                                                                    receivers)
+        pairs, runs = kernels.pairs_of(rough, wedges.usable, receivers, *listed)  # caster by caster
+        farthest, nearest, reaching, offsets, boxes = kernels.reach_extents(pairs, runs, geometry.boxes,
+                                                                            wedges.planes, wedges.normals, scale,
+                                                                            rough, wedges.usable, receivers)
         reach = Reach(offsets, boxes)
     return reach, farthest, nearest, wedges, rough, reaching, listed
 
@@ -345,8 +341,7 @@ def rough_reach(geometry: ObjectGeometry, light: np.ndarray, wedges: Wedges, ref
     themselves (its prism's sides) and where each caster's box starts along the light (``prism_starts``).
     Compiled, the pairs come from the sphere tree (caster by caster, only the nodes its wedge may meet);
     ``reference=True`` runs the all-pairs numpy definitions below."""
-    if not reference:
-        from .kernels import tree_reach  # noqa: PLC0415  (numba loads only when needed)
+    tree_reach = None if reference else compiled.kernels().tree_reach
     boxes = geometry.boxes
     centres, radii = geometry.spheres
     tree = geometry.tree
@@ -403,7 +398,8 @@ def prism_may_meet_reference(planes, away, nearest, centres, radii, margin):
 def prism_starts(boxes: np.ndarray, away: np.ndarray) -> np.ndarray:
     """(O,) the smallest ``x · away`` over each box: under a directional light, no part of a caster's volume
     lies nearer the light than its box's nearest corner (its prism's start)."""
-    return np.minimum(boxes[:, 0] * away, boxes[:, 1] * away).sum(axis=1)
+    nearest = np.minimum(boxes[:, 0] * away, boxes[:, 1] * away)
+    return nearest[:, 0] + nearest[:, 1] + nearest[:, 2]  # column by column: a sum over rows of three is slow
 
 
 def _any3(mask: np.ndarray) -> np.ndarray:
@@ -462,9 +458,8 @@ def truncated_surface(volume, geometry: ObjectGeometry, reach_distance: float, o
     side_edges = volume.side_edges[objects[object_of_vertex[volume.side_edges[:, 0]]]]
     cap_faces = volume.faces[volume.casting & objects[geometry.face_objects]]
     if not reference:
-        from .kernels import truncated_surface as compiled_surface  # noqa: PLC0415  (numba loads only when needed)
-
-        return compiled_surface(volume.vertices, side_edges, cap_faces, object_of_vertex, light, reach_distance)
+        return compiled.kernels().truncated_surface(volume.vertices, side_edges, cap_faces, object_of_vertex, light,
+                                                    reach_distance)
     a = volume.vertices[side_edges[:, 0]]
     b = volume.vertices[side_edges[:, 1]]
     if light[3] == 0.0:
@@ -578,29 +573,26 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     candidate gets the exact test, which must reach the same verdicts — and counts crossings with
     ``crossings_by_object_reference``.
     """
-    if not reference:
-        from .kernels import (  # noqa: PLC0415  (numba loads only when needed)
-            crossings_by_object,
-            decided_by_caps,
-            occlusion_testable,
-            occlusion_verdicts,
-        )
     alive = alive.copy()
-    if not candidates.any() or alive.sum() < 2:
+    if not candidates.any() or np.count_nonzero(alive) < 2:
         return alive, 0  # nothing to cull, or no other caster to be in the shadow of
     light = volume.light.homogeneous
     boxes = geometry.boxes
+    kernels = None if reference else compiled.kernels()
     if not reference:
         tree = geometry.tree
-        candidates = candidates & occlusion_testable(boxes, light, alive, candidates, rough, *listed, tree.centres,
-                                                     tree.radii, tree.child, tree.start, tree.stop, tree.order)
+        candidates = candidates & kernels.occlusion_testable(boxes, light, alive, candidates, rough, *listed,
+                                                             tree.centres, tree.radii, tree.child, tree.start,
+                                                             tree.stop, tree.order)
     if not candidates.any():
         return alive, 0
     order = np.flatnonzero(candidates)
     centres = geometry.spheres[0][order]  # the boxes' centres
     offsets = centres - light[:3] * light[3]
-    # np.linalg.norm's own arithmetic (the root of the summed squares), without its per-call checks
-    farthest_first = np.argsort(-np.sqrt(np.add.reduce(offsets * offsets, axis=1)))
+    # np.linalg.norm's arithmetic (the root of the squares summed in order), column by column: its
+    # reduction over rows of three took ~10 µs a light
+    squares = offsets * offsets
+    farthest_first = np.argsort(-np.sqrt(squares[:, 0] + squares[:, 1] + squares[:, 2]))
     order, centres = order[farthest_first], centres[farthest_first]
     tested = len(order)
     if reference:  # the casting triangles of the objects that may shadow a candidate
@@ -616,14 +608,15 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
         # triangles) meets the box, or because their centre is lit: decided in the same order from the
         # triangles themselves, before any crossing is counted or any side built; only the candidates from
         # the first one that neither decides go further.
-        first = decided_by_caps(order, centres, light, alive, rough, boxes, volume.vertices, volume.faces,
-                                volume.casting, volume.flipped, runs.order, runs.starts, runs.object_runs, runs.boxes)
+        first = kernels.decided_by_caps(order, centres, light, alive, rough, boxes, volume.vertices, volume.faces,
+                                        volume.casting, volume.flipped, runs.order, runs.starts, runs.object_runs,
+                                        runs.boxes)
         if first == len(order):
             return alive, tested
         order, centres = order[first:], centres[first:]
-        crossed = crossings_by_object(centres, order, light, volume.vertices, volume.faces, volume.casting,
-                                      volume.flipped, runs.order, runs.starts, runs.object_runs, runs.boxes, alive,
-                                      rough, boxes)  # (C, O)
+        crossed = kernels.crossings_by_object(centres, order, light, volume.vertices, volume.faces, volume.casting,
+                                              volume.flipped, runs.order, runs.starts, runs.object_runs, runs.boxes,
+                                              alive, rough, boxes)  # (C, O)
     # A centre the live casters do not shadow now stays lit as casters are culled: drop those candidates
     # before building the truncated surface, which only the remaining ones need.
     shaded = shaded_by_others(crossed, order, alive, rough)
@@ -641,8 +634,8 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     by_object = np.argsort(objects, kind="stable")
     offsets = np.concatenate([[0], np.cumsum(np.bincount(objects, minlength=len(boxes)))])
     if not reference:
-        return occlusion_verdicts(order, crossed, alive, rough, boxes, triangles, low, high, unbounded, by_object,
-                                  offsets), tested
+        return kernels.occlusion_verdicts(order, crossed, alive, rough, boxes, triangles, low, high, unbounded,
+                                          by_object, offsets), tested
     for o, crossings in zip(order, crossed):
         others = alive & rough[:, o]
         others[o] = False
@@ -694,10 +687,8 @@ def clamp_planes(geometry: ObjectGeometry, wedges: Wedges, reaching: np.ndarray,
     own, steepest = wedges.own, wedges.steepest  # measured for every casting object, a superset of ``wanted``
     limit = CLAMP_COSINE
     if not reference:
-        from .kernels import clamp_choice  # noqa: PLC0415  (numba loads only when needed)
-
-        return clamp_choice(alive, reaching, own, steepest, farthest, nearest,
-                            wedges.inverse_cosines, wedges.usable, normals, limit)
+        return compiled.kernels().clamp_choice(alive, reaching, own, steepest, farthest, nearest,
+                                               wedges.inverse_cosines, wedges.usable, normals, limit)
     wanted = alive & reaching
     far = np.maximum(farthest, own)
     far = far + 1e-9 * np.abs(far) + 1e-12 * (1 + np.abs(far))  # strictly beyond
@@ -739,10 +730,8 @@ def reduce_for_receivers(volume, geometry: ObjectGeometry, cull: bool, clamp: bo
     if reference:
         casting_objects = objects_casting_reference(volume.casting, geometry.face_objects, len(geometry.roles))
     else:
-        from .kernels import objects_casting  # noqa: PLC0415  (numba loads only when needed)
-
         runs = geometry.runs
-        casting_objects = objects_casting(volume.casting, runs.order, runs.starts, runs.object_runs)
+        casting_objects = compiled.kernels().objects_casting(volume.casting, runs.order, runs.starts, runs.object_runs)
     measured = casting_objects if clamp else np.zeros_like(casting_objects)
     reach, farthest, nearest, wedges, rough, reaching, listed = reach_and_extents(vertices, geometry, light,
                                                                                   measured, reference)

@@ -67,9 +67,7 @@ class EdgeTable:
         pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
         if not compiled.wanted(self.triangle_count):
             return self.ids_of_reference(pairs)
-        from .kernels import edge_ids  # noqa: PLC0415  (numba loads only when a bake needs it)
-
-        return edge_ids(self.edges, self.vertex_edges, pairs)
+        return compiled.kernels().edge_ids(self.edges, self.vertex_edges, pairs)
 
     def ids_of_reference(self, pairs: np.ndarray) -> np.ndarray:
         """The definition of ``kernels.edge_ids``: a binary search, all pairs at once, in each row."""
@@ -111,11 +109,9 @@ def build_edge_table(faces: np.ndarray) -> EdgeTable:
     small meshes by the reference (``compiled.wanted``)."""
     if not compiled.wanted(len(faces)):
         return build_edge_table_reference(faces)
-    from .kernels import edge_table_arrays  # noqa: PLC0415  (numba loads only when a bake needs it)
-
     faces = np.ascontiguousarray(faces, np.int64)
     vertex_count = int(faces.max()) + 1 if faces.size else 0
-    return EdgeTable(*edge_table_arrays(faces, vertex_count))
+    return EdgeTable(*compiled.kernels().edge_table_arrays(faces, vertex_count))
 
 
 def build_edge_table_reference(faces: np.ndarray) -> EdgeTable:

@@ -62,9 +62,7 @@ def group_boxes(vertices: np.ndarray, corners: np.ndarray, groups: np.ndarray, c
     """(count, 2, 3) unpadded bounds of each group's vertices: ``corners`` (R, k) vertex indices per row,
     ``groups`` (R,) the group of each row. The compiled kernel for large inputs (``compiled.wanted``)."""
     if compiled.wanted(corners.size):
-        from .kernels import group_boxes as kernel  # noqa: PLC0415  (numba loads only for large scenes)
-
-        return kernel(vertices, corners, groups, count)
+        return compiled.kernels().group_boxes(vertices, corners, groups, count)
     return group_boxes_reference(vertices, corners, groups, count)
 
 
@@ -329,11 +327,10 @@ def weld(vertices: np.ndarray, faces: np.ndarray, tolerance: float) -> tuple[np.
 def _weld_labels(positions: np.ndarray, tolerance: float, cell_size: float):
     """The weld's kernels on ``positions`` (a C-contiguous copy, changed in place): each one's new
     vertex, and the first position of each new vertex."""
-    from .kernels import first_use_numbering, grid_weld_labels  # noqa: PLC0415  (numba loads only when needed)
-
+    kernels = compiled.kernels()
     positions += 0.0  # -0.0 becomes 0.0, so equal positions have equal bits
-    labels = grid_weld_labels(positions, positions.view(np.int64), float(tolerance), float(cell_size))
-    return first_use_numbering(labels, len(labels))
+    labels = kernels.grid_weld_labels(positions, positions.view(np.int64), float(tolerance), float(cell_size))
+    return kernels.first_use_numbering(labels, len(labels))
 
 
 def _load_weld_kernels() -> None:
@@ -378,9 +375,7 @@ def clean_triangles(vertices: np.ndarray, faces: np.ndarray, area_epsilon: float
     """Split triangles into kept, collapsed (a repeated index) and zero-area (collinear) ones."""
     collapsed = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 2] == faces[:, 0])
     if compiled.wanted(len(faces)):
-        from .kernels import doubled_areas  # noqa: PLC0415  (numba loads only when needed)
-
-        doubled_area = doubled_areas(vertices, faces)
+        doubled_area = compiled.kernels().doubled_areas(vertices, faces)
     else:
         a, b, c = (vertices[faces[:, k]] for k in range(3))
         doubled_area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
@@ -393,9 +388,8 @@ def count_duplicate_triangles(faces: np.ndarray) -> int:
     By hashing (``kernels.duplicate_triangle_count``) for large meshes."""
     if not compiled.wanted(len(faces)):
         return count_duplicate_triangles_reference(faces)
-    from .kernels import duplicate_triangle_count  # noqa: PLC0415  (numba loads only when needed)
-
-    return int(duplicate_triangle_count(np.ascontiguousarray(faces, np.int64))) if len(faces) else 0
+    faces = np.ascontiguousarray(faces, np.int64)
+    return int(compiled.kernels().duplicate_triangle_count(faces)) if len(faces) else 0
 
 
 def count_duplicate_triangles_reference(faces: np.ndarray) -> int:

@@ -63,9 +63,7 @@ def prepare(meshes: Sequence | SceneMesh, options: BakeOptions | None = None, ro
     timings["edge_table_s"] = time.perf_counter() - started
     started = time.perf_counter()
     if compiled.wanted(len(scene.faces)):
-        from .kernels import triangle_planes  # noqa: PLC0415  (numba loads only for large scenes)
-
-        normals, offsets = triangle_planes(scene.vertices, scene.faces)
+        normals, offsets = compiled.kernels().triangle_planes(scene.vertices, scene.faces)
     else:
         normals, offsets = triangle_planes_reference(scene.vertices, scene.faces)
     pad = BOX_PAD * diagonal(scene.vertices)

@@ -25,6 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import compiled
 from .lights import Light, as_vector, extrude
 from .reach import Reach
 
@@ -236,7 +237,7 @@ def multiplicity_runs(multiplicity: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 def plane_is_set(planes: np.ndarray) -> np.ndarray:
     """(K,) bool for (K, 4) planes (n, c): the convention throughout is n = 0 for "no plane" (a NaN
     component counts as set, as it does for ``!= 0``)."""
-    return planes[:, :3].any(axis=1)
+    return (planes[:, 0] != 0) | (planes[:, 1] != 0) | (planes[:, 2] != 0)  # by column: ``any`` of rows is slow
 
 
 def extended_vertices(vertices: np.ndarray, light, vertex_clamp: np.ndarray | None = None,
@@ -270,9 +271,7 @@ def silhouette(edges: np.ndarray, counters: np.ndarray, reference: bool = False)
     """
     if reference:
         return silhouette_reference(edges, counters)
-    from .kernels import silhouette_sides  # noqa: PLC0415  (numba loads only when a bake needs it)
-
-    return silhouette_sides(edges, counters)
+    return compiled.kernels().silhouette_sides(edges, counters)
 
 
 def silhouette_reference(edges: np.ndarray, counters: np.ndarray):
