@@ -591,6 +591,13 @@ def test_wedge_lines_refuse_a_thin_wedge_they_cannot_place(width, clippable):
         assert all(np.isinf(limits[pair]).sum() == 1 for pair in (1, 2, 3, 4))
 
 
+def per_clamp_normal(extents):
+    """(7, 2) largest and smallest per clamp normal (axis, x, y, z, -x, -y, -z) from a vertex search's
+    (2, 4) extents of the axis and x, y, z (``kernels._visit``): the reference's layout."""
+    largest, smallest = extents
+    return np.stack([np.concatenate([largest, -smallest[1:]]), np.concatenate([smallest, -largest[1:]])], axis=1)
+
+
 @pytest.mark.parametrize("scene", ["level", "zdm2"])
 def test_clipped_vertices_give_the_enumeration_and_the_programmes(scene):
     """A pair's vertex search, pair by pair under several lights, on a level with a floor and on a
@@ -615,24 +622,24 @@ def test_clipped_vertices_give_the_enumeration_and_the_programmes(scene):
     for light in np.asarray(lights, float):
         wedges = caster_wedges(prepared.vertices, geometry, light, np.ones(len(geometry.roles), bool))
         for i in np.flatnonzero(wedges.usable):
-            normals = np.ascontiguousarray(wedges.normals[i])
+            axis, normals = wedges.depth_axis[i:i + 1].copy(), np.ascontiguousarray(wedges.normals[i])
             lines, limits = np.empty((6, 6)), np.empty((6, 2))
             clippable = kernels._wedge_lines(pair_planes(wedges, boxes, i, i, scale)[0], lines, limits, slack)
             for j in range(len(boxes)):
                 planes, margins, apexes, apex_found = pair_planes(wedges, boxes, i, j, scale)
-                full = np.tile([-np.inf, np.inf], (7, 1))
-                met = kernels._box_wedge_vertices(planes, apexes, apex_found, normals, slack, full, np.empty(3),
+                full = np.array([[-np.inf] * 4, [np.inf] * 4])
+                met = kernels._box_wedge_vertices(planes, apexes, apex_found, axis, slack, full, np.empty(3),
                                                   np.empty((2, 3)), np.empty((8, 4)), margins, False)
                 reference = farthest_extents(wedges, boxes, np.array([i]), np.array([j]), scale)[0]
                 assert met == (reference[0, 0] > -np.inf), (i, j)
                 if not met:
                     continue
-                assert np.allclose(full, reference, rtol=0, atol=1e-9 * scale), (i, j)
+                assert np.allclose(per_clamp_normal(full), reference, rtol=0, atol=1e-9 * scale), (i, j)
                 low, high = boxes[j, 0] - 1e-9 * scale, boxes[j, 1] + 1e-9 * scale
                 supports = np.array([kernels._box_support(normals, k, low, high) for k in range(7)])
-                settled += bool(np.array_equal(full, supports))
-                cut = np.tile([-np.inf, np.inf], (7, 1))
-                if clippable and kernels._clipped_vertices(planes, apexes, apex_found, lines, limits, normals, slack,
+                settled += bool(np.array_equal(per_clamp_normal(full), supports))
+                cut = np.array([[-np.inf] * 4, [np.inf] * 4])
+                if clippable and kernels._clipped_vertices(planes, apexes, apex_found, lines, limits, axis, slack,
                                                            cut, np.empty(3), np.empty((2, 3)), np.empty((8, 4)),
                                                            margins):
                     clipped += 1

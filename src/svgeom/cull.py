@@ -328,7 +328,7 @@ def reach_and_extents(vertices, geometry: ObjectGeometry, light: np.ndarray, mea
         receivers = geometry.receivers
         pairs, runs = kernels.pairs_of(rough, wedges.usable, receivers, *listed)  # caster by caster
         farthest, nearest, reaching, offsets, boxes = kernels.reach_extents(pairs, runs, geometry.boxes,
-                                                                            wedges.planes, wedges.normals, scale,
+                                                                            wedges.planes, wedges.depth_axis, scale,
                                                                             rough, wedges.usable, receivers)
         reach = Reach(offsets, boxes)
     return reach, farthest, nearest, wedges, rough, reaching, listed

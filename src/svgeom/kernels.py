@@ -1247,13 +1247,30 @@ def _in_box(bounds, point, slack, skip):
 
 
 @_inlined
-def _visit(result, normals, point):
-    """Widen the extents ``result`` (K, 2) over the caster's ``normals`` (K, 3) to the polytope vertex
-    ``point``."""
-    for k in range(normals.shape[0]):
-        value = normals[k, 0] * point[0] + normals[k, 1] * point[1] + normals[k, 2] * point[2]
-        result[k, 0] = max(result[k, 0], value)
-        result[k, 1] = min(result[k, 1], value)
+def _visit(result, axis, point):
+    """Widen the extents ``result`` (2, 4: the largest, then the smallest, of the objectives) to the
+    polytope vertex ``point``. The objectives are the caster's ``axis`` (1, 3) · x, then x, y and z: of the
+    clamp normals (``cull.clamp_normals``) the axis directions' values are the coordinates, and those of
+    -x, -y, -z are the negated extents of x, y, z (``reach_extents`` fills them in at the end)."""
+    value = axis[0, 0] * point[0] + axis[0, 1] * point[1] + axis[0, 2] * point[2]
+    result[0, 0] = max(result[0, 0], value)
+    result[1, 0] = min(result[1, 0], value)
+    for k in range(3):
+        result[0, 1 + k] = max(result[0, 1 + k], point[k])
+        result[1, 1 + k] = min(result[1, 1 + k], point[k])
+
+
+@_inlined
+def _widens(largest, largest_row, smallest, smallest_row, axis, low, high):
+    """Whether some point of the box ``low``–``high`` lies beyond the extents ``largest[largest_row]`` /
+    ``smallest[smallest_row]`` (4 objectives each, ``_visit``'s) along one of the objectives."""
+    top, bottom = _box_support(axis, 0, low, high)
+    if top > largest[largest_row, 0] or bottom < smallest[smallest_row, 0]:
+        return True
+    for k in range(3):
+        if high[k] > largest[largest_row, 1 + k] or low[k] < smallest[smallest_row, 1 + k]:
+            return True
+    return False
 
 
 @_inlined
@@ -1266,10 +1283,10 @@ def _one_side(depths, c0, c1, c2, c3, h, margins):
 
 
 @_jit
-def _corner_vertices(planes, normals, slack, result, point, bounds, depths, margins, any_only):
+def _corner_vertices(planes, axis, slack, result, point, bounds, depths, margins, any_only):
     """The box's 8 corners within ``slack`` of the wedge (``planes`` as in ``_box_wedge_vertices``), each
-    widening ``result`` (K, 2) over ``normals`` (K, 3) unless ``any_only``; keeps each corner's depth
-    beyond each wedge plane in ``depths`` (8, 4) and the box's bounds in ``bounds`` (2, 3). Returns
+    widening ``result`` (``_visit``: the objectives of the caster's ``axis``) unless ``any_only``; keeps each
+    corner's depth beyond each wedge plane in ``depths`` (8, 4) and the box's bounds in ``bounds`` (2, 3). Returns
     (found, complete): complete where no other vertex can change the answer — with ``any_only``, one was
     found; a box whose corners all lie inside every wedge plane by more than ``margins`` has its corners
     for vertices (the enumeration's own answer); and where, for every objective, the corner that is best
@@ -1294,23 +1311,19 @@ def _corner_vertices(planes, normals, slack, result, point, bounds, depths, marg
             found = True
             if any_only:
                 return True, True
-            _visit(result, normals, point)
+            _visit(result, axis, point)
     if inside:
         return found, True
-    if found:
-        for k in range(normals.shape[0]):
-            largest, smallest = _box_support(normals, k, low, high)
-            if result[k, 0] < largest or result[k, 1] > smallest:
-                return True, False
-        return True, True  # every objective's best corner of the box is a vertex
+    if found:  # complete unless the box reaches beyond the corners found; else every best corner is a vertex
+        return True, not _widens(result, 0, result, 1, axis, low, high)
     return False, False
 
 
 @_jit
-def _apex_vertices(planes, apexes, apex_found, normals, slack, result, point, bounds, any_only):
+def _apex_vertices(planes, apexes, apex_found, axis, slack, result, point, bounds, any_only):
     """The wedge's own corners (``apexes`` where ``apex_found``: three of its planes meet) within ``slack``
-    of the box ``bounds`` (2, 3) and of the fourth plane: whether there is one; each widens ``result`` (K, 2)
-    over ``normals`` (K, 3), or with ``any_only`` the first ends the search."""
+    of the box ``bounds`` (2, 3) and of the fourth plane: whether there is one; each widens ``result``
+    (``_visit``), or with ``any_only`` the first ends the search."""
     found = False
     for t in range(4):
         if apex_found[t]:
@@ -1320,12 +1333,12 @@ def _apex_vertices(planes, apexes, apex_found, normals, slack, result, point, bo
                 found = True
                 if any_only:
                     return True
-                _visit(result, normals, point)
+                _visit(result, axis, point)
     return found
 
 
 @_jit
-def _box_wedge_vertices(planes, apexes, apex_found, normals, slack, result, point, bounds, depths, margins,
+def _box_wedge_vertices(planes, apexes, apex_found, axis, slack, result, point, bounds, depths, margins,
                         any_only):
     """The vertices of (box ∩ wedge): ``planes`` (10, 4) are the box's six half-spaces (x_k <= high_k, then
     -x_k <= -low_k) and the wedge's four, all pushed out already. Every vertex where three planes meet —
@@ -1333,8 +1346,8 @@ def _box_wedge_vertices(planes, apexes, apex_found, normals, slack, result, poin
     each line of two wedge planes, the wedge's own 4 corners (``apexes``, found once per caster) — kept
     when regular and within ``slack`` of every half-space: the enumeration of ``cull.farthest_extents``
     (the reference), each kind solved in the few operations its unit box rows leave. With ``any_only``,
-    returns at the first vertex; else widens ``result`` (K, 2) over the caster's ``normals`` (K, 3) at
-    each. Returns whether there is one.
+    returns at the first vertex; else widens ``result`` (``_visit``: the objectives of the caster's
+    ``axis``) at each. Returns whether there is one.
 
     A vertex on wedge plane w lies within the slack of the box only if the box's corners are not all on
     one side of w, farther than ``margins`` (4, per plane: 4 slack |g|_1, more than the slack can move
@@ -1343,7 +1356,7 @@ def _box_wedge_vertices(planes, apexes, apex_found, normals, slack, result, poin
     ``point`` (3,), ``bounds`` (2, 3) and ``depths`` (8, 4) are the caller's scratch, and shared arrays are
     indexed, not sliced: in a thread, each allocation or view of a shared array is a lock or an atomic
     reference count that the other threads contend for."""
-    found, complete = _corner_vertices(planes, normals, slack, result, point, bounds, depths, margins, any_only)
+    found, complete = _corner_vertices(planes, axis, slack, result, point, bounds, depths, margins, any_only)
     if complete:
         return found
     low, high = bounds[0], bounds[1]
@@ -1365,7 +1378,7 @@ def _box_wedge_vertices(planes, apexes, apex_found, normals, slack, result, poin
                     found = True
                     if any_only:
                         return True
-                    _visit(result, normals, point)
+                    _visit(result, axis, point)
     for a in range(3):  # a box plane (x_a at a bound) and two wedge planes
         b, c = (a + 1) % 3, (a + 2) % 3
         for side in range(2):
@@ -1390,8 +1403,8 @@ def _box_wedge_vertices(planes, apexes, apex_found, normals, slack, result, poin
                         found = True
                         if any_only:
                             return True
-                        _visit(result, normals, point)
-    return _apex_vertices(planes, apexes, apex_found, normals, slack, result, point, bounds, any_only) or found
+                        _visit(result, axis, point)
+    return _apex_vertices(planes, apexes, apex_found, axis, slack, result, point, bounds, any_only) or found
 
 
 @_jit
@@ -1442,7 +1455,7 @@ def _wedge_lines(planes, lines, limits, slack):
 
 
 @_jit
-def _clipped_vertices(planes, apexes, apex_found, lines, limits, normals, slack, result, point, bounds, depths,
+def _clipped_vertices(planes, apexes, apex_found, lines, limits, axis, slack, result, point, bounds, depths,
                       margins):
     """(box ∩ wedge)'s vertices by clipping instead of by enumerating triples of planes: the box's corners within
     ``slack`` of the wedge (``_corner_vertices``, with its shortcuts and ``margins``), its 12 edges clipped to the
@@ -1450,7 +1463,7 @@ def _clipped_vertices(planes, apexes, apex_found, lines, limits, normals, slack,
     each already cut to the part inside the wedge) clipped to the box (their ends lie on a box face, or are the
     wedge's own corners). Every vertex of the polytope is one of those: where three box planes, two and a wedge
     plane, one and two wedge planes, or three wedge planes meet. Widens ``result`` (K, 2) over the caster's
-    ``normals`` (K, 3) at each, and returns whether there was one; where there is none the caller enumerates, so
+    ``axis`` (``_visit``) at each, and returns whether there was one; where there is none the caller enumerates, so
     that a box the wedge only touches within the slack is decided as the enumeration decides it. A few operations
     per candidate where the enumeration solves and checks ten planes. The points are the polytope's vertices to
     rounding, besides the box's corners and the wedge's own corners (``apexes``), taken within the slack as the
@@ -1458,10 +1471,10 @@ def _clipped_vertices(planes, apexes, apex_found, lines, limits, normals, slack,
     fourth yet far from the polytope: 4.7e-5 on zdm2, whose slack is 3e-6); the enumeration also takes edge and face
     points up to the slack outside, so the extents lie between the polytope's and the enumeration's, to rounding.
     ``bounds`` (2, 3) and ``depths`` (8, 4) are scratch, and the box is ``planes``' rows 0–5."""
-    found, complete = _corner_vertices(planes, normals, slack, result, point, bounds, depths, margins, False)
+    found, complete = _corner_vertices(planes, axis, slack, result, point, bounds, depths, margins, False)
     if complete:
         return found
-    found = _apex_vertices(planes, apexes, apex_found, normals, slack, result, point, bounds, False) or found
+    found = _apex_vertices(planes, apexes, apex_found, axis, slack, result, point, bounds, False) or found
     for a in range(3):  # an edge along axis a, from its low corner c0 to its high corner c1
         b, c = (a + 1) % 3, (a + 2) % 3
         low, high = -planes[3 + a, 3], planes[a, 3]
@@ -1486,7 +1499,7 @@ def _clipped_vertices(planes, apexes, apex_found, lines, limits, normals, slack,
                 if 0.0 < t < 1.0:
                     point[a] = low + t * (high - low)
                     found = True
-                    _visit(result, normals, point)
+                    _visit(result, axis, point)
     for pair in range(6):
         start, stop = limits[pair, 0], limits[pair, 1]
         for k in range(3):
@@ -1508,7 +1521,7 @@ def _clipped_vertices(planes, apexes, apex_found, lines, limits, normals, slack,
             for k in range(3):
                 point[k] = lines[pair, k] + t * lines[pair, 3 + k]
             found = True
-            _visit(result, normals, point)
+            _visit(result, axis, point)
     return found
 
 
@@ -1528,15 +1541,15 @@ def _box_support(n, row, low, high):
 
 
 @_parallel
-def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale, rough, usable, receivers):
+def reach_extents(pairs, runs, boxes, wedge_planes, axes, scale, rough, usable, receivers):
     """The compiled ``cull.reach_and_extents`` after its pairs: for each (caster i, receiver j) pair,
     whether the caster's wedge meets the receiver's box, and per caster the largest and smallest n · x over
-    (wedge ∩ box) of its pairs' boxes for each of its ``normals`` (O, K, 3): (farthest (O, K), nearest
-    (O, K), reaching (O,) bool: a pair of the caster's met, and the boxes each caster may meet as lists —
-    offsets (O + 1,) into boxes (M,) int32, ``reach.Reach``'s), -inf / inf for a caster without such a
-    pair. A caster without a wedge (``usable`` False) may reach what its rough reach says (``rough``
-    (O, O): its row's boxes are its list; it reaches if that holds a ``receivers`` box) and anything along
-    any normal (inf / -inf).
+    (wedge ∩ box) of its pairs' boxes for each of its 7 clamp normals (``cull.clamp_normals`` of its
+    wedge's depth axis, ``axes`` (O, 3)): (farthest (O, 7), nearest (O, 7), reaching (O,) bool: a pair of
+    the caster's met, and the boxes each caster may meet as lists — offsets (O + 1,) into boxes (M,) int32,
+    ``reach.Reach``'s), -inf / inf for a caster without such a pair. A caster without a wedge (``usable``
+    False) may reach what its rough reach says (``rough`` (O, O): its row's boxes are its list; it reaches
+    if that holds a ``receivers`` box) and anything along any normal (inf / -inf).
     The 10 half-spaces of a pair are those of ``cull.farthest_extents`` (the box's six, the wedge's four,
     each pushed out by 1e-9 ``scale``); the pairs come caster by caster, ``runs`` (R + 1,) cutting them into
     one run per caster, each reduced by one thread.
@@ -1552,31 +1565,31 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale, rough, usabl
     method), so that which pairs meet is the reference's answer, and the extents lie between the
     polytope's own and the reference's (which takes points up to the slack outside it), to rounding. In one
     process on the same pairs, one thread, clipping took zdm2's point light from 2.3 to 1.1 ms and the
-    200-object level's from 0.6-0.8 to 0.27 ms."""
-    casters, objectives = normals.shape[0], normals.shape[1]
+    200-object level's from 0.6-0.8 to 0.27 ms. The programmes track four objectives (``_visit``), the
+    axis and x, y, z, and -x, -y, -z are theirs negated: on the 200-object level's pairs, 336 -> 289 µs a
+    light against seven dot products a vertex, with the same bits."""
+    casters = axes.shape[0]
     reaching = np.zeros(casters, np.bool_)
     met = np.zeros(pairs.shape[0], np.bool_)
-    farthest = np.full((casters, objectives), -np.inf)
-    nearest = np.full((casters, objectives), np.inf)
+    farthest = np.full((casters, 4), -np.inf)  # the four objectives of ``_visit``
+    nearest = np.full((casters, 4), np.inf)
     inflate, slack = 1e-9 * scale, 2e-9 * scale
     margin = inflate + slack + 1e-9 * scale
     for chunk in numba.prange(_CHUNKS):  # a chunk of runs, its scratch allocated once: see _box_wedge_vertices
         planes = np.empty((10, 4))
-        extents = np.empty((objectives, 2))
+        extents = np.empty((2, 4))
         low, high, point, bounds = np.empty(3), np.empty(3), np.empty(3), np.empty((2, 3))
         depths, margins = np.empty((8, 4)), np.empty(4)
         apexes, apex_found = np.empty((4, 3)), np.zeros(4, np.bool_)
-        caster_normals = np.empty((objectives, 3))  # this thread's own
+        axis = np.empty((1, 3))  # this thread's own copy of the caster's
         lines, limits = np.empty((6, 6)), np.empty((6, 2))
         for k in range(3):  # the box's six normals: x_k <= high_k, then -x_k <= -low_k
-            for axis in range(3):
-                planes[k, axis] = 1.0 if axis == k else 0.0
-                planes[3 + k, axis] = -1.0 if axis == k else 0.0
+            for m in range(3):
+                planes[k, m] = 1.0 if m == k else 0.0
+                planes[3 + k, m] = -1.0 if m == k else 0.0
         for run in range(*_chunk(chunk, runs.shape[0] - 1)):
             i = pairs[runs[run], 0]
-            for k in range(objectives):
-                for axis in range(3):
-                    caster_normals[k, axis] = normals[i, k, axis]
+            axis[0, 0], axis[0, 1], axis[0, 2] = axes[i, 0], axes[i, 1], axes[i, 2]
             for h in range(4):
                 g0, g1, g2 = wedge_planes[i, h, 0], wedge_planes[i, h, 1], wedge_planes[i, h, 2]
                 g3 = wedge_planes[i, h, 3]
@@ -1597,30 +1610,31 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale, rough, usabl
                         separated = True
                 if separated:
                     continue
-                bounded = True
-                for k in range(objectives):
-                    largest, smallest = _box_support(caster_normals, k, low, high)
-                    if largest > farthest[i, k] or smallest < nearest[i, k]:
-                        bounded = False
-                        break
+                bounded = not _widens(farthest, i, nearest, i, axis, low, high)
                 for k in range(3):  # the box's offsets (its normals are the chunk's: set once)
                     planes[k, 3] = boxes[j, 1, k] + inflate
                     planes[3 + k, 3] = -boxes[j, 0, k] + inflate
                 if bounded:
-                    if _box_wedge_vertices(planes, apexes, apex_found, caster_normals, slack, extents, point, bounds,
-                                           depths, margins, True):
+                    if _box_wedge_vertices(planes, apexes, apex_found, axis, slack, extents, point, bounds, depths,
+                                           margins, True):
                         met[p] = reaching[i] = True  # caster i is this thread's alone
                     continue
-                for k in range(objectives):
-                    extents[k, 0], extents[k, 1] = -np.inf, np.inf
-                clipped = clippable and _clipped_vertices(planes, apexes, apex_found, lines, limits, caster_normals,
-                                                          slack, extents, point, bounds, depths, margins)
-                if clipped or _box_wedge_vertices(planes, apexes, apex_found, caster_normals, slack, extents, point,
-                                                  bounds, depths, margins, False):
+                for k in range(4):
+                    extents[0, k], extents[1, k] = -np.inf, np.inf
+                clipped = clippable and _clipped_vertices(planes, apexes, apex_found, lines, limits, axis, slack,
+                                                          extents, point, bounds, depths, margins)
+                if clipped or _box_wedge_vertices(planes, apexes, apex_found, axis, slack, extents, point, bounds,
+                                                  depths, margins, False):
                     met[p] = reaching[i] = True
-                    for k in range(objectives):
-                        farthest[i, k] = max(farthest[i, k], extents[k, 0])
-                        nearest[i, k] = min(nearest[i, k], extents[k, 1])
+                    for k in range(4):
+                        farthest[i, k] = max(farthest[i, k], extents[0, k])
+                        nearest[i, k] = min(nearest[i, k], extents[1, k])
+    largest, smallest = np.empty((casters, 7)), np.empty((casters, 7))  # per clamp normal
+    for i in range(casters):
+        for k in range(4):
+            largest[i, k], smallest[i, k] = farthest[i, k], nearest[i, k]
+        for k in range(1, 4):  # -x, -y, -z
+            largest[i, 3 + k], smallest[i, 3 + k] = -nearest[i, k], -farthest[i, k]
     offsets = np.zeros(casters + 1, np.int64)  # the lists: the pairs met, in their (caster, box) order
     for p in range(pairs.shape[0]):
         offsets[pairs[p, 0] + 1] += met[p]
@@ -1629,8 +1643,8 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale, rough, usabl
             for j in range(casters):
                 reaching[i] = reaching[i] or (rough[i, j] and receivers[j])
                 offsets[i + 1] += rough[i, j]
-            for k in range(objectives):
-                farthest[i, k], nearest[i, k] = np.inf, -np.inf
+            for k in range(7):
+                largest[i, k], smallest[i, k] = np.inf, -np.inf
     for i in range(casters):
         offsets[i + 1] += offsets[i]
     boxes = np.empty(offsets[casters], np.int32)
@@ -1646,7 +1660,7 @@ def reach_extents(pairs, runs, boxes, wedge_planes, normals, scale, rough, usabl
                 if rough[i, j]:
                     boxes[at[i]] = j
                     at[i] += 1
-    return farthest, nearest, reaching, offsets, boxes
+    return largest, smallest, reaching, offsets, boxes
 
 
 @_jit
