@@ -39,8 +39,8 @@ def kernels_always():
     compiled.policy = "auto"
 
 
-TABLE_FIELDS = ("edges", "halfedge_edge", "halfedge_direction", "valence", "edge_offsets", "edge_faces",
-                "edge_directions", "vertex_edges")  # valence: derived from the offsets, compared all the same
+TABLE_FIELDS = ("edges", "halfedge_edge", "halfedge_direction", "valence", "edge_offsets", "edge_triangles",
+                "fin_edges", "fin_triangles", "vertex_edges")  # valence: derived from the offsets, compared too
 
 
 def lights_for(vertices):

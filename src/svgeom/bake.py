@@ -57,7 +57,7 @@ def light_counters(prepared: PreparedScene, weights: np.ndarray, reference: bool
     table = prepared.table
     if reference:
         return edge_counters(table, weights)
-    return compiled.kernels().edge_counters(table.edge_offsets, table.edge_faces, table.edge_directions, weights,
+    return compiled.kernels().edge_counters(table.edge_triangles, table.fin_edges, table.fin_triangles, weights,
                                             np.zeros(0, table.balance_dtype))
 
 

@@ -4,6 +4,12 @@ Each triangle ``t = (i0, i1, i2)`` has three half-edges ``(i0,i1), (i1,i2), (i2,
 the unique ``(min, max)`` pairs; each half-edge records its edge and the direction it traverses it (+1 for
 ``min -> max``). Any valence is allowed: 1 (open), 2, or 3+ (non-manifold fins). Per-light work is then one
 pass over the half-edges (a ``bincount`` in the reference, an edge-major gather in the kernel).
+
+The gather reads each edge's first two triangles from one (E, 2) row, the direction in the sign
+(``edge_triangles``), and only the fins' further triangles from a list of their own: no loop over a
+variable number of half-edges per edge. On icosphere(8)'s 2 M edges that took c_e from 6.06 to 2.60 ms
+a light against a CSR of each edge's triangles and directions (one process, taking turns, the same
+weights), in 3 bytes a triangle less.
 """
 
 from dataclasses import dataclass
@@ -34,15 +40,27 @@ def triangle_classes(triangles: np.ndarray) -> np.ndarray:
     return inverse.reshape(-1)
 
 
+#: ``EdgeTable.edge_triangles``' second entry for an edge that only one half-edge uses.
+NO_TRIANGLE = np.iinfo(np.int32).min
+
+
+def signed_triangles(halfedges: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """int32 triangle of each half-edge, as t where it runs its edge min -> max and ~t (-t - 1) the other way:
+    ``EdgeTable``'s one encoding of an edge's triangles with their directions."""
+    triangles = np.asarray(halfedges, np.int64) // 3
+    return np.where(np.asarray(directions) > 0, triangles, ~triangles).astype(np.int32)
+
+
 @dataclass(frozen=True)
 class EdgeTable:
     edges: np.ndarray  # (E, 2) int32 (int64 in the reference), edges[:, 0] < edges[:, 1]
     halfedge_edge: np.ndarray  # (3F,) int32 (int64 in the reference): edge of half-edge 3t+k
     halfedge_direction: np.ndarray  # (3F,) int8: +1 if triangle t traverses its edge min -> max
-    # The same half-edges grouped by edge, for edge-major passes (the per-light c_e gather):
-    edge_offsets: np.ndarray  # (E+1,) int32: edge e's half-edges are edge_faces[edge_offsets[e]:edge_offsets[e+1]]
-    edge_faces: np.ndarray  # (3F,) int32: the triangle of each half-edge, grouped by edge
-    edge_directions: np.ndarray  # (3F,) int8: its direction, grouped by edge
+    # The same half-edges grouped by edge (in half-edge order), for edge-major passes (the per-light c_e gather):
+    edge_offsets: np.ndarray  # (E+1,) int32: edge e has edge_offsets[e + 1] - edge_offsets[e] half-edges
+    edge_triangles: np.ndarray  # (E, 2) int32: its first two as ``signed_triangles``; NO_TRIANGLE if only one
+    fin_edges: np.ndarray  # (X,) int32: the edge of each third or later half-edge of a fin, in edge order
+    fin_triangles: np.ndarray  # (X,) int32: that half-edge as a signed triangle
     # And the edges grouped by their lower vertex (they are sorted by it):
     vertex_edges: np.ndarray  # (V+1,) int32: the edges whose lower vertex is v are vertex_edges[v]:vertex_edges[v+1]
 
@@ -129,9 +147,14 @@ def build_edge_table_reference(faces: np.ndarray) -> EdgeTable:
     valence = np.bincount(inverse, minlength=len(unique_keys))
     grouped = np.argsort(inverse, kind="stable")
     offsets = np.concatenate([[0], np.cumsum(valence)]).astype(np.int64)
+    edge_of, signed = inverse[grouped], signed_triangles(grouped, direction[grouped])
+    rank = np.arange(len(grouped)) - offsets[edge_of]  # each half-edge's place among its edge's
+    first_two = rank < 2
+    edge_triangles = np.full((len(unique_keys), 2), NO_TRIANGLE, np.int32)
+    edge_triangles[edge_of[first_two], rank[first_two]] = signed[first_two]
     vertex_edges = np.searchsorted(edges[:, 0], np.arange(int(faces.max(initial=-1)) + 2)).astype(np.int32)
-    return EdgeTable(edges, inverse.astype(np.int64), direction, offsets,
-                     (grouped // 3).astype(np.int32), direction[grouped], vertex_edges)
+    return EdgeTable(edges, inverse.astype(np.int64), direction, offsets, edge_triangles,
+                     edge_of[~first_two].astype(np.int32), signed[~first_two], vertex_edges)
 
 
 def edge_connected_components(table: EdgeTable) -> np.ndarray:

@@ -40,6 +40,7 @@ import numba
 import numpy as np
 
 from .counters import EDGE_ON_COSINE
+from .edges import NO_TRIANGLE
 
 
 def _load_numba_without_blas_probe() -> None:
@@ -201,23 +202,29 @@ def _facing_sign(vertices, a, nx, ny, nz, lx, ly, lz, lw):
     return 1 if value > 0 else -1
 
 
+@_inlined
+def _signed_weight(weights, triangle):
+    """The weight of a signed triangle (``edges.signed_triangles``): its own, negated where ~t."""
+    return np.int64(weights[triangle]) if triangle >= 0 else -np.int64(weights[~triangle])
+
+
 @_parallel
-def edge_counters(edge_offsets, edge_faces, edge_directions, weights, like):
+def edge_counters(edge_triangles, fin_edges, fin_triangles, weights, like):
     """(E,) c_e of ``like``'s dtype (``EdgeTable.balance_dtype``: int8 for ordinary meshes, a quarter of the
-    bytes to write and for the silhouette to read), edge by edge: the sum over the edge's half-edges
-    (``edge_offsets`` CSR into ``edge_faces``/``edge_directions``) of direction × the triangle's weight."""
-    edges = edge_offsets.shape[0] - 1
+    bytes to write and for the silhouette to read): per edge the sum over its half-edges of direction × the
+    triangle's weight — its first two from its row of ``edge_triangles`` (the second NO_TRIANGLE for an
+    open edge), in parallel; then, serially, the further half-edges of the fins (``fin_edges``,
+    ``fin_triangles``: few, and several may add to one edge)."""
+    edges = edge_triangles.shape[0]
     counters = np.empty(edges, like.dtype)
     for e in numba.prange(edges):
-        start, stop = edge_offsets[e], edge_offsets[e + 1]
-        if stop - start == 2:  # most edges (every edge of a closed mesh): no loop to branch on, 20% faster
-            counters[e] = (edge_directions[start] * weights[edge_faces[start]]
-                           + edge_directions[start + 1] * weights[edge_faces[start + 1]])
-            continue
-        total = 0
-        for k in range(start, stop):
-            total += edge_directions[k] * weights[edge_faces[k]]
+        first, second = edge_triangles[e, 0], edge_triangles[e, 1]
+        total = _signed_weight(weights, first)
+        if second != NO_TRIANGLE:
+            total += _signed_weight(weights, second)
         counters[e] = total
+    for k in range(fin_edges.shape[0]):
+        counters[fin_edges[k]] += _signed_weight(weights, fin_triangles[k])
     return counters
 
 
@@ -237,31 +244,69 @@ def _chunk(index, count, parts=_CHUNKS):
     return index * step, min((index + 1) * step, count)
 
 
+@_inlined
+def _words(values):
+    """(``values`` — an integer array of 1 to 8 bytes an element — read as uint64 words, elements per word),
+    its whole words only: a word that is 0 has no nonzero element, and a volume's nonzero counters and
+    balances are a few thousand among millions, so the scans below skip them a word at a time. The
+    elements of a nonzero word are read from ``values`` itself, in index order, whatever the byte order."""
+    per_word = 8 // values.itemsize
+    words = values.shape[0] // per_word
+    return values[:words * per_word].view(np.uint64), per_word
+
+
+@_inlined
+def _nonzero_in(values, start, stop):
+    """Nonzero elements of ``values`` among its elements ``start``–``stop``."""
+    n = 0
+    for e in range(start, stop):
+        n += values[e] != 0
+    return n
+
+
+@_inlined
+def _nonzero_in_words(values, packed, per_word, start, stop):
+    """Nonzero elements of ``values`` in the words ``start``–``stop`` of ``packed`` (``_words``)."""
+    n = 0
+    for w in range(start, stop):
+        if packed[w] != 0:
+            n += _nonzero_in(values, w * per_word, (w + 1) * per_word)
+    return n
+
+
 @_parallel
 def silhouette_sides(edges, counters):
     """``volumes.silhouette_reference`` (the definition) in two passes over the counters, a part of the edges
-    per thread: the edges with c_e ≠ 0 counted, then listed in edge order; then, serially over those few,
-    each oriented (reversed where c_e < 0) and put in place by a stable counting sort on |c_e| — the
-    reference's stable argsort, without the sort. Returns (oriented edges (S, 2), multiplicities (S,),
-    edge ids (S,))."""
+    per thread, eight bytes at a time (``_words``): the edges with c_e ≠ 0 counted, then listed in edge
+    order; then, serially over those few, each oriented (reversed where c_e < 0) and put in place by a
+    stable counting sort on |c_e| — the reference's stable argsort, without the sort. Returns (oriented
+    edges (S, 2), multiplicities (S,), edge ids (S,)). Reading words took it from 2.41 to 0.56 ms a light
+    on icosphere(8)'s 2 M counters (one process, taking turns with the byte-by-byte scan)."""
     count = counters.shape[0]
-    found = np.zeros(_EDGE_PARTS + 1, np.int64)
+    packed, per_word = _words(counters)
+    words = packed.shape[0]
+    found = np.zeros(_EDGE_PARTS + 2, np.int64)  # per part, then the tail past the whole words
     for part in numba.prange(_EDGE_PARTS):
-        n = 0
-        for e in range(*_chunk(part, count, _EDGE_PARTS)):
-            if counters[e] != 0:
-                n += 1
-        found[part + 1] = n
-    for part in range(_EDGE_PARTS):
+        start, stop = _chunk(part, words, _EDGE_PARTS)
+        found[part + 1] = _nonzero_in_words(counters, packed, per_word, start, stop)
+    found[_EDGE_PARTS + 1] = _nonzero_in(counters, words * per_word, count)
+    for part in range(_EDGE_PARTS + 1):
         found[part + 1] += found[part]
-    sides = found[_EDGE_PARTS]
+    sides = found[_EDGE_PARTS + 1]
     kept = np.empty(sides, np.int64)
     for part in numba.prange(_EDGE_PARTS):
         k = found[part]
-        for e in range(*_chunk(part, count, _EDGE_PARTS)):
-            if counters[e] != 0:
-                kept[k] = e
-                k += 1
+        for w in range(*_chunk(part, words, _EDGE_PARTS)):
+            if packed[w] != 0:
+                for e in range(w * per_word, (w + 1) * per_word):
+                    if counters[e] != 0:
+                        kept[k] = e
+                        k += 1
+    k = found[_EDGE_PARTS]
+    for e in range(words * per_word, count):
+        if counters[e] != 0:
+            kept[k] = e
+            k += 1
     largest = 0
     for s in range(sides):
         largest = max(largest, abs(np.int64(counters[kept[s]])))
@@ -427,43 +472,52 @@ def edge_table_arrays(faces, vertex_count):
     The buckets are sorted and numbered in parallel.
 
     Returns (edges (E, 2), halfedge_edge (3F,), halfedge_direction (3F,), edge_offsets (E+1,),
-    edge_faces (3F,), edge_directions (3F,), vertex_edges (V+1,)): offsets and the next two list each edge's
-    half-edges (triangle, direction) contiguously for edge-major passes; the last is each vertex's first
-    edge as the lower vertex. Fresh memory is what costs here,
-    so the intermediates and the edges are int32.
+    edge_triangles (E, 2), fin_edges (X,), fin_triangles (X,), vertex_edges (V+1,)): the edge-major
+    half-edges of ``edges.EdgeTable``; the last is each vertex's first edge as the lower vertex. Fresh
+    memory is what costs here, so the intermediates and the edges are int32.
     """
     halfedges = faces.shape[0] * 3
     bucket, slot_halfedge, slot_upper, direction = _halfedge_buckets(faces, vertex_count)
     distinct = np.zeros(vertex_count + 1, np.int64)
+    fins = np.zeros(vertex_count + 1, np.int64)  # half-edges past an edge's second, per lower vertex
     for v in numba.prange(vertex_count):
         begin, end = bucket[v], bucket[v + 1]
         _sort_bucket(slot_upper, slot_halfedge, begin, end)
-        runs = 0
+        runs = extra = rank = 0
         for i in range(begin, end):
-            if i == begin or slot_upper[i] != slot_upper[i - 1]:
-                runs += 1
-        distinct[v + 1] = runs
-    first_edge = np.cumsum(distinct)
+            rank = 0 if i == begin or slot_upper[i] != slot_upper[i - 1] else rank + 1
+            runs += rank == 0
+            extra += rank >= 2
+        distinct[v + 1], fins[v + 1] = runs, extra
+    first_edge, first_fin = np.cumsum(distinct), np.cumsum(fins)
     edges = first_edge[vertex_count]
     pairs = np.empty((edges, 2), np.int32)
     edge_offsets = np.empty(edges + 1, np.int32)
     edge_offsets[edges] = halfedges
     halfedge_edge = np.empty(halfedges, np.int32)
-    edge_faces = np.empty(halfedges, np.int32)
-    edge_directions = np.empty(halfedges, np.int8)
+    edge_triangles = np.empty((edges, 2), np.int32)
+    fin_edges = np.empty(first_fin[vertex_count], np.int32)
+    fin_triangles = np.empty(first_fin[vertex_count], np.int32)
     for v in numba.prange(vertex_count):
         begin, end = bucket[v], bucket[v + 1]
-        e = first_edge[v] - 1
+        e, fin = first_edge[v] - 1, first_fin[v]
         for i in range(begin, end):
             if i == begin or slot_upper[i] != slot_upper[i - 1]:
                 e += 1
                 pairs[e, 0], pairs[e, 1] = v, slot_upper[i]
                 edge_offsets[e] = i
+                edge_triangles[e, 1] = NO_TRIANGLE
             h = slot_halfedge[i]
             halfedge_edge[h] = e
-            edge_faces[i] = h // 3
-            edge_directions[i] = direction[h]
-    return pairs, halfedge_edge, direction, edge_offsets, edge_faces, edge_directions, first_edge.astype(np.int32)
+            signed = h // 3 if direction[h] > 0 else ~(h // 3)
+            rank = i - edge_offsets[e]
+            if rank < 2:
+                edge_triangles[e, rank] = signed
+            else:
+                fin_edges[fin], fin_triangles[fin] = e, signed
+                fin += 1
+    return (pairs, halfedge_edge, direction, edge_offsets, edge_triangles, fin_edges, fin_triangles,
+            first_edge.astype(np.int32))
 
 
 @_inlined
