@@ -259,36 +259,33 @@ def cold_start() -> dict:
     return result
 
 
-def ogre(subdivisions, runs: int = 5) -> dict:
-    """OGRE's per-frame shadow cost per icosphere: ``ogre_perlight.py`` (stencil frame minus plain frame)
-    under a private Xvfb, ``runs`` times; the median per size, since one difference of two frame times
-    is noisy on a shared machine."""
-    script = PEERS / "ogre_perlight.py"
-    if not (OGRE_PYTHON.exists() and script.exists() and shutil.which("Xvfb")):
-        print(f"OGRE not run: needs {OGRE_PYTHON} with ogre-python, {script} and Xvfb", flush=True)
+def ogre(subdivisions) -> dict:
+    """OGRE's per-frame shadow cost per icosphere, {triangles: the ``bench/ogre_frames.py`` row}: its
+    techniques taking turns frame block by frame block under a private Xvfb, the median of the rounds'
+    stencil-minus-plain differences (a single difference of two frame times, ``ogre_perlight.py``'s, swung
+    from -1 to 36 ms on icosphere(8))."""
+    driver = ROOT / "bench/ogre_frames.py"
+    if not (OGRE_PYTHON.exists() and (PEERS / "ogre_render_mesh.py").exists() and shutil.which("Xvfb")):
+        print(f"OGRE not run: needs {OGRE_PYTHON} with ogre-python, {PEERS} and Xvfb", flush=True)
         return {}
     display = ":97"
     server = subprocess.Popen(["Xvfb", display, "-screen", "0", "1024x768x24"], stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)
-    samples: dict[int, list[float]] = {}
     try:
         time.sleep(2)
-        environment = {**os.environ, "DISPLAY": display, "OGRE_W": "64", "OGRE_H": "64", "OGRE_FRAMES": "30"}
-        for _ in range(runs):
-            output = subprocess.run([str(OGRE_PYTHON), str(script), *map(str, subdivisions)], capture_output=True,
-                                    text=True, env=environment, timeout=900).stdout
-            for line in output.splitlines():
-                found = re.search(r"(\d+) caster tris: .* shadow cost (-?[\d.]+) ms", line)
-                if found:
-                    samples.setdefault(int(found.group(1)), []).append(float(found.group(2)) / 1e3)
+        output = subprocess.run([str(OGRE_PYTHON), str(driver), str(PEERS), *map(str, subdivisions)],
+                                capture_output=True, text=True, env={**os.environ, "DISPLAY": display},
+                                timeout=900).stdout
     finally:
         server.terminate()
         server.wait()
-    costs = {tris: float(np.median(values)) for tris, values in samples.items()}
-    print("OGRE shadow cost per frame (median of " + str(runs) + " runs): "
-          + ", ".join(f"{t} tris {1e3 * s:.1f} ms ({', '.join(f'{1e3 * v:.1f}' for v in samples[t])})"
-                      for t, s in costs.items()), flush=True)
-    return costs
+    rows = [json.loads(line) for line in output.splitlines() if line.startswith("{")]
+    for row in rows:
+        low, _, high = row["round_quartiles_ms"]
+        print(f"OGRE, {row['triangles']} caster tris: shadow cost {row['shadow_cost_ms']:.1f} ms a frame (median of "
+              f"{row['rounds']} rounds, quartiles {low:.1f}-{high:.1f}; frames {row['plain_ms']:.1f} ms plain, "
+              f"{row['stencil_ms']:.1f} ms stencil)", flush=True)
+    return {row["triangles"]: row for row in rows}
 
 
 def main():
@@ -318,8 +315,9 @@ def main():
     if not args.quick:
         results["cli_bake"] = cli_bake(2)
     if not args.no_ogre:
-        costs = ogre(spheres)
-        results["ogre_shadow_cost_s"] = {str(k): v for k, v in costs.items()}
+        peer = ogre(spheres)
+        results["ogre"] = {str(tris): row for tris, row in peer.items()}
+        costs = {tris: row["shadow_cost_ms"] / 1e3 for tris, row in peer.items()}
         for row in rows:
             sphere = re.match(r"icosphere\((\d)\)", row["scene"])
             if sphere:
