@@ -500,22 +500,24 @@ def edge_table_arrays(faces, vertex_count):
     fin_triangles = np.empty(first_fin[vertex_count], np.int32)
     for v in numba.prange(vertex_count):
         begin, end = bucket[v], bucket[v + 1]
-        e, fin = first_edge[v] - 1, first_fin[v]
+        e, fin, rank = first_edge[v] - 1, first_fin[v], 0
         for i in range(begin, end):
+            h = slot_halfedge[i]
+            signed = h // 3 if direction[h] > 0 else ~(h // 3)
             if i == begin or slot_upper[i] != slot_upper[i - 1]:
                 e += 1
                 pairs[e, 0], pairs[e, 1] = v, slot_upper[i]
                 edge_offsets[e] = i
-                edge_triangles[e, 1] = NO_TRIANGLE
-            h = slot_halfedge[i]
-            halfedge_edge[h] = e
-            signed = h // 3 if direction[h] > 0 else ~(h // 3)
-            rank = i - edge_offsets[e]
-            if rank < 2:
-                edge_triangles[e, rank] = signed
+                edge_triangles[e, 0], edge_triangles[e, 1] = signed, NO_TRIANGLE
+                rank = 0
             else:
-                fin_edges[fin], fin_triangles[fin] = e, signed
-                fin += 1
+                rank += 1
+                if rank == 1:
+                    edge_triangles[e, 1] = signed
+                else:
+                    fin_edges[fin], fin_triangles[fin] = e, signed
+                    fin += 1
+            halfedge_edge[h] = e
     return (pairs, halfedge_edge, direction, edge_offsets, edge_triangles, fin_edges, fin_triangles,
             first_edge.astype(np.int32))
 
