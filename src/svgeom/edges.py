@@ -9,7 +9,8 @@ The gather reads each edge's first two triangles from one (E, 2) row, the direct
 (``edge_triangles``), and only the fins' further triangles from a list of their own: no loop over a
 variable number of half-edges per edge. On icosphere(8)'s 2 M edges that took c_e from 6.06 to 2.60 ms
 a light against a CSR of each edge's triangles and directions (one process, taking turns, the same
-weights), in 3 bytes a triangle less.
+weights). The rows take 3 bytes a triangle less than that CSR on a closed mesh (1.5 edges a triangle) and
+9 more on a soup (3 open edges a triangle).
 """
 
 from dataclasses import dataclass
