@@ -11,8 +11,10 @@ The per-light figures run the compiled kernels on every scene (``svgeom.compiled
 one-shot bake of a scene under 50,000 triangles uses the numpy references instead). Run:
 ``.venv/bin/python bench/perlight.py`` (``--quick`` skips the largest scenes, ``--no-ogre`` the peer).
 OGRE runs when ``SVKIT_OGRE_PYTHON`` (default ``../.venv-ogre/bin/python`` beside the checkout) has
-``ogre-python`` and ``Xvfb`` is installed (``../shared/peers/README.md``). Prints a table and writes
-``bench/results/perlight.json``. Medians of each light's time; this machine is shared and noisy.
+``ogre-python`` and ``Xvfb`` is installed (``../shared/peers/README.md``): ``bench/ogre_frames.py`` times
+its frames with and without stencil shadows, taking turns (the peers' mesh upload, ``ogre_render_mesh.py``,
+builds its edge lists). Prints a table and writes ``bench/results/perlight.json``. Medians of each light's
+time; this machine is shared and noisy.
 """
 
 import argparse
