@@ -37,7 +37,8 @@ def lights():
 
 
 def start_ogre():
-    """(root, window, shader generator) with the GL3+ render system, as ``ogre_perlight.py`` sets them up."""
+    """(root, window, shader generator, technique resolver) with the GL3+ render system, as
+    ``ogre_perlight.py`` sets them up; the caller keeps the resolver alive (OGRE holds only a pointer)."""
     share = os.path.join(sys.prefix, "share", "OGRE-14.6")
     plugins = os.path.join(os.path.dirname(Ogre.__file__), "OGRE")
     root = Ogre.Root("", "", "")
