@@ -112,6 +112,29 @@ def test_fin_edges_sum_signed_traversals(fin, expected):
     assert_invariant(result)
 
 
+@pytest.mark.parametrize("policy", ["always", "never"])
+def test_edge_rows_hold_two_signed_triangles_and_list_the_fins(policy):
+    """The table's edge-major layout by hand, from the kernel and from the reference: a fin's first two
+    triangles in its row (t where the triangle runs the edge min -> max, ~t the other way), its third in
+    the fin list; an open edge's second entry is NO_TRIANGLE."""
+    from svgeom import compiled
+    from svgeom.edges import NO_TRIANGLE
+
+    faces = np.array([[0, 1, 2], [1, 0, 3], [0, 1, 4]])  # 0 -> 1, 1 -> 0, 0 -> 1 along edge (0, 1)
+    compiled.policy = policy
+    try:
+        table = build_edge_table(faces)
+    finally:
+        compiled.policy = "auto"
+    rows = {tuple(map(int, edge)): tuple(map(int, row)) for edge, row in zip(table.edges, table.edge_triangles)}
+    shared = int(np.flatnonzero((table.edges == [0, 1]).all(axis=1))[0])
+    assert rows[(0, 1)] == (0, ~1)
+    assert table.fin_edges.tolist() == [shared] and table.fin_triangles.tolist() == [2]
+    assert rows[(1, 2)] == (0, NO_TRIANGLE)  # triangle 0 runs 1 -> 2, and nothing else uses the edge
+    assert rows[(0, 3)] == (1, NO_TRIANGLE)  # triangle 1 (1, 0, 3) runs 0 -> 3
+    assert rows[(1, 3)] == (~1, NO_TRIANGLE)  # and 3 -> 1
+
+
 def test_flipped_triangles_give_the_same_volumes_as_the_consistent_twin():
     import trimesh
 
