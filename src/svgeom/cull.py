@@ -26,6 +26,7 @@ from functools import cached_property
 import numpy as np
 
 from . import compiled
+from .columns import all3, any3, max3, min3, sum3
 from .intake import CASTER, RECEIVER, diagonal, group_boxes, vertex_objects
 from .reach import Reach
 from .spatial import SphereTree, object_spheres, sphere_tree
@@ -398,26 +399,7 @@ def prism_may_meet_reference(planes, away, nearest, centres, radii, margin):
 def prism_starts(boxes: np.ndarray, away: np.ndarray) -> np.ndarray:
     """(O,) the smallest ``x · away`` over each box: under a directional light, no part of a caster's volume
     lies nearer the light than its box's nearest corner (its prism's start)."""
-    nearest = np.minimum(boxes[:, 0] * away, boxes[:, 1] * away)
-    return nearest[:, 0] + nearest[:, 1] + nearest[:, 2]  # column by column: a sum over rows of three is slow
-
-
-def _any3(mask: np.ndarray) -> np.ndarray:
-    """``np.any(mask, axis=1)`` of an (N, 3) mask, column by column: numpy 2.4 walks a reduction over such
-    short rows three values at a time, several times as long (as ``min`` / ``max``: ``_min3``, ``_max3``)."""
-    return mask[:, 0] | mask[:, 1] | mask[:, 2]
-
-
-def _all3(mask: np.ndarray) -> np.ndarray:
-    return mask[:, 0] & mask[:, 1] & mask[:, 2]
-
-
-def _min3(x: np.ndarray) -> np.ndarray:
-    return np.minimum(np.minimum(x[:, 0], x[:, 1]), x[:, 2])
-
-
-def _max3(x: np.ndarray) -> np.ndarray:
-    return np.maximum(np.maximum(x[:, 0], x[:, 1]), x[:, 2])
+    return sum3(np.minimum(boxes[:, 0] * away, boxes[:, 1] * away))
 
 
 def triangles_meet_box(triangles: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
@@ -425,7 +407,7 @@ def triangles_meet_box(triangles: np.ndarray, low: np.ndarray, high: np.ndarray)
     centre, half = (low + high) / 2, (high - low) / 2
     v = triangles - centre
     edges = np.stack([v[:, 1] - v[:, 0], v[:, 2] - v[:, 1], v[:, 0] - v[:, 2]], axis=1)
-    separated = _any3(_min3(v) > half) | _any3(_max3(v) < -half)
+    separated = any3(min3(v) > half) | any3(max3(v) < -half)
     normal = np.cross(edges[:, 0], edges[:, 1])
     plane_radius = np.abs(normal) @ half
     plane_offset = np.einsum("ij,ij->i", normal, v[:, 0])
@@ -436,7 +418,7 @@ def triangles_meet_box(triangles: np.ndarray, low: np.ndarray, high: np.ndarray)
             a = np.cross(edges[:, k], axis)  # (T, 3)
             projections = np.einsum("tij,tj->ti", v, a)
             radius = np.abs(a) @ half
-            separated |= (_min3(projections) > radius) | (_max3(projections) < -radius)
+            separated |= (min3(projections) > radius) | (max3(projections) < -radius)
     return ~separated
 
 
@@ -589,10 +571,8 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     order = np.flatnonzero(candidates)
     centres = geometry.spheres[0][order]  # the boxes' centres
     offsets = centres - light[:3] * light[3]
-    # np.linalg.norm's arithmetic (the root of the squares summed in order), column by column: its
-    # reduction over rows of three took ~10 µs a light
-    squares = offsets * offsets
-    farthest_first = np.argsort(-np.sqrt(squares[:, 0] + squares[:, 1] + squares[:, 2]))
+    # np.linalg.norm's arithmetic (the root of the squares summed in order), without its ~10 µs a light
+    farthest_first = np.argsort(-np.sqrt(sum3(offsets * offsets)))
     order, centres = order[farthest_first], centres[farthest_first]
     tested = len(order)
     if reference:  # the casting triangles of the objects that may shadow a candidate
@@ -643,7 +623,7 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
             continue  # the box's centre is lit by the others: O is not wholly in their shadow
         rows = np.concatenate([by_object[offsets[j]:offsets[j + 1]] for j in np.flatnonzero(others)])
         box_low, box_high = boxes[o]
-        rows = rows[_all3(low[rows] <= box_high) & _all3(high[rows] >= box_low)]
+        rows = rows[all3(low[rows] <= box_high) & all3(high[rows] >= box_low)]
         if unbounded[rows].any():
             continue
         if not any_triangle_meets_box(triangles[rows], box_low, box_high):

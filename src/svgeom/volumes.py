@@ -26,6 +26,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import compiled
+from .columns import any3
 from .lights import Light, as_vector, extrude
 from .reach import Reach
 
@@ -237,7 +238,7 @@ def multiplicity_runs(multiplicity: np.ndarray) -> tuple[np.ndarray, np.ndarray]
 def plane_is_set(planes: np.ndarray) -> np.ndarray:
     """(K,) bool for (K, 4) planes (n, c): the convention throughout is n = 0 for "no plane" (a NaN
     component counts as set, as it does for ``!= 0``)."""
-    return (planes[:, 0] != 0) | (planes[:, 1] != 0) | (planes[:, 2] != 0)  # by column: ``any`` of rows is slow
+    return any3(planes[:, :3] != 0)
 
 
 def extended_vertices(vertices: np.ndarray, light, vertex_clamp: np.ndarray | None = None,
