@@ -274,6 +274,17 @@ def _nonzero_in_words(values, packed, per_word, start, stop):
     return n
 
 
+@_inlined
+def _list_nonzero(values, start, stop, kept, k):
+    """Write the indices of ``values``' nonzero elements among ``start``–``stop`` to ``kept`` from slot
+    ``k`` on, in index order; returns the next free slot."""
+    for e in range(start, stop):
+        if values[e] != 0:
+            kept[k] = e
+            k += 1
+    return k
+
+
 @_parallel
 def silhouette_sides(edges, counters):
     """``volumes.silhouette_reference`` (the definition) in two passes over the counters, a part of the edges
@@ -298,15 +309,8 @@ def silhouette_sides(edges, counters):
         k = found[part]
         for w in range(*_chunk(part, words, _EDGE_PARTS)):
             if packed[w] != 0:
-                for e in range(w * per_word, (w + 1) * per_word):
-                    if counters[e] != 0:
-                        kept[k] = e
-                        k += 1
-    k = found[_EDGE_PARTS]
-    for e in range(words * per_word, count):
-        if counters[e] != 0:
-            kept[k] = e
-            k += 1
+                k = _list_nonzero(counters, w * per_word, (w + 1) * per_word, kept, k)
+    _list_nonzero(counters, words * per_word, count, kept, found[_EDGE_PARTS])
     largest = 0
     for s in range(sides):
         largest = max(largest, abs(np.int64(counters[kept[s]])))
@@ -1518,15 +1522,15 @@ def _clipped_vertices(planes, apexes, apex_found, lines, limits, axis, slack, re
     wedge's four planes (the ends inside an edge lie on a wedge plane), and the wedge's lines (``_wedge_lines``:
     each already cut to the part inside the wedge) clipped to the box (their ends lie on a box face, or are the
     wedge's own corners). Every vertex of the polytope is one of those: where three box planes, two and a wedge
-    plane, one and two wedge planes, or three wedge planes meet. Widens ``result`` (K, 2) over the caster's
-    ``axis`` (``_visit``) at each, and returns whether there was one; where there is none the caller enumerates, so
-    that a box the wedge only touches within the slack is decided as the enumeration decides it. A few operations
-    per candidate where the enumeration solves and checks ten planes. The points are the polytope's vertices to
-    rounding, besides the box's corners and the wedge's own corners (``apexes``), taken within the slack as the
-    enumeration takes them (near the light of a thin wedge, a corner of three planes can lie within the slack of the
-    fourth yet far from the polytope: 4.7e-5 on zdm2, whose slack is 3e-6); the enumeration also takes edge and face
-    points up to the slack outside, so the extents lie between the polytope's and the enumeration's, to rounding.
-    ``bounds`` (2, 3) and ``depths`` (8, 4) are scratch, and the box is ``planes``' rows 0–5."""
+    plane, one and two wedge planes, or three wedge planes meet. Widens ``result`` over the objectives of the
+    caster's ``axis`` (``_visit``) at each, and returns whether there was one; where there is none the caller
+    enumerates, so that a box the wedge only touches within the slack is decided as the enumeration decides it. A
+    few operations per candidate where the enumeration solves and checks ten planes. The points are the polytope's
+    vertices to rounding, besides the box's corners and the wedge's own corners (``apexes``), taken within the slack
+    as the enumeration takes them (near the light of a thin wedge, a corner of three planes can lie within the slack
+    of the fourth yet far from the polytope: 4.7e-5 on zdm2, whose slack is 3e-6); the enumeration also takes edge
+    and face points up to the slack outside, so the extents lie between the polytope's and the enumeration's, to
+    rounding. ``bounds`` (2, 3) and ``depths`` (8, 4) are scratch, and the box is ``planes``' rows 0–5."""
     found, complete = _corner_vertices(planes, axis, slack, result, point, bounds, depths, margins, False)
     if complete:
         return found
