@@ -507,6 +507,50 @@ def test_objects_casting_walks_each_objects_runs_in_either_order():
     assert some  # masks where some objects cast and others do not
 
 
+def test_axis_pairs_ruled_out_by_bounds_are_unusable_and_their_sums_skipped():
+    """``cull.axis_pairs_possible`` rules a pair of axis clamp normals out only where the steepest rays the
+    vertex pass measures make both unusable (at or under the clamp limit), and it does rule some out: a
+    light within the objects' slabs, and beside them at a steep angle. The kernel skips those pairs' sums,
+    as the reference does (0 in both), and gives the reference's values elsewhere, to rounding (chunked
+    sums; numpy's norm)."""
+    from svgeom import kernels
+    from svgeom.cull import (
+        CLAMP_COSINE,
+        RULED_OUT_COSINE,
+        axis_pairs_possible,
+        wedge_footprints_reference,
+        wedge_frames_reference,
+    )
+
+    rng = np.random.default_rng(7)
+    ruled = possible = 0
+    for _ in range(30):
+        count = 12
+        sizes = rng.integers(3, 40, count)
+        objects = np.repeat(np.arange(count), sizes)
+        centres = rng.uniform(-5, 5, (count, 3))
+        vertices = centres[objects] + rng.uniform(-1, 1, (len(objects), 3)) * rng.uniform(0.1, 3, (count, 3))[objects]
+        bounds = np.stack([np.array([vertices[objects == o].min(axis=0), vertices[objects == o].max(axis=0)])
+                           for o in range(count)])
+        light = np.array([*rng.uniform(-6, 6, 3), 1.0])
+        measured = rng.random(count) < 0.8
+        frames = wedge_frames_reference(bounds, light)
+        axis, origin, e1, e2 = frames
+        arguments = (vertices, objects, origin, axis, e1, e2, light, measured, bounds, RULED_OUT_COSINE)
+        fast, slow = kernels.wedge_footprints(*arguments), wedge_footprints_reference(*arguments)
+        mask = axis_pairs_possible(bounds, light, RULED_OUT_COSINE)
+        out = ~mask & measured[:, None]
+        steepest = slow[3]
+        assert np.all(steepest[:, 1:4][out] <= CLAMP_COSINE) and np.all(steepest[:, 4:7][out] <= CLAMP_COSINE)
+        for sums in (fast[4], slow[4]):
+            assert np.all(sums[:, 1:4][out] == 0) and np.all(sums[:, 4:7][out] == 0)
+        kept = np.concatenate([np.ones((count, 1), bool), mask, mask], axis=1) & measured[:, None]
+        assert np.allclose(fast[4][kept], slow[4][kept], rtol=1e-9, atol=0)
+        assert np.allclose(fast[3], steepest, rtol=1e-12, atol=0)
+        ruled, possible = ruled + out.sum(), possible + (mask & measured[:, None]).sum()
+    assert ruled > 50 and possible > 50
+
+
 @pytest.mark.parametrize("light", [(0.6, 1.2, 0.9, 1.0), (0.3, 1.0, 0.2, 0.0)], ids=["point", "directional"])
 def test_reach_and_extents_match_the_programmes_solved_in_full(light):
     """``kernels.reach_extents`` skips the programmes of pairs that are separated by a wedge plane or cannot

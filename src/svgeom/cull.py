@@ -40,6 +40,9 @@ BOX_PAD = 1e-3
 MAX_CLAMP_ANGLE_DEG = 80.0
 #: Its cosine: what the per-light tests compare cosines with.
 CLAMP_COSINE = float(np.cos(np.radians(MAX_CLAMP_ANGLE_DEG)))
+#: A clamp normal is ruled out before the vertex pass where a caster's bounds show a vertex whose ray from the
+#: point light meets it at a cosine of at most this: half the clamp limit, a margin no rounding crosses.
+RULED_OUT_COSINE = 0.5 * CLAMP_COSINE
 
 
 @dataclass
@@ -168,7 +171,7 @@ def caster_wedges(vertices, geometry: ObjectGeometry, light: np.ndarray, measure
         frames, footprints, planes_of = kernels.wedge_frames, kernels.wedge_footprints, kernels.wedge_planes
     axis, origin, e1, e2 = frames(geometry.boxes, light)
     widest, bounds, own, steepest, inverse_cosines = footprints(vertices, objects, origin, axis, e1, e2, light,
-                                                                measured, geometry.bounds)
+                                                                measured, geometry.bounds, RULED_OUT_COSINE)
     usable = widest > CLAMP_COSINE if light[3] else np.ones(len(axis), bool)
     return Wedges(axis, origin, planes_of(axis, origin, e1, e2, bounds, light), usable,
                   np.arccos(np.minimum(np.maximum(widest, -1.0), 1.0)), own, steepest, inverse_cosines)
@@ -210,9 +213,34 @@ def wedge_planes_reference(axis, origin, e1, e2, bounds, light):
     return np.stack(planes, axis=1)
 
 
-def wedge_footprints_reference(vertices, objects, origin, axis, e1, e2, light, measured, object_bounds=None):
+def axis_pairs_possible(bounds: np.ndarray, light: np.ndarray, ruled_out: float) -> np.ndarray:
+    """(O, 3) bool: whether clamp normal +e_k or -e_k may be usable for each caster under a point light, as
+    its bounds (O, 2, 3), its vertices' lowest and highest coordinates, tell before its vertex pass.
+
+    The caster has a vertex on its box's low-k face; its ray from the light runs (low_k - L_k) along +e_k and
+    at least the face's distance from the light in all, so +e_k meets it at a cosine of at most
+    (low_k - L_k) / that distance. Where that is at most ``ruled_out`` (``RULED_OUT_COSINE``: under the
+    clamp limit with room for rounding), and likewise for -e_k and the high-k face, neither normal is
+    usable, and their total extrusion (``inverse_cosines``: three divisions a vertex) is not needed. A light
+    within the box's slab along k rules both out at once."""
+    position = light[:3]
+    gaps = np.maximum(np.maximum(bounds[:, 0] - position, position - bounds[:, 1]), 0.0)  # (O, 3) beside the box
+    possible = np.empty((len(bounds), 3), bool)
+    for k in range(3):
+        b, c = (k + 1) % 3, (k + 2) % 3
+        square = gaps[:, b] * gaps[:, b] + gaps[:, c] * gaps[:, c]
+        beyond_low, beyond_high = bounds[:, 0, k] - position[k], position[k] - bounds[:, 1, k]
+        plus_out = beyond_low <= ruled_out * np.sqrt(beyond_low * beyond_low + square)
+        minus_out = beyond_high <= ruled_out * np.sqrt(beyond_high * beyond_high + square)
+        possible[:, k] = ~(plus_out & minus_out)
+    return possible
+
+
+def wedge_footprints_reference(vertices, objects, origin, axis, e1, e2, light, measured, object_bounds,
+                               ruled_out):
     """The definition of ``kernels.wedge_footprints`` (which reads the axis normals' largest n · v off the
-    objects' bounds; here they come from the vertices)."""
+    objects' bounds; here they come from the vertices). Under a point light the sums of 1 / cosine of a pair
+    of axis normals that ``axis_pairs_possible`` rules out are left 0."""
     count = len(origin)
     q = vertices - origin[objects]
     depth = np.einsum("ij,ij->i", q, axis[objects])
@@ -242,6 +270,9 @@ def wedge_footprints_reference(vertices, objects, origin, axis, e1, e2, light, m
     np.minimum.at(steepest, objects[keep], cosine[keep])
     with np.errstate(divide="ignore", invalid="ignore"):  # a zero cosine: that normal is unusable anyway
         np.add.at(inverse, objects[keep], 1.0 / cosine[keep])
+    if light[3]:
+        ruled = ~axis_pairs_possible(object_bounds, light, ruled_out)
+        inverse[:, 1:4][ruled] = inverse[:, 4:7][ruled] = 0.0
     return widest, bounds, own, steepest, inverse
 
 

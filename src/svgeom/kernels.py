@@ -1052,6 +1052,21 @@ def _away(light):
 _BLOCK = 64  # vertices whose values ``wedge_footprints`` computes together before reducing them
 
 
+@_inlined
+def _axis_pair_possible(bounds, o, k, light, ruled_out):
+    """Whether ``cull.axis_pairs_possible_reference`` leaves clamp normal +e_k or -e_k possible for caster o
+    (``bounds`` (O, 2, 3): its lowest and highest vertex coordinates) under the point light, in its
+    arithmetic (``ruled_out``: ``cull.RULED_OUT_COSINE``)."""
+    b, c = (k + 1) % 3, (k + 2) % 3
+    gb = max(bounds[o, 0, b] - light[b], light[b] - bounds[o, 1, b], 0.0)
+    gc = max(bounds[o, 0, c] - light[c], light[c] - bounds[o, 1, c], 0.0)
+    beyond_low, beyond_high = bounds[o, 0, k] - light[k], light[k] - bounds[o, 1, k]
+    square = gb * gb + gc * gc
+    plus_out = beyond_low <= ruled_out * np.sqrt(beyond_low * beyond_low + square)
+    minus_out = beyond_high <= ruled_out * np.sqrt(beyond_high * beyond_high + square)
+    return not (plus_out and minus_out)
+
+
 @_jit
 def wedge_frames(boxes, light):
     """``cull.wedge_frames_reference`` (the definition) in its arithmetic: per caster box (axis, origin,
@@ -1108,22 +1123,24 @@ def wedge_planes(axis, origin, e1, e2, bounds, light):
 
 
 @_parallel
-def wedge_footprints(vertices, objects, origin, axis, e1, e2, light, measured, object_bounds):
+def wedge_footprints(vertices, objects, origin, axis, e1, e2, light, measured, object_bounds, ruled_out):
     """Per object, in one pass over the vertices: (the smallest cosine between a vertex's direction from
     the light and the object's axis (1 for a directional light); the low/high of its vertices' footprint
     coordinates along e1 and e2 — divided by the depth along the axis for a point light); and for the
     ``measured`` objects their clamp extents (O, 7) three times: per candidate normal (``cull.clamp_normals``)
     the largest n · v, the smallest cosine between an extrusion ray and n, and the sum of 1 / that cosine
     over the vertices; (-inf, inf, 0) where not measured. The sums for -x, -y, -z are those for +x, +y, +z
-    negated.
+    negated; under a point light they are 0 for a pair of axis normals that the object's bounds rule out
+    (``cull.axis_pairs_possible``, ``ruled_out`` its cosine: neither is usable), whose divisions are skipped.
     For the six axis normals the largest n · v is a bound of the object (``object_bounds`` (O, 2, 3): lowest
     and highest coordinates), read rather than recomputed. Minima and maxima per vertex chunk, then over
     the chunks: the same values in any order; within a chunk, a run of one object's vertices keeps its
     sums and bounds in registers (17% faster on icosphere(6) than updating them in memory per vertex).
     A run goes in blocks of ``_BLOCK`` vertices: first each vertex's values into the block's rows — for a
     point light in loops without a reduction over contiguous rows, which the compiler vectorises (its
-    square root and six divisions a vertex are most of the work: 3.8 -> 2.9 ms on icosphere(8)'s 655k
-    vertices) —, then the reductions over them in vertex order, as before: the same sums, bit for bit.
+    square root and up to six divisions a vertex are most of the work: 3.8 -> 2.9 ms on icosphere(8)'s 655k
+    vertices) —, then the reductions over them in vertex order, as before: the same sums, bit for bit; each
+    quantity in a loop of its own, so that no loop carries a branch.
     Reference: ``cull.wedge_footprints_reference``."""
     count = origin.shape[0]
     point_light = light[3] != 0.0
@@ -1138,8 +1155,9 @@ def wedge_footprints(vertices, objects, origin, axis, e1, e2, light, measured, o
     inverse = np.zeros((_CHUNKS, count, 4))
     for chunk in numba.prange(_CHUNKS):
         dx, dy, dz = _away(light)
-        # per vertex of a block: slant, rx, ry, rz, first, second, and the four inverses
+        # per vertex of a block: slant, rx, ry, rz, first, second, and the four inverses (1 / the cosines)
         block = np.empty((10, _BLOCK))
+        divides = np.empty(3, np.bool_)
         if not point_light:  # rows 1-3 and 7-9 are the same for every vertex, rows 0 and 6 for every object
             for i in range(_BLOCK):
                 block[1, i], block[2, i], block[3, i] = dx, dy, dz
@@ -1161,6 +1179,10 @@ def wedge_footprints(vertices, objects, origin, axis, e1, e2, light, measured, o
             l4, l5, l6 = steepest[chunk, o, 4], steepest[chunk, o, 5], steepest[chunk, o, 6]
             u0, u1, u2, u3 = inverse[chunk, o, 0], inverse[chunk, o, 1], inverse[chunk, o, 2], inverse[chunk, o, 3]
             keep = measured[o]
+            for k in range(3):  # which of a point light's 1 / r_k this run needs: the sums of possible pairs
+                divides[k] = point_light and keep and _axis_pair_possible(object_bounds, o, k, light, ruled_out)
+                if point_light and keep and not divides[k]:  # the row stays zero for the run: the sum stays 0
+                    block[7 + k, :] = 0.0
             if not point_light:
                 slant = dx * a0 + dy * a1 + dz * a2
                 for i in range(_BLOCK):
@@ -1185,26 +1207,32 @@ def wedge_footprints(vertices, objects, origin, axis, e1, e2, light, measured, o
                         block[5, i] = (qx * s0 + qy * s1 + qz * s2) * per_depth
                         block[0, i], block[1, i], block[2, i], block[3, i] = slant, rx, ry, rz
                         block[6, i] = _inverse(slant)
-                        block[7, i] = _inverse(rx)
-                        block[8, i] = _inverse(ry)
-                        block[9, i] = _inverse(rz)
+                    for k in range(3):  # each pair's divisions in a vectorised loop of their own, if needed
+                        if divides[k]:
+                            for i in range(size):
+                                block[7 + k, i] = _inverse(block[1 + k, i])
                 else:
                     for i in range(size):  # one direction: only the footprint coordinates change
                         w = start + i
                         qx, qy, qz = vertices[w, 0] - ox, vertices[w, 1] - oy, vertices[w, 2] - oz
                         block[4, i] = qx * f0 + qy * f1 + qz * f2
                         block[5, i] = qx * s0 + qy * s1 + qz * s2
-                for i in range(size):  # the reductions, in vertex order
-                    slant, rx, ry, rz = block[0, i], block[1, i], block[2, i], block[3, i]
+                # The reductions, each quantity in vertex order, in loops of their own (no branch inside).
+                for i in range(size):
                     first, second = block[4, i], block[5, i]
-                    if point_light:
-                        cosine = min(cosine, slant)
                     b0, b1, b2, b3 = min(b0, first), max(b1, first), min(b2, second), max(b3, second)
-                    if keep:
-                        w = start + i
-                        h0 = max(h0, vertices[w, 0] * a0 + vertices[w, 1] * a1 + vertices[w, 2] * a2)
+                if point_light:
+                    for i in range(size):
+                        cosine = min(cosine, block[0, i])
+                if keep:
+                    for i in range(size):
+                        slant, rx, ry, rz = block[0, i], block[1, i], block[2, i], block[3, i]
                         l0, l1, l2, l3 = min(l0, slant), min(l1, rx), min(l2, ry), min(l3, rz)
                         l4, l5, l6 = min(l4, -rx), min(l5, -ry), min(l6, -rz)
+                    for i in range(size):
+                        w = start + i
+                        h0 = max(h0, vertices[w, 0] * a0 + vertices[w, 1] * a1 + vertices[w, 2] * a2)
+                    for i in range(size):
                         u0 += block[6, i]
                         u1 += block[7, i]
                         u2 += block[8, i]
