@@ -482,6 +482,27 @@ def test_pairs_of_reads_listed_rows_and_scans_the_rest():
     assert np.array_equal(runs, np.r_[starts, len(expected)])
 
 
+def test_a_kernel_with_few_items_runs_as_its_one_thread_twin_with_the_same_result(monkeypatch):
+    """``pairs_of`` counts its items (rows): with fewer than ``_FEW_ITEMS`` it runs as its plain twin, with
+    more threaded, and both builds give the same pairs on either side of the line."""
+    from svgeom import kernels
+
+    kernel, used = kernels.pairs_of, []
+    threaded, plain = kernel.threaded, kernel.plain
+    monkeypatch.setattr(kernel, "threaded", lambda *a: (used.append("threaded"), threaded(*a))[1])
+    monkeypatch.setattr(kernel, "_plain", lambda *a: (used.append("plain"), plain(*a))[1])
+    rng = np.random.default_rng(3)
+    for count in (2, kernels._FEW_ITEMS - 1, kernels._FEW_ITEMS, 40):
+        matrix = rng.random((count, count)) < 0.5
+        arguments = (matrix, np.ones(count, bool), rng.random(count) < 0.8, np.zeros((count, 1), np.int32),
+                     np.full(count, -1))
+        pairs, runs = kernel(*arguments)
+        assert used.pop() == ("plain" if count < kernels._FEW_ITEMS else "threaded")
+        assert np.array_equal(pairs, np.argwhere(matrix & arguments[2][None, :]))
+        for a, b in zip(threaded(*arguments), plain(*arguments)):
+            assert np.array_equal(a, b)
+
+
 def test_objects_casting_walks_each_objects_runs_in_either_order():
     """The casting objects found object by object through the face runs (stopping at the first casting
     triangle) are those of the definition, for masks from none to all, with triangles listed object by

@@ -97,11 +97,17 @@ class _ParallelKernel:
     loop that reads the same array elements again after each store (a row's values, a running count)
     reloads them there. Hold such values in scalars (``tree_reach``: its twin took 9.4 ms a point light on
     the 2,000-object level against 5.3 ms for the threaded build on one thread, until it did).
+
+    A kernel given ``items`` (the number of objects, candidates or pairs its threads would share, from its
+    arguments) runs as its twin for fewer than ``_FEW_ITEMS`` of them, where starting the threads costs more
+    than the work: on icosphere(6) + floor (2 objects) ``pairs_of`` took 10.5 µs threaded and 2.0 µs as its
+    twin, and the six such kernels of a light's culling and clamping 40 µs against 17 µs.
     """
 
-    def __init__(self, function):
+    def __init__(self, function, items=None):
         self.threaded = _threaded(function)
         self._function = function
+        self._items = items
         self._plain = None
         self.__name__, self.__qualname__, self.__doc__ = function.__name__, function.__qualname__, function.__doc__
 
@@ -116,11 +122,20 @@ class _ParallelKernel:
         return self._plain
 
     def __call__(self, *args):
-        return (self.plain if _one_thread else self.threaded)(*args)
+        few = self._items is not None and self._items(*args) < _FEW_ITEMS
+        return (self.plain if _one_thread or few else self.threaded)(*args)
 
 
-#: The decorator of every ``prange`` kernel.
-_parallel = _ParallelKernel
+#: Below this many items a ``_parallel`` kernel given ``items`` runs in one thread (``_ParallelKernel``).
+_FEW_ITEMS = 16
+
+
+def _parallel(function=None, *, items=None):
+    """The decorator of every ``prange`` kernel (``_ParallelKernel``): ``@_parallel``, or
+    ``@_parallel(items=...)`` with the count of items its threads share, ``items(*arguments)``."""
+    if function is None:
+        return lambda function: _ParallelKernel(function, items)
+    return _ParallelKernel(function)
 
 
 def run_in_one_thread() -> None:
@@ -955,7 +970,7 @@ def _corners_covered(boxes, light, rough, o, offsets, casters, unlisted, corner)
     return True
 
 
-@_parallel
+@_parallel(items=lambda boxes, *rest: boxes.shape[0])
 def occlusion_testable(boxes, light, alive, candidates, rough, hits, hit_counts, tree_centres, tree_radii,
                        tree_child, tree_start, tree_stop, tree_order):
     """(O,) bool: the candidate's box may lie wholly in the others' shadow.
@@ -1270,7 +1285,7 @@ def wedge_footprints(vertices, objects, origin, axis, e1, e2, light, measured, o
     return smallest, extent, largest, steepest_ray, inverse_cosines
 
 
-@_parallel
+@_parallel(items=lambda casting, face_order, run_starts, object_runs: object_runs.shape[0] - 1)
 def objects_casting(casting, face_order, run_starts, object_runs):
     """(O,) bool: the objects with at least one casting triangle (``casting`` (F,) bool), their triangles
     read object by object in the runs of ``cull.FaceRuns`` (``face_order`` empty: the identity) up to the
@@ -1628,7 +1643,7 @@ def _box_support(n, row, low, high):
     return largest, smallest
 
 
-@_parallel
+@_parallel(items=lambda pairs, *rest: pairs.shape[0])
 def reach_extents(pairs, runs, boxes, wedge_planes, axes, scale, rough, usable, receivers):
     """The compiled ``cull.reach_and_extents`` after its pairs: for each (caster i, receiver j) pair,
     whether the caster's wedge meets the receiver's box, and per caster the largest and smallest n · x over
@@ -1828,7 +1843,7 @@ def _prism_may_meet(i, spheres, radii, n, planes, away, nearest, margin):
     return not sx * away[0] + sy * away[1] + sz * away[2] + radius < nearest[i]
 
 
-@_parallel
+@_parallel(items=lambda *arguments: arguments[6].shape[0])  # the casters (``centres``)
 def tree_reach(tree_centres, tree_radii, tree_child, tree_start, tree_stop, tree_order, centres, radii, light,
                away, boxes, axis, half_angle, planes, nearest, margin):
     """(O, O) bool: caster i's volume may meet object j's bounding sphere (``centres``, ``radii``) — the
@@ -1910,7 +1925,7 @@ def tree_reach(tree_centres, tree_radii, tree_child, tree_start, tree_stop, tree
 _HITS = 32
 
 
-@_parallel
+@_parallel(items=lambda matrix, *rest: matrix.shape[0])
 def pairs_of(matrix, rows, columns, hits, hit_counts):
     """(pairs, runs): (P, 2) int64 the (i, j) where ``matrix[i, j]`` and ``rows[i]`` and ``columns[j]``, row
     by row — what ``np.argwhere(matrix & rows[:, None] & columns[None, :])`` gives, without the three (O, O)
@@ -2174,7 +2189,7 @@ def _triangle_apart(p, q, t, box):
     return False
 
 
-@_parallel
+@_parallel(items=lambda order, *rest: order.shape[0])
 def decided_by_caps(order, centres, light, alive, rough, boxes, vertices, faces, casting, flipped, face_order,
                     chunk_starts, object_chunks, chunk_boxes):
     """The first, cheap half of ``occlusion_verdicts``: how many of the candidates ``order``, from the first,
