@@ -36,6 +36,7 @@ from svgeom import compiled
 from svgeom.bake import bake_light
 from svgeom.edges import build_edge_table
 from svgeom.intake import load_objects, load_scene, weld
+from svgeom.lights import Light
 from svgeom.options import BakeOptions
 from svgeom.prepared import prepare
 
@@ -153,10 +154,12 @@ def per_light(scenes: dict, repeats: int) -> dict:
 def measure(named_scenes, repeats) -> list[dict]:
     """A row per (name, meshes, lights) of ``named_scenes``, plain and default; several scenes measured
     together take turns, a pass over each in turn (``per_light``): the two generated levels, whose
-    per-light times are compared with each other (growth) as well as plain with default."""
+    per-light times are compared with each other (growth) as well as plain with default. The lights are
+    parsed once, as an engine keeps its lights: a tuple costs ~8 µs a bake to parse."""
     rows, scenes = [], {}
     for name, meshes, lights in named_scenes:
         row = {"scene": name}
+        lights = [Light.parse(light) for light in lights]
         for label, options in (("plain", PLAIN), ("default", DEFAULT)):
             started = time.perf_counter()
             scenes[name, label] = prepare(meshes, options), lights
