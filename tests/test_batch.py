@@ -74,15 +74,16 @@ def test_jobs_2_equals_jobs_1_byte_for_byte(tmp_path):
 def test_compiled_kernels_in_worker_processes_agree(tmp_path):
     """With the compiled kernels forced (as bench/perlight.py does), forked workers run their one-thread
     twins, and the bake still equals the serial one."""
-    from svgeom import compiled
+    from svgeom import compiled, kernels
 
     old, compiled.policy = compiled.policy, "always"
+    few, kernels._FEW_ITEMS = kernels._FEW_ITEMS, 0  # the serial bake's kernels threaded, even for 2 objects
     try:
         lights = [svgeom.Light.parse(light) for light in LIGHTS]
         serial = svgeom.bake([DATA / "spot.obj", DATA / "floor.ply"], lights, jobs=1)
         parallel = svgeom.bake([DATA / "spot.obj", DATA / "floor.ply"], lights, jobs=2)
     finally:
-        compiled.policy = old
+        compiled.policy, kernels._FEW_ITEMS = old, few
     assert b"".join(map(bytes, _encode(serial))) == b"".join(map(bytes, _encode(parallel)))
 
 

@@ -362,6 +362,7 @@ def test_one_thread_twins_give_the_threaded_kernels_bits(monkeypatch):
 
     def bake(one_thread):
         monkeypatch.setattr(svgeom.kernels, "_one_thread", one_thread)
+        monkeypatch.setattr(svgeom.kernels, "_FEW_ITEMS", 0)  # the threaded builds even for a few items
         prepared = prepare(hidden_caster_level())
         return prepared, [bake_light(prepared, light) for light in LEVEL_LIGHTS]
 
@@ -544,8 +545,8 @@ def test_axis_pairs_ruled_out_by_bounds_are_unusable_and_their_sums_skipped():
     )
 
     rng = np.random.default_rng(7)
-    ruled = possible = 0
-    for _ in range(30):
+    ruled = possible = on_faces = 0
+    for trial in range(40):
         count = 12
         sizes = rng.integers(3, 40, count)
         objects = np.repeat(np.arange(count), sizes)
@@ -553,23 +554,30 @@ def test_axis_pairs_ruled_out_by_bounds_are_unusable_and_their_sums_skipped():
         vertices = centres[objects] + rng.uniform(-1, 1, (len(objects), 3)) * rng.uniform(0.1, 3, (count, 3))[objects]
         bounds = np.stack([np.array([vertices[objects == o].min(axis=0), vertices[objects == o].max(axis=0)])
                            for o in range(count)])
-        light = np.array([*rng.uniform(-6, 6, 3), 1.0])
+        light = np.array([*rng.uniform(-6, 6, 3), 1.0 if trial < 30 else 0.0])
+        if trial % 3 == 0:  # the light exactly on a face of one box
+            k = trial // 3 % 3
+            light[k] = bounds[trial % count, trial % 2, k]
         measured = rng.random(count) < 0.8
         frames = wedge_frames_reference(bounds, light)
         axis, origin, e1, e2 = frames
         arguments = (vertices, objects, origin, axis, e1, e2, light, measured, bounds, RULED_OUT_COSINE)
         fast, slow = kernels.wedge_footprints(*arguments), wedge_footprints_reference(*arguments)
         mask = axis_pairs_possible(bounds, light, RULED_OUT_COSINE)
+        if not light[3]:  # a directional light's sums are constants a vertex: none is skipped
+            mask[:] = True
         out = ~mask & measured[:, None]
+        for steepest in (slow[3], fast[3]):
+            assert np.all(steepest[:, 1:4][out] <= CLAMP_COSINE) and np.all(steepest[:, 4:7][out] <= CLAMP_COSINE)
         steepest = slow[3]
-        assert np.all(steepest[:, 1:4][out] <= CLAMP_COSINE) and np.all(steepest[:, 4:7][out] <= CLAMP_COSINE)
         for sums in (fast[4], slow[4]):
             assert np.all(sums[:, 1:4][out] == 0) and np.all(sums[:, 4:7][out] == 0)
         kept = np.concatenate([np.ones((count, 1), bool), mask, mask], axis=1) & measured[:, None]
         assert np.allclose(fast[4][kept], slow[4][kept], rtol=1e-9, atol=0)
         assert np.allclose(fast[3], steepest, rtol=1e-12, atol=0)
         ruled, possible = ruled + out.sum(), possible + (mask & measured[:, None]).sum()
-    assert ruled > 50 and possible > 50
+        on_faces += trial % 3 == 0 and light[3] and measured[trial % count] and out[trial % count].any()
+    assert ruled > 50 and possible > 50 and on_faces > 3
 
 
 @pytest.mark.parametrize("light", [(0.6, 1.2, 0.9, 1.0), (0.3, 1.0, 0.2, 0.0)], ids=["point", "directional"])

@@ -43,6 +43,7 @@ CLAMP_COSINE = float(np.cos(np.radians(MAX_CLAMP_ANGLE_DEG)))
 #: A clamp normal is ruled out before the vertex pass where a caster's bounds show a vertex whose ray from the
 #: point light meets it at a cosine of at most this: half the clamp limit, a margin no rounding crosses.
 RULED_OUT_COSINE = 0.5 * CLAMP_COSINE
+assert CLAMP_COSINE > 0, "axis_pairs_possible rules normals out below half the clamp limit: it must be positive"
 
 
 @dataclass
@@ -150,6 +151,7 @@ class Wedges:
     own: np.ndarray  # (O, 7) per candidate clamp normal n (clamp_normals): the caster's largest n · v
     steepest: np.ndarray  # (O, 7) per n: the smallest cosine between one of its extrusion rays and n
     inverse_cosines: np.ndarray  # (O, 7) per n: the sum of 1 / those cosines, its extrusions' length per depth
+    # (0 for a pair of axis normals that ``axis_pairs_possible`` rules out: neither is usable)
 
     @cached_property
     def normals(self) -> np.ndarray:
@@ -162,7 +164,7 @@ def caster_wedges(vertices, geometry: ObjectGeometry, light: np.ndarray, measure
                   reference: bool = False) -> Wedges:
     """The wedges, and the clamp extents (``own``, ``steepest``, ``inverse_cosines``) of the ``measured``
     casters, from one pass over the vertices (both read each vertex's ray from the light); (-inf, inf, 0)
-    for the others."""
+    for the others (and sums of 0 for the axis pairs ``axis_pairs_possible`` rules out)."""
     objects = geometry.vertex_objects
     if reference:
         frames, footprints, planes_of = wedge_frames_reference, wedge_footprints_reference, wedge_planes_reference
@@ -221,7 +223,7 @@ def axis_pairs_possible(bounds: np.ndarray, light: np.ndarray, ruled_out: float)
     at least the face's distance from the light in all, so +e_k meets it at a cosine of at most
     (low_k - L_k) / that distance. Where that is at most ``ruled_out`` (``RULED_OUT_COSINE``: under the
     clamp limit with room for rounding), and likewise for -e_k and the high-k face, neither normal is
-    usable, and their total extrusion (``inverse_cosines``: three divisions a vertex) is not needed. A light
+    usable, and their total extrusion (``inverse_cosines``: a division a vertex) is not needed. A light
     within the box's slab along k rules both out at once."""
     position = light[:3]
     gaps = np.maximum(np.maximum(bounds[:, 0] - position, position - bounds[:, 1]), 0.0)  # (O, 3) beside the box

@@ -135,7 +135,7 @@ def _parallel(function=None, *, items=None):
     ``@_parallel(items=...)`` with the count of items its threads share, ``items(*arguments)``."""
     if function is None:
         return lambda function: _ParallelKernel(function, items)
-    return _ParallelKernel(function)
+    return _ParallelKernel(function, items)
 
 
 def run_in_one_thread() -> None:
@@ -1069,7 +1069,7 @@ _BLOCK = 64  # vertices whose values ``wedge_footprints`` computes together befo
 
 @_inlined
 def _axis_pair_possible(bounds, o, k, light, ruled_out):
-    """Whether ``cull.axis_pairs_possible_reference`` leaves clamp normal +e_k or -e_k possible for caster o
+    """Whether ``cull.axis_pairs_possible`` (the reference) leaves clamp normal +e_k or -e_k possible for caster o
     (``bounds`` (O, 2, 3): its lowest and highest vertex coordinates) under the point light, in its
     arithmetic (``ruled_out``: ``cull.RULED_OUT_COSINE``)."""
     b, c = (k + 1) % 3, (k + 2) % 3
@@ -1232,7 +1232,7 @@ def wedge_footprints(vertices, objects, origin, axis, e1, e2, light, measured, o
                         qx, qy, qz = vertices[w, 0] - ox, vertices[w, 1] - oy, vertices[w, 2] - oz
                         block[4, i] = qx * f0 + qy * f1 + qz * f2
                         block[5, i] = qx * s0 + qy * s1 + qz * s2
-                # The reductions, each quantity in vertex order, in loops of their own (no branch inside).
+                # The reductions, each quantity in vertex order, each kind in a loop of its own (no branch inside).
                 for i in range(size):
                     first, second = block[4, i], block[5, i]
                     b0, b1, b2, b3 = min(b0, first), max(b1, first), min(b2, second), max(b3, second)
@@ -1643,7 +1643,7 @@ def _box_support(n, row, low, high):
     return largest, smallest
 
 
-@_parallel(items=lambda pairs, *rest: pairs.shape[0])
+@_parallel(items=lambda pairs, runs, *rest: runs.shape[0] - 1)  # the casters with pairs: what its threads share
 def reach_extents(pairs, runs, boxes, wedge_planes, axes, scale, rough, usable, receivers):
     """The compiled ``cull.reach_and_extents`` after its pairs: for each (caster i, receiver j) pair,
     whether the caster's wedge meets the receiver's box, and per caster the largest and smallest n · x over
