@@ -569,12 +569,11 @@ def test_axis_pairs_ruled_out_by_bounds_are_unusable_and_their_sums_skipped():
         out = ~mask & measured[:, None]
         for steepest in (slow[3], fast[3]):
             assert np.all(steepest[:, 1:4][out] <= CLAMP_COSINE) and np.all(steepest[:, 4:7][out] <= CLAMP_COSINE)
-        steepest = slow[3]
         for sums in (fast[4], slow[4]):
             assert np.all(sums[:, 1:4][out] == 0) and np.all(sums[:, 4:7][out] == 0)
         kept = np.concatenate([np.ones((count, 1), bool), mask, mask], axis=1) & measured[:, None]
         assert np.allclose(fast[4][kept], slow[4][kept], rtol=1e-9, atol=0)
-        assert np.allclose(fast[3], steepest, rtol=1e-12, atol=0)
+        assert np.allclose(fast[3], slow[3], rtol=1e-12, atol=0)
         ruled, possible = ruled + out.sum(), possible + (mask & measured[:, None]).sum()
         on_faces += trial % 3 == 0 and light[3] and measured[trial % count] and out[trial % count].any()
     assert ruled > 50 and possible > 50 and on_faces > 3

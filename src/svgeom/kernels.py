@@ -1155,7 +1155,7 @@ def wedge_footprints(vertices, objects, origin, axis, e1, e2, light, measured, o
     point light in loops without a reduction over contiguous rows, which the compiler vectorises (its
     square root and up to six divisions a vertex are most of the work: 3.8 -> 2.9 ms on icosphere(8)'s 655k
     vertices) —, then the reductions over them in vertex order, as before: the same sums, bit for bit; each
-    quantity in a loop of its own, so that no loop carries a branch.
+    kind (bounds, cosines, the largest n · v, sums) in a loop of its own, so that no loop carries a branch.
     Reference: ``cull.wedge_footprints_reference``."""
     count = origin.shape[0]
     point_light = light[3] != 0.0
@@ -1194,9 +1194,10 @@ def wedge_footprints(vertices, objects, origin, axis, e1, e2, light, measured, o
             l4, l5, l6 = steepest[chunk, o, 4], steepest[chunk, o, 5], steepest[chunk, o, 6]
             u0, u1, u2, u3 = inverse[chunk, o, 0], inverse[chunk, o, 1], inverse[chunk, o, 2], inverse[chunk, o, 3]
             keep = measured[o]
-            for k in range(3):  # which of a point light's 1 / r_k this run needs: the sums of possible pairs
-                divides[k] = point_light and keep and _axis_pair_possible(object_bounds, o, k, light, ruled_out)
-                if point_light and keep and not divides[k]:  # the row stays zero for the run: the sum stays 0
+            summed_per_vertex = point_light and keep  # a directional light's 1 / r_k are the chunk's constants
+            for k in range(3):  # which of those 1 / r_k this run needs: the sums of the possible pairs
+                divides[k] = summed_per_vertex and _axis_pair_possible(object_bounds, o, k, light, ruled_out)
+                if summed_per_vertex and not divides[k]:  # the row stays zero for the run: the sum stays 0
                     block[7 + k, :] = 0.0
             if not point_light:
                 slant = dx * a0 + dy * a1 + dz * a2
