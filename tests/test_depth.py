@@ -164,3 +164,36 @@ def test_drawing_only_the_volume_triangles_in_view_changes_no_count(crowd, metho
             assert sum(p.figures["triangles_outside_view"] for p in whole.stats.passes_named("count")) == 0
             assert np.array_equal(culled.counts, whole.counts) and np.array_equal(culled.image, whole.image)
     assert dropped > 0
+
+
+
+@pytest.fixture(scope="module")
+def zdm2_view():
+    """bench/compare.py's zdm2 view (a non-manifold level: multiplicities above 1) at 240×135."""
+    import depth  # noqa: PLC0415  (bench/depth.py, beside fill)
+
+    return depth.compare_view("zdm2", (240, 135))
+
+
+@pytest.mark.parametrize("method,backend", [("zfail", "stencil"), ("zfail", "counter"), ("auto", "stencil")])
+def test_drawing_the_volume_in_batches_changes_no_count(zdm2_view, method, backend, monkeypatch):
+    """The snapped pipeline submits the volume passes in batches, each handed to the rasteriser
+    (``passes._batches``); cut into small batches (97 triangles: ranges and multiplicities split unevenly),
+    the counts and images are those of drawing each range whole."""
+    import svrender.passes as passes
+    import svrender.rawgl as rawgl
+
+    bake, cameras = zdm2_view
+    flushes = []
+    real_flush = rawgl.flush
+    monkeypatch.setattr(rawgl, "flush", lambda: (flushes.append(1), real_flush()))
+    with Renderer(bake, "snapped") as renderer:
+        monkeypatch.setattr(passes, "SNAPPED_BATCH_TRIANGLES", 97)
+        cut = renderer.render(cameras[0], method, backend, measure=False)
+        monkeypatch.setattr(passes, "SNAPPED_BATCH_TRIANGLES", 10**12)
+        whole = renderer.render(cameras[0], method, backend, measure=False)
+    draws = [sum(p.draw_calls for p in result.stats.passes_named("count")) for result in (cut, whole)]
+    assert draws[0] > 10 * draws[1]  # many batches a range: the split is exercised
+    assert len(flushes) == sum(draws)  # each batch handed over
+    assert np.array_equal(cut.counts, whole.counts) and np.array_equal(cut.image, whole.image)
+    assert cut.counts.max() > 0

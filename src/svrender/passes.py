@@ -247,6 +247,32 @@ def _apply_raster_state(state, program, frame) -> None:
     rawgl.near_slab_clip(state[1])
 
 
+#: Triangles (instances counted) a volume pass submits on the snapped pipeline before handing them to the
+#: rasteriser (``_batches``); ``bench/batches.py`` compares sizes.
+SNAPPED_BATCH_TRIANGLES = 8000
+
+
+def _batches(frame: Frame, start: int, count: int, instances: int = 1):
+    """[(first, size)]: a draw of triangles ``start`` .. ``start + count`` split, on the snapped pipeline, into
+    draws of about ``SNAPPED_BATCH_TRIANGLES`` triangles each (``instances`` times), each followed by
+    ``_hand_over``. llvmpipe runs a draw's vertex and geometry shaders on the thread that submits it and
+    rasterises only what has been flushed: a pass drawn whole keeps its rasteriser threads waiting until the
+    geometry shader has run over the whole pass; handed over in batches, they rasterise one while it runs
+    on the next. Counts are sums over the triangles (wrapping 8-bit stencil increments, integer
+    multiplicities added in float32), so no split changes a count. The standard pipeline, whose vertex
+    work is small, draws each range whole."""
+    if not frame.snapped:
+        return [(start, count)]
+    step = max(1, SNAPPED_BATCH_TRIANGLES // max(instances, 1))
+    return [(first, min(step, start + count - first)) for first in range(start, start + count, step)]
+
+
+def _hand_over(frame: Frame) -> None:
+    """glFlush after a batch of the snapped pipeline (``_batches``): llvmpipe starts rasterising it."""
+    if frame.snapped:
+        rawgl.flush()
+
+
 def _segments(drawlist: DrawList, method: str):
     """Maximal runs of consecutive ranges that share a raster state: [(state, start, count)]."""
     runs = []
@@ -353,7 +379,8 @@ def depth_ambient(frame: Frame, scene: GpuScene) -> PassStats:
 
 
 def _draw_counter(frame: Frame, volume: GpuVolume, method: str, name: str, absolute: bool, sign: float):
-    """Draw every range of ``method`` with the counter program, one draw per raster state; each triangle
+    """Draw every range of ``method`` with the counter program, one draw per raster state (and batch,
+    ``_batches``); each triangle
     adds its multiplicity (``absolute``: its magnitude, for fill) times ``sign``. Returns (draws, timing)."""
     program = frame.programs.counter
     set_uniform(program, "u_absolute", int(absolute))
@@ -363,9 +390,11 @@ def _draw_counter(frame: Frame, volume: GpuVolume, method: str, name: str, absol
     with Timed(frame, name, samples=True) as timed:
         for state, start, count in _segments(volume.drawlist, method):
             _apply_raster_state(state, program, frame)
-            set_uniform(program, "u_first", int(start))
-            volume.arrays(program).render(moderngl.TRIANGLES, vertices=3 * count, first=3 * start)
-            draws += 1
+            for first, size in _batches(frame, start, count):
+                set_uniform(program, "u_first", int(first))
+                volume.arrays(program).render(moderngl.TRIANGLES, vertices=3 * size, first=3 * first)
+                _hand_over(frame)
+                draws += 1
     return draws, timed
 
 
@@ -400,9 +429,11 @@ def stencil_count(frame: Frame, volume: GpuVolume, method: str, offset: int, ind
             for r in dl.ranges_for(method):
                 _apply_raster_state(COUNTING[method].raster_state(r.role), program, frame)
                 rawgl.front_face_clockwise(r.clockwise)
-                volume.arrays(program).render(moderngl.TRIANGLES, vertices=3 * r.count, first=3 * r.start,
-                                              instances=r.multiplicity)
-                draws += 1
+                for first, size in _batches(frame, r.start, r.count, r.multiplicity):
+                    volume.arrays(program).render(moderngl.TRIANGLES, vertices=3 * size, first=3 * first,
+                                                  instances=r.multiplicity)
+                    _hand_over(frame)
+                    draws += 1
     return timed.stats("count", draws, light=index, method=method, backend="stencil"), timed.samples
 
 

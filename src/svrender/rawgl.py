@@ -117,6 +117,11 @@ def front_face_clockwise(clockwise: bool) -> None:
     GL.glFrontFace(GL.GL_CW if clockwise else GL.GL_CCW)
 
 
+def flush() -> None:
+    """glFlush: hand what has been submitted to the rasteriser without waiting for it."""
+    gl().glFlush()
+
+
 def read_stencil(width: int, height: int) -> np.ndarray:
     """(height, width) uint8 stencil of the bound framebuffer, GL row order (row 0 at the *bottom*)."""
     GL = gl()
