@@ -176,10 +176,10 @@ def zdm2_view():
 
 
 @pytest.mark.parametrize("method,backend", [("zfail", "stencil"), ("zfail", "counter"), ("auto", "stencil")])
-def test_drawing_the_volume_in_batches_changes_no_count(zdm2_view, method, backend, monkeypatch):
-    """The snapped pipeline submits the volume passes in batches, each handed to the rasteriser
-    (``passes._batches``); cut into small batches (97 triangles: ranges and multiplicities split unevenly),
-    the counts and images are those of drawing each range whole."""
+def test_drawing_in_batches_changes_no_count_or_colour(zdm2_view, method, backend, monkeypatch):
+    """The snapped pipeline submits its passes in batches, each handed to the rasteriser (``passes._batches``);
+    cut into small batches (97 triangles: ranges and multiplicities split unevenly), the counts and images
+    (the scene's colours read per-face data at each batch's offset) are those of drawing each range whole."""
     import svrender.passes as passes
     import svrender.rawgl as rawgl
 
@@ -194,6 +194,8 @@ def test_drawing_the_volume_in_batches_changes_no_count(zdm2_view, method, backe
         whole = renderer.render(cameras[0], method, backend, measure=False)
     draws = [sum(p.draw_calls for p in result.stats.passes_named("count")) for result in (cut, whole)]
     assert draws[0] > 10 * draws[1]  # many batches a range: the split is exercised
-    assert len(flushes) == sum(draws)  # each batch handed over
+    scene_draws = [p.draw_calls for p in cut.stats.passes if p.name in ("depth+ambient", "lit")]
+    assert len(scene_draws) == 2 and min(scene_draws) > 10  # the scene passes too (their per-face data offset)
+    assert len(flushes) == sum(p.draw_calls for result in (cut, whole) for p in result.stats.passes)  # each handed over
     assert np.array_equal(cut.counts, whole.counts) and np.array_equal(cut.image, whole.image)
     assert cut.counts.max() > 0

@@ -249,7 +249,7 @@ def _apply_raster_state(state, program, frame) -> None:
 
 #: Triangles (instances counted) a volume pass submits on the snapped pipeline before handing them to the
 #: rasteriser (``_batches``); ``bench/batches.py`` compares sizes.
-SNAPPED_BATCH_TRIANGLES = 8000
+SNAPPED_BATCH_TRIANGLES = 16000
 
 
 def _batches(frame: Frame, start: int, count: int, instances: int = 1):
@@ -374,8 +374,20 @@ def depth_ambient(frame: Frame, scene: GpuScene) -> PassStats:
         set_uniform(program, "u_ambient", AMBIENT)
         scene.face_ssbo.bind_to_storage_buffer(1)
         with Timed(frame, "depth", samples=True) as timed:
-            scene.arrays(program).render(moderngl.TRIANGLES)
-    return timed.stats("depth+ambient", 1, figures={"samples": timed.samples})
+            draws = _draw_scene(frame, scene, program)
+    return timed.stats("depth+ambient", draws, figures={"samples": timed.samples})
+
+
+def _draw_scene(frame: Frame, scene: GpuScene, program) -> int:
+    """Every scene triangle with ``program`` (batched on the snapped pipeline, ``_batches``; ``u_first``
+    offsets the per-face data each batch reads). Returns the draw calls."""
+    draws = 0
+    for first, size in _batches(frame, 0, scene.n_faces):
+        set_uniform(program, "u_first", int(first))
+        scene.arrays(program).render(moderngl.TRIANGLES, vertices=3 * size, first=3 * first)
+        _hand_over(frame)
+        draws += 1
+    return draws
 
 
 def _draw_counter(frame: Frame, volume: GpuVolume, method: str, name: str, absolute: bool, sign: float):
@@ -486,8 +498,8 @@ def lit(frame: Frame, scene: GpuScene, light, backend: str, light_color=(1.0, 1.
             frame.targets.count_tex.use(location=0)
             set_uniform(program, "u_counts", 0)
         with Timed(frame, "lit") as timed:
-            scene.arrays(program).render(moderngl.TRIANGLES)
-    return timed.stats("lit", 1, light=index)
+            draws = _draw_scene(frame, scene, program)
+    return timed.stats("lit", draws, light=index)
 
 
 def read_image(frame: Frame):

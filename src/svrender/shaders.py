@@ -50,11 +50,12 @@ void main() {
 
 _SURFACE = """
 layout(std430, binding = 1) readonly buffer Faces { vec4 face[]; };   // xyz: unit normal, w: object id
+uniform int u_first;       // first triangle of this draw in the scene's index buffer
 const vec3 PALETTE[6] = vec3[6](vec3(0.80, 0.78, 0.74), vec3(0.85, 0.55, 0.35), vec3(0.45, 0.62, 0.85),
                                 vec3(0.55, 0.78, 0.50), vec3(0.82, 0.70, 0.40), vec3(0.70, 0.55, 0.80));
-vec3 albedo() { return PALETTE[int(face[gl_PrimitiveID].w) % 6]; }
+vec3 albedo() { return PALETTE[int(face[u_first + gl_PrimitiveID].w) % 6]; }
 vec3 visible_normal(vec3 eye, vec3 world) {   // the side of the flat triangle that the eye sees
-    vec3 n = face[gl_PrimitiveID].xyz;
+    vec3 n = face[u_first + gl_PrimitiveID].xyz;
     return dot(n, eye - world) < 0.0 ? -n : n;
 }
 """
