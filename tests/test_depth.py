@@ -187,11 +187,11 @@ def test_drawing_in_batches_changes_no_count_or_colour(zdm2_view, method, backen
     flushes = []
     real_flush = rawgl.flush
     monkeypatch.setattr(rawgl, "flush", lambda: (flushes.append(1), real_flush()))
-    with Renderer(bake, "snapped") as renderer:
+    with Renderer(bake, "snapped") as renderer:  # measure=True: the fill pass and every query too
         monkeypatch.setattr(passes, "SNAPPED_BATCH_TRIANGLES", 97)
-        cut = renderer.render(cameras[0], method, backend, measure=False)
+        cut = renderer.render(cameras[0], method, backend, measure=True)
         monkeypatch.setattr(passes, "SNAPPED_BATCH_TRIANGLES", 10**12)
-        whole = renderer.render(cameras[0], method, backend, measure=False)
+        whole = renderer.render(cameras[0], method, backend, measure=True)
     draws = [sum(p.draw_calls for p in result.stats.passes_named("count")) for result in (cut, whole)]
     assert draws[0] > 10 * draws[1]  # many batches a range: the split is exercised
     scene_draws = [p.draw_calls for p in cut.stats.passes if p.name in ("depth+ambient", "lit")]
@@ -199,3 +199,25 @@ def test_drawing_in_batches_changes_no_count_or_colour(zdm2_view, method, backen
     assert len(flushes) == sum(p.draw_calls for result in (cut, whole) for p in result.stats.passes)  # each handed over
     assert np.array_equal(cut.counts, whole.counts) and np.array_equal(cut.image, whole.image)
     assert cut.counts.max() > 0
+    assert [p.name for p in cut.stats.passes] == [p.name for p in whole.stats.passes]
+    assert "fill" in [p.name for p in cut.stats.passes]
+    for a, b in zip(cut.stats.passes, whole.stats.passes):  # samples passed, fragments, count updates
+        assert {k: v for k, v in a.figures.items() if not k.endswith("_ms")} == \
+            {k: v for k, v in b.figures.items() if not k.endswith("_ms")}
+
+
+@pytest.mark.parametrize("start,count,instances", [(0, 0, 1), (5, 1, 1), (3, 100, 1), (7, 1000, 3), (0, 10, 500)])
+def test_batches_tile_the_range(start, count, instances, monkeypatch):
+    """``passes._batches`` cuts [start, start + count) into consecutive pieces with no gap or overlap,
+    each of ``SNAPPED_BATCH_TRIANGLES // instances`` triangles (at least one) but the last; the standard
+    pipeline gets the range whole."""
+    from types import SimpleNamespace
+
+    import svrender.passes as passes
+
+    monkeypatch.setattr(passes, "SNAPPED_BATCH_TRIANGLES", 97)
+    pieces = passes._batches(SimpleNamespace(snapped=True), start, count, instances)
+    assert sum(size for _, size in pieces) == count
+    assert all(a + n == b for (a, n), (b, _) in zip(pieces, pieces[1:])) and (not pieces or pieces[0][0] == start)
+    assert all(size == max(1, 97 // instances) for _, size in pieces[:-1])
+    assert passes._batches(SimpleNamespace(snapped=False), start, count, instances) == [(start, count)]

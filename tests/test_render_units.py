@@ -109,7 +109,7 @@ def test_multiplicities_count_m_times_and_wrap_only_in_the_stencil(backend):
         exact = render(bake, camera, "zpass", backend)  # by default a light at risk of wrapping is counted exactly
         assert (exact.counts[20, 12], exact.counts[20, 28]) == (300, -2)
         assert exact.stats.lights[0].backend == "counter"
-        assert result.stats.passes_named("count")[0].draw_calls == 2  # one instanced draw per multiplicity range
+        assert result.stats.passes_named("count")[0].draw_calls == 2  # one instanced draw a range (under a batch)
     else:
         assert (left, right) == (300, -2)
         assert result.stats.passes_named("count")[0].draw_calls == 1  # one draw, multiplicities from the buffer

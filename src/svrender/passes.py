@@ -4,11 +4,12 @@
 2. count, colour and depth writes off, depth test on, both faces drawn:
    * ``stencil``: two-sided stencil ops with INCR_WRAP/DECR_WRAP; z-pass: front +1 / back −1 on depth
      pass; z-fail: back +1 / front −1 on depth fail. A range of multiplicity m is drawn as m instances of
-     itself (one draw call per range), so every triangle counts m times.
+     itself (one draw call per range, or per batch of it on the snapped pipeline: ``_batches``), so every
+     triangle counts m times.
    * ``counter``: signed multiplicities (per triangle, from a storage buffer) added into an R32F target
      with additive blending — no 8-bit wrap. z-pass keeps fragments passing ``<``; z-fail keeps exactly
      the complement, ``>=`` (a blended fragment must pass the depth test, so "depth fail" is expressed as
-     the opposite test). One draw per depth-clamp state.
+     the opposite test). One draw per depth-clamp state (and batch).
    Depth clamp and clipping per range, stencil ops and the counter's test: the method's
    ``counting.CountingMethod``.
 3. ``lit``: diffuse + specular added (blend ONE, ONE) where the count is 0, depth test ``==`` against the
@@ -247,20 +248,20 @@ def _apply_raster_state(state, program, frame) -> None:
     rawgl.near_slab_clip(state[1])
 
 
-#: Triangles (instances counted) a volume pass submits on the snapped pipeline before handing them to the
+#: Triangles (instances counted) a pass submits on the snapped pipeline before handing them to the
 #: rasteriser (``_batches``); ``bench/batches.py`` compares sizes.
 SNAPPED_BATCH_TRIANGLES = 16000
 
 
 def _batches(frame: Frame, start: int, count: int, instances: int = 1):
     """[(first, size)]: a draw of triangles ``start`` .. ``start + count`` split, on the snapped pipeline, into
-    draws of about ``SNAPPED_BATCH_TRIANGLES`` triangles each (``instances`` times), each followed by
-    ``_hand_over``. llvmpipe runs a draw's vertex and geometry shaders on the thread that submits it and
-    rasterises only what has been flushed: a pass drawn whole keeps its rasteriser threads waiting until the
-    geometry shader has run over the whole pass; handed over in batches, they rasterise one while it runs
-    on the next. Counts are sums over the triangles (wrapping 8-bit stencil increments, integer
-    multiplicities added in float32), so no split changes a count. The standard pipeline, whose vertex
-    work is small, draws each range whole."""
+    draws of ``SNAPPED_BATCH_TRIANGLES // instances`` triangles (at least one), so that each batch is about
+    that many triangles drawn, instances counted; each is followed by ``_hand_over``. llvmpipe runs a
+    draw's vertex and geometry shaders on the thread that submits it and rasterises only what has been
+    flushed: a pass drawn whole keeps its rasteriser threads waiting until the geometry shader has run over
+    the whole pass; handed over in batches, they rasterise one while it runs on the next. Counts are sums
+    over the triangles (wrapping 8-bit stencil increments, integer multiplicities added in float32), so no
+    split changes a count. The standard pipeline, whose vertex work is small, draws each range whole."""
     if not frame.snapped:
         return [(start, count)]
     step = max(1, SNAPPED_BATCH_TRIANGLES // max(instances, 1))
