@@ -1,8 +1,9 @@
-"""The snapped pipeline's volume passes drawn in batches (``svrender.passes._batches``) against each range
-drawn whole, with llvmpipe's own depth beside them: the z-fail count pass of ``bench/compare.py``'s zdm2 and
-zdm2-sun views and of 4 of ``bench/fill.py``'s crowd views (480×270), per backend. The settings take turns
-frame by frame in one process (the machine's slow spells fall on all alike); the counts of the batched
-and the whole draws are compared on every view of the first round (they must be equal).
+"""The snapped pipeline's passes drawn in batches (``svrender.passes._batches``) against each range drawn
+whole, with llvmpipe's own depth beside them: the z-fail count pass, and the whole frame (depth + ambient,
+count, lit), of ``bench/compare.py``'s zdm2 and zdm2-sun views and of 4 of ``bench/fill.py``'s crowd views
+(480×270), per backend. The settings take turns frame by frame in one process (the machine's slow spells
+fall on all alike); the counts and images of the batched and the whole draws are compared on every view of
+the first round (they must be equal).
 
 Run: ``.venv/bin/python bench/batches.py [--frames N] [--sizes 4000,8000,16000]``; prints a table and writes
 ``bench/results/batches.json``.
@@ -28,8 +29,8 @@ def views(name):
 
 
 def measure(name: str, sizes, frames: int) -> dict:
-    """{backend: {setting: [count-pass ms]}, "equal_counts": bool} for one scene: about ``frames`` frames a
-    setting, its views taking turns."""
+    """{backend: {"count" / "frame": {setting: [ms]}}, "equal_counts": bool} for one scene: about ``frames``
+    frames a setting, its views taking turns."""
     bake, cameras = views(name)
     rounds = max(1, frames // len(cameras))
     renderers = {mode: Renderer(bake, mode) for mode in ("rasterised", "snapped")}
@@ -40,7 +41,7 @@ def measure(name: str, sizes, frames: int) -> dict:
     result = {"equal_counts": True}
     try:
         for backend in ("counter", "stencil"):
-            times = {setting: [] for setting in settings}
+            times = {part: {setting: [] for setting in settings} for part in ("count", "frame")}
             for mode, _ in settings.values():
                 renderers[mode].render(cameras[0], "zfail", backend, measure=False)  # warm
             for round_ in range(rounds):
@@ -49,11 +50,13 @@ def measure(name: str, sizes, frames: int) -> dict:
                     for setting, (mode, size) in settings.items():
                         passes.SNAPPED_BATCH_TRIANGLES = size
                         frame = renderers[mode].render(camera, "zfail", backend, measure=False)
-                        times[setting].append(depth.count_pass_ms(frame))
+                        times["count"][setting].append(depth.count_pass_ms(frame))
+                        times["frame"][setting].append(frame.stats.frame.wall_ms)
                         if mode == "snapped" and not round_:
-                            counts[setting] = frame.counts.copy()
+                            counts[setting] = (frame.counts.copy(), frame.image.copy())
                     first = next(iter(counts.values()), None)
-                    result["equal_counts"] &= all(np.array_equal(first, c) for c in counts.values())
+                    result["equal_counts"] &= all(np.array_equal(first[0], c) and np.array_equal(first[1], i)
+                                                  for c, i in counts.values())
             result[backend] = times
     finally:
         passes.SNAPPED_BATCH_TRIANGLES = default
@@ -77,10 +80,12 @@ def main():
         measured = measure(name, sizes, args.frames)
         rows = {}
         for backend in ("counter", "stencil"):
-            times = measured[backend]
-            print(f"{name}, z-fail, {backend}: count pass, median of {len(next(iter(times.values())))} frames")
-            rows[backend] = depth.relative_rows(times, "rasterised (llvmpipe's own depth)")
-        print(f"{name}: counts of the batched and the whole draws equal: {measured['equal_counts']}")
+            rows[backend] = {}
+            for part, label in (("count", "count pass"), ("frame", "whole frame")):
+                times = measured[backend][part]
+                print(f"{name}, z-fail, {backend}: {label}, median of {len(next(iter(times.values())))} frames")
+                rows[backend][part] = depth.relative_rows(times, "rasterised (llvmpipe's own depth)")
+        print(f"{name}: counts and images of the batched and the whole draws equal: {measured['equal_counts']}")
         report["scenes"][name] = {"equal_counts": measured["equal_counts"], "rows": rows}
         if not measured["equal_counts"]:
             raise SystemExit(f"{name}: the batched draws changed a count")
