@@ -196,7 +196,8 @@ def test_drawing_in_batches_changes_no_count_or_colour(zdm2_view, method, backen
     assert draws[0] > 10 * draws[1]  # many batches a range: the split is exercised
     scene_draws = [p.draw_calls for p in cut.stats.passes if p.name in ("depth+ambient", "lit")]
     assert len(scene_draws) == 2 and min(scene_draws) > 10  # the scene passes too (their per-face data offset)
-    assert len(flushes) == sum(p.draw_calls for result in (cut, whole) for p in result.stats.passes)  # each handed over
+    # handed over about every 97 triangles (instances counted): at least one flush per 3 draws of the cut frame
+    assert 3 * len(flushes) > sum(p.draw_calls for p in cut.stats.passes)
     assert np.array_equal(cut.counts, whole.counts) and np.array_equal(cut.image, whole.image)
     assert cut.counts.max() > 0
     assert [p.name for p in cut.stats.passes] == [p.name for p in whole.stats.passes]

@@ -288,3 +288,23 @@ def test_the_boxes_of_directions_hold_the_gpus_float32_extrusion():
         assert (np.abs(corners - box.centres[chunk]) <= box.halves[chunk]).all()
     exact = np.abs(positions[triangles[:, 0], :3] - box.centres[chunk])
     assert (exact <= box.halves[chunk]).all()
+
+
+def test_a_small_volume_is_drawn_whole_untested():
+    """``viewcull.triangles_to_draw`` leaves chunks out of a volume of at least ``MIN_TRIANGLES`` triangles
+    that lie behind the eye, and draws a smaller one whole (None) without testing it: its test costs more
+    than it could save."""
+    from svrender import viewcull
+
+    camera = Camera((0, 0, 5), (0, 0, 0), (0, 1, 0), 60, 40, 40)
+    for count, expected_whole in ((viewcull.MIN_TRIANGLES - 1, True), (viewcull.MIN_TRIANGLES, False)):
+        behind = np.array([[-1.0, -1.0, 20.0], [1.0, -1.0, 20.0], [0.0, 1.0, 20.0]])  # behind the eye
+        positions = np.c_[np.tile(behind, (count, 1)), np.ones(3 * count)]
+        triangles = np.arange(3 * count).reshape(-1, 3)
+        bounds = viewcull.chunk_bounds(positions, triangles, [SimpleNamespace(start=0, count=count)],
+                                       np.zeros(len(positions)))
+        seen = viewcull.triangles_to_draw(bounds, camera.mvp(), 1e-6 * camera.near)
+        if expected_whole:
+            assert seen is None
+        else:
+            assert seen is not None and not seen.any()

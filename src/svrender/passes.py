@@ -256,7 +256,7 @@ SNAPPED_BATCH_TRIANGLES = 16000
 def _batches(frame: Frame, start: int, count: int, instances: int = 1):
     """[(first, size)]: a draw of triangles ``start`` .. ``start + count`` split, on the snapped pipeline, into
     draws of ``SNAPPED_BATCH_TRIANGLES // instances`` triangles (at least one), so that each batch is about
-    that many triangles drawn, instances counted; each is followed by ``_hand_over``. llvmpipe runs a
+    that many triangles drawn, instances counted, for ``_HandOver`` to flush. llvmpipe runs a
     draw's vertex and geometry shaders on the thread that submits it and rasterises only what has been
     flushed: a pass drawn whole keeps its rasteriser threads waiting until the geometry shader has run over
     the whole pass; handed over in batches, they rasterise one while it runs on the next. Counts are sums
@@ -268,10 +268,22 @@ def _batches(frame: Frame, start: int, count: int, instances: int = 1):
     return [(first, min(step, start + count - first)) for first in range(start, start + count, step)]
 
 
-def _hand_over(frame: Frame) -> None:
-    """glFlush after a batch of the snapped pipeline (``_batches``): llvmpipe starts rasterising it."""
-    if frame.snapped:
-        rawgl.flush()
+class _HandOver:
+    """Hands a snapped pass's draws to the rasteriser (``rawgl.flush``, glFlush) each time about
+    ``SNAPPED_BATCH_TRIANGLES`` triangles (instances counted) have been submitted since the last flush —
+    not after every draw: a pass of many small ranges (the demo's) would pay a flush for each. Does
+    nothing on the standard pipeline."""
+
+    def __init__(self, frame: Frame):
+        self.snapped, self.pending = frame.snapped, 0
+
+    def drawn(self, triangles: int) -> None:
+        if not self.snapped:
+            return
+        self.pending += triangles
+        if self.pending >= SNAPPED_BATCH_TRIANGLES:
+            rawgl.flush()
+            self.pending = 0
 
 
 def _segments(drawlist: DrawList, method: str):
@@ -382,11 +394,11 @@ def depth_ambient(frame: Frame, scene: GpuScene) -> PassStats:
 def _draw_scene(frame: Frame, scene: GpuScene, program) -> int:
     """Every scene triangle with ``program`` (batched on the snapped pipeline, ``_batches``; ``u_first``
     offsets the per-face data each batch reads). Returns the draw calls."""
-    draws = 0
+    draws, hand_over = 0, _HandOver(frame)
     for first, size in _batches(frame, 0, scene.n_faces):
         set_uniform(program, "u_first", int(first))
         scene.arrays(program).render(moderngl.TRIANGLES, vertices=3 * size, first=3 * first)
-        _hand_over(frame)
+        hand_over.drawn(size)
         draws += 1
     return draws
 
@@ -399,14 +411,14 @@ def _draw_counter(frame: Frame, volume: GpuVolume, method: str, name: str, absol
     set_uniform(program, "u_absolute", int(absolute))
     set_uniform(program, "u_sign", sign)
     volume.mult_ssbo.bind_to_storage_buffer(0)
-    draws = 0
+    draws, hand_over = 0, _HandOver(frame)
     with Timed(frame, name, samples=True) as timed:
         for state, start, count in _segments(volume.drawlist, method):
             _apply_raster_state(state, program, frame)
             for first, size in _batches(frame, start, count):
                 set_uniform(program, "u_first", int(first))
                 volume.arrays(program).render(moderngl.TRIANGLES, vertices=3 * size, first=3 * first)
-                _hand_over(frame)
+                hand_over.drawn(size)
                 draws += 1
     return draws, timed
 
@@ -437,7 +449,7 @@ def stencil_count(frame: Frame, volume: GpuVolume, method: str, offset: int, ind
         rawgl.stencil_func("always", 0, 0xFF)
         for face, stencil_fail, depth_fail, depth_pass in COUNTING[method].stencil_ops:
             rawgl.stencil_op(face, stencil_fail, depth_fail, depth_pass)
-        draws = 0
+        draws, hand_over = 0, _HandOver(frame)
         with Timed(frame, "count", samples=True) as timed:
             for r in dl.ranges_for(method):
                 _apply_raster_state(COUNTING[method].raster_state(r.role), program, frame)
@@ -445,7 +457,7 @@ def stencil_count(frame: Frame, volume: GpuVolume, method: str, offset: int, ind
                 for first, size in _batches(frame, r.start, r.count, r.multiplicity):
                     volume.arrays(program).render(moderngl.TRIANGLES, vertices=3 * size, first=3 * first,
                                                   instances=r.multiplicity)
-                    _hand_over(frame)
+                    hand_over.drawn(size * r.multiplicity)
                     draws += 1
     return timed.stats("count", draws, light=index, method=method, backend="stencil"), timed.samples
 

@@ -34,6 +34,10 @@ CHUNK = 32
 #: rest to the view's buffers costs ~15 ns a triangle kept, the geometry shader ~130 ns a triangle drawn
 #: (zdm2's view: 113,201 left out of 220,588 saved ~15 ms; the crowd's 2-5% cost more than they saved).
 MIN_LEFT_OUT = 0.25
+#: A volume of fewer triangles is drawn whole, untested: the test's ~0.3 ms a frame, most of it fixed,
+#: exceeds what leaving a quarter of them out saves the geometry shader (~130 ns a triangle) below ~10k
+#: (the demo view's 6,132, none out of view: the test's ``view_cull_ms`` 0.3 ms of a 2-3 ms count pass).
+MIN_TRIANGLES = 10_000
 
 
 #: A bound on the float32 extrusion's rounding, as a fraction of |v| · |L.w| + |L.xyz| (two roundings of
@@ -154,7 +158,9 @@ def chunks_in_view(bounds: ChunkBounds, mvp: np.ndarray, w_min: float) -> np.nda
 
 def triangles_to_draw(bounds: ChunkBounds, mvp: np.ndarray, w_min: float) -> np.ndarray | None:
     """(K,) bool: the triangles of the chunks in view, or None (draw them all) where the chunks out of
-    view hold fewer than ``MIN_LEFT_OUT`` of them."""
+    view hold fewer than ``MIN_LEFT_OUT`` of them, or the volume has fewer than ``MIN_TRIANGLES``."""
+    if bounds.sizes.sum() < MIN_TRIANGLES:
+        return None
     seen = chunks_in_view(bounds, mvp, w_min)
     if bounds.sizes[~seen].sum() < MIN_LEFT_OUT * bounds.sizes.sum():
         return None
