@@ -166,7 +166,6 @@ def test_drawing_only_the_volume_triangles_in_view_changes_no_count(crowd, metho
     assert dropped > 0
 
 
-
 @pytest.fixture(scope="module")
 def zdm2_view():
     """bench/compare.py's zdm2 view (a non-manifold level: multiplicities above 1) at 240×135."""

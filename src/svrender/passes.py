@@ -286,6 +286,20 @@ class _HandOver:
             self.pending = 0
 
 
+def _draw_batched(frame: Frame, arrays, program, start: int, count: int, hand_over: _HandOver,
+                  instances: int = 1) -> int:
+    """Draw triangles ``start`` .. ``start + count`` of ``arrays`` with ``program`` (``instances`` times
+    each) in ``_batches``, ``u_first`` set to each batch's first triangle (where the program reads
+    per-triangle data at ``u_first + gl_PrimitiveID``), each batch reported to ``hand_over``. Returns the
+    draw calls."""
+    pieces = _batches(frame, start, count, instances)
+    for first, size in pieces:
+        set_uniform(program, "u_first", int(first))
+        arrays.render(moderngl.TRIANGLES, vertices=3 * size, first=3 * first, instances=instances)
+        hand_over.drawn(size * instances)
+    return len(pieces)
+
+
 def _segments(drawlist: DrawList, method: str):
     """Maximal runs of consecutive ranges that share a raster state: [(state, start, count)]."""
     runs = []
@@ -394,19 +408,13 @@ def depth_ambient(frame: Frame, scene: GpuScene) -> PassStats:
 def _draw_scene(frame: Frame, scene: GpuScene, program) -> int:
     """Every scene triangle with ``program`` (batched on the snapped pipeline, ``_batches``; ``u_first``
     offsets the per-face data each batch reads). Returns the draw calls."""
-    draws, hand_over = 0, _HandOver(frame)
-    for first, size in _batches(frame, 0, scene.n_faces):
-        set_uniform(program, "u_first", int(first))
-        scene.arrays(program).render(moderngl.TRIANGLES, vertices=3 * size, first=3 * first)
-        hand_over.drawn(size)
-        draws += 1
-    return draws
+    return _draw_batched(frame, scene.arrays(program), program, 0, scene.n_faces, _HandOver(frame))
 
 
 def _draw_counter(frame: Frame, volume: GpuVolume, method: str, name: str, absolute: bool, sign: float):
     """Draw every range of ``method`` with the counter program, one draw per raster state (and batch,
-    ``_batches``); each triangle
-    adds its multiplicity (``absolute``: its magnitude, for fill) times ``sign``. Returns (draws, timing)."""
+    ``_batches``); each triangle adds its multiplicity (``absolute``: its magnitude, for fill) times
+    ``sign``. Returns (draws, timing)."""
     program = frame.programs.counter
     set_uniform(program, "u_absolute", int(absolute))
     set_uniform(program, "u_sign", sign)
@@ -415,11 +423,7 @@ def _draw_counter(frame: Frame, volume: GpuVolume, method: str, name: str, absol
     with Timed(frame, name, samples=True) as timed:
         for state, start, count in _segments(volume.drawlist, method):
             _apply_raster_state(state, program, frame)
-            for first, size in _batches(frame, start, count):
-                set_uniform(program, "u_first", int(first))
-                volume.arrays(program).render(moderngl.TRIANGLES, vertices=3 * size, first=3 * first)
-                hand_over.drawn(size)
-                draws += 1
+            draws += _draw_batched(frame, volume.arrays(program), program, start, count, hand_over)
     return draws, timed
 
 
@@ -454,11 +458,8 @@ def stencil_count(frame: Frame, volume: GpuVolume, method: str, offset: int, ind
             for r in dl.ranges_for(method):
                 _apply_raster_state(COUNTING[method].raster_state(r.role), program, frame)
                 rawgl.front_face_clockwise(r.clockwise)
-                for first, size in _batches(frame, r.start, r.count, r.multiplicity):
-                    volume.arrays(program).render(moderngl.TRIANGLES, vertices=3 * size, first=3 * first,
-                                                  instances=r.multiplicity)
-                    hand_over.drawn(size * r.multiplicity)
-                    draws += 1
+                draws += _draw_batched(frame, volume.arrays(program), program, r.start, r.count, hand_over,
+                                       r.multiplicity)
     return timed.stats("count", draws, light=index, method=method, backend="stencil"), timed.samples
 
 
