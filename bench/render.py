@@ -5,10 +5,14 @@ each: 16k, 65k, 261k, 1.04M triangles) over a floor quad, one point light. For e
 backend: one frame with the fill measurement (fill figures), then ``--repeats`` frames without it (the
 per-light method choice — one CPU winding-number query and the near-ball test — is cached per camera after the
 first frame and reported separately), timed by wall clock around glFinish (llvmpipe's time-elapsed queries
-measure submission, not rasterisation, so the GPU-query figure is recorded but not trusted on llvmpipe).
+measure submission, not rasterisation, so the GPU-query figure is recorded but not trusted on llvmpipe);
+the depth + ambient and lit passes of those frames too. ``--lit-drawn``: on the snapped pipeline, the lit
+pass draws the scene again with depth test ``==`` instead of its deferred pass over the screen (for
+comparison; both shade the same pixels, ``tests/test_depth.py``).
 Writes bench/results/render.json (or --output) and prints a table.
 
     .venv/bin/python bench/render.py [--size 1280x720] [--levels 0 1 2 3] [--repeats 3] [--depth rasterised]
+                                     [--lit-drawn]
 """
 
 import argparse
@@ -55,6 +59,8 @@ def main(argv=None):
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--depth", choices=["auto", "snapped", "rasterised"], default="auto",
                         help="the renderer's depth mode (auto: snapped on llvmpipe)")
+    parser.add_argument("--lit-drawn", action="store_true",
+                        help="snapped pipeline: the lit pass draws the scene again (depth ==), not deferred")
     parser.add_argument("--output", default=str(ROOT / "bench" / "results" / "render.json"))
     args = parser.parse_args(argv)
     width, height = (int(v) for v in args.size.split("x"))
@@ -69,20 +75,28 @@ def main(argv=None):
             triangles = len(bake.faces)
             volume_triangles = int(len(bake.volumes[0].indices))
             with Renderer(bake, args.depth) as renderer:
+                if args.lit_drawn:
+                    renderer.volume_programs.lit_deferred = None  # (programs are shared per context)
                 renderer.render(camera, "zfail", "stencil", measure=False)  # warm-up: upload, compile
                 for method in METHODS:
                     for backend in BACKENDS:
                         measured = renderer.render(camera, method, backend, measure=True, wrap_check=False)
                         count = measured.stats.passes_named("count")[0]
                         fill = measured.stats.passes_named("fill")[0]
-                        frames = [renderer.render(camera, method, backend, measure=False).stats.frame
-                                  for _ in range(args.repeats)]
+                        results = [renderer.render(camera, method, backend, measure=False).stats
+                                   for _ in range(args.repeats)]
+                        frames = [r.frame for r in results]
                         wall = [f.wall_ms for f in frames]
+
+                        def pass_ms(name, results=results):
+                            return float(np.median([sum(p.wall_ms for p in r.passes_named(name)) for r in results]))
+
                         row = {
                             "triangles": triangles, "volume_triangles": volume_triangles, "method": method,
                             "chosen": measured.stats.lights[0].method, "backend": backend,
                             "frame_ms_median": float(np.median(wall)), "frame_ms_min": float(np.min(wall)),
-                            "count_ms": count.wall_ms, "choose_ms": measured.stats.frame.cpu_ms,
+                            "count_ms": count.wall_ms, "depth_ms": pass_ms("depth+ambient"), "lit_ms": pass_ms("lit"),
+                            "choose_ms": measured.stats.frame.cpu_ms,
                             "gpu_query_ms": float(np.median([f.gpu_ms for f in frames])),
                             "draw_calls": frames[0].draw_calls,
                             "volume_fragments": count.fill.volume_fragments,
@@ -94,11 +108,13 @@ def main(argv=None):
                         }
                         rows.append(row)
                         print(f"{triangles:>9} {method:>12} ({row['chosen']:>12}) {backend:>8} "
-                              f"frame {row['frame_ms_median']:8.1f} ms  count {row['count_ms']:8.1f} ms  "
+                              f"frame {row['frame_ms_median']:8.1f} ms  depth {row['depth_ms']:7.1f} ms  "
+                              f"count {row['count_ms']:8.1f} ms  lit {row['lit_ms']:7.1f} ms  "
                               f"choose {row['choose_ms']:7.1f} ms  fill {row['volume_fragments']:>11} "
                               f"updates {row['count_updates']:>11}  draws {row['draw_calls']}", flush=True)
     result = {"size": [width, height], "gl": gl_info(), "machine": platform.platform(),
-              "processor": platform.processor(), "repeats": args.repeats, "depth": args.depth, "rows": rows}
+              "processor": platform.processor(), "repeats": args.repeats, "depth": args.depth,
+              "lit": "drawn" if args.lit_drawn else "auto", "rows": rows}
     Path(args.output).parent.mkdir(parents=True, exist_ok=True)
     Path(args.output).write_text(json.dumps(result, indent=2))
     print(f"\n{gl_info()['GL_RENDERER']}, {width}x{height}; wrote {args.output}")
@@ -106,13 +122,14 @@ def main(argv=None):
 
 
 def markdown_table(rows) -> str:
-    lines = ["| triangles | method (chosen) | backend | frame ms | count pass ms | method choice ms | "
-             "volume fragments | count updates | draw calls |",
-             "|---:|---|---|---:|---:|---:|---:|---:|---:|"]
+    lines = ["| triangles | method (chosen) | backend | frame ms | depth pass ms | count pass ms | lit pass ms | "
+             "method choice ms | volume fragments | count updates | draw calls |",
+             "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         chosen = r["method"] if r["method"] == r["chosen"] else f"{r['method']} ({r['chosen']})"
         lines.append(f"| {r['triangles']:,} | {chosen} | {r['backend']} | {r['frame_ms_median']:.1f} | "
-                     f"{r['count_ms']:.1f} | {r['choose_ms']:.1f} | {r['volume_fragments']:,} | "
+                     f"{r['depth_ms']:.1f} | {r['count_ms']:.1f} | {r['lit_ms']:.1f} | "
+                     f"{r['choose_ms']:.1f} | {r['volume_fragments']:,} | "
                      f"{r['count_updates']:,} | {r['draw_calls']} |")
     return "\n".join(lines)
 

@@ -178,7 +178,8 @@ def zdm2_view():
 def test_drawing_in_batches_changes_no_count_or_colour(zdm2_view, method, backend, monkeypatch):
     """The snapped pipeline submits its passes in batches, each handed to the rasteriser (``passes._batches``);
     cut into small batches (97 triangles: ranges and multiplicities split unevenly), the counts and images
-    (the scene's colours read per-face data at each batch's offset) are those of drawing each range whole."""
+    (the scene's colours read per-face data at each batch's offset, the deferred lit pass at the triangle
+    the depth pass kept) are those of drawing each range whole."""
     import svrender.passes as passes
     import svrender.rawgl as rawgl
 
@@ -193,8 +194,10 @@ def test_drawing_in_batches_changes_no_count_or_colour(zdm2_view, method, backen
         whole = renderer.render(cameras[0], method, backend, measure=True)
     draws = [sum(p.draw_calls for p in result.stats.passes_named("count")) for result in (cut, whole)]
     assert draws[0] > 10 * draws[1]  # many batches a range: the split is exercised
-    scene_draws = [p.draw_calls for p in cut.stats.passes if p.name in ("depth+ambient", "lit")]
-    assert len(scene_draws) == 2 and min(scene_draws) > 10  # the scene passes too (their per-face data offset)
+    # the depth pass too (the per-face data and the triangle it keeps for the lit pass at each batch's offset);
+    # the lit pass is deferred: one triangle over the screen, shading the triangles the depth pass kept
+    scene_draws = {p.name: p.draw_calls for p in cut.stats.passes if p.name in ("depth+ambient", "lit")}
+    assert scene_draws["depth+ambient"] > 10 and scene_draws["lit"] == 1
     # handed over about every 97 triangles (instances counted): at least one flush per 3 draws of the cut frame
     assert 3 * len(flushes) > sum(p.draw_calls for p in cut.stats.passes)
     assert np.array_equal(cut.counts, whole.counts) and np.array_equal(cut.image, whole.image)
@@ -221,3 +224,30 @@ def test_batches_tile_the_range(start, count, instances, monkeypatch):
     assert all(a + n == b for (a, n), (b, _) in zip(pieces, pieces[1:])) and (not pieces or pieces[0][0] == start)
     assert all(size == max(1, 97 // instances) for _, size in pieces[:-1])
     assert passes._batches(SimpleNamespace(snapped=False), start, count, instances) == [(start, count)]
+
+
+@pytest.mark.parametrize("method,backend", [("zfail", "stencil"), ("auto", "counter")])
+def test_the_deferred_lit_pass_shades_what_drawing_the_scene_again_would(zdm2_view, method, backend):
+    """The snapped pipeline's lit pass reads the triangle and depth the depth pass kept at each pixel
+    (``shaders.LIT_DEFERRED``) instead of drawing the scene again with depth test ``==``: the same pixels lit,
+    bit for bit the same colours (zdm2 has no coplanar ties to be lit twice), the same counts."""
+    bake, cameras = zdm2_view
+    with Renderer(bake, "snapped") as renderer:
+        programs = renderer.volume_programs
+        deferred = renderer.render(cameras[0], method, backend, measure=False)
+        kept, programs.lit_deferred = programs.lit_deferred, None  # the scene drawn again, depth ==
+        try:
+            drawn = renderer.render(cameras[0], method, backend, measure=False)
+        finally:
+            programs.lit_deferred = kept
+    assert [p.draw_calls for p in deferred.stats.passes_named("lit")] == [1]
+    assert [p.draw_calls for p in drawn.stats.passes_named("lit")] != [1]
+    lit = (deferred.image != renderer_ambient(bake, cameras[0])).any(axis=2)
+    assert lit.sum() > 1000  # a test of lit pixels, not of an unlit frame
+    assert np.array_equal(deferred.image, drawn.image) and np.array_equal(deferred.counts, drawn.counts)
+
+
+def renderer_ambient(bake, camera):
+    """The frame with no light (ambient only), rows top-first."""
+    with Renderer(bake, "snapped") as renderer:
+        return renderer.render(camera, lights=[], measure=False).image

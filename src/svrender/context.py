@@ -67,10 +67,12 @@ def gl_info() -> dict:
 
 
 class Targets:
-    """Framebuffers for one image size: RGBA8 colour, an R32F counter and an R32F fill target.
+    """Framebuffers for one image size: RGBA8 colour, an R32F counter and an R32F fill target; and
+    ``scene``, the colour with an RGBA32F ``surface`` beside it, which the snapped pipeline's depth pass
+    fills for its deferred lit pass (``shaders.LIT_DEFERRED``).
 
-    All three share one ``GL_DEPTH24_STENCIL8`` renderbuffer (made with raw GL; moderngl's depth
-    renderbuffer has no stencil). ``count`` and ``fill`` never write depth (their depth mask is off).
+    All share one ``GL_DEPTH24_STENCIL8`` renderbuffer (made with raw GL; moderngl's depth renderbuffer has
+    no stencil). ``count`` and ``fill`` never write depth (their depth mask is off).
     """
 
     def __init__(self, ctx, width: int, height: int):
@@ -79,21 +81,23 @@ class Targets:
         self.color_tex = ctx.texture(size, 4)
         self.count_tex = ctx.texture(size, 1, dtype="f4")
         self.fill_tex = ctx.texture(size, 1, dtype="f4")
-        for tex in (self.count_tex, self.fill_tex):
+        self.surface_tex = ctx.texture(size, 4, dtype="f4")
+        for tex in (self.count_tex, self.fill_tex, self.surface_tex):
             tex.filter = (ctx.NEAREST, ctx.NEAREST)
         self.depth_stencil = rawgl.create_depth_stencil(*size)
         self._placeholders = []
         self.color = self._framebuffer(self.color_tex)
+        self.scene = self._framebuffer(self.color_tex, self.surface_tex)
         self.count = self._framebuffer(self.count_tex)
         self.fill = self._framebuffer(self.fill_tex)
         self.count.depth_mask = False
         self.fill.depth_mask = False
 
-    def _framebuffer(self, texture):
+    def _framebuffer(self, *textures):
         # moderngl must believe the framebuffer has a depth attachment (so that clears and depth masks
         # behave); the placeholder is then replaced by the shared depth-stencil renderbuffer.
         placeholder = self.ctx.depth_renderbuffer((self.width, self.height))
-        fbo = self.ctx.framebuffer([texture], placeholder)
+        fbo = self.ctx.framebuffer(list(textures), placeholder)
         rawgl.attach_depth_stencil(fbo.glo, self.depth_stencil)
         self._placeholders.append(placeholder)
         return fbo
@@ -101,7 +105,7 @@ class Targets:
     def release(self) -> None:
         # moderngl re-binds "the current framebuffer" after creating others: never leave a dead one current.
         parking_framebuffer(self.ctx).use()
-        for obj in (self.color, self.count, self.fill, self.color_tex, self.count_tex, self.fill_tex,
-                    *self._placeholders):
+        for obj in (self.color, self.scene, self.count, self.fill, self.color_tex, self.count_tex, self.fill_tex,
+                    self.surface_tex, *self._placeholders):
             obj.release()
         rawgl.delete_renderbuffer(self.depth_stencil)

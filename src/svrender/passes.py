@@ -58,6 +58,12 @@ class Programs:
         self.lit = build(shaders.LIT)
         self.stencil = build(shaders.STENCIL_COUNT)
         self.counter = build(shaders.COUNTER)
+        #: The snapped pipeline's lit pass, deferred (``shaders.LIT_DEFERRED``), and the one triangle over the
+        #: screen it draws; None on the standard pipeline, whose lit pass draws the scene (``lit``).
+        self.lit_deferred = self.over_screen = None
+        if snapped:
+            self.lit_deferred = ctx.program(vertex_shader=shaders.DEFERRED_VERTEX, fragment_shader=shaders.LIT_DEFERRED)
+            self.over_screen = ctx.vertex_array(self.lit_deferred, [])
 
 
 _DOUBLE_MATRIX = 0x8F48  # GL_DOUBLE_MAT4
@@ -361,11 +367,11 @@ def gl_pass(frame: Frame, target, program, light, *, color: bool = True, depth_w
     to ``<``, and ``target``'s masks as they were.
     """
     ctx = frame.ctx
-    has_color = bool(target.color_attachments)  # a shadow map's framebuffer is depth only
+    attachments = len(target.color_attachments)  # a shadow map's framebuffer is depth only
     masks = target.color_mask, target.depth_mask
     rawgl.reset_state()
-    if has_color:
-        target.color_mask = (color,) * 4
+    if attachments:
+        target.color_mask = (color,) * 4 if attachments == 1 else ((color,) * 4,) * attachments
     target.depth_mask = depth_write
     target.use()  # moderngl applies a framebuffer's masks when it is bound
     ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
@@ -388,13 +394,15 @@ def gl_pass(frame: Frame, target, program, light, *, color: bool = True, depth_w
         ctx.disable(moderngl.BLEND)
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.depth_func = "<"
-        if has_color:
+        if attachments:
             target.color_mask = masks[0]
         target.depth_mask = masks[1]
 
 
 def depth_ambient(frame: Frame, scene: GpuScene) -> PassStats:
-    fbo = frame.targets.color
+    """Depth and ambient colour of the scene; on the snapped pipeline also each pixel's triangle and depth,
+    for the deferred lit pass (``Targets.scene``; the clear's alpha 0 marks the background there)."""
+    fbo = frame.targets.scene if frame.snapped else frame.targets.color
     with gl_pass(frame, fbo, frame.programs.ambient, (0, 0, 0, 1), depth_write=True, scene=True) as program:
         fbo.clear(*BACKGROUND, 0.0, depth=1.0)
         rawgl.clear_stencil(0)
@@ -496,9 +504,13 @@ def read_counter_counts(frame: Frame) -> np.ndarray:
 
 def lit(frame: Frame, scene: GpuScene, light, backend: str, light_color=(1.0, 1.0, 1.0), index: int | None = None
         ) -> PassStats:
-    """Diffuse and specular of ``light`` (light ``index`` of the bake) where its count is 0."""
-    with gl_pass(frame, frame.targets.color, frame.programs.lit, light, depth_test="==", blend="add",
-                 scene=True) as program:
+    """Diffuse and specular of ``light`` (light ``index`` of the bake) where its count is 0: on the
+    standard pipeline the scene again, depth test ``==`` against the depth pass; on the snapped one one
+    triangle over the screen, shading what the depth pass kept (``shaders.LIT_DEFERRED``)."""
+    deferred = frame.programs.lit_deferred
+    program = frame.programs.lit if deferred is None else deferred
+    with gl_pass(frame, frame.targets.color, program, light, depth_test="==" if deferred is None else None,
+                 blend="add", scene=deferred is None):
         set_uniform(program, "u_eye", tuple(float(x) for x in frame.eye))
         set_uniform(program, "u_light_color", tuple(float(x) for x in light_color))
         scene.face_ssbo.bind_to_storage_buffer(1)
@@ -512,7 +524,13 @@ def lit(frame: Frame, scene: GpuScene, light, backend: str, light_color=(1.0, 1.
             frame.targets.count_tex.use(location=0)
             set_uniform(program, "u_counts", 0)
         with Timed(frame, "lit") as timed:
-            draws = _draw_scene(frame, scene, program)
+            if deferred is None:
+                draws = _draw_scene(frame, scene, program)
+            else:
+                frame.targets.surface_tex.use(location=1)
+                set_uniform(program, "u_surface", 1)
+                frame.programs.over_screen.render(moderngl.TRIANGLES, vertices=3)
+                draws = 1
     return timed.stats("lit", draws, light=index)
 
 

@@ -53,21 +53,26 @@ layout(std430, binding = 1) readonly buffer Faces { vec4 face[]; };   // xyz: un
 uniform int u_first;       // first triangle of this draw in the scene's index buffer
 const vec3 PALETTE[6] = vec3[6](vec3(0.80, 0.78, 0.74), vec3(0.85, 0.55, 0.35), vec3(0.45, 0.62, 0.85),
                                 vec3(0.55, 0.78, 0.50), vec3(0.82, 0.70, 0.40), vec3(0.70, 0.55, 0.80));
-vec3 albedo() { return PALETTE[int(face[u_first + gl_PrimitiveID].w) % 6]; }
-vec3 visible_normal(vec3 eye, vec3 world) {   // the side of the flat triangle that the eye sees
-    vec3 n = face[u_first + gl_PrimitiveID].xyz;
+vec3 albedo_of(int f) { return PALETTE[int(face[f].w) % 6]; }
+vec3 visible_normal_of(int f, vec3 eye, vec3 world) {   // the side of flat triangle f that the eye sees
+    vec3 n = face[f].xyz;
     return dot(n, eye - world) < 0.0 ? -n : n;
 }
+vec3 albedo() { return albedo_of(u_first + gl_PrimitiveID); }
+vec3 visible_normal(vec3 eye, vec3 world) { return visible_normal_of(u_first + gl_PrimitiveID, eye, world); }
 """
 
 AMBIENT = """
 #version 430
 uniform vec3 u_ambient;
-out vec4 color;
+layout(location = 0) out vec4 color;
+layout(location = 1) out vec4 surface;   // where the target has it (``Targets.scene``): see LIT_DEFERRED
 """ + _SURFACE + """
 void main() {
     FRAGMENT_DEPTH();
     color = vec4(albedo() * u_ambient, 1.0);
+    int f = u_first + gl_PrimitiveID;
+    surface = vec4(float(f & 0xFFFF), float(f >> 16), SURFACE_DEPTH, 1.0);   // exact: 16-bit halves
 }
 """
 
@@ -84,25 +89,32 @@ float spot_factor(vec3 world) {
 }
 """
 
-LIT = """
-#version 430
+_LIGHTING = """
 uniform vec4 u_light;
 uniform vec3 u_eye;
 uniform vec3 u_light_color;
 uniform int u_use_counter;
 uniform sampler2D u_counts;
-out vec4 color;
 """ + _SURFACE + SPOT + """
-void main() {
-    FRAGMENT_DEPTH();
-    if (u_use_counter != 0 && abs(texelFetch(u_counts, ivec2(gl_FragCoord.xy), 0).r) > 0.5) discard;
-    vec3 world = WORLD;
-    vec3 n = visible_normal(u_eye, world);
+bool counted_in_shadow() { return u_use_counter != 0 && abs(texelFetch(u_counts, ivec2(gl_FragCoord.xy), 0).r) > 0.5; }
+vec3 lit_color(int f, vec3 world) {   // diffuse + specular of the light on triangle f at world
+    vec3 n = visible_normal_of(f, u_eye, world);
     vec3 l = normalize(u_light.xyz - world * u_light.w);
     vec3 v = normalize(u_eye - world);
     float diffuse = max(dot(n, l), 0.0);
     float specular = diffuse > 0.0 ? pow(max(dot(n, normalize(l + v)), 0.0), 48.0) : 0.0;
-    color = vec4(spot_factor(world) * u_light_color * (albedo() * diffuse + 0.3 * specular), 0.0);
+    return spot_factor(world) * u_light_color * (albedo_of(f) * diffuse + 0.3 * specular);
+}
+"""
+
+LIT = """
+#version 430
+out vec4 color;
+""" + _LIGHTING + """
+void main() {
+    FRAGMENT_DEPTH();
+    if (counted_in_shadow()) discard;
+    color = vec4(lit_color(u_first + gl_PrimitiveID, WORLD), 0.0);
 }
 """
 
@@ -267,13 +279,21 @@ void main() {
 }
 """
 
+_UNPROJECT = """
+uniform dmat4 u_inverse_mvp_d;
+uniform vec2 u_viewport;
+vec3 unprojected(float depth) {   // the point at this pixel's centre and window depth, unprojected in float64
+    dvec4 ndc = dvec4(dvec2(gl_FragCoord.xy) / dvec2(u_viewport) * 2.0 - 1.0, double(depth) * 2.0 - 1.0, 1.0);
+    dvec4 world = u_inverse_mvp_d * ndc;
+    return vec3(world.xyz / world.w);
+}
+"""
+
 _SNAPPED_FRAGMENT = """
 #define SNAPPED 1
 flat in vec3 g_anchor;
 flat in vec4 g_slope;          // (hi.x, hi.y, lo.x, lo.y): the float64 slopes, 48 bits each
 uniform int u_depth_clamp;     // 1: clamp depth to [0, 1] (GL_DEPTH_CLAMP); 0: drop what is before the near plane
-uniform dmat4 u_inverse_mvp_d;
-uniform vec2 u_viewport;
 float fragment_depth;
 void snapped_depth() {
     vec2 offset = gl_FragCoord.xy - g_anchor.xy;   // exact: both on a 1/256 grid, under 2^13 px
@@ -291,19 +311,47 @@ void snapped_depth() {
     fragment_depth = min(depth, 1.0);
     gl_FragDepth = fragment_depth;
 }
-vec3 snapped_world() {         // the surface point at this pixel: its window position unprojected
-    dvec4 ndc = dvec4(dvec2(gl_FragCoord.xy) / dvec2(u_viewport) * 2.0 - 1.0, double(fragment_depth) * 2.0 - 1.0, 1.0);
-    dvec4 world = u_inverse_mvp_d * ndc;
-    return vec3(world.xyz / world.w);
-}
+""" + _UNPROJECT + """
 #define FRAGMENT_DEPTH() snapped_depth()
-#define WORLD snapped_world()
+#define WORLD unprojected(fragment_depth)
+#define SURFACE_DEPTH fragment_depth
 """
 
 _RASTERISED_FRAGMENT = """
 in vec3 v_world;
 #define FRAGMENT_DEPTH()
 #define WORLD v_world
+#define SURFACE_DEPTH gl_FragCoord.z
+"""
+
+# -- Deferred lit pass (the snapped pipeline) --------------------------------------------------------------
+#
+# The lit pass must shade exactly the triangle the depth pass kept at each pixel, at the depth it kept. The
+# standard pipeline draws the scene again with depth test ==, cheap behind llvmpipe's early depth test; the
+# snapped pipeline would run its geometry shader over every scene triangle again and its fragment shader on
+# every fragment (its depth write defeats the early test): about as long as the depth pass itself (the
+# 1M-triangle bunny at 1280x720, z-pass: 565.6 of a 1,193.9 ms frame, bench/render.py --lit-drawn). So the
+# snapped depth pass also writes, per pixel, the index of the triangle it kept and the depth it wrote
+# (AMBIENT's ``surface``, into ``Targets.scene``), and the lit pass is one triangle over the screen that
+# reads them: the same triangle, the same float depth unprojected by the same code (``unprojected``), the
+# same shading (``lit_color``). Where several triangles tie at a pixel's depth, the first one drawn is lit
+# once (the depth pass kept it), where the "==" test would light each.
+
+DEFERRED_VERTEX = """
+#version 430
+void main() { gl_Position = vec4(gl_VertexID == 1 ? 3.0 : -1.0, gl_VertexID == 2 ? 3.0 : -1.0, 0.0, 1.0); }
+"""
+
+LIT_DEFERRED = """
+#version 430
+uniform sampler2D u_surface;   // per pixel: the depth pass's triangle (16-bit halves), its depth, 1 (0: none)
+out vec4 color;
+""" + _LIGHTING + _UNPROJECT + """
+void main() {
+    vec4 kept = texelFetch(u_surface, ivec2(gl_FragCoord.xy), 0);
+    if (kept.a == 0.0 || counted_in_shadow()) discard;
+    color = vec4(lit_color(int(kept.x) + 65536 * int(kept.y), unprojected(kept.z)), 0.0);
+}
 """
 
 
