@@ -143,7 +143,8 @@ def test_light_caps_fail_against_their_own_surface(backend):
     assert (result.counts[lit] == 0).all() and (result.counts[shadowed] == 1).all()
 
 
-@pytest.mark.parametrize("method,backend", [("zfail", "stencil"), ("zfail", "counter"), ("auto", "stencil")])
+@pytest.mark.parametrize("method,backend", [("zfail", "stencil"), ("zfail", "counter"), ("auto", "stencil"),
+                                            ("zpass-offset", "counter")])
 def test_drawing_only_the_volume_triangles_in_view_changes_no_count(crowd, method, backend, monkeypatch):
     """The snapped pipeline draws only the volume triangles that may be in view (``viewcull``: its geometry
     shader costs per triangle drawn); the counts are those of drawing every triangle."""
@@ -159,7 +160,7 @@ def test_drawing_only_the_volume_triangles_in_view_changes_no_count(crowd, metho
             culled = culling.render(camera, method, backend, measure=False)
             dropped += sum(p.figures["triangles_outside_view"] for p in culled.stats.passes_named("count"))
             with monkeypatch.context() as patch:
-                patch.setattr(volumeshadows, "triangles_to_draw", lambda bounds, mvp, w_min: None)
+                patch.setattr(volumeshadows, "triangles_to_draw", lambda bounds, mvp, w_min, clipped: None)
                 whole = drawing_all.render(camera, method, backend, measure=False)
             assert sum(p.figures["triangles_outside_view"] for p in whole.stats.passes_named("count")) == 0
             assert np.array_equal(culled.counts, whole.counts) and np.array_equal(culled.image, whole.image)
@@ -251,3 +252,38 @@ def renderer_ambient(bake, camera):
     """The frame with no light (ambient only), rows top-first."""
     with Renderer(bake, "snapped") as renderer:
         return renderer.render(camera, lights=[], measure=False).image
+
+
+@pytest.mark.parametrize("backend", ["stencil", "counter"])
+def test_light_caps_beyond_the_near_plane_are_left_out_of_zpass_offset(backend, monkeypatch):
+    """z-pass-offset counts the light caps' part between the eye and the near plane only; the snapped
+    pipeline leaves out the chunks of them wholly beyond it (``viewcull``'s ``clipped``). Where the near plane
+    cuts a box (test_render_cases' ``near_plane_cuts_volume``), the caps it cuts still count: the counts are
+    those of drawing every triangle, and differ from leaving every light cap out."""
+    import trimesh
+
+    import svrender.viewcull as viewcull
+    import svrender.volumeshadows as volumeshadows
+    from svgeom.volumes import LIGHT_CAP
+
+    box = trimesh.creation.box((1, 1, 1))
+    box.apply_translation((0, 0.8, 0))
+    floor = soup([[-4, 0, -4], [4, 0, -4], [4, 0, 4], [-4, 0, 4]], [[0, 2, 1], [0, 3, 2]])
+    box = box.subdivide().subdivide()  # light caps enough for chunks of them on both sides of the plane
+    bake = svgeom.bake([box, floor], [(1, 4, 0.5, 1)])
+    camera = Camera((0.75, 0.2, 0.0), (-3, 0.0, 0.2), (0, 1, 0), 60, 160, 120, near=0.35)
+    monkeypatch.setattr(viewcull, "MIN_TRIANGLES", 0)
+    monkeypatch.setattr(viewcull, "MIN_LEFT_OUT", 0.0)
+    real = volumeshadows.triangles_to_draw
+    with Renderer(bake, "snapped") as renderer:
+        culled = renderer.render(camera, "zpass-offset", backend, measure=False)
+        with monkeypatch.context() as patch:
+            patch.setattr(volumeshadows, "triangles_to_draw", lambda bounds, mvp, w_min, clipped: None)
+            whole = renderer.render(camera, "zpass-offset", backend, measure=False)
+            patch.setattr(volumeshadows, "triangles_to_draw",  # every light cap left out
+                          lambda bounds, mvp, w_min, clipped: np.repeat(bounds.roles != LIGHT_CAP, bounds.sizes))
+            capless = renderer.render(camera, "zpass-offset", backend, measure=False)
+        left_out = sum(p.figures["triangles_outside_view"] for p in culled.stats.passes_named("count"))
+    assert left_out > 0 and real is volumeshadows.triangles_to_draw
+    assert np.array_equal(culled.counts, whole.counts)
+    assert not np.array_equal(capless.counts, whole.counts)  # the caps in the slab count: the test has teeth

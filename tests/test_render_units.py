@@ -228,7 +228,7 @@ def test_triangles_wholly_beyond_one_frustum_plane_are_out_of_view():
     kept = triangles_in_view(mvp, positions, triangles, 1e-6 * camera.near)
     assert kept.tolist() == [True, False, True, True, False, False, True]
     # chunks of one triangle each: the box tests decide these cases as the corner tests do
-    ranges = [SimpleNamespace(start=0, count=len(triangles))]
+    ranges = [SimpleNamespace(start=0, count=len(triangles), role=SIDE)]
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(viewcull, "CHUNK", 1)
         bounds = viewcull.chunk_bounds(positions, triangles, ranges, np.zeros(len(positions)))
@@ -278,7 +278,7 @@ def test_the_boxes_of_directions_hold_the_gpus_float32_extrusion():
     n = len(vertices)
     positions = np.concatenate([np.c_[vertices, np.ones(n)], np.c_[vertices - light[:3], np.zeros(n)]])
     triangles = n + np.arange(n).reshape(-1, 3)  # far copies only: directions
-    bounds = chunk_bounds(positions, triangles, [SimpleNamespace(start=0, count=len(triangles))],
+    bounds = chunk_bounds(positions, triangles, [SimpleNamespace(start=0, count=len(triangles), role=SIDE)],
                           extrusion_slack(vertices, light))
     gpu = vertices.astype(np.float32) * np.float32(light[3]) - light[:3].astype(np.float32)
     box = bounds.directions
@@ -288,6 +288,36 @@ def test_the_boxes_of_directions_hold_the_gpus_float32_extrusion():
         assert (np.abs(corners - box.centres[chunk]) <= box.halves[chunk]).all()
     exact = np.abs(positions[triangles[:, 0], :3] - box.centres[chunk])
     assert (exact <= box.halves[chunk]).all()
+
+
+def test_chunks_of_a_role_the_pass_clips_are_left_out_beyond_its_plane():
+    """z-pass-offset draws the light caps clipped to the slab between the eye and the near plane
+    (``CountingMethod.slab_clipped``): a chunk of light caps wholly beyond that plane by the margin draws
+    nothing and is left out (``viewcull.chunks_in_view``'s ``clipped``); one with a corner in the slab, or in
+    the margin, stays, and so does a side beyond the plane (sides are not clipped by it)."""
+    from svrender import viewcull
+    from svrender.counting import COUNTING
+    from svrender.viewcull import VIEW_MARGIN
+
+    assert COUNTING["zpass-offset"].slab_clipped == {LIGHT_CAP}
+    assert COUNTING["zfail"].slab_clipped == COUNTING["zpass"].slab_clipped == frozenset()
+    camera = Camera((0, 0, 5), (0, 0, 0), (0, 1, 0), 60, 40, 40, near=0.5)  # the near plane at z = 4.5
+    slab = camera.near_slab()
+    points = [[0, 0, 0], [0.3, 0, 0], [0, 0.3, 0],  # beyond the near plane (in view)
+              [0, 0, 4.6], [0.3, 0, 0], [0, 0.3, 0],  # one corner in the slab
+              [0, 0, 4.5 * (1 - VIEW_MARGIN / 10)], [0.3, 0, 0], [0, 0.3, 0],  # one in the margin
+              [0, 0, 0], [0.3, 0, 0], [0, 0.3, 0]]  # beyond, but a side
+    positions = np.c_[np.array(points, float), np.ones(len(points))]
+    triangles = np.arange(len(points)).reshape(-1, 3)
+    ranges = [SimpleNamespace(start=0, count=3, role=LIGHT_CAP), SimpleNamespace(start=3, count=1, role=SIDE)]
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(viewcull, "CHUNK", 1)
+        bounds = viewcull.chunk_bounds(positions, triangles, ranges, np.zeros(len(positions)))
+    mvp, w_min = camera.mvp(), 1e-6 * camera.near
+    assert viewcull.chunks_in_view(bounds, mvp, w_min).all()
+    clipped = viewcull.chunks_in_view(bounds, mvp, w_min, (slab, COUNTING["zpass-offset"].slab_clipped))
+    assert clipped.tolist() == [False, True, True, True]
+    assert viewcull.chunks_in_view(bounds, mvp, w_min, (slab, frozenset())).all()
 
 
 def test_a_small_volume_is_drawn_whole_untested():
@@ -301,7 +331,7 @@ def test_a_small_volume_is_drawn_whole_untested():
         behind = np.array([[-1.0, -1.0, 20.0], [1.0, -1.0, 20.0], [0.0, 1.0, 20.0]])  # behind the eye
         positions = np.c_[np.tile(behind, (count, 1)), np.ones(3 * count)]
         triangles = np.arange(3 * count).reshape(-1, 3)
-        bounds = viewcull.chunk_bounds(positions, triangles, [SimpleNamespace(start=0, count=count)],
+        bounds = viewcull.chunk_bounds(positions, triangles, [SimpleNamespace(start=0, count=count, role=SIDE)],
                                        np.zeros(len(positions)))
         seen = viewcull.triangles_to_draw(bounds, camera.mvp(), 1e-6 * camera.near)
         if expected_whole:

@@ -39,6 +39,11 @@ class CountingMethod:
         return self.behind or self.from_eye, False
 
     @property
+    def slab_clipped(self) -> frozenset:
+        """The roles it draws clipped to the slab between the eye and the near plane (``raster_state``)."""
+        return frozenset(role for role in self.roles if self.raster_state(role)[1])
+
+    @property
     def stencil_ops(self) -> list[tuple[str, str, str, str]]:
         """``glStencilOpSeparate`` arguments (face, stencil fail, depth fail, depth pass)."""
         if self.behind:

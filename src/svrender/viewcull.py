@@ -13,6 +13,12 @@ lie beyond one plane, so it keeps every triangle the definition keeps, in O(chun
 O(vertices + triangles): on the crowd of ``bench/fill.py`` (336,466 volume triangles, nearly all in view)
 the per-triangle test took 35-69 ms a frame and left out 3-6%.
 
+A pass may also clip some ranges by a world plane of its own: z-pass-offset draws the light caps' part
+between the eye and the near plane only (``CountingMethod.slab_clipped``), so a chunk of them that lies
+beyond that plane draws nothing either (the geometry shader drops a triangle whose corners all lie beyond
+one of its planes): ``chunks_in_view``'s ``clipped``. On the 1M-triangle bunny of ``bench/render.py``, whose
+volume holds 1,043,266 light caps, that pass took 382 ms, 86 ms without them.
+
 The chunk test's margin (``VIEW_MARGIN`` of the size of its products) covers the GPU's float32 rounding of
 the clip transform; the extrusion the vertex shader does in float32 (v · L.w - L.xyz, whose rounding is
 ~1e-7 of |v| + |L|, not of the direction, which is small for a vertex near a point light) widens each
@@ -108,25 +114,28 @@ class Boxes:
 
 @dataclass(frozen=True)
 class ChunkBounds:
-    """Per chunk (C,): where it starts and how many triangles it holds, the box of its finite corners and
-    the box of its corners' directions at infinity."""
+    """Per chunk (C,): where it starts, how many triangles it holds and the role of its range, the box of its
+    finite corners and the box of its corners' directions at infinity."""
 
     starts: np.ndarray  # (C,) int64, in triangles
     sizes: np.ndarray  # (C,) int64
+    roles: np.ndarray  # (C,) int64: its range's role (``svgeom.volumes``: SIDE, DARK_CAP, LIGHT_CAP)
     finite: Boxes
     directions: Boxes
 
 
 def chunk_bounds(positions: np.ndarray, triangles: np.ndarray, ranges, slack: np.ndarray) -> ChunkBounds:
-    """``CHUNK``-triangle chunks of each range (``DrawRange``: start, count; the ranges tile the (K, 3)
+    """``CHUNK``-triangle chunks of each range (``DrawRange``: start, count, role; the ranges tile the (K, 3)
     ``triangles`` in order, as a draw list's do) of (V, 4) homogeneous positions (w = 1 finite, w = 0 a
     direction), and their bounds, each box widened by the largest ``slack`` (V,) of its corners
     (``extrusion_slack``)."""
     used = [r for r in ranges if r.count]
     if not used:
         nothing = Boxes.of(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, bool))
-        return ChunkBounds(np.zeros(0, np.int64), np.zeros(0, np.int64), nothing, nothing)
-    starts = np.concatenate([np.arange(r.start, r.start + r.count, CHUNK, dtype=np.int64) for r in used])
+        return ChunkBounds(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64), nothing, nothing)
+    firsts = [np.arange(r.start, r.start + r.count, CHUNK, dtype=np.int64) for r in used]
+    starts = np.concatenate(firsts)
+    roles = np.concatenate([np.full(len(f), r.role, np.int64) for f, r in zip(firsts, used)])
     sizes = np.diff(np.append(starts, len(triangles)))  # chunk i runs from starts[i] to starts[i + 1]
     positions = np.asarray(positions, np.float64)
     corners = [np.asarray(triangles[:, k], np.intp) for k in range(3)]
@@ -144,24 +153,31 @@ def chunk_bounds(positions: np.ndarray, triangles: np.ndarray, ranges, slack: np
             per_triangle = reduce(reduce(masked[0], masked[1]), masked[2])
             bounds.append(reduce.reduceat(per_triangle, starts) + sign * widen[:, None])
         boxes.append(Boxes.of(*bounds, count == 0))
-    return ChunkBounds(starts, sizes, boxes[0], boxes[1])
+    return ChunkBounds(starts, sizes, roles, boxes[0], boxes[1])
 
 
-def chunks_in_view(bounds: ChunkBounds, mvp: np.ndarray, w_min: float) -> np.ndarray:
+def chunks_in_view(bounds: ChunkBounds, mvp: np.ndarray, w_min: float, clipped=None) -> np.ndarray:
     """(C,) bool: False only where a chunk's finite corners and its directions all lie beyond one of the
-    view's planes by the margin (then so do all its triangles: it keeps what ``triangles_in_view`` keeps)."""
+    view's planes by the margin (then so do all its triangles: it keeps what ``triangles_in_view`` keeps),
+    or, for the chunks of the roles that the pass clips by a world plane of its own (``clipped``: (plane
+    (4,), roles), kept where plane · (x, 1) >= 0), beyond that plane."""
     seen = np.ones(len(bounds.starts), bool)
     for point_plane, direction_plane in clip_planes(mvp, w_min):
         seen &= ~(bounds.finite.beyond(point_plane) & bounds.directions.beyond(direction_plane))
+    if clipped is not None and clipped[1]:
+        plane = np.asarray(clipped[0], np.float64)
+        beyond = bounds.finite.beyond(plane) & bounds.directions.beyond(np.append(plane[:3], 0.0))
+        seen &= ~(beyond & np.isin(bounds.roles, list(clipped[1])))
     return seen
 
 
-def triangles_to_draw(bounds: ChunkBounds, mvp: np.ndarray, w_min: float) -> np.ndarray | None:
-    """(K,) bool: the triangles of the chunks in view, or None (draw them all) where the chunks out of
-    view hold fewer than ``MIN_LEFT_OUT`` of them, or the volume has fewer than ``MIN_TRIANGLES``."""
+def triangles_to_draw(bounds: ChunkBounds, mvp: np.ndarray, w_min: float, clipped=None) -> np.ndarray | None:
+    """(K,) bool: the triangles of the chunks in view (``chunks_in_view``, with the pass's own ``clipped``),
+    or None (draw them all) where the chunks left out hold fewer than ``MIN_LEFT_OUT`` of them, or the
+    volume has fewer than ``MIN_TRIANGLES``."""
     if bounds.sizes.sum() < MIN_TRIANGLES:
         return None
-    seen = chunks_in_view(bounds, mvp, w_min)
+    seen = chunks_in_view(bounds, mvp, w_min, clipped)
     if bounds.sizes[~seen].sum() < MIN_LEFT_OUT * bounds.sizes.sum():
         return None
     return np.repeat(seen, bounds.sizes)

@@ -140,7 +140,8 @@ class VolumeShadows:
             view_cull = {}
             if frame.snapped:  # its geometry shader runs for every triangle drawn: only those that may be seen
                 cull_started = time.perf_counter()
-                seen = triangles_to_draw(self.chunk_bounds(index, keep, source, dl), frame.mvp, frame.w_min)
+                seen = triangles_to_draw(self.chunk_bounds(index, keep, source, dl), frame.mvp, frame.w_min,
+                                         (frame.near_slab, COUNTING[chosen].slab_clipped))
                 if seen is not None:
                     volume = volume.in_view(seen)
                 view_cull = {"view_cull_ms": (time.perf_counter() - cull_started) * 1e3,
