@@ -75,8 +75,8 @@ def main(argv=None):
             triangles = len(bake.faces)
             volume_triangles = int(len(bake.volumes[0].indices))
             with Renderer(bake, args.depth) as renderer:
-                if args.lit_drawn:
-                    renderer.volume_programs.lit_deferred = None  # (programs are shared per context)
+                if args.lit_drawn:  # (programs are shared per context: for this process, which only benchmarks)
+                    renderer.volume_programs.lit_deferred = None
                 renderer.render(camera, "zfail", "stencil", measure=False)  # warm-up: upload, compile
                 for method in METHODS:
                     for backend in BACKENDS:

@@ -254,36 +254,95 @@ def renderer_ambient(bake, camera):
         return renderer.render(camera, lights=[], measure=False).image
 
 
-@pytest.mark.parametrize("backend", ["stencil", "counter"])
-def test_light_caps_beyond_the_near_plane_are_left_out_of_zpass_offset(backend, monkeypatch):
-    """z-pass-offset counts the light caps' part between the eye and the near plane only; the snapped
-    pipeline leaves out the chunks of them wholly beyond it (``viewcull``'s ``clipped``). Where the near plane
-    cuts a box (test_render_cases' ``near_plane_cuts_volume``), the caps it cuts still count: the counts are
-    those of drawing every triangle, and differ from leaving every light cap out."""
+@pytest.fixture(scope="module")
+def near_plane_cut():
+    """test_render_cases' ``near_plane_cuts_volume`` (the near plane cuts a box over a floor) with both
+    subdivided: light caps wholly beyond the near plane in many chunks, and some the near plane cuts."""
     import trimesh
 
+    box = trimesh.creation.box((1, 1, 1)).subdivide().subdivide()
+    box.apply_translation((0, 0.8, 0))
+    n = 24  # the floor as an n x n grid of quads over [-4, 4]^2
+    ticks = np.linspace(-4.0, 4.0, n + 1)
+    x, z = np.meshgrid(ticks, ticks, indexing="ij")
+    grid = np.stack([x.ravel(), np.zeros(x.size), z.ravel()], axis=1)
+    corner = (np.arange(n)[:, None] * (n + 1) + np.arange(n)[None, :]).ravel()
+    quads = np.stack([corner, corner + 1, corner + n + 2, corner + n + 1], axis=1)
+    floor = soup(grid, np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]]))
+    bake = svgeom.bake([box, floor], [(1, 4, 0.5, 1)])
+    return bake, Camera((0.75, 0.2, 0.0), (-3, 0.0, 0.2), (0, 1, 0), 60, 160, 120, near=0.35)
+
+
+def _left_out(result) -> int:
+    return sum(p.figures["triangles_outside_view"] for p in result.stats.passes_named("count"))
+
+
+@pytest.mark.parametrize("backend", ["stencil", "counter"])
+def test_light_caps_beyond_the_near_plane_are_left_out_of_zpass_offset(near_plane_cut, backend, monkeypatch):
+    """z-pass-offset counts the light caps' part between the eye and the near plane only; the snapped
+    pipeline leaves out the chunks of them wholly beyond it (``viewcull``'s ``clipped``): more than the view
+    alone leaves out, and the counts are those of drawing every triangle; the caps the near plane cuts
+    still count (leaving every light cap out changes the counts)."""
     import svrender.viewcull as viewcull
     import svrender.volumeshadows as volumeshadows
     from svgeom.volumes import LIGHT_CAP
 
-    box = trimesh.creation.box((1, 1, 1))
-    box.apply_translation((0, 0.8, 0))
-    floor = soup([[-4, 0, -4], [4, 0, -4], [4, 0, 4], [-4, 0, 4]], [[0, 2, 1], [0, 3, 2]])
-    box = box.subdivide().subdivide()  # light caps enough for chunks of them on both sides of the plane
-    bake = svgeom.bake([box, floor], [(1, 4, 0.5, 1)])
-    camera = Camera((0.75, 0.2, 0.0), (-3, 0.0, 0.2), (0, 1, 0), 60, 160, 120, near=0.35)
+    bake, camera = near_plane_cut
     monkeypatch.setattr(viewcull, "MIN_TRIANGLES", 0)
     monkeypatch.setattr(viewcull, "MIN_LEFT_OUT", 0.0)
     real = volumeshadows.triangles_to_draw
     with Renderer(bake, "snapped") as renderer:
         culled = renderer.render(camera, "zpass-offset", backend, measure=False)
         with monkeypatch.context() as patch:
+            patch.setattr(volumeshadows, "triangles_to_draw",  # the view's planes only
+                          lambda bounds, mvp, w_min, clipped: real(bounds, mvp, w_min, (clipped[0], frozenset())))
+            view_only = renderer.render(camera, "zpass-offset", backend, measure=False)
             patch.setattr(volumeshadows, "triangles_to_draw", lambda bounds, mvp, w_min, clipped: None)
             whole = renderer.render(camera, "zpass-offset", backend, measure=False)
             patch.setattr(volumeshadows, "triangles_to_draw",  # every light cap left out
                           lambda bounds, mvp, w_min, clipped: np.repeat(bounds.roles != LIGHT_CAP, bounds.sizes))
             capless = renderer.render(camera, "zpass-offset", backend, measure=False)
-        left_out = sum(p.figures["triangles_outside_view"] for p in culled.stats.passes_named("count"))
-    assert left_out > 0 and real is volumeshadows.triangles_to_draw
-    assert np.array_equal(culled.counts, whole.counts)
+    assert _left_out(culled) > _left_out(view_only) + 500  # the near plane's own test left caps out
+    assert np.array_equal(culled.counts, whole.counts) and np.array_equal(view_only.counts, whole.counts)
     assert not np.array_equal(capless.counts, whole.counts)  # the caps in the slab count: the test has teeth
+
+
+@pytest.mark.parametrize("backend", ["stencil", "counter"])
+def test_zfail_light_caps_beyond_the_near_plane_are_drawn_depth_free(near_plane_cut, backend, monkeypatch):
+    """A z-fail light cap fails GL_LESS against its own surface wherever it is drawn, so the snapped pipeline
+    draws the caps wholly beyond the near plane with no depth of their own (``volumeshadows.depth_free_caps``,
+    ``DrawRange.depth_free``): the counts and images are those of drawing them with their depth. The caps
+    the near plane cuts keep it (their part before the near plane must be dropped): drawing every cap
+    depth-free changes the counts."""
+    import svrender.volumeshadows as volumeshadows
+    from svgeom.volumes import LIGHT_CAP
+
+    bake, camera = near_plane_cut
+    real, chosen = volumeshadows.depth_free_caps, []
+    monkeypatch.setattr(volumeshadows, "depth_free_caps", lambda *a: chosen.append(real(*a)) or chosen[-1])
+    with Renderer(bake, "snapped") as renderer:
+        free = renderer.render(camera, "zfail", backend, measure=False)
+        with monkeypatch.context() as patch:
+            patch.setattr(volumeshadows, "depth_free_caps", lambda *a: None)
+            with_depth = renderer.render(camera, "zfail", backend, measure=False)
+            patch.setattr(volumeshadows, "depth_free_caps",  # every light cap, the cut ones too
+                          lambda bounds, frame, method, drawlist: np.repeat(bounds.roles == LIGHT_CAP, bounds.sizes))
+            all_free = renderer.render(camera, "zfail", backend, measure=False)
+    caps = np.asarray(renderer_caps_mask(bake, chosen[0]))
+    assert chosen[0] is not None and 0 < chosen[0][caps].sum() < caps.sum()  # some caps free, not the cut ones
+    assert np.array_equal(free.counts, with_depth.counts) and np.array_equal(free.image, with_depth.image)
+    assert not np.array_equal(all_free.counts, with_depth.counts)
+
+
+def renderer_caps_mask(bake, free):
+    """(K,) bool: the light caps among a draw list's triangles (``free`` is over the same K)."""
+    from svgeom.volumes import LIGHT_CAP
+    from svrender.drawlist import build_drawlist
+
+    drawlist = build_drawlist(bake.volumes[0], bake.faces)
+    assert len(drawlist.indices) == len(free)
+    mask = np.zeros(len(free), bool)
+    for r in drawlist.ranges:
+        if r.role == LIGHT_CAP:
+            mask[r.start:r.start + r.count] = True
+    return mask

@@ -68,8 +68,9 @@ def gl_info() -> dict:
 
 class Targets:
     """Framebuffers for one image size: RGBA8 colour, an R32F counter and an R32F fill target; and
-    ``scene``, the colour with an RGBA32F ``surface`` beside it, which the snapped pipeline's depth pass
-    fills for its deferred lit pass (``shaders.LIT_DEFERRED``).
+    ``scene``, the colour with an RGBA32F ``surface_tex`` beside it, which the snapped pipeline's depth pass
+    fills for its deferred lit pass (``shaders.LIT_DEFERRED``), made on first use (16 bytes a pixel that
+    the standard pipeline never needs).
 
     All share one ``GL_DEPTH24_STENCIL8`` renderbuffer (made with raw GL; moderngl's depth renderbuffer has
     no stencil). ``count`` and ``fill`` never write depth (their depth mask is off).
@@ -81,17 +82,34 @@ class Targets:
         self.color_tex = ctx.texture(size, 4)
         self.count_tex = ctx.texture(size, 1, dtype="f4")
         self.fill_tex = ctx.texture(size, 1, dtype="f4")
-        self.surface_tex = ctx.texture(size, 4, dtype="f4")
-        for tex in (self.count_tex, self.fill_tex, self.surface_tex):
+        for tex in (self.count_tex, self.fill_tex):
             tex.filter = (ctx.NEAREST, ctx.NEAREST)
         self.depth_stencil = rawgl.create_depth_stencil(*size)
         self._placeholders = []
         self.color = self._framebuffer(self.color_tex)
-        self.scene = self._framebuffer(self.color_tex, self.surface_tex)
+        self._scene = None  # (framebuffer, surface texture), made by ``scene``
         self.count = self._framebuffer(self.count_tex)
         self.fill = self._framebuffer(self.fill_tex)
         self.count.depth_mask = False
         self.fill.depth_mask = False
+
+    def _scene_target(self):
+        """(framebuffer, surface texture), made on the first call."""
+        if self._scene is None:
+            surface = self.ctx.texture((self.width, self.height), 4, dtype="f4")
+            surface.filter = (self.ctx.NEAREST, self.ctx.NEAREST)
+            self._scene = self._framebuffer(self.color_tex, surface), surface
+        return self._scene
+
+    @property
+    def scene(self):
+        """The colour and the surface texture (``surface_tex``) over the shared depth-stencil."""
+        return self._scene_target()[0]
+
+    @property
+    def surface_tex(self):
+        """Per pixel, what the snapped depth pass kept (``shaders.AMBIENT``'s ``surface``)."""
+        return self._scene_target()[1]
 
     def _framebuffer(self, *textures):
         # moderngl must believe the framebuffer has a depth attachment (so that clears and depth masks
@@ -105,7 +123,7 @@ class Targets:
     def release(self) -> None:
         # moderngl re-binds "the current framebuffer" after creating others: never leave a dead one current.
         parking_framebuffer(self.ctx).use()
-        for obj in (self.color, self.scene, self.count, self.fill, self.color_tex, self.count_tex, self.fill_tex,
-                    self.surface_tex, *self._placeholders):
+        for obj in (self.color, self.count, self.fill, self.color_tex, self.count_tex, self.fill_tex,
+                    *(self._scene or ()), *self._placeholders):
             obj.release()
         rawgl.delete_renderbuffer(self.depth_stencil)

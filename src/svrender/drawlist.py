@@ -33,6 +33,9 @@ class DrawRange:
     start: int  # in triangles
     count: int
     clockwise: bool = False  # drawn with glFrontFace(GL_CW) on the stencil path
+    #: Light caps that z-fail counts whatever their depth (``DrawList.in_view``'s ``depth_free``): drawn with
+    #: the depth test off, their depth never computed.
+    depth_free: bool = False
 
 
 @dataclass
@@ -71,16 +74,24 @@ class DrawList:
         roles = COUNTING[method].roles
         return [r for r in self.ranges if r.role in roles and r.count]
 
-    def in_view(self, keep: np.ndarray) -> "DrawList":
+    def in_view(self, keep: np.ndarray, depth_free: np.ndarray | None = None) -> "DrawList":
         """The same ranges holding only the triangles ``keep`` (K,) marks, in their order: those that may
-        cover a pixel of one view (``viewcull``); ``stats`` counts the ones left out."""
-        ranges, start = [], 0
+        cover a pixel of one view (``viewcull``); ``stats`` counts the ones left out. ``depth_free`` (K,):
+        the light caps z-fail counts whatever their depth in this view (``volumeshadows``): each light-cap
+        range is split in two, those first (``DrawRange.depth_free``), then the others."""
+        ranges, start, pieces = [], 0, []
         for r in self.ranges:
-            count = int(np.count_nonzero(keep[r.start:r.start + r.count]))
-            ranges.append(DrawRange(r.role, r.multiplicity, start, count, r.clockwise))
-            start += count
+            rows = r.start + np.flatnonzero(keep[r.start:r.start + r.count])
+            parts = [(rows, False)]
+            if depth_free is not None and r.role == LIGHT_CAP:
+                free = depth_free[rows]
+                parts = [(rows[free], True), (rows[~free], False)]
+            for part, free in parts:
+                ranges.append(DrawRange(r.role, r.multiplicity, start, len(part), r.clockwise, free))
+                pieces.append(part)
+                start += len(part)
         stats = {**self.stats, "triangles": start, "outside_view": len(self.indices) - start}
-        kept = np.flatnonzero(keep)  # then taken: a third of the time of boolean indexing of the rows
+        kept = np.concatenate(pieces) if pieces else np.zeros(0, np.int64)  # taken: faster than a boolean mask
         return DrawList(self.volume, np.take(self.indices, kept, axis=0), np.take(self.signed, kept), ranges, stats,
                         self.scene_faces)
 

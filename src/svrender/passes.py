@@ -11,9 +11,11 @@
      the complement, ``>=`` (a blended fragment must pass the depth test, so "depth fail" is expressed as
      the opposite test). One draw per depth-clamp state (and batch).
    Depth clamp and clipping per range, stencil ops and the counter's test: the method's
-   ``counting.CountingMethod``.
-3. ``lit``: diffuse + specular added (blend ONE, ONE) where the count is 0, depth test ``==`` against the
-   depth pass (the same triangles through the same pipeline).
+   ``counting.CountingMethod``. On the snapped pipeline, z-fail's light caps wholly beyond the near plane
+   are drawn depth-free (``DrawRange.depth_free``: the test NEVER for the stencil, ALWAYS for the counter).
+3. ``lit``: diffuse + specular added (blend ONE, ONE) where the count is 0: on the standard pipeline the
+   scene again, depth test ``==`` against the depth pass (the same triangles through the same pipeline);
+   on the snapped one deferred, one triangle over the screen shading what the depth pass kept.
 Every pass sets its state through ``gl_pass``; the frame's ``programs`` are the standard or the snapped
 pipeline (``Renderer(depth=...)``).
 ``fill``: the same volume draws with the depth test off, under a samples query, adding |m| into an R32F
@@ -61,7 +63,13 @@ class Programs:
         #: The snapped pipeline's lit pass, deferred (``shaders.LIT_DEFERRED``), and the one triangle over the
         #: screen it draws; None on the standard pipeline, whose lit pass draws the scene (``lit``).
         self.lit_deferred = self.over_screen = None
+        #: The snapped count programs for depth-free ranges (``DrawRange.depth_free``); None on the standard one.
+        self.stencil_free = self.counter_free = None
         if snapped:
+            self.stencil_free, self.counter_free = (
+                ctx.program(vertex_shader=shaders.SNAPPED_VERTEX, geometry_shader=shaders.SNAPPED_GEOMETRY,
+                            fragment_shader=shaders.fragment(source, True, depth_free=True))
+                for source in (shaders.STENCIL_COUNT, shaders.COUNTER))
             self.lit_deferred = ctx.program(vertex_shader=shaders.DEFERRED_VERTEX, fragment_shader=shaders.LIT_DEFERRED)
             self.over_screen = ctx.vertex_array(self.lit_deferred, [])
 
@@ -141,10 +149,11 @@ class GpuVolume:
                                     self.ibo)
         self._view = None  # (arrays, index buffer, multiplicities) for ``in_view``, made on first use
 
-    def in_view(self, keep: np.ndarray) -> "VolumeInView":
-        """The triangles ``keep`` (K,) marks (``DrawList.in_view``), written to index and multiplicity
-        buffers this volume keeps for them (rewritten by each call: the last one's view is the one drawn)."""
-        drawlist = self.drawlist.in_view(keep)
+    def in_view(self, keep: np.ndarray, depth_free: np.ndarray | None = None) -> "VolumeInView":
+        """The triangles ``keep`` (K,) marks (``DrawList.in_view``, with its ``depth_free``), written to index
+        and multiplicity buffers this volume keeps for them (rewritten by each call: the last one's view is
+        the one drawn)."""
+        drawlist = self.drawlist.in_view(keep, depth_free)
         if self._view is None:
             ctx, attributes = self.arrays.ctx, self.arrays.attributes
             ibo, mult = ctx.buffer(reserve=max(self.ibo.size, 12)), ctx.buffer(reserve=max(self.mult_ssbo.size, 4))
@@ -307,10 +316,11 @@ def _draw_batched(frame: Frame, arrays, program, start: int, count: int, hand_ov
 
 
 def _segments(drawlist: DrawList, method: str):
-    """Maximal runs of consecutive ranges that share a raster state: [(state, start, count)]."""
+    """Maximal runs of consecutive ranges that share a raster state and depth-freedom (``DrawRange.depth_free``):
+    [((state, depth free), start, count)]."""
     runs = []
     for r in drawlist.ranges_for(method):
-        state = COUNTING[method].raster_state(r.role)
+        state = COUNTING[method].raster_state(r.role), r.depth_free
         if runs and runs[-1][0] == state and runs[-1][1] + runs[-1][2] == r.start:
             runs[-1][2] += r.count
         else:
@@ -419,19 +429,42 @@ def _draw_scene(frame: Frame, scene: GpuScene, program) -> int:
     return _draw_batched(frame, scene.arrays(program), program, 0, scene.n_faces, _HandOver(frame))
 
 
-def _draw_counter(frame: Frame, volume: GpuVolume, method: str, name: str, absolute: bool, sign: float):
+def _depth_free_program(frame: Frame, program, light, **uniforms):
+    """The depth-free twin (``Programs.stencil_free``, ``counter_free``) of a count ``program``, prepared for
+    this frame and ``light`` with the pass's own ``uniforms``."""
+    prepare_program(program, frame, light)
+    for name, value in uniforms.items():
+        set_uniform(program, name, value)
+    return program
+
+
+def _draw_counter(frame: Frame, volume: GpuVolume, method: str, name: str, absolute: bool, sign: float,
+                  depth_test: str | None = None):
     """Draw every range of ``method`` with the counter program, one draw per raster state (and batch,
     ``_batches``); each triangle adds its multiplicity (``absolute``: its magnitude, for fill) times
-    ``sign``. Returns (draws, timing)."""
+    ``sign``. A depth-free range (z-fail's light caps beyond the near plane: always behind the visible
+    surface, ``DrawRange.depth_free``) is drawn with ``Programs.counter_free`` and the pass's ``depth_test``
+    (None: off) turned to ALWAYS: it adds everywhere, as the test would have let it. Returns (draws, timing)."""
     program = frame.programs.counter
-    set_uniform(program, "u_absolute", int(absolute))
-    set_uniform(program, "u_sign", sign)
+    uniforms = {"u_absolute": int(absolute), "u_sign": sign}
+    for key, value in uniforms.items():
+        set_uniform(program, key, value)
+    free = None
     volume.mult_ssbo.bind_to_storage_buffer(0)
     draws, hand_over = 0, _HandOver(frame)
     with Timed(frame, name, samples=True) as timed:
-        for state, start, count in _segments(volume.drawlist, method):
-            _apply_raster_state(state, program, frame)
-            draws += _draw_batched(frame, volume.arrays(program), program, start, count, hand_over)
+        for (state, depth_free), start, count in _segments(volume.drawlist, method):
+            drawing = program
+            if depth_free:
+                if free is None:
+                    free = _depth_free_program(frame, frame.programs.counter_free, volume.drawlist.light, **uniforms)
+                drawing = free
+                if depth_test is not None:
+                    frame.ctx.depth_func = "1"
+            _apply_raster_state(state, drawing, frame)
+            draws += _draw_batched(frame, volume.arrays(drawing), drawing, start, count, hand_over)
+            if depth_free and depth_test is not None:
+                frame.ctx.depth_func = depth_test
     return draws, timed
 
 
@@ -461,13 +494,21 @@ def stencil_count(frame: Frame, volume: GpuVolume, method: str, offset: int, ind
         rawgl.stencil_func("always", 0, 0xFF)
         for face, stencil_fail, depth_fail, depth_pass in COUNTING[method].stencil_ops:
             rawgl.stencil_op(face, stencil_fail, depth_fail, depth_pass)
-        draws, hand_over = 0, _HandOver(frame)
+        draws, hand_over, free = 0, _HandOver(frame), None
         with Timed(frame, "count", samples=True) as timed:
             for r in dl.ranges_for(method):
-                _apply_raster_state(COUNTING[method].raster_state(r.role), program, frame)
+                drawing = program
+                if r.depth_free:  # z-fail's light caps beyond the near plane fail the test wherever they are
+                    if free is None:
+                        free = _depth_free_program(frame, frame.programs.stencil_free, dl.light)
+                    drawing = free
+                    frame.ctx.depth_func = "0"  # NEVER: the depth-fail ops, the test before the shader
+                _apply_raster_state(COUNTING[method].raster_state(r.role), drawing, frame)
                 rawgl.front_face_clockwise(r.clockwise)
-                draws += _draw_batched(frame, volume.arrays(program), program, r.start, r.count, hand_over,
+                draws += _draw_batched(frame, volume.arrays(drawing), drawing, r.start, r.count, hand_over,
                                        r.multiplicity)
+                if r.depth_free:
+                    frame.ctx.depth_func = "<"
     return timed.stats("count", draws, light=index, method=method, backend="stencil"), timed.samples
 
 
@@ -491,7 +532,8 @@ def counter_count(frame: Frame, volume: GpuVolume, method: str, offset: int, ind
     with gl_pass(frame, fbo, frame.programs.counter, volume.drawlist.light, depth_test=counting.counter_depth_test,
                  blend="add"):
         fbo.clear(float(offset), 0.0, 0.0, 0.0)
-        draws, timed = _draw_counter(frame, volume, method, "count", absolute=False, sign=counting.counter_sign)
+        draws, timed = _draw_counter(frame, volume, method, "count", absolute=False, sign=counting.counter_sign,
+                                     depth_test=counting.counter_depth_test)
     return timed.stats("count", draws, light=index, method=method, backend="counter"), timed.samples
 
 

@@ -2,9 +2,10 @@
 (``SNAPPED_VERTEX`` + ``SNAPPED_GEOMETRY`` + the same fragment shader with ``fragment(..., True)``), used
 by the shadow-volume passes on rasterisers that snap coverage but not depth (see below).
 
-Within a pipeline one vertex stage serves every program (scene and volumes alike). Why: the depth pass,
-the lit pass and the light caps of the z-fail count must produce bit-identical depths for the same
-triangle; ``invariant gl_Position`` guarantees that only when the same expression computes it from the
+Within a pipeline one vertex stage serves every program that draws the scene or a volume (the snapped
+pipeline's deferred lit pass draws one triangle over the screen, ``DEFERRED_VERTEX``). Why: the depth pass,
+the standard pipeline's lit pass and the light caps of the z-fail count must produce bit-identical depths
+for the same triangle; ``invariant gl_Position`` guarantees that only when the same expression computes it from the
 same inputs. The shader also does the Doom 3 BFG extrusion: a vertex with
 w = 0 in the bake's extended buffer goes to the point at infinity ``(v.xyz * L.w - L.xyz, 0)`` — for the
 scene's own vertices (w = 1) it is the identity, so the scene and the volumes share one vertex buffer. A
@@ -155,8 +156,9 @@ void main() {
 # come from exact edge functions of the snapped corners (small dyadic numbers, whose products float64
 # holds exactly) and are evaluated in float64 — the value of the plane that decided coverage, not an
 # extrapolation from another one. Near-plane clipping
-# becomes a per-pixel test on that depth (discard below 0), depth clamp a clamp; the scene, the light caps
-# and the lit pass go through the same code, so a light cap's depth equals its surface's bit for bit.
+# becomes a per-pixel test on that depth (discard below 0), depth clamp a clamp; the scene and the light
+# caps go through the same code, so a light cap's depth equals its surface's bit for bit (the lit pass is
+# deferred: LIT_DEFERRED below).
 
 SNAPPED_VERTEX = """
 #version 430
@@ -355,9 +357,18 @@ void main() {
 """
 
 
-def fragment(source: str, snapped: bool) -> str:
+# The fragment header of the snapped pipeline's depth-free draws: triangles whose depth test result is known
+# without their depth (z-fail's light caps wholly beyond the near plane: ``passes`` draws them with the
+# depth test NEVER or ALWAYS), so the fragment shader does not compute it and the test runs before it.
+_DEPTH_FREE_FRAGMENT = """
+#define FRAGMENT_DEPTH()
+"""
+
+
+def fragment(source: str, snapped: bool, depth_free: bool = False) -> str:
     """A fragment shader for the rasteriser's own depth (the standard pipeline, ``VERTEX``) or for the
-    snapped pipeline (``SNAPPED_VERTEX`` + ``SNAPPED_GEOMETRY``): the sources above use ``FRAGMENT_DEPTH()``
-    and ``WORLD``, which each variant defines."""
-    header = _SNAPPED_FRAGMENT if snapped else _RASTERISED_FRAGMENT
+    snapped pipeline (``SNAPPED_VERTEX`` + ``SNAPPED_GEOMETRY``), there with the snapped depth or, for the
+    count programs, ``depth_free``: the sources above use ``FRAGMENT_DEPTH()`` and ``WORLD``, which each
+    variant defines (the depth-free one only the former: the count programs read no ``WORLD``)."""
+    header = (_DEPTH_FREE_FRAGMENT if depth_free else _SNAPPED_FRAGMENT) if snapped else _RASTERISED_FRAGMENT
     return source.replace("#version 430\n", "#version 430\n" + header, 1)

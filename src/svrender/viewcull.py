@@ -165,10 +165,16 @@ def chunks_in_view(bounds: ChunkBounds, mvp: np.ndarray, w_min: float, clipped=N
     for point_plane, direction_plane in clip_planes(mvp, w_min):
         seen &= ~(bounds.finite.beyond(point_plane) & bounds.directions.beyond(direction_plane))
     if clipped is not None and clipped[1]:
-        plane = np.asarray(clipped[0], np.float64)
-        beyond = bounds.finite.beyond(plane) & bounds.directions.beyond(np.append(plane[:3], 0.0))
-        seen &= ~(beyond & np.isin(bounds.roles, list(clipped[1])))
+        seen &= ~chunks_beyond(bounds, *clipped)
     return seen
+
+
+def chunks_beyond(bounds: ChunkBounds, plane: np.ndarray, roles) -> np.ndarray:
+    """(C,) bool: the chunk is of one of ``roles`` and lies wholly beyond the world ``plane`` (4,) — where
+    plane · (x, 1) < 0 for its finite corners and plane · (d, 0) < 0 for its directions — by the margin."""
+    plane = np.asarray(plane, np.float64)
+    beyond = bounds.finite.beyond(plane) & bounds.directions.beyond(np.append(plane[:3], 0.0))
+    return beyond & np.isin(bounds.roles, list(roles))
 
 
 def triangles_to_draw(bounds: ChunkBounds, mvp: np.ndarray, w_min: float, clipped=None) -> np.ndarray | None:

@@ -17,7 +17,7 @@ import numpy as np
 
 from svgeom.cull import BOX_PAD, object_geometry
 from svgeom.errors import BadInput
-from svgeom.volumes import extended_vertices, plane_is_set
+from svgeom.volumes import LIGHT_CAP, extended_vertices, plane_is_set
 
 from . import passes
 from .camera import Camera, boxes_in_view
@@ -28,7 +28,7 @@ from .methods import METHODS, choose_method
 from .renderer import BACKENDS, STENCIL_RANGE, Renderer, RenderResult, light_color, make_mask
 from .stats import FillFigures, LightStats, PassStats, RenderStats, record_dict
 from .techniques import register
-from .viewcull import ChunkBounds, chunk_bounds, extrusion_slack, triangles_to_draw
+from .viewcull import ChunkBounds, chunk_bounds, chunks_beyond, extrusion_slack, triangles_to_draw
 
 
 @register("volumes", "exact stencil shadow volumes from the bake (default)",
@@ -140,10 +140,12 @@ class VolumeShadows:
             view_cull = {}
             if frame.snapped:  # its geometry shader runs for every triangle drawn: only those that may be seen
                 cull_started = time.perf_counter()
-                seen = triangles_to_draw(self.chunk_bounds(index, keep, source, dl), frame.mvp, frame.w_min,
-                                         (frame.near_slab, COUNTING[chosen].slab_clipped))
-                if seen is not None:
-                    volume = volume.in_view(seen)
+                bounds = self.chunk_bounds(index, keep, source, dl)
+                clipped = frame.near_slab, COUNTING[chosen].slab_clipped
+                seen = triangles_to_draw(bounds, frame.mvp, frame.w_min, clipped)
+                free = depth_free_caps(bounds, frame, chosen, dl)
+                if seen is not None or free is not None:
+                    volume = volume.in_view(np.ones(len(dl.indices), bool) if seen is None else seen, free)
                 view_cull = {"view_cull_ms": (time.perf_counter() - cull_started) * 1e3,
                              "triangles_outside_view": volume.drawlist.stats.get("outside_view", 0)}
             fill_pass, per_pixel = (passes.fill(frame, volume, chosen, backend, index) if measure else (None, None))
@@ -240,6 +242,22 @@ def moved_positions(volume) -> np.ndarray | None:
     positions[moved, :3] = volume.extended_vertices()[moved, :3]
     positions[moved, 3] = 2.0
     return positions
+
+
+def depth_free_caps(bounds: ChunkBounds, frame, method: str, drawlist) -> np.ndarray | None:
+    """(K,) bool: the light caps that z-fail counts whatever their depth in this frame, or None (none, or not
+    z-fail). A light cap is drawn with its scene triangle's vertices in its order, so its depth is that
+    triangle's bit for bit, never below what the depth pass kept: GL_LESS fails wherever it is drawn —
+    unless its fragment shader drops it before the near plane, or the frame's scene is clipped (a mirror's
+    reflected frame), or it matched no scene triangle. So in a frame without a scene clip, of a draw list
+    whose caps all matched, the caps of the chunks wholly beyond the near plane (``viewcull.chunks_beyond``)
+    fail it everywhere: drawn depth-free (``DrawRange.depth_free``: the test NEVER or ALWAYS, no depth
+    computed, the test before the fragment shader) they count the same."""
+    if (not COUNTING[method].behind or frame.scene_clip is not None or drawlist.stats.get("light_caps_unmatched")
+            or not len(bounds.starts)):
+        return None
+    free = chunks_beyond(bounds, frame.near_slab, {LIGHT_CAP})
+    return np.repeat(free, bounds.sizes) if free.any() else None
 
 
 def _fill_figures(fill_pass: PassStats | None, passed: int, backend: str, method: str) -> FillFigures:
