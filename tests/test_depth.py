@@ -314,24 +314,65 @@ def test_zfail_light_caps_beyond_the_near_plane_are_drawn_depth_free(near_plane_
     ``DrawRange.depth_free``): the counts and images are those of drawing them with their depth. The caps
     the near plane cuts keep it (their part before the near plane must be dropped): drawing every cap
     depth-free changes the counts."""
+    import svrender.viewcull as viewcull
     import svrender.volumeshadows as volumeshadows
     from svgeom.volumes import LIGHT_CAP
 
     bake, camera = near_plane_cut
+    monkeypatch.setattr(viewcull, "MIN_TRIANGLES", 0)  # (a small volume is drawn whole, depth and all)
     real, chosen = volumeshadows.depth_free_caps, []
     monkeypatch.setattr(volumeshadows, "depth_free_caps", lambda *a: chosen.append(real(*a)) or chosen[-1])
     with Renderer(bake, "snapped") as renderer:
-        free = renderer.render(camera, "zfail", backend, measure=False)
+        free = renderer.render(camera, "zfail", backend, measure=True)  # the fill pass and its figures too
         with monkeypatch.context() as patch:
             patch.setattr(volumeshadows, "depth_free_caps", lambda *a: None)
-            with_depth = renderer.render(camera, "zfail", backend, measure=False)
+            with_depth = renderer.render(camera, "zfail", backend, measure=True)
             patch.setattr(volumeshadows, "depth_free_caps",  # every light cap, the cut ones too
                           lambda bounds, frame, method, drawlist: np.repeat(bounds.roles == LIGHT_CAP, bounds.sizes))
             all_free = renderer.render(camera, "zfail", backend, measure=False)
     caps = np.asarray(renderer_caps_mask(bake, chosen[0]))
     assert chosen[0] is not None and 0 < chosen[0][caps].sum() < caps.sum()  # some caps free, not the cut ones
     assert np.array_equal(free.counts, with_depth.counts) and np.array_equal(free.image, with_depth.image)
+    figures = [[(p.name, p.fill, p.figures.get("volume_fragments_weighted")) for p in result.stats.passes
+                if p.name in ("fill", "count")] for result in (free, with_depth)]
+    assert figures[0] == figures[1]
     assert not np.array_equal(all_free.counts, with_depth.counts)
+
+
+@pytest.mark.parametrize("backend", ["stencil", "counter"])
+def test_depth_free_caps_of_reversed_winding_and_two_lights_count_the_same(near_plane_cut, backend, monkeypatch):
+    """The depth-free light caps (above) with the floor wound the other way — its caps drawn in reversed
+    ranges (glFrontFace(GL_CW), negative multiplicities) — and two lights in one frame: the same counts,
+    images and fill figures as drawing them with their depth."""
+    import trimesh
+
+    import svrender.viewcull as viewcull
+    import svrender.volumeshadows as volumeshadows
+    from svrender.drawlist import build_drawlist
+
+    _, camera = near_plane_cut
+    box = trimesh.creation.box((1, 1, 1)).subdivide().subdivide()
+    box.apply_translation((0, 0.8, 0))
+    ticks = np.linspace(-4.0, 4.0, 17)
+    x, z = np.meshgrid(ticks, ticks, indexing="ij")
+    grid = np.stack([x.ravel(), np.zeros(x.size), z.ravel()], axis=1)
+    corner = (np.arange(16)[:, None] * 17 + np.arange(16)[None, :]).ravel()
+    quads = np.stack([corner, corner + 1, corner + 18, corner + 17], axis=1)
+    floor = soup(grid, np.concatenate([quads[:, [0, 2, 1]], quads[:, [0, 3, 2]]]))  # wound downward
+    bake = svgeom.bake([box, floor], [(1, 4, 0.5, 1), (-2, 3, 1, 1)])
+    monkeypatch.setattr(viewcull, "MIN_TRIANGLES", 0)  # (a small volume is drawn whole, depth and all)
+    assert all(build_drawlist(volume, bake.faces).stats["light_caps_reversed"] > 100 for volume in bake.volumes)
+    real, chosen, results = volumeshadows.depth_free_caps, [], []
+    for depth_free in (lambda *a: chosen.append(real(*a)) or chosen[-1], lambda *a: None):
+        monkeypatch.setattr(volumeshadows, "depth_free_caps", depth_free)
+        with Renderer(bake, "snapped") as renderer:
+            results.append(renderer.render(camera, "zfail", backend, measure=True))
+    free, with_depth = results
+    assert len(chosen) == 2 and all(c is not None and c.sum() > 100 for c in chosen)  # both lights' caps
+    assert np.array_equal(free.counts, with_depth.counts) and np.array_equal(free.image, with_depth.image)
+    figures = [[(p.name, p.light, p.fill) for p in result.stats.passes if p.name in ("fill", "count")]
+               for result in results]
+    assert figures[0] == figures[1]
 
 
 def renderer_caps_mask(bake, free):

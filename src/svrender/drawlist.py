@@ -34,7 +34,8 @@ class DrawRange:
     count: int
     clockwise: bool = False  # drawn with glFrontFace(GL_CW) on the stencil path
     #: Light caps that z-fail counts whatever their depth (``DrawList.in_view``'s ``depth_free``): drawn with
-    #: the depth test off, their depth never computed.
+    #: the depth test NEVER (stencil: the depth-fail ops) or ALWAYS (counter), their depth never computed —
+    #: not with the test off, under which the stencil would take the depth-pass ops (keep, in z-fail).
     depth_free: bool = False
 
 

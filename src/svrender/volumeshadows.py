@@ -19,7 +19,7 @@ from svgeom.cull import BOX_PAD, object_geometry
 from svgeom.errors import BadInput
 from svgeom.volumes import LIGHT_CAP, extended_vertices, plane_is_set
 
-from . import passes
+from . import passes, viewcull
 from .camera import Camera, boxes_in_view
 from .context import gl_info
 from .counting import COUNTING
@@ -252,9 +252,12 @@ def depth_free_caps(bounds: ChunkBounds, frame, method: str, drawlist) -> np.nda
     reflected frame), or it matched no scene triangle. So in a frame without a scene clip, of a draw list
     whose caps all matched, the caps of the chunks wholly beyond the near plane (``viewcull.chunks_beyond``)
     fail it everywhere: drawn depth-free (``DrawRange.depth_free``: the test NEVER or ALWAYS, no depth
-    computed, the test before the fragment shader) they count the same."""
+    computed, the test before the fragment shader) they count the same. Not for a volume of fewer than
+    ``viewcull.MIN_TRIANGLES``, drawn whole and untested: rewriting its buffers each frame and the program
+    switches cost what its caps' depth did (the demo's view, z-fail, a scratch A/B: 1.67 -> 1.77x the count
+    pass with llvmpipe's own depth, stencil; 1.51 -> 1.58x counter)."""
     if (not COUNTING[method].behind or frame.scene_clip is not None or drawlist.stats.get("light_caps_unmatched")
-            or not len(bounds.starts)):
+            or bounds.sizes.sum() < viewcull.MIN_TRIANGLES):
         return None
     free = chunks_beyond(bounds, frame.near_slab, {LIGHT_CAP})
     return np.repeat(free, bounds.sizes) if free.any() else None
