@@ -310,33 +310,43 @@ def test_light_caps_beyond_the_near_plane_are_left_out_of_zpass_offset(near_plan
 @pytest.mark.parametrize("backend", ["stencil", "counter"])
 def test_zfail_light_caps_beyond_the_near_plane_are_drawn_depth_free(near_plane_cut, backend, monkeypatch):
     """A z-fail light cap fails GL_LESS against its own surface wherever it is drawn, so the snapped pipeline
-    draws the caps wholly beyond the near plane with no depth of their own (``volumeshadows.depth_free_caps``,
-    ``DrawRange.depth_free``): the counts and images are those of drawing them with their depth. The caps
-    the near plane cuts keep it (their part before the near plane must be dropped): drawing every cap
-    depth-free changes the counts."""
+    draws the caps wholly beyond the near plane with no depth of their own (``volumeshadows.depth_free_chunks``,
+    ``DrawRange.depth_free``): the counts, images and fill figures are those of drawing them with their
+    depth — where the near plane cuts the box (the buffers rewritten, each light-cap range split) and from
+    afar (every cap depth-free: the volume's own buffers, its ranges flagged). The caps the near plane cuts
+    keep their depth (their part before the near plane must be dropped): drawing every cap depth-free
+    there changes the counts."""
+    import svrender.passes as passes
     import svrender.viewcull as viewcull
     import svrender.volumeshadows as volumeshadows
     from svgeom.volumes import LIGHT_CAP
 
-    bake, camera = near_plane_cut
+    bake, near = near_plane_cut
+    afar = Camera((5.0, 4.0, 6.0), (0.0, 0.5, 0.0), (0, 1, 0), 45, 160, 120)
     monkeypatch.setattr(viewcull, "MIN_TRIANGLES", 0)  # (a small volume is drawn whole, depth and all)
-    real, chosen = volumeshadows.depth_free_caps, []
-    monkeypatch.setattr(volumeshadows, "depth_free_caps", lambda *a: chosen.append(real(*a)) or chosen[-1])
+    real, chosen, flagged = volumeshadows.depth_free_chunks, [], []
+    monkeypatch.setattr(volumeshadows, "depth_free_chunks",
+                        lambda bounds, *rest: chosen.append((bounds, real(bounds, *rest))) or chosen[-1][1])
+    whole = passes.GpuVolume.with_light_caps_depth_free
+    monkeypatch.setattr(passes.GpuVolume, "with_light_caps_depth_free", lambda self: flagged.append(1) or whole(self))
     with Renderer(bake, "snapped") as renderer:
-        free = renderer.render(camera, "zfail", backend, measure=True)  # the fill pass and its figures too
+        free = [renderer.render(camera, "zfail", backend, measure=True) for camera in (near, afar)]
         with monkeypatch.context() as patch:
-            patch.setattr(volumeshadows, "depth_free_caps", lambda *a: None)
-            with_depth = renderer.render(camera, "zfail", backend, measure=True)
-            patch.setattr(volumeshadows, "depth_free_caps",  # every light cap, the cut ones too
-                          lambda bounds, frame, method, drawlist: np.repeat(bounds.roles == LIGHT_CAP, bounds.sizes))
-            all_free = renderer.render(camera, "zfail", backend, measure=False)
-    caps = np.asarray(renderer_caps_mask(bake, chosen[0]))
-    assert chosen[0] is not None and 0 < chosen[0][caps].sum() < caps.sum()  # some caps free, not the cut ones
-    assert np.array_equal(free.counts, with_depth.counts) and np.array_equal(free.image, with_depth.image)
-    figures = [[(p.name, p.fill, p.figures.get("volume_fragments_weighted")) for p in result.stats.passes
-                if p.name in ("fill", "count")] for result in (free, with_depth)]
-    assert figures[0] == figures[1]
-    assert not np.array_equal(all_free.counts, with_depth.counts)
+            patch.setattr(volumeshadows, "depth_free_chunks", lambda *a: None)
+            with_depth = [renderer.render(camera, "zfail", backend, measure=True) for camera in (near, afar)]
+            patch.setattr(volumeshadows, "depth_free_chunks",  # every light cap, the cut ones too
+                          lambda bounds, frame, method, drawlist: bounds.roles == LIGHT_CAP)
+            all_free = renderer.render(near, "zfail", backend, measure=False)
+    (bounds, cut), (_, from_afar) = chosen
+    caps = bounds.roles == LIGHT_CAP
+    assert 0 < cut[caps].sum() < caps.sum() and from_afar[caps].all()  # some caps free up close, all from afar
+    assert flagged == [1]  # from afar: the whole volume's own buffers
+    for a, b in zip(free, with_depth):
+        assert np.array_equal(a.counts, b.counts) and np.array_equal(a.image, b.image)
+        figures = [[(p.name, p.fill, p.figures.get("volume_fragments_weighted")) for p in result.stats.passes
+                    if p.name in ("fill", "count")] for result in (a, b)]
+        assert figures[0] == figures[1]
+    assert not np.array_equal(all_free.counts, with_depth[0].counts)
 
 
 @pytest.mark.parametrize("backend", ["stencil", "counter"])
@@ -348,6 +358,7 @@ def test_depth_free_caps_of_reversed_winding_and_two_lights_count_the_same(near_
 
     import svrender.viewcull as viewcull
     import svrender.volumeshadows as volumeshadows
+    from svgeom.volumes import LIGHT_CAP
     from svrender.drawlist import build_drawlist
 
     _, camera = near_plane_cut
@@ -362,28 +373,16 @@ def test_depth_free_caps_of_reversed_winding_and_two_lights_count_the_same(near_
     bake = svgeom.bake([box, floor], [(1, 4, 0.5, 1), (-2, 3, 1, 1)])
     monkeypatch.setattr(viewcull, "MIN_TRIANGLES", 0)  # (a small volume is drawn whole, depth and all)
     assert all(build_drawlist(volume, bake.faces).stats["light_caps_reversed"] > 100 for volume in bake.volumes)
-    real, chosen, results = volumeshadows.depth_free_caps, [], []
-    for depth_free in (lambda *a: chosen.append(real(*a)) or chosen[-1], lambda *a: None):
-        monkeypatch.setattr(volumeshadows, "depth_free_caps", depth_free)
+    real, chosen, results = volumeshadows.depth_free_chunks, [], []
+    for depth_free in (lambda bounds, *rest: chosen.append((bounds, real(bounds, *rest))) or chosen[-1][1],
+                       lambda *a: None):
+        monkeypatch.setattr(volumeshadows, "depth_free_chunks", depth_free)
         with Renderer(bake, "snapped") as renderer:
             results.append(renderer.render(camera, "zfail", backend, measure=True))
     free, with_depth = results
-    assert len(chosen) == 2 and all(c is not None and c.sum() > 100 for c in chosen)  # both lights' caps
+    assert len(chosen) == 2  # both lights' caps, in chunks of 32
+    assert all(c is not None and c[b.roles == LIGHT_CAP].sum() > 3 for b, c in chosen)
     assert np.array_equal(free.counts, with_depth.counts) and np.array_equal(free.image, with_depth.image)
     figures = [[(p.name, p.light, p.fill) for p in result.stats.passes if p.name in ("fill", "count")]
                for result in results]
     assert figures[0] == figures[1]
-
-
-def renderer_caps_mask(bake, free):
-    """(K,) bool: the light caps among a draw list's triangles (``free`` is over the same K)."""
-    from svgeom.volumes import LIGHT_CAP
-    from svrender.drawlist import build_drawlist
-
-    drawlist = build_drawlist(bake.volumes[0], bake.faces)
-    assert len(drawlist.indices) == len(free)
-    mask = np.zeros(len(free), bool)
-    for r in drawlist.ranges:
-        if r.role == LIGHT_CAP:
-            mask[r.start:r.start + r.count] = True
-    return mask

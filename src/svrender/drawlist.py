@@ -16,7 +16,7 @@ winding, light caps with reversed winding. ``signed`` holds each triangle's mult
 reversed light caps, for the counter backend's one-draw-per-range path.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -95,6 +95,12 @@ class DrawList:
         kept = np.concatenate(pieces) if pieces else np.zeros(0, np.int64)  # taken: faster than a boolean mask
         return DrawList(self.volume, np.take(self.indices, kept, axis=0), np.take(self.signed, kept), ranges, stats,
                         self.scene_faces)
+
+    def with_light_caps_depth_free(self) -> "DrawList":
+        """The same triangles, every light-cap range depth-free (``DrawRange.depth_free``): what ``in_view``
+        makes when every light cap is, without rewriting a buffer."""
+        ranges = [replace(r, depth_free=True) if r.role == LIGHT_CAP else r for r in self.ranges]
+        return replace(self, ranges=ranges)
 
     @property
     def max_multiplicity(self) -> int:

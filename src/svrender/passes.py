@@ -164,6 +164,11 @@ class GpuVolume:
             mult.write(np.ascontiguousarray(drawlist.signed, np.int32).tobytes())
         return VolumeInView(drawlist, arrays, mult)
 
+    def with_light_caps_depth_free(self) -> "VolumeInView":
+        """The whole volume, its light caps depth-free (``DrawList.with_light_caps_depth_free``), drawn from
+        its own buffers."""
+        return VolumeInView(self.drawlist.with_light_caps_depth_free(), self.arrays, self.mult_ssbo)
+
     def release(self):
         self.arrays.release()
         for obj in (self.ibo, self.mult_ssbo, self.clamp_vbo):

@@ -143,9 +143,14 @@ class VolumeShadows:
                 bounds = self.chunk_bounds(index, keep, source, dl)
                 clipped = frame.near_slab, COUNTING[chosen].slab_clipped
                 seen = triangles_to_draw(bounds, frame.mvp, frame.w_min, clipped)
-                free = depth_free_caps(bounds, frame, chosen, dl)
-                if seen is not None or free is not None:
-                    volume = volume.in_view(np.ones(len(dl.indices), bool) if seen is None else seen, free)
+                free = depth_free_chunks(bounds, frame, chosen, dl)
+                if free is not None and seen is None and free[bounds.roles == LIGHT_CAP].all():
+                    volume = volume.with_light_caps_depth_free()  # the common case: no buffer rewritten
+                elif free is not None:
+                    volume = volume.in_view(np.ones(len(dl.indices), bool) if seen is None else seen,
+                                            np.repeat(free, bounds.sizes))
+                elif seen is not None:
+                    volume = volume.in_view(seen)
                 view_cull = {"view_cull_ms": (time.perf_counter() - cull_started) * 1e3,
                              "triangles_outside_view": volume.drawlist.stats.get("outside_view", 0)}
             fill_pass, per_pixel = (passes.fill(frame, volume, chosen, backend, index) if measure else (None, None))
@@ -244,23 +249,27 @@ def moved_positions(volume) -> np.ndarray | None:
     return positions
 
 
-def depth_free_caps(bounds: ChunkBounds, frame, method: str, drawlist) -> np.ndarray | None:
-    """(K,) bool: the light caps that z-fail counts whatever their depth in this frame, or None (none, or not
-    z-fail). A light cap is drawn with its scene triangle's vertices in its order, so its depth is that
-    triangle's bit for bit, never below what the depth pass kept: GL_LESS fails wherever it is drawn —
-    unless its fragment shader drops it before the near plane, or the frame's scene is clipped (a mirror's
-    reflected frame), or it matched no scene triangle. So in a frame without a scene clip, of a draw list
-    whose caps all matched, the caps of the chunks wholly beyond the near plane (``viewcull.chunks_beyond``)
-    fail it everywhere: drawn depth-free (``DrawRange.depth_free``: the test NEVER or ALWAYS, no depth
-    computed, the test before the fragment shader) they count the same. Not for a volume of fewer than
-    ``viewcull.MIN_TRIANGLES``, drawn whole and untested: rewriting its buffers each frame and the program
-    switches cost what its caps' depth did (the demo's view, z-fail, a scratch A/B: 1.67 -> 1.77x the count
-    pass with llvmpipe's own depth, stencil; 1.51 -> 1.58x counter)."""
-    if (not COUNTING[method].behind or frame.scene_clip is not None or drawlist.stats.get("light_caps_unmatched")
-            or bounds.sizes.sum() < viewcull.MIN_TRIANGLES):
+def depth_free_chunks(bounds: ChunkBounds, frame, method: str, drawlist) -> np.ndarray | None:
+    """(C,) bool: the chunks of light caps that z-fail counts whatever their depth in this frame, or None (none,
+    or not z-fail). Where they are all of them and the view leaves nothing out, the volume is drawn from its own
+    buffers with its light-cap ranges depth-free; else its buffers are rewritten for the view, each light-cap
+    range split in two (``DrawList.in_view``). A light cap is drawn with its scene triangle's vertices in its
+    order, so its depth is that triangle's bit for bit, never below what the depth pass kept: GL_LESS fails
+    wherever it is drawn — unless its fragment shader drops it before the near plane, or the frame's scene is
+    clipped (a mirror's reflected frame), or it matched no scene triangle. So in a frame without a scene clip,
+    of a draw list whose caps all matched, the caps of the chunks wholly beyond the near plane
+    (``viewcull.chunks_beyond``) fail it everywhere: drawn depth-free (``DrawRange.depth_free``: the test NEVER
+    or ALWAYS, no depth computed, the test before the fragment shader) they count the same. A volume of fewer
+    than ``viewcull.MIN_TRIANGLES`` (drawn whole, untested) only where every cap is: rewriting its buffers
+    each frame cost what its caps' depth did (the demo's view, z-fail, a scratch A/B: 1.67 -> 1.77x the count
+    pass with llvmpipe's own depth, stencil), its own buffers flagged saved it (1.93 -> 1.81x stencil, 1.75 ->
+    1.54x counter)."""
+    if not COUNTING[method].behind or frame.scene_clip is not None or drawlist.stats.get("light_caps_unmatched"):
         return None
     free = chunks_beyond(bounds, frame.near_slab, {LIGHT_CAP})
-    return np.repeat(free, bounds.sizes) if free.any() else None
+    if bounds.sizes.sum() < viewcull.MIN_TRIANGLES and not free[bounds.roles == LIGHT_CAP].all():
+        return None
+    return free if free.any() else None
 
 
 def _fill_figures(fill_pass: PassStats | None, passed: int, backend: str, method: str) -> FillFigures:
