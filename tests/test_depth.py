@@ -258,19 +258,30 @@ def renderer_ambient(bake, camera):
 def near_plane_cut():
     """test_render_cases' ``near_plane_cuts_volume`` (the near plane cuts a box over a floor) with both
     subdivided: light caps wholly beyond the near plane in many chunks, and some the near plane cuts."""
+
+    bake = svgeom.bake([_subdivided_box(), _grid_floor(24, upward=True)], [(1, 4, 0.5, 1)])
+    return bake, Camera((0.75, 0.2, 0.0), (-3, 0.0, 0.2), (0, 1, 0), 60, 160, 120, near=0.35)
+
+
+def _subdivided_box():
+    """A unit box over the floor, its faces cut into 16 triangles each."""
     import trimesh
 
     box = trimesh.creation.box((1, 1, 1)).subdivide().subdivide()
     box.apply_translation((0, 0.8, 0))
-    n = 24  # the floor as an n x n grid of quads over [-4, 4]^2
+    return box
+
+
+def _grid_floor(n: int, upward: bool):
+    """The floor y = 0 over [-4, 4]^2 as an n x n grid of quads, two triangles each, wound to face up (or
+    down)."""
     ticks = np.linspace(-4.0, 4.0, n + 1)
     x, z = np.meshgrid(ticks, ticks, indexing="ij")
     grid = np.stack([x.ravel(), np.zeros(x.size), z.ravel()], axis=1)
     corner = (np.arange(n)[:, None] * (n + 1) + np.arange(n)[None, :]).ravel()
     quads = np.stack([corner, corner + 1, corner + n + 2, corner + n + 1], axis=1)
-    floor = soup(grid, np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]]))
-    bake = svgeom.bake([box, floor], [(1, 4, 0.5, 1)])
-    return bake, Camera((0.75, 0.2, 0.0), (-3, 0.0, 0.2), (0, 1, 0), 60, 160, 120, near=0.35)
+    halves = ([0, 1, 2], [0, 2, 3]) if upward else ([0, 2, 1], [0, 3, 2])
+    return soup(grid, np.concatenate([quads[:, halves[0]], quads[:, halves[1]]]))
 
 
 def _left_out(result) -> int:
@@ -354,23 +365,13 @@ def test_depth_free_caps_of_reversed_winding_and_two_lights_count_the_same(near_
     """The depth-free light caps (above) with the floor wound the other way — its caps drawn in reversed
     ranges (glFrontFace(GL_CW), negative multiplicities) — and two lights in one frame: the same counts,
     images and fill figures as drawing them with their depth."""
-    import trimesh
-
     import svrender.viewcull as viewcull
     import svrender.volumeshadows as volumeshadows
     from svgeom.volumes import LIGHT_CAP
     from svrender.drawlist import build_drawlist
 
     _, camera = near_plane_cut
-    box = trimesh.creation.box((1, 1, 1)).subdivide().subdivide()
-    box.apply_translation((0, 0.8, 0))
-    ticks = np.linspace(-4.0, 4.0, 17)
-    x, z = np.meshgrid(ticks, ticks, indexing="ij")
-    grid = np.stack([x.ravel(), np.zeros(x.size), z.ravel()], axis=1)
-    corner = (np.arange(16)[:, None] * 17 + np.arange(16)[None, :]).ravel()
-    quads = np.stack([corner, corner + 1, corner + 18, corner + 17], axis=1)
-    floor = soup(grid, np.concatenate([quads[:, [0, 2, 1]], quads[:, [0, 3, 2]]]))  # wound downward
-    bake = svgeom.bake([box, floor], [(1, 4, 0.5, 1), (-2, 3, 1, 1)])
+    bake = svgeom.bake([_subdivided_box(), _grid_floor(16, upward=False)], [(1, 4, 0.5, 1), (-2, 3, 1, 1)])
     monkeypatch.setattr(viewcull, "MIN_TRIANGLES", 0)  # (a small volume is drawn whole, depth and all)
     assert all(build_drawlist(volume, bake.faces).stats["light_caps_reversed"] > 100 for volume in bake.volumes)
     real, chosen, results = volumeshadows.depth_free_chunks, [], []

@@ -434,13 +434,26 @@ def _draw_scene(frame: Frame, scene: GpuScene, program) -> int:
     return _draw_batched(frame, scene.arrays(program), program, 0, scene.n_faces, _HandOver(frame))
 
 
-def _depth_free_program(frame: Frame, program, light, **uniforms):
-    """The depth-free twin (``Programs.stencil_free``, ``counter_free``) of a count ``program``, prepared for
-    this frame and ``light`` with the pass's own ``uniforms``."""
-    prepare_program(program, frame, light)
+@contextmanager
+def _drawing(frame: Frame, program, depth_free: bool, twin, light, test: str | None, restore: str | None,
+             **uniforms):
+    """The program a count range is drawn with: ``program`` itself, or for a depth-free range
+    (``DrawRange.depth_free``) its depth-free ``twin`` (``Programs.stencil_free``, ``counter_free``), prepared
+    for this frame and ``light`` with the pass's own ``uniforms``, under the depth function ``test`` (NEVER
+    or ALWAYS; None: the pass's depth test is off, left so), which becomes ``restore`` again after."""
+    if not depth_free:
+        yield program
+        return
+    prepare_program(twin, frame, light)
     for name, value in uniforms.items():
-        set_uniform(program, name, value)
-    return program
+        set_uniform(twin, name, value)
+    if test is not None:
+        frame.ctx.depth_func = test
+    try:
+        yield twin
+    finally:
+        if test is not None:
+            frame.ctx.depth_func = restore
 
 
 def _draw_counter(frame: Frame, volume: GpuVolume, method: str, name: str, absolute: bool, sign: float,
@@ -450,26 +463,18 @@ def _draw_counter(frame: Frame, volume: GpuVolume, method: str, name: str, absol
     ``sign``. A depth-free range (z-fail's light caps beyond the near plane: always behind the visible
     surface, ``DrawRange.depth_free``) is drawn with ``Programs.counter_free`` and the pass's ``depth_test``
     (None: off) turned to ALWAYS: it adds everywhere, as the test would have let it. Returns (draws, timing)."""
-    program = frame.programs.counter
+    program, programs = frame.programs.counter, frame.programs
     uniforms = {"u_absolute": int(absolute), "u_sign": sign}
     for key, value in uniforms.items():
         set_uniform(program, key, value)
-    free = None
     volume.mult_ssbo.bind_to_storage_buffer(0)
     draws, hand_over = 0, _HandOver(frame)
     with Timed(frame, name, samples=True) as timed:
         for (state, depth_free), start, count in _segments(volume.drawlist, method):
-            drawing = program
-            if depth_free:
-                if free is None:
-                    free = _depth_free_program(frame, frame.programs.counter_free, volume.drawlist.light, **uniforms)
-                drawing = free
-                if depth_test is not None:
-                    frame.ctx.depth_func = "1"
-            _apply_raster_state(state, drawing, frame)
-            draws += _draw_batched(frame, volume.arrays(drawing), drawing, start, count, hand_over)
-            if depth_free and depth_test is not None:
-                frame.ctx.depth_func = depth_test
+            with _drawing(frame, program, depth_free, programs.counter_free, volume.drawlist.light,
+                          None if depth_test is None else "1", depth_test, **uniforms) as drawing:  # "1": ALWAYS
+                _apply_raster_state(state, drawing, frame)
+                draws += _draw_batched(frame, volume.arrays(drawing), drawing, start, count, hand_over)
     return draws, timed
 
 
@@ -499,21 +504,16 @@ def stencil_count(frame: Frame, volume: GpuVolume, method: str, offset: int, ind
         rawgl.stencil_func("always", 0, 0xFF)
         for face, stencil_fail, depth_fail, depth_pass in COUNTING[method].stencil_ops:
             rawgl.stencil_op(face, stencil_fail, depth_fail, depth_pass)
-        draws, hand_over, free = 0, _HandOver(frame), None
+        draws, hand_over = 0, _HandOver(frame)
         with Timed(frame, "count", samples=True) as timed:
             for r in dl.ranges_for(method):
-                drawing = program
-                if r.depth_free:  # z-fail's light caps beyond the near plane fail the test wherever they are
-                    if free is None:
-                        free = _depth_free_program(frame, frame.programs.stencil_free, dl.light)
-                    drawing = free
-                    frame.ctx.depth_func = "0"  # NEVER: the depth-fail ops, the test before the shader
-                _apply_raster_state(COUNTING[method].raster_state(r.role), drawing, frame)
-                rawgl.front_face_clockwise(r.clockwise)
-                draws += _draw_batched(frame, volume.arrays(drawing), drawing, r.start, r.count, hand_over,
-                                       r.multiplicity)
-                if r.depth_free:
-                    frame.ctx.depth_func = "<"
+                # "0": NEVER, the depth-fail ops for caps that fail the test wherever they are drawn
+                with _drawing(frame, program, r.depth_free, frame.programs.stencil_free, dl.light, "0",
+                              "<") as drawing:
+                    _apply_raster_state(COUNTING[method].raster_state(r.role), drawing, frame)
+                    rawgl.front_face_clockwise(r.clockwise)
+                    draws += _draw_batched(frame, volume.arrays(drawing), drawing, r.start, r.count, hand_over,
+                                           r.multiplicity)
     return timed.stats("count", draws, light=index, method=method, backend="stencil"), timed.samples
 
 
