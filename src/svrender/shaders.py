@@ -332,7 +332,7 @@ in vec3 v_world;
 # standard pipeline draws the scene again with depth test ==, cheap behind llvmpipe's early depth test; the
 # snapped pipeline would run its geometry shader over every scene triangle again and its fragment shader on
 # every fragment (its depth write defeats the early test): about as long as the depth pass itself (the
-# 1M-triangle bunny at 1280x720, z-pass: 565.6 of a 1,193.9 ms frame, bench/render.py --lit-drawn). So the
+# 1M-triangle bunny at 1280x720, z-pass: 510.6 of a 1,102.9 ms frame, bench/render.py --lit-drawn). So the
 # snapped depth pass also writes, per pixel, the index of the triangle it kept and the depth it wrote
 # (AMBIENT's ``surface``, into ``Targets.scene``), and the lit pass is one triangle over the screen that
 # reads them: the same triangle, the same float depth unprojected by the same code (``unprojected``), the
