@@ -8,11 +8,13 @@ first frame and reported separately), timed by wall clock around glFinish (llvmp
 measure submission, not rasterisation, so the GPU-query figure is recorded but not trusted on llvmpipe);
 the depth + ambient and lit passes of those frames too. ``--lit-drawn``: on the snapped pipeline, the lit
 pass draws the scene again with depth test ``==`` instead of its deferred pass over the screen (for
-comparison; both shade the same pixels, ``tests/test_depth.py``).
+comparison; both shade the same pixels, ``tests/test_depth.py``). ``--baked-dark-caps``: draw the bake's own
+dark caps, one per casting triangle, instead of the fans over the silhouette that stand for them
+(``svrender.drawlist.fanned_dark_caps``; the same counts, ``tests/test_dark_cap_fans.py``).
 Writes bench/results/render.json (or --output) and prints a table.
 
     .venv/bin/python bench/render.py [--size 1280x720] [--levels 0 1 2 3] [--repeats 3] [--depth rasterised]
-                                     [--lit-drawn]
+                                     [--lit-drawn] [--baked-dark-caps]
 """
 
 import argparse
@@ -30,7 +32,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path[:0] = [str(ROOT / "src"), str(ROOT / "cli")]
 
 import svgeom
-from svrender import Camera
+from svrender import Camera, drawlist
 from svrender.context import gl_info
 from svrender.renderer import Renderer
 
@@ -61,8 +63,11 @@ def main(argv=None):
                         help="the renderer's depth mode (auto: snapped on llvmpipe)")
     parser.add_argument("--lit-drawn", action="store_true",
                         help="snapped pipeline: the lit pass draws the scene again (depth ==), not deferred")
+    parser.add_argument("--baked-dark-caps", action="store_true",
+                        help="draw the bake's own dark caps, not the fans over the silhouette")
     parser.add_argument("--output", default=str(ROOT / "bench" / "results" / "render.json"))
     args = parser.parse_args(argv)
+    drawlist.FAN_DARK_CAPS = not args.baked_dark_caps
     width, height = (int(v) for v in args.size.split("x"))
     camera = Camera((0.22, 0.26, 0.30), (-0.03, 0.08, -0.02), (0, 1, 0), 40, width, height)
     rows = []
@@ -114,7 +119,8 @@ def main(argv=None):
                               f"updates {row['count_updates']:>11}  draws {row['draw_calls']}", flush=True)
     result = {"size": [width, height], "gl": gl_info(), "machine": platform.platform(),
               "processor": platform.processor(), "repeats": args.repeats, "depth": args.depth,
-              "lit": "drawn" if args.lit_drawn else "auto", "rows": rows}
+              "lit": "drawn" if args.lit_drawn else "auto",
+              "dark_caps": "baked" if args.baked_dark_caps else "fans", "rows": rows}
     Path(args.output).parent.mkdir(parents=True, exist_ok=True)
     Path(args.output).write_text(json.dumps(result, indent=2))
     print(f"\n{gl_info()['GL_RENDERER']}, {width}x{height}; wrote {args.output}")

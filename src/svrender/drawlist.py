@@ -21,7 +21,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from svgeom.edges import triangle_classes
-from svgeom.volumes import LIGHT_CAP, SIDE, plane_is_set
+from svgeom.volumes import DARK_CAP, LIGHT_CAP, SIDE, plane_is_set
 
 from .counting import COUNTING
 
@@ -128,8 +128,95 @@ def match_scene_faces(caps: np.ndarray, faces: np.ndarray):
     return np.where(found, match, -1), same & found
 
 
-def build_drawlist(volume, faces: np.ndarray) -> DrawList:
-    """Draw ranges for one ``svgeom`` Volume (groups: sides by multiplicity, dark caps, light caps)."""
+#: An object's dark caps are fanned only where the fan has this many times fewer triangles: a fan's
+#: triangles are long and overlap (more fill), which a small saving does not pay for (zdm2's soup: 5% fewer
+#: triangles, 1-10% slower z-fail count passes).
+FAN_SAVING = 2
+
+#: A point light's unclamped dark caps (at infinity) are fanned only if every direction they use is within
+#: this cosine's angle of the object's mean direction: in one open hemisphere, with room to spare.
+FAN_HEMISPHERE_COSINE = 1e-3
+
+
+def fanned_dark_caps(volume, dark: np.ndarray) -> list[tuple[int, np.ndarray]]:
+    """The dark caps ``dark`` (rows into the extended buffer) as (multiplicity, rows) blocks, with each
+    object's caps replaced by a fan over its silhouette where that takes fewer triangles.
+
+    Why it is the same volume: an object's dark cap D is its light caps' far copies, reversed; its boundary
+    is the far edges of its side quads (side (a, b) with multiplicity m: b' -> a', m times), since objects
+    share no edges. The fan F — for each such side the triangle (p', b', a') with multiplicity m, p' one
+    far copy of the object — has that boundary too (its spokes cancel: the sides' boundary is closed). D and
+    F lie in one plane (the object's clamp plane) or, at infinity, in one open hemisphere of directions
+    (checked, ``FAN_HEMISPHERE_COSINE``), where a 2-chain is fixed by its boundary: every pixel covers the
+    same signed count of both, the same far copies rasterised with the same rule. What changes is the
+    work: a dark cap of one triangle per casting triangle becomes one per side (the 1M bunny's caps become
+    a few thousand triangles), with more overdraw where the silhouette is far from star-shaped about p'."""
+    n = len(volume.vertices)
+    objects = volume.vertex_objects if volume.vertex_objects is not None else np.zeros(n, np.int64)
+    count = int(objects.max()) + 1 if n else 0
+    sides, multiplicity = np.asarray(volume.side_edges, np.int64), np.asarray(volume.side_multiplicity, np.int64)
+    side_objects = objects[sides[:, 0]]
+    cap_objects = objects[dark[:, 0].astype(np.int64) - n]
+    marked = np.zeros(n, bool)
+    marked[dark.reshape(-1).astype(np.int64) - n] = True
+    used = np.flatnonzero(marked)  # the far copies the caps use, by object
+    used = used[np.argsort(objects[used], kind="stable")]
+    used_objects = objects[used]
+    positions = volume.extended_vertices()[n + used]
+    finite = positions[:, 3] != 0  # an object's far copies are all finite (clamped) or all at infinity
+    points = np.where(finite[:, None], positions[:, :3], _unit(positions[:, :3]))
+    per_object = np.bincount(used_objects, minlength=count)
+    centres = np.stack([np.bincount(used_objects, points[:, k], count) for k in range(3)], axis=1)
+    centres /= np.maximum(per_object, 1)[:, None]
+    cosine = np.einsum("ij,ij->i", points, _unit(centres)[used_objects])
+    # at infinity: every direction in the open hemisphere about the mean
+    outside = ~finite & (cosine <= FAN_HEMISPHERE_COSINE)
+    fits = np.bincount(used_objects[outside], minlength=count) == 0
+    # The apex: the far copy nearest the object's centre (the mean point, or the mean direction).
+    nearness = np.where(finite, -np.sum((points - centres[used_objects]) ** 2, axis=1), cosine)
+    firsts = np.concatenate([[0], np.cumsum(per_object)[:-1]])
+    apex = np.full(count, -1, np.int64)
+    present = np.flatnonzero(per_object)
+    if len(present):
+        best = np.maximum.reduceat(nearness, firsts[present])
+        chosen = np.flatnonzero(nearness == np.repeat(best, per_object[present]))
+        first_chosen = np.unique(used_objects[chosen], return_index=True)[1]
+        apex[present] = used[chosen[first_chosen]]
+    fan_rows = np.bincount(side_objects, weights=multiplicity, minlength=count)
+    cap_rows = np.bincount(cap_objects, minlength=count)
+    fanned = (per_object > 0) & fits & (FAN_SAVING * fan_rows <= cap_rows)
+    blocks = []
+    kept = ~fanned[cap_objects]
+    if kept.any():
+        blocks.append((1, dark[kept]))
+    chosen_sides = np.flatnonzero(fanned[side_objects])
+    p = apex[side_objects[chosen_sides]]
+    a, b = sides[chosen_sides, 0], sides[chosen_sides, 1]
+    rows = np.stack([p, b, a], axis=1) + n
+    real = (p != a) & (p != b)  # a side at the apex adds a triangle of no area
+    rows, m = rows[real], multiplicity[chosen_sides][real]
+    if len(m):
+        values, starts = np.unique(m, return_index=True)  # sides come sorted by multiplicity
+        for value, first, stop in zip(values, starts, [*starts[1:], len(m)]):
+            blocks.append((int(value), rows[first:stop].astype(np.uint32)))
+    return blocks
+
+
+def _unit(vectors: np.ndarray) -> np.ndarray:
+    length = np.sqrt(np.sum(vectors * vectors, axis=1))
+    return vectors / np.where(length > 0, length, 1.0)[:, None]
+
+
+#: The default of ``build_drawlist``'s ``fan_dark_caps``: False draws every bake's own dark caps (for
+#: comparing the two, as ``bench/render.py --baked-dark-caps`` does).
+FAN_DARK_CAPS = True
+
+
+def build_drawlist(volume, faces: np.ndarray, *, fan_dark_caps: bool | None = None) -> DrawList:
+    """Draw ranges for one ``svgeom`` Volume (groups: sides by multiplicity, dark caps, light caps).
+    ``fan_dark_caps``: dark caps as fans over the silhouette where that is fewer triangles
+    (``fanned_dark_caps``); False draws the bake's own; None: ``FAN_DARK_CAPS``."""
+    fan_dark_caps = FAN_DARK_CAPS if fan_dark_caps is None else fan_dark_caps
     indices = np.asarray(volume.indices, np.uint32).reshape(-1, 3)
     blocks, ranges, signed, start = [], [], [], 0
     light_caps = []
@@ -139,10 +226,12 @@ def build_drawlist(volume, faces: np.ndarray) -> DrawList:
         if role == LIGHT_CAP:
             light_caps.append((multiplicity, rows))
             continue
-        blocks.append(rows)
-        ranges.append(DrawRange(role, multiplicity, start, count))
-        signed.append(np.full(count, multiplicity, np.int32))
-        start += count
+        parts = fanned_dark_caps(volume, rows) if role == DARK_CAP and fan_dark_caps else [(multiplicity, rows)]
+        for multiplicity, rows in parts:
+            blocks.append(rows)
+            ranges.append(DrawRange(role, multiplicity, start, len(rows)))
+            signed.append(np.full(len(rows), multiplicity, np.int32))
+            start += len(rows)
     # A near-clamped caster's light caps float at its near plane, away from every scene surface: they are
     # part of the surface that z-pass crosses between the eye and a visible point, so they are drawn with
     # the sides (in every method), in their own orientation.
@@ -177,6 +266,8 @@ def build_drawlist(volume, faces: np.ndarray) -> DrawList:
             start += len(part)
     all_indices = np.ascontiguousarray(np.concatenate(blocks) if blocks else np.zeros((0, 3), np.uint32), np.uint32)
     stats = {"triangles": int(len(all_indices)), "light_caps_unmatched": unmatched,
-             "light_caps_reversed": int(sum(r.count for r in ranges if r.clockwise))}
+             "light_caps_reversed": int(sum(r.count for r in ranges if r.clockwise)),
+             "dark_caps_baked": sum(int(g[3]) for g in volume.groups if g[0] == DARK_CAP),
+             "dark_caps_drawn": sum(r.count * r.multiplicity for r in ranges if r.role == DARK_CAP)}
     return DrawList(volume, all_indices, np.concatenate(signed) if signed else np.zeros(0, np.int32), ranges,
                     stats, np.asarray(faces, np.int64))

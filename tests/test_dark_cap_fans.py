@@ -1,0 +1,133 @@
+"""Dark caps drawn as fans over the silhouette (``svrender.drawlist.fanned_dark_caps``): the same counts as
+the bake's own dark caps, pixel for pixel, for both backends and both depth modes — clamped caps (on a
+plane) and caps at infinity (within a hemisphere), a directional light, sides of multiplicity 2 and 4, the
+eye inside a volume — with far fewer triangles; and the checks have teeth: a fan wound the wrong way, or
+one over a caster around the light, changes the counts."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+import svgeom
+import svrender.drawlist as drawlist
+import svrender.viewcull as viewcull
+import svrender.volumeshadows as volumeshadows
+from svgeom.volumes import DARK_CAP
+from svrender import Camera
+from svrender.renderer import Renderer
+
+MESHES = Path(__file__).resolve().parent.parent / "data" / "meshes"
+LIGHT = (1.8, 2.6, 1.4, 1)
+VIEW = Camera((1.6, 2.4, 2.4), (-0.6, 0.2, -0.7), (0, 1, 0), 50, 160, 120)
+IN_SHADOW = Camera((-0.75, 0.1, -0.6), (0.0, 0.8, 0.0), (0, 1, 0), 70, 160, 120, near=0.01)  # eye in the volume
+
+
+def _placed(name: str, size=1.0, base=0.3) -> trimesh.Trimesh:
+    mesh = trimesh.load(MESHES / name, force="mesh", process=False)
+    lo, hi = mesh.bounds
+    scale = size / np.max(hi - lo)
+    mesh.apply_translation(-(lo + hi) / 2)
+    mesh.apply_scale(scale)
+    mesh.apply_translation((0, base + (hi - lo)[1] * scale / 2, 0))
+    return mesh
+
+
+def _floor(half=3.0) -> trimesh.Trimesh:
+    corners = np.array([[-half, 0, -half], [half, 0, -half], [half, 0, half], [-half, 0, half]], float)
+    return trimesh.Trimesh(corners, [[0, 2, 1], [0, 3, 2]], process=False)
+
+
+def _flipped_sphere() -> trimesh.Trimesh:
+    """An icosphere with a third of its triangles turned over (a general component: every triangle casts)."""
+    mesh = trimesh.creation.icosphere(subdivisions=3, radius=0.45)
+    faces = mesh.faces.copy()
+    flip = np.random.default_rng(7).random(len(faces)) < 0.33
+    faces[flip] = faces[flip][:, ::-1]
+    return trimesh.Trimesh(mesh.vertices + [0, 0.8, 0], faces, process=False)
+
+
+def _counts(bake, camera, backend, depth, fan: bool, monkeypatch) -> np.ndarray:
+    """Light 0's z-fail counts, with the volume's chunks out of view left out however small it is."""
+    with monkeypatch.context() as patch:
+        patch.setattr(viewcull, "MIN_TRIANGLES", 0)
+        patch.setattr(viewcull, "MIN_LEFT_OUT", 0.0)
+        patch.setattr(volumeshadows, "build_drawlist",
+                      lambda volume, faces: drawlist.build_drawlist(volume, faces, fan_dark_caps=fan))
+        with Renderer(bake, depth) as renderer:
+            return renderer.render(camera, "zfail", backend, measure=False).counts
+
+
+def _dark_triangles(bake, fan: bool) -> int:
+    """The dark-cap triangles drawn (each range's rows times its multiplicity), as the stats record them."""
+    lists = [drawlist.build_drawlist(volume, bake.faces, fan_dark_caps=fan) for volume in bake.volumes]
+    drawn = [sum(r.count * r.multiplicity for r in d.ranges if r.role == DARK_CAP) for d in lists]
+    assert drawn == [d.stats["dark_caps_drawn"] for d in lists]
+    assert [d.stats["dark_caps_baked"] for d in lists] == [np.count_nonzero(v.casting) for v in bake.volumes]
+    return sum(drawn)
+
+
+SCENES = {  # name: (meshes, lights, bake options, cameras)
+    "spot clamped": (lambda: [_placed("spot.obj"), _floor()], [LIGHT], {}, [VIEW, IN_SHADOW]),
+    "spot at infinity": (lambda: [_placed("spot.obj"), _floor()], [LIGHT], {"clamp": False}, [VIEW, IN_SHADOW]),
+    "spot directional": (lambda: [_placed("spot.obj"), _floor()], [(0.9, 1.2, 0.7, 0)], {}, [VIEW]),
+    "open bunny": (lambda: [_placed("bunny.ply"), _floor()], [LIGHT], {"clamp": False}, [VIEW]),
+    "flipped soup": (lambda: [_flipped_sphere(), _floor()], [LIGHT], {}, [VIEW, IN_SHADOW]),
+}
+
+
+@pytest.fixture(scope="module")
+def bakes():
+    return {name: svgeom.bake(meshes(), lights, **options) for name, (meshes, lights, options, _) in SCENES.items()}
+
+
+@pytest.mark.parametrize("depth", ["snapped", "rasterised"])
+@pytest.mark.parametrize("backend", ["stencil", "counter"])
+@pytest.mark.parametrize("name", list(SCENES))
+def test_fanned_dark_caps_count_what_the_bakes_own_do(bakes, name, backend, depth, monkeypatch):
+    bake, cameras = bakes[name], SCENES[name][3]
+    assert 4 * _dark_triangles(bake, fan=True) < _dark_triangles(bake, fan=False)
+    for camera in cameras:
+        fanned = _counts(bake, camera, backend, depth, True, monkeypatch)
+        own = _counts(bake, camera, backend, depth, False, monkeypatch)
+        assert np.count_nonzero(own) > 100 and np.array_equal(fanned, own)
+
+
+def test_fans_keep_the_sides_multiplicities(bakes):
+    multiplicities = {r.multiplicity for volume in bakes["open bunny"].volumes
+                      for r in drawlist.build_drawlist(volume, bakes["open bunny"].faces).ranges if r.role == DARK_CAP}
+    assert {1, 2, 4} <= multiplicities
+
+
+def test_a_fan_wound_the_wrong_way_changes_the_counts(bakes, monkeypatch):
+    bake = bakes["spot clamped"]
+    real = drawlist.fanned_dark_caps
+    monkeypatch.setattr(drawlist, "fanned_dark_caps", lambda volume, dark: [
+        (m, rows if len(rows) == len(dark) else rows[:, [0, 2, 1]]) for m, rows in real(volume, dark)])
+    fanned = _counts(bake, VIEW, "counter", "snapped", True, monkeypatch)
+    own = _counts(bake, VIEW, "counter", "snapped", False, monkeypatch)
+    assert not np.array_equal(fanned, own)
+
+
+def test_a_caster_around_the_light_keeps_its_own_dark_caps(monkeypatch):
+    """At infinity a fan stands for the caps only within a hemisphere of directions. A sphere of mixed
+    winding around the light casts with every triangle and has no side at all: its dark cap covers every
+    direction once, which no fan over its (empty) silhouette does. It keeps its caps, and the counts are
+    right; fanning it anyway changes them."""
+    bake = svgeom.bake([_flipped_sphere(), _floor(4)], [(0.05, 0.82, 0.03, 1)], clamp=False)
+    volume = bake.volumes[0]
+    sphere_caps = np.count_nonzero(volume.casting & (bake.object_ids == 0))
+    assert sphere_caps == np.count_nonzero(bake.object_ids == 0) and not len(volume.side_edges)
+    (multiplicity, rows), = drawlist.fanned_dark_caps(volume, volume.indices[_dark_rows(volume)])
+    assert len(rows) == sphere_caps  # its own caps (the floor casts nothing under the light)
+    own = _counts(bake, VIEW, "counter", "snapped", False, monkeypatch)
+    assert np.count_nonzero(own) > 1000
+    assert np.array_equal(_counts(bake, VIEW, "counter", "snapped", True, monkeypatch), own)
+    monkeypatch.setattr(drawlist, "FAN_HEMISPHERE_COSINE", -2.0)  # every caster fanned
+    assert not np.array_equal(_counts(bake, VIEW, "counter", "snapped", True, monkeypatch), own)
+
+
+def _dark_rows(volume) -> slice:
+    group = next(g for g in volume.groups if g.role == DARK_CAP)
+    return slice(group.start, group.start + group.count)
