@@ -17,10 +17,10 @@ Scenes: ``bench/fill.py``'s crowd (100 cows on a ground, a low sun; the plain ba
 reproduction) over its 20 orbit views, and ``bench/compare.py``'s three views (demo, zdm2 point light,
 zdm2 sun; default bakes).
 
-    .venv/bin/python bench/depth.py [--size 480x270] [--views 20] [--baked-dark-caps]
+    .venv/bin/python bench/depth.py [--size 480x270] [--views 20] [--baked-caps]
 
-``--baked-dark-caps``: both modes draw the bake's own dark caps instead of the fans over the silhouette
-(``svrender.drawlist.fanned_dark_caps``).
+``--baked-caps``: both modes draw the bake's own caps instead of the fans over the silhouette that may
+stand for them (``svrender.drawlist``).
 
 Prints a table and writes ``bench/results/depth.json``.
 """
@@ -135,11 +135,11 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", default="480x270")
     parser.add_argument("--views", type=int, default=20)
-    parser.add_argument("--baked-dark-caps", action="store_true",
-                        help="draw the bake's own dark caps, not the fans over the silhouette")
+    parser.add_argument("--baked-caps", action="store_true",
+                        help="draw the bake's own caps, not the fans over the silhouette")
     parser.add_argument("--output", default=str(ROOT / "bench" / "results" / "depth.json"))
     args = parser.parse_args()
-    drawlist.FAN_DARK_CAPS = not args.baked_dark_caps
+    drawlist.FAN_CAPS = not args.baked_caps
     size = tuple(int(v) for v in args.size.split("x"))
     started = time.perf_counter()
     scenes = [measure("crowd (plain bake)", *crowd_views(size, args.views))]
@@ -160,7 +160,7 @@ def main():
     out = Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"machine": platform.machine(), "gl": gl_info(), "size": size, "views": args.views,
-                               "dark_caps": "baked" if args.baked_dark_caps else "fans",
+                               "caps": "baked" if args.baked_caps else "fans",
                                "seconds": time.perf_counter() - started, "scenes": scenes}, indent=2))
     print(f"wrote {out}")
 

@@ -8,13 +8,13 @@ first frame and reported separately), timed by wall clock around glFinish (llvmp
 measure submission, not rasterisation, so the GPU-query figure is recorded but not trusted on llvmpipe);
 the depth + ambient and lit passes of those frames too. ``--lit-drawn``: on the snapped pipeline, the lit
 pass draws the scene again with depth test ``==`` instead of its deferred pass over the screen (for
-comparison; both shade the same pixels, ``tests/test_depth.py``). ``--baked-dark-caps``: draw the bake's own
-dark caps, one per casting triangle, instead of the fans over the silhouette that stand for them
-(``svrender.drawlist.fanned_dark_caps``; the same counts, ``tests/test_dark_cap_fans.py``).
+comparison; both shade the same pixels, ``tests/test_depth.py``). ``--baked-caps``: draw the bake's own caps,
+one dark and one light cap per casting triangle, instead of the fans over the silhouette that may stand
+for them (``svrender.drawlist``; the same counts, ``tests/test_cap_fans.py``).
 Writes bench/results/render.json (or --output) and prints a table.
 
     .venv/bin/python bench/render.py [--size 1280x720] [--levels 0 1 2 3] [--repeats 3] [--depth rasterised]
-                                     [--lit-drawn] [--baked-dark-caps]
+                                     [--lit-drawn] [--baked-caps]
 """
 
 import argparse
@@ -63,11 +63,11 @@ def main(argv=None):
                         help="the renderer's depth mode (auto: snapped on llvmpipe)")
     parser.add_argument("--lit-drawn", action="store_true",
                         help="snapped pipeline: the lit pass draws the scene again (depth ==), not deferred")
-    parser.add_argument("--baked-dark-caps", action="store_true",
-                        help="draw the bake's own dark caps, not the fans over the silhouette")
+    parser.add_argument("--baked-caps", action="store_true",
+                        help="draw the bake's own caps, not the fans over the silhouette")
     parser.add_argument("--output", default=str(ROOT / "bench" / "results" / "render.json"))
     args = parser.parse_args(argv)
-    drawlist.FAN_DARK_CAPS = not args.baked_dark_caps
+    drawlist.FAN_CAPS = not args.baked_caps
     width, height = (int(v) for v in args.size.split("x"))
     camera = Camera((0.22, 0.26, 0.30), (-0.03, 0.08, -0.02), (0, 1, 0), 40, width, height)
     rows = []
@@ -120,7 +120,7 @@ def main(argv=None):
     result = {"size": [width, height], "gl": gl_info(), "machine": platform.platform(),
               "processor": platform.processor(), "repeats": args.repeats, "depth": args.depth,
               "lit": "drawn" if args.lit_drawn else "auto",
-              "dark_caps": "baked" if args.baked_dark_caps else "fans", "rows": rows}
+              "caps": "baked" if args.baked_caps else "fans", "rows": rows}
     Path(args.output).parent.mkdir(parents=True, exist_ok=True)
     Path(args.output).write_text(json.dumps(result, indent=2))
     print(f"\n{gl_info()['GL_RENDERER']}, {width}x{height}; wrote {args.output}")

@@ -326,7 +326,8 @@ def test_zfail_light_caps_beyond_the_near_plane_are_drawn_depth_free(near_plane_
     depth — where the near plane cuts the box (the buffers rewritten, each light-cap range split) and from
     afar (every cap depth-free: the volume's own buffers, its ranges flagged). The caps the near plane cuts
     keep their depth (their part before the near plane must be dropped): drawing every cap depth-free
-    there changes the counts."""
+    there changes the counts. (The caps themselves: from afar they would be drawn as fans,
+    ``tests/test_cap_fans.py``.)"""
     import svrender.passes as passes
     import svrender.viewcull as viewcull
     import svrender.volumeshadows as volumeshadows
@@ -335,6 +336,7 @@ def test_zfail_light_caps_beyond_the_near_plane_are_drawn_depth_free(near_plane_
     bake, near = near_plane_cut
     afar = Camera((5.0, 4.0, 6.0), (0.0, 0.5, 0.0), (0, 1, 0), 45, 160, 120)
     monkeypatch.setattr(viewcull, "MIN_TRIANGLES", 0)  # (a small volume is drawn whole, depth and all)
+    monkeypatch.setattr(volumeshadows.VolumeShadows, "fanned_objects", lambda *a: None)
     real, chosen, flagged = volumeshadows.depth_free_chunks, [], []
     monkeypatch.setattr(volumeshadows, "depth_free_chunks",
                         lambda bounds, *rest: chosen.append((bounds, real(bounds, *rest))) or chosen[-1][1])

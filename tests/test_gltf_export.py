@@ -110,7 +110,7 @@ def test_a_reader_of_the_docs_rebuilds_the_drawn_volume(bakes, tmp_path, name):
         assert np.array_equal(extrude > 0.5, expected[:, 3] == 0)
         assert np.allclose(rebuilt, expected[:, :3],
                            rtol=1e-6, atol=1e-6 * np.abs(bake.vertices).max())
-        drawn = build_drawlist(volume, bake.faces, fan_dark_caps=False)  # the file carries the bake's own caps
+        drawn = build_drawlist(volume, bake.faces, fans=False)  # the file carries the bake's own caps
         for multiplicity in {r.multiplicity for r in drawn.ranges}:
             mine = []
             for primitive in mesh["primitives"]:

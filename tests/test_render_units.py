@@ -70,7 +70,7 @@ def test_caps_are_matched_to_scene_order():
 def _fake_volume(light, indices, groups, has_caps=True):
     return SimpleNamespace(light=Light.parse(light), indices=np.asarray(indices, np.uint32),
                            groups=[svgeom.Group(*g) for g in groups], has_caps=has_caps, reach=None,
-                           vertex_clamp=None, vertex_near=None, casting=np.zeros(2, bool))
+                           vertex_clamp=None, vertex_near=None, vertex_objects=None, casting=np.zeros(2, bool))
 
 
 def test_drawlist_reorders_light_caps_and_negates_reversed_ones():

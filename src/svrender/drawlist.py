@@ -47,6 +47,7 @@ class DrawList:
     ranges: list[DrawRange]
     stats: dict = field(default_factory=dict)
     scene_faces: np.ndarray | None = None  # (F, 3) the bake's scene triangles (for caps-less checks)
+    light_cap_fans: "LightCapFans | None" = None  # what may stand for its light caps (``light_cap_fans``)
 
     @property
     def light(self):
@@ -83,8 +84,8 @@ class DrawList:
         ranges, start, pieces = [], 0, []
         for r in self.ranges:
             rows = r.start + np.flatnonzero(keep[r.start:r.start + r.count])
-            parts = [(rows, False)]
-            if depth_free is not None and r.role == LIGHT_CAP:
+            parts = [(rows, r.depth_free)]
+            if depth_free is not None and r.role == LIGHT_CAP and not r.depth_free:
                 free = depth_free[rows]
                 parts = [(rows[free], True), (rows[~free], False)]
             for part, free in parts:
@@ -95,6 +96,33 @@ class DrawList:
         kept = np.concatenate(pieces) if pieces else np.zeros(0, np.int64)  # taken: faster than a boolean mask
         return DrawList(self.volume, np.take(self.indices, kept, axis=0), np.take(self.signed, kept), ranges, stats,
                         self.scene_faces)
+
+    def with_light_cap_fans(self, objects: np.ndarray) -> "DrawList":
+        """The same ranges with the light caps of ``objects`` (O,) bool — each of which must have a fan
+        (``light_cap_fans.objects``) and lie wholly beyond the near plane — replaced by their fans, in
+        depth-free ranges after the others; ``stats`` counts the caps and fan triangles swapped."""
+        fans = self.light_cap_fans
+        vertex_objects = self.volume.vertex_objects
+        ranges, pieces, start = [], [], 0
+        for r in self.ranges:
+            rows = np.arange(r.start, r.start + r.count)
+            if r.role == LIGHT_CAP:
+                rows = rows[~objects[vertex_objects[self.indices[rows, 0].astype(np.int64)]]]
+            ranges.append(replace(r, start=start, count=len(rows)))
+            pieces.append(rows)
+            start += len(rows)
+        kept = np.concatenate(pieces) if pieces else np.zeros(0, np.int64)
+        chosen = objects[fans.row_objects]
+        blocks = _by_multiplicity(fans.rows[chosen], fans.multiplicity[chosen])
+        for multiplicity, rows in blocks:
+            ranges.append(DrawRange(LIGHT_CAP, multiplicity, start, len(rows), depth_free=True))
+            start += len(rows)
+        indices = np.concatenate([np.take(self.indices, kept, axis=0), *(rows for _, rows in blocks)])
+        signed = np.concatenate([np.take(self.signed, kept), *(np.full(len(rows), m, np.int32) for m, rows in blocks)])
+        stats = {**self.stats, "triangles": len(indices), "light_caps_fanned": len(self.indices) - len(kept),
+                 "light_cap_fan_triangles": int(chosen.sum())}
+        return replace(self, indices=np.ascontiguousarray(indices, np.uint32), signed=signed, ranges=ranges,
+                       stats=stats)
 
     def with_light_caps_depth_free(self) -> "DrawList":
         """The same triangles, every light-cap range depth-free (``DrawRange.depth_free``): what ``in_view``
@@ -152,54 +180,129 @@ def fanned_dark_caps(volume, dark: np.ndarray) -> list[tuple[int, np.ndarray]]:
     work: a dark cap of one triangle per casting triangle becomes one per side (the 1M bunny's caps become
     a few thousand triangles), with more overdraw where the silhouette is far from star-shaped about p'."""
     n = len(volume.vertices)
-    objects = volume.vertex_objects if volume.vertex_objects is not None else np.zeros(n, np.int64)
-    count = int(objects.max()) + 1 if n else 0
-    sides, multiplicity = np.asarray(volume.side_edges, np.int64), np.asarray(volume.side_multiplicity, np.int64)
-    side_objects = objects[sides[:, 0]]
-    cap_objects = objects[dark[:, 0].astype(np.int64) - n]
-    marked = np.zeros(n, bool)
-    marked[dark.reshape(-1).astype(np.int64) - n] = True
-    used = np.flatnonzero(marked)  # the far copies the caps use, by object
-    used = used[np.argsort(objects[used], kind="stable")]
-    used_objects = objects[used]
+    objects, count = _objects(volume)
+    used, used_objects, per_object = _copies_used(dark.astype(np.int64) - n, objects, count)
     positions = volume.extended_vertices()[n + used]
     finite = positions[:, 3] != 0  # an object's far copies are all finite (clamped) or all at infinity
     points = np.where(finite[:, None], positions[:, :3], _unit(positions[:, :3]))
-    per_object = np.bincount(used_objects, minlength=count)
-    centres = np.stack([np.bincount(used_objects, points[:, k], count) for k in range(3)], axis=1)
-    centres /= np.maximum(per_object, 1)[:, None]
+    centres = _means(points, used_objects, per_object)
     cosine = np.einsum("ij,ij->i", points, _unit(centres)[used_objects])
     # at infinity: every direction in the open hemisphere about the mean
     outside = ~finite & (cosine <= FAN_HEMISPHERE_COSINE)
     fits = np.bincount(used_objects[outside], minlength=count) == 0
     # The apex: the far copy nearest the object's centre (the mean point, or the mean direction).
     nearness = np.where(finite, -np.sum((points - centres[used_objects]) ** 2, axis=1), cosine)
-    firsts = np.concatenate([[0], np.cumsum(per_object)[:-1]])
-    apex = np.full(count, -1, np.int64)
-    present = np.flatnonzero(per_object)
-    if len(present):
-        best = np.maximum.reduceat(nearness, firsts[present])
-        chosen = np.flatnonzero(nearness == np.repeat(best, per_object[present]))
-        first_chosen = np.unique(used_objects[chosen], return_index=True)[1]
-        apex[present] = used[chosen[first_chosen]]
-    fan_rows = np.bincount(side_objects, weights=multiplicity, minlength=count)
-    cap_rows = np.bincount(cap_objects, minlength=count)
-    fanned = (per_object > 0) & fits & (FAN_SAVING * fan_rows <= cap_rows)
+    apex = _apexes(used, used_objects, per_object, nearness)
+    cap_objects = objects[dark[:, 0].astype(np.int64) - n]
+    fanned = (per_object > 0) & fits & _fan_pays(volume, objects, cap_objects, count)
     blocks = []
     kept = ~fanned[cap_objects]
     if kept.any():
         blocks.append((1, dark[kept]))
-    chosen_sides = np.flatnonzero(fanned[side_objects])
-    p = apex[side_objects[chosen_sides]]
-    a, b = sides[chosen_sides, 0], sides[chosen_sides, 1]
-    rows = np.stack([p, b, a], axis=1) + n
-    real = (p != a) & (p != b)  # a side at the apex adds a triangle of no area
-    rows, m = rows[real], multiplicity[chosen_sides][real]
-    if len(m):
-        values, starts = np.unique(m, return_index=True)  # sides come sorted by multiplicity
-        for value, first, stop in zip(values, starts, [*starts[1:], len(m)]):
-            blocks.append((int(value), rows[first:stop].astype(np.uint32)))
-    return blocks
+    rows, multiplicity, _ = _silhouette_fans(volume, objects, fanned, apex, far=True)
+    return blocks + _by_multiplicity(rows, multiplicity)
+
+
+@dataclass(frozen=True)
+class LightCapFans:
+    """Fans over the silhouette that stand for light caps in a z-fail frame where the object's caps all
+    lie beyond the near plane (``light_cap_fans``): (p, a, b) for each side (a, b) of multiplicity m, p one
+    of the object's cap vertices, rows of near copies sorted by multiplicity."""
+
+    objects: np.ndarray  # (O,) bool: the object's light caps have a fan here
+    rows: np.ndarray  # (R, 3) uint32
+    multiplicity: np.ndarray  # (R,) int64, ascending
+    row_objects: np.ndarray  # (R,) the object of each row
+
+
+def light_cap_fans(volume, caps: np.ndarray) -> LightCapFans | None:
+    """The fans that may stand for the light caps ``caps`` (rows of near copies): None where the volume
+    does not say which object a vertex is of.
+
+    Why only depth-free: z-fail counts a light cap wherever it is drawn beyond the near plane (it lies on
+    its own scene triangle, never in front of what the depth pass kept: ``volumeshadows.depth_free_chunks``),
+    so there its count at a pixel is the signed cover of the caps' projection, whatever their depth. The
+    object's caps L have the near edges of its sides as boundary (a -> b, m times), and so has the fan F;
+    projected onto the screen (every vertex beyond the near plane, so in front of the eye) both are 2-chains
+    of the plane with one boundary, which fixes them: drawn depth-free, F counts what L does at every pixel.
+    Drawn with its depth, F would be wrong (it is not on the surface), so its ranges are always depth-free."""
+    if volume.vertex_objects is None:
+        return None
+    objects, count = _objects(volume)
+    caps = caps.astype(np.int64)
+    used, used_objects, per_object = _copies_used(caps, objects, count)
+    points = np.asarray(volume.vertices, np.float64)[used]
+    centres = _means(points, used_objects, per_object)
+    apex = _apexes(used, used_objects, per_object, -np.sum((points - centres[used_objects]) ** 2, axis=1))
+    fanned = (per_object > 0) & _fan_pays(volume, objects, objects[caps[:, 0]], count)
+    rows, multiplicity, row_objects = _silhouette_fans(volume, objects, fanned, apex, far=False)
+    return LightCapFans(fanned, rows.astype(np.uint32), multiplicity, row_objects)
+
+
+def _objects(volume) -> tuple[np.ndarray, int]:
+    """(the object of each vertex — all 0 where the volume does not say —, how many objects)."""
+    n = len(volume.vertices)
+    objects = volume.vertex_objects if volume.vertex_objects is not None else np.zeros(n, np.int64)
+    return objects, int(objects.max()) + 1 if n else 0
+
+
+def _copies_used(rows: np.ndarray, objects: np.ndarray, count: int):
+    """(the vertices ``rows`` use, grouped by object; their objects; how many of each object's)."""
+    marked = np.zeros(len(objects), bool)
+    marked[rows.reshape(-1)] = True
+    used = np.flatnonzero(marked)
+    used = used[np.argsort(objects[used], kind="stable")]
+    return used, objects[used], np.bincount(objects[used], minlength=count)
+
+
+def _means(points: np.ndarray, point_objects: np.ndarray, per_object: np.ndarray) -> np.ndarray:
+    """(O, 3) the mean of each object's points (0 for an object with none)."""
+    count = len(per_object)
+    sums = np.stack([np.bincount(point_objects, points[:, k], count) for k in range(3)], axis=1)
+    return sums / np.maximum(per_object, 1)[:, None]
+
+
+def _apexes(used: np.ndarray, used_objects: np.ndarray, per_object: np.ndarray, nearness: np.ndarray) -> np.ndarray:
+    """(O,) per object the first of its ``used`` vertices (grouped by object) of greatest ``nearness``; -1
+    for an object with none."""
+    apex = np.full(len(per_object), -1, np.int64)
+    present = np.flatnonzero(per_object)
+    if len(present):
+        firsts = np.concatenate([[0], np.cumsum(per_object)[:-1]])
+        best = np.maximum.reduceat(nearness, firsts[present])
+        chosen = np.flatnonzero(nearness == np.repeat(best, per_object[present]))
+        apex[present] = used[chosen[np.unique(used_objects[chosen], return_index=True)[1]]]
+    return apex
+
+
+def _fan_pays(volume, objects: np.ndarray, cap_objects: np.ndarray, count: int) -> np.ndarray:
+    """(O,) bool: the object's fan has at most 1 / ``FAN_SAVING`` of its caps' triangles."""
+    sides = objects[np.asarray(volume.side_edges, np.int64)[:, 0]]
+    fan_rows = np.bincount(sides, weights=volume.side_multiplicity, minlength=count)
+    return FAN_SAVING * fan_rows <= np.bincount(cap_objects, minlength=count)
+
+
+def _silhouette_fans(volume, objects: np.ndarray, fanned: np.ndarray, apex: np.ndarray, far: bool):
+    """(rows (R, 3), multiplicities (R,), objects (R,)) of the ``fanned`` objects' fans: for each side
+    (a, b) the triangle (p', b', a') of far copies (``far``) or (p, a, b) of near ones, in the sides' order
+    (by multiplicity); a side at the apex adds a triangle of no area and is left out."""
+    n = len(volume.vertices)
+    sides, multiplicity = np.asarray(volume.side_edges, np.int64), np.asarray(volume.side_multiplicity, np.int64)
+    chosen = np.flatnonzero(fanned[objects[sides[:, 0]]])
+    side_objects = objects[sides[chosen, 0]]
+    p, a, b = apex[side_objects], sides[chosen, 0], sides[chosen, 1]
+    rows = np.stack([p, b, a], axis=1) + n if far else np.stack([p, a, b], axis=1)
+    real = (p != a) & (p != b)
+    return rows[real], multiplicity[chosen][real], side_objects[real]
+
+
+def _by_multiplicity(rows: np.ndarray, multiplicity: np.ndarray) -> list[tuple[int, np.ndarray]]:
+    """(multiplicity, rows) blocks of rows sorted by multiplicity."""
+    if not len(multiplicity):
+        return []
+    values, starts = np.unique(multiplicity, return_index=True)
+    return [(int(value), rows[first:stop].astype(np.uint32))
+            for value, first, stop in zip(values, starts, [*starts[1:], len(multiplicity)])]
 
 
 def _unit(vectors: np.ndarray) -> np.ndarray:
@@ -207,16 +310,17 @@ def _unit(vectors: np.ndarray) -> np.ndarray:
     return vectors / np.where(length > 0, length, 1.0)[:, None]
 
 
-#: The default of ``build_drawlist``'s ``fan_dark_caps``: False draws every bake's own dark caps (for
-#: comparing the two, as ``bench/render.py --baked-dark-caps`` does).
-FAN_DARK_CAPS = True
+#: The default of ``build_drawlist``'s ``fans``: False draws every bake's own caps (for comparing the two,
+#: as ``bench/render.py --baked-caps`` does).
+FAN_CAPS = True
 
 
-def build_drawlist(volume, faces: np.ndarray, *, fan_dark_caps: bool | None = None) -> DrawList:
+def build_drawlist(volume, faces: np.ndarray, *, fans: bool | None = None) -> DrawList:
     """Draw ranges for one ``svgeom`` Volume (groups: sides by multiplicity, dark caps, light caps).
-    ``fan_dark_caps``: dark caps as fans over the silhouette where that is fewer triangles
-    (``fanned_dark_caps``); False draws the bake's own; None: ``FAN_DARK_CAPS``."""
-    fan_dark_caps = FAN_DARK_CAPS if fan_dark_caps is None else fan_dark_caps
+    ``fans``: dark caps as fans over the silhouette where that is fewer triangles (``fanned_dark_caps``),
+    and the fans that may stand for the light caps (``light_cap_fans``); False: the bake's own caps only;
+    None: ``FAN_CAPS``."""
+    fans = FAN_CAPS if fans is None else fans
     indices = np.asarray(volume.indices, np.uint32).reshape(-1, 3)
     blocks, ranges, signed, start = [], [], [], 0
     light_caps = []
@@ -226,7 +330,7 @@ def build_drawlist(volume, faces: np.ndarray, *, fan_dark_caps: bool | None = No
         if role == LIGHT_CAP:
             light_caps.append((multiplicity, rows))
             continue
-        parts = fanned_dark_caps(volume, rows) if role == DARK_CAP and fan_dark_caps else [(multiplicity, rows)]
+        parts = fanned_dark_caps(volume, rows) if role == DARK_CAP and fans else [(multiplicity, rows)]
         for multiplicity, rows in parts:
             blocks.append(rows)
             ranges.append(DrawRange(role, multiplicity, start, len(rows)))
@@ -248,6 +352,8 @@ def build_drawlist(volume, faces: np.ndarray, *, fan_dark_caps: bool | None = No
                 start += int(floating.sum())
             surface_caps.append((multiplicity, rows[~floating]))
         light_caps = surface_caps
+    surface = np.concatenate([rows for _, rows in light_caps]) if light_caps else np.zeros((0, 3), np.uint32)
+    cap_fans = light_cap_fans(volume, surface) if fans and len(surface) else None
     unmatched = 0
     for multiplicity, rows in light_caps:
         match, same = match_scene_faces(rows, faces)
@@ -270,4 +376,4 @@ def build_drawlist(volume, faces: np.ndarray, *, fan_dark_caps: bool | None = No
              "dark_caps_baked": sum(int(g[3]) for g in volume.groups if g[0] == DARK_CAP),
              "dark_caps_drawn": sum(r.count * r.multiplicity for r in ranges if r.role == DARK_CAP)}
     return DrawList(volume, all_indices, np.concatenate(signed) if signed else np.zeros(0, np.int32), ranges,
-                    stats, np.asarray(faces, np.int64))
+                    stats, np.asarray(faces, np.int64), cap_fans)

@@ -101,7 +101,7 @@ def _volume_mesh(binary: _Binary, volume, faces: np.ndarray, index: int) -> dict
     positions = np.where(at_infinity[:, None], scene_copies, extended[:, :3]).astype(np.float32)
     attributes = {"POSITION": binary.add(positions, "VEC3", ARRAY_BUFFER, bounds=True),
                   "_EXTRUDE": binary.add(at_infinity.astype(np.float32), "SCALAR", ARRAY_BUFFER)}
-    drawlist = build_drawlist(volume, faces, fan_dark_caps=False)  # the bake's own caps, as its format says
+    drawlist = build_drawlist(volume, faces, fans=False)  # the bake's own caps, as its format says
     primitives = []
     for draw in drawlist.ranges:
         if not draw.count:

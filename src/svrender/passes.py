@@ -136,15 +136,19 @@ class GpuScene:
 class GpuVolume:
     """One light's draw list on the GPU: index buffer and per-triangle signed multiplicities."""
 
-    def __init__(self, ctx, scene: GpuScene, drawlist: DrawList, moved=None):
+    def __init__(self, ctx, scene: GpuScene, drawlist: DrawList, moved=None, *, moved_of: "GpuVolume | None" = None):
         """``moved`` (2N, 4): the positions of the extended buffer's copies that near or clamp planes move
-        (w = 2), 0 elsewhere (``renderer.moved_positions``); None: nothing moves."""
+        (w = 2), 0 elsewhere (``renderer.moved_positions``); None: nothing moves. ``moved_of``: another
+        volume of the same light whose moved positions this one shares (and does not release)."""
         self.drawlist = drawlist
         self.ibo = ctx.buffer(drawlist.indices.tobytes() or b"\0" * 12)
         self.mult_ssbo = ctx.buffer(np.ascontiguousarray(drawlist.signed, np.int32).tobytes() or b"\0" * 4)
-        if moved is None:
-            moved = np.zeros((2 * scene.vertex_count, 4), np.float32)
-        self.clamp_vbo = ctx.buffer(np.ascontiguousarray(moved, np.float32).tobytes())
+        if moved_of is not None:
+            self.clamp_vbo, self._owns_moved = moved_of.clamp_vbo, False
+        else:
+            if moved is None:
+                moved = np.zeros((2 * scene.vertex_count, 4), np.float32)
+            self.clamp_vbo, self._owns_moved = ctx.buffer(np.ascontiguousarray(moved, np.float32).tobytes()), True
         self.arrays = VertexArrays(ctx, [(scene.vbo, "4f", "in_vert"), (self.clamp_vbo, "4f", "in_moved")],
                                     self.ibo)
         self._view = None  # (arrays, index buffer, multiplicities) for ``in_view``, made on first use
@@ -171,7 +175,7 @@ class GpuVolume:
 
     def release(self):
         self.arrays.release()
-        for obj in (self.ibo, self.mult_ssbo, self.clamp_vbo):
+        for obj in (self.ibo, self.mult_ssbo, *((self.clamp_vbo,) if self._owns_moved else ())):
             obj.release()
         for obj in self._view or ():
             obj.release()

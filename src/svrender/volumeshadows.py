@@ -10,6 +10,7 @@ technique shares.
 """
 
 import time
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -28,7 +29,11 @@ from .methods import METHODS, choose_method
 from .renderer import BACKENDS, STENCIL_RANGE, Renderer, RenderResult, light_color, make_mask
 from .stats import FillFigures, LightStats, PassStats, RenderStats, record_dict
 from .techniques import register
-from .viewcull import ChunkBounds, chunk_bounds, chunks_beyond, extrusion_slack, triangles_to_draw
+from .viewcull import Boxes, ChunkBounds, chunk_bounds, chunks_beyond, extrusion_slack, triangles_to_draw
+
+#: How many light-cap fan volumes (``VolumeShadows.with_light_cap_fans``, one per set of objects fanned)
+#: the technique keeps across frames.
+FANNED_KEPT = 8
 
 
 @register("volumes", "exact stencil shadow volumes from the bake (default)",
@@ -41,9 +46,11 @@ class VolumeShadows:
         geometry = object_geometry(bake.vertices, bake.faces, bake.object_ids, bake.object_roles,
                                    bake.parameters.get("box_pad", BOX_PAD))  # the boxes the bake culled with
         self.receiver_boxes, self.receivers = geometry.boxes, geometry.receivers
+        self.object_boxes = Boxes.of(geometry.boxes[:, 0], geometry.boxes[:, 1], np.zeros(len(geometry.boxes), bool))
         self.casting = [np.bincount(bake.object_ids, weights=v.casting, minlength=len(bake.object_names)) > 0
                         for v in bake.volumes]
         self._volumes = {}
+        self._fanned = OrderedDict()  # the last FANNED_KEPT volumes with light caps swapped for fans
         self._chunk_bounds = {}
         self._choices = {}
 
@@ -65,10 +72,38 @@ class VolumeShadows:
                                                           moved_positions(volume))
         return self._volumes[key]
 
-    def chunk_bounds(self, index: int, keep_objects: np.ndarray | None, volume, drawlist) -> ChunkBounds:
+    def with_light_cap_fans(self, index: int, keep_objects: np.ndarray | None, fanned: np.ndarray, volume):
+        """Light ``index``'s GPU ``volume`` (restricted to ``keep_objects``) with the light caps of the
+        ``fanned`` objects swapped for their fans (``DrawList.with_light_cap_fans``): made on first use, the
+        last ``FANNED_KEPT`` kept for the frames that follow (their chunk bounds with them)."""
+        key = (*self._key(index, keep_objects), fanned.tobytes())
+        if key in self._fanned:
+            self._fanned.move_to_end(key)
+        else:
+            drawlist = volume.drawlist.with_light_cap_fans(fanned)
+            self._fanned[key] = passes.GpuVolume(self.renderer.ctx, self.renderer.scene, drawlist, moved_of=volume)
+            while len(self._fanned) > FANNED_KEPT:
+                old, gone = self._fanned.popitem(last=False)
+                gone.release()
+                self._chunk_bounds.pop(old, None)
+        return key, self._fanned[key]
+
+    def fanned_objects(self, drawlist, frame, method: str) -> np.ndarray | None:
+        """(O,) bool: the objects whose light caps this frame draws as fans (``drawlist.light_cap_fans``),
+        or None (none). Where z-fail counts a light cap whatever its depth (``depth_free_chunks``'s
+        conditions) and the object's box lies wholly beyond the near plane, its fan counts what its caps do."""
+        fans = drawlist.light_cap_fans
+        if (fans is None or not fans.objects.any() or not COUNTING[method].behind or frame.scene_clip is not None
+                or drawlist.stats.get("light_caps_unmatched")):
+            return None
+        fanned = fans.objects & self.object_boxes.beyond(np.asarray(frame.near_slab, np.float64))
+        return fanned if fanned.any() else None
+
+    def chunk_bounds(self, index: int, keep_objects: np.ndarray | None, volume, drawlist, key=None) -> ChunkBounds:
         """The view-culling chunks of light ``index``'s draw list restricted to ``keep_objects`` (its
-        ``volume`` and ``drawlist``), bounded once from its extended buffer and kept for the next frame."""
-        key = self._key(index, keep_objects)
+        ``volume`` and ``drawlist``; ``key``: what that draw list is kept under, if not those two), bounded
+        once from its extended buffer and kept for the next frame."""
+        key = self._key(index, keep_objects) if key is None else key
         if key not in self._chunk_bounds:
             vertices = self.renderer.bake.vertices
             positions = extended_vertices(vertices, volume.light, volume.vertex_clamp, volume.vertex_near)
@@ -140,10 +175,13 @@ class VolumeShadows:
             view_cull = {}
             if frame.snapped:  # its geometry shader runs for every triangle drawn: only those that may be seen
                 cull_started = time.perf_counter()
-                bounds = self.chunk_bounds(index, keep, source, dl)
+                fanned, bounds_key = self.fanned_objects(dl, frame, chosen), None
+                if fanned is not None:
+                    bounds_key, volume = self.with_light_cap_fans(index, keep, fanned, volume)
+                bounds = self.chunk_bounds(index, keep, source, volume.drawlist, bounds_key)
                 clipped = frame.near_slab, COUNTING[chosen].slab_clipped
                 seen = triangles_to_draw(bounds, frame.mvp, frame.w_min, clipped)
-                free = depth_free_chunks(bounds, frame, chosen, dl)
+                free = depth_free_chunks(bounds, frame, chosen, volume.drawlist)
                 if free is not None and seen is None and free[bounds.roles == LIGHT_CAP].all():
                     volume = volume.with_light_caps_depth_free()  # the common case: no buffer rewritten
                 elif free is not None:
@@ -152,7 +190,8 @@ class VolumeShadows:
                 elif seen is not None:
                     volume = volume.in_view(seen)
                 view_cull = {"view_cull_ms": (time.perf_counter() - cull_started) * 1e3,
-                             "triangles_outside_view": volume.drawlist.stats.get("outside_view", 0)}
+                             "triangles_outside_view": volume.drawlist.stats.get("outside_view", 0),
+                             "light_caps_fanned": volume.drawlist.stats.get("light_caps_fanned", 0)}
             fill_pass, per_pixel = (passes.fill(frame, volume, chosen, backend, index) if measure else (None, None))
             if measure:
                 advance()
@@ -224,9 +263,10 @@ class VolumeShadows:
 
     def release(self) -> None:
         """The volumes' GPU buffers."""
-        for _, volume in self._volumes.values():
+        for volume in [*(v for _, v in self._volumes.values()), *self._fanned.values()]:
             volume.release()
         self._volumes.clear()
+        self._fanned.clear()
 
 
 def moved_positions(volume) -> np.ndarray | None:

@@ -1,9 +1,13 @@
-"""Dark caps drawn as fans over the silhouette (``svrender.drawlist.fanned_dark_caps``): the same counts as
-the bake's own dark caps, pixel for pixel, for both backends and both depth modes — clamped caps (on a
-plane) and caps at infinity (within a hemisphere), a directional light, sides of multiplicity 2 and 4, the
-eye inside a volume — with far fewer triangles; and the checks have teeth: a fan wound the wrong way, or
-one over a caster around the light, changes the counts."""
+"""Caps drawn as fans over the silhouette, the same counts pixel for pixel with far fewer triangles.
 
+Dark caps (``svrender.drawlist.fanned_dark_caps``): against the bake's own, both backends and both depth
+modes — clamped (on a plane), at infinity (within a hemisphere), a directional light, sides of
+multiplicity 2 and 4, the eye inside a volume; a fan wound the wrong way, or one over a caster around the
+light, changes the counts. Light caps (``light_cap_fans``, drawn depth-free in z-fail frames where the
+object lies beyond the near plane): against the caps, the same scenes; wound the wrong way, or drawn with
+a depth, they change the counts."""
+
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +18,7 @@ import svgeom
 import svrender.drawlist as drawlist
 import svrender.viewcull as viewcull
 import svrender.volumeshadows as volumeshadows
-from svgeom.volumes import DARK_CAP
+from svgeom.volumes import DARK_CAP, LIGHT_CAP
 from svrender import Camera
 from svrender.renderer import Renderer
 
@@ -54,14 +58,14 @@ def _counts(bake, camera, backend, depth, fan: bool, monkeypatch) -> np.ndarray:
         patch.setattr(viewcull, "MIN_TRIANGLES", 0)
         patch.setattr(viewcull, "MIN_LEFT_OUT", 0.0)
         patch.setattr(volumeshadows, "build_drawlist",
-                      lambda volume, faces: drawlist.build_drawlist(volume, faces, fan_dark_caps=fan))
+                      lambda volume, faces: drawlist.build_drawlist(volume, faces, fans=fan))
         with Renderer(bake, depth) as renderer:
             return renderer.render(camera, "zfail", backend, measure=False).counts
 
 
 def _dark_triangles(bake, fan: bool) -> int:
     """The dark-cap triangles drawn (each range's rows times its multiplicity), as the stats record them."""
-    lists = [drawlist.build_drawlist(volume, bake.faces, fan_dark_caps=fan) for volume in bake.volumes]
+    lists = [drawlist.build_drawlist(volume, bake.faces, fans=fan) for volume in bake.volumes]
     drawn = [sum(r.count * r.multiplicity for r in d.ranges if r.role == DARK_CAP) for d in lists]
     assert drawn == [d.stats["dark_caps_drawn"] for d in lists]
     assert [d.stats["dark_caps_baked"] for d in lists] == [np.count_nonzero(v.casting) for v in bake.volumes]
@@ -131,3 +135,53 @@ def test_a_caster_around_the_light_keeps_its_own_dark_caps(monkeypatch):
 def _dark_rows(volume) -> slice:
     group = next(g for g in volume.groups if g.role == DARK_CAP)
     return slice(group.start, group.start + group.count)
+
+
+def _light_fan_counts(bake, camera, backend, fans: bool, monkeypatch, change=None):
+    """Light 0's snapped z-fail counts and the light caps swapped for fans, with light-cap fans (``change``:
+    applied to each fanned draw list first) or without."""
+    with monkeypatch.context() as patch:
+        patch.setattr(viewcull, "MIN_TRIANGLES", 0)
+        patch.setattr(viewcull, "MIN_LEFT_OUT", 0.0)
+        if not fans:
+            patch.setattr(volumeshadows.VolumeShadows, "fanned_objects", lambda *a: None)
+        if change is not None:
+            real = drawlist.DrawList.with_light_cap_fans
+            patch.setattr(drawlist.DrawList, "with_light_cap_fans", lambda self, objects: change(real(self, objects)))
+        with Renderer(bake, "snapped") as renderer:
+            result = renderer.render(camera, "zfail", backend, measure=False)
+    swapped = sum(p.figures.get("light_caps_fanned", 0) for p in result.stats.passes_named("count"))
+    return result.counts, swapped
+
+
+@pytest.mark.parametrize("backend", ["stencil", "counter"])
+@pytest.mark.parametrize("name", list(SCENES))
+def test_light_cap_fans_count_what_the_caps_do(bakes, name, backend, monkeypatch):
+    bake, cameras = bakes[name], SCENES[name][3]
+    for camera in cameras:
+        fanned, swapped = _light_fan_counts(bake, camera, backend, True, monkeypatch)
+        own, none = _light_fan_counts(bake, camera, backend, False, monkeypatch)
+        assert swapped > 1000 and none == 0  # the caster's caps went; the floor, across the near plane, stays
+        assert np.count_nonzero(own) > 100 and np.array_equal(fanned, own)
+
+
+def _flipped_fans(fanned):
+    rows = fanned.indices.copy()
+    for r in fanned.ranges:
+        if r.role == LIGHT_CAP and r.depth_free:
+            rows[r.start:r.start + r.count] = rows[r.start:r.start + r.count][:, [0, 2, 1]]
+    return dataclasses.replace(fanned, indices=rows)
+
+
+def _fans_with_depth(fanned):
+    return dataclasses.replace(fanned, ranges=[dataclasses.replace(r, depth_free=False) for r in fanned.ranges])
+
+
+@pytest.mark.parametrize("change", [_flipped_fans, _fans_with_depth])
+def test_light_cap_fans_wound_wrong_or_drawn_with_depth_change_the_counts(bakes, change, monkeypatch):
+    bake = bakes["spot clamped"]
+    own, _ = _light_fan_counts(bake, VIEW, "counter", False, monkeypatch)
+    if change is _fans_with_depth:  # (else the frame's own depth-free choice would flag them again)
+        monkeypatch.setattr(volumeshadows, "depth_free_chunks", lambda *a: None)
+    changed, swapped = _light_fan_counts(bake, VIEW, "counter", True, monkeypatch, change)
+    assert swapped > 1000 and not np.array_equal(changed, own)
