@@ -78,7 +78,7 @@ def main(argv=None):
             bake = svgeom.bake(paths, [LIGHT])
             bake_s = time.perf_counter() - started
             triangles = len(bake.faces)
-            volume_triangles = int(len(bake.volumes[0].indices))
+            volume_triangles = int(len(bake.volumes[0].indices))  # the bake's, not what the fans make of it
             with Renderer(bake, args.depth) as renderer:
                 if args.lit_drawn:  # (programs are shared per context: for this process, which only benchmarks)
                     renderer.volume_programs.lit_deferred = None

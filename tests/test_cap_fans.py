@@ -28,14 +28,28 @@ VIEW = Camera((1.6, 2.4, 2.4), (-0.6, 0.2, -0.7), (0, 1, 0), 50, 160, 120)
 IN_SHADOW = Camera((-0.75, 0.1, -0.6), (0.0, 0.8, 0.0), (0, 1, 0), 70, 160, 120, near=0.01)  # eye in the volume
 
 
-def _placed(name: str, size=1.0, base=0.3) -> trimesh.Trimesh:
+def _placed(name: str, size=1.0, base=0.3, at=(0.0, 0.0)) -> trimesh.Trimesh:
+    """The mesh scaled to ``size``, standing ``base`` above y = 0 over (x, z) = ``at``."""
     mesh = trimesh.load(MESHES / name, force="mesh", process=False)
     lo, hi = mesh.bounds
     scale = size / np.max(hi - lo)
     mesh.apply_translation(-(lo + hi) / 2)
     mesh.apply_scale(scale)
-    mesh.apply_translation((0, base + (hi - lo)[1] * scale / 2, 0))
+    mesh.apply_translation((at[0], base + (hi - lo)[1] * scale / 2, at[1]))
     return mesh
+
+
+def _slab(low, high) -> trimesh.Trimesh:
+    slab = trimesh.creation.box(np.subtract(high, low))
+    slab.apply_translation(np.add(low, high) / 2)
+    return slab
+
+
+def _two_casters():
+    """A spot and a bunny under one light, with a wall and a platform: their volumes end on different
+    clamp planes (-x, +x, -y), so each object's fans need their own apex."""
+    return [_placed("spot.obj", 0.8, 1.0, (-1.8, 0.0)), _placed("bunny.ply", 0.8, 0.3, (1.5, 0.0)),
+            _slab((-3.0, 0, -2), (-2.6, 3, 2)), _slab((0.5, -0.1, -1.5), (2.5, 0.0, 1.5))]
 
 
 def _floor(half=3.0) -> trimesh.Trimesh:
@@ -78,6 +92,9 @@ SCENES = {  # name: (meshes, lights, bake options, cameras)
     "spot directional": (lambda: [_placed("spot.obj"), _floor()], [(0.9, 1.2, 0.7, 0)], {}, [VIEW]),
     "open bunny": (lambda: [_placed("bunny.ply"), _floor()], [LIGHT], {"clamp": False}, [VIEW]),
     "flipped soup": (lambda: [_flipped_sphere(), _floor()], [LIGHT], {}, [VIEW, IN_SHADOW]),
+    "two casters": (_two_casters, [(0.0, 1.6, 0.2, 1)], {},
+                    [Camera((0.5, 2.5, 4.0), (-0.8, 0.6, 0.0), (0, 1, 0), 70, 240, 180),
+                     Camera((-0.5, 1.0, 2.5), (-2.5, 1.2, 0.0), (0, 1, 0), 60, 240, 180)]),
 }
 
 
@@ -161,7 +178,7 @@ def test_light_cap_fans_count_what_the_caps_do(bakes, name, backend, monkeypatch
     for camera in cameras:
         fanned, swapped = _light_fan_counts(bake, camera, backend, True, monkeypatch)
         own, none = _light_fan_counts(bake, camera, backend, False, monkeypatch)
-        assert swapped > 1000 and none == 0  # the caster's caps went; the floor, across the near plane, stays
+        assert swapped > 1000 and none == 0  # the caster's caps went (the floor's 2, with 4 sides, stay)
         assert np.count_nonzero(own) > 100 and np.array_equal(fanned, own)
 
 
@@ -185,3 +202,32 @@ def test_light_cap_fans_wound_wrong_or_drawn_with_depth_change_the_counts(bakes,
         monkeypatch.setattr(volumeshadows, "depth_free_chunks", lambda *a: None)
     changed, swapped = _light_fan_counts(bake, VIEW, "counter", True, monkeypatch, change)
     assert swapped > 1000 and not np.array_equal(changed, own)
+
+
+def test_each_caster_gets_its_own_fans(bakes):
+    """Two casters fanned in one volume, their far copies on different clamp planes: the tests above on
+    "two casters" would fail if either were fanned about the other's apex."""
+    bake = bakes["two casters"]
+    volume = bake.volumes[0]
+    fans = drawlist.build_drawlist(volume, bake.faces).light_cap_fans
+    assert fans.objects[:2].all()
+    assert not np.allclose(volume.clamp_planes[0], volume.clamp_planes[1])
+    dark = drawlist.fanned_dark_caps(volume, volume.indices[_dark_rows(volume)])
+    fanned_objects = {int(o) for m, rows in dark if m > 0 for o in bake.vertex_objects[rows[:, 1] - len(bake.vertices)]}
+    assert {0, 1} <= fanned_objects
+
+
+@pytest.mark.parametrize("backend", ["stencil", "counter"])
+def test_light_caps_the_near_plane_cuts_are_not_fanned(bakes, backend, monkeypatch):
+    """With the near plane through the spot, its light caps keep their own ranges (some of them lie before
+    the near plane, where z-fail must not count them): the counts are those of the caps, and fanning the
+    spot regardless of its box changes them."""
+    bake = bakes["spot clamped"]
+    camera = Camera((0.0, 0.7, 0.75), (0.0, 0.6, -1.0), (0, 1, 0), 80, 200, 150, near=0.35)
+    own, _ = _light_fan_counts(bake, camera, backend, False, monkeypatch)
+    gated, swapped = _light_fan_counts(bake, camera, backend, True, monkeypatch)
+    assert swapped == 0 and np.count_nonzero(own) > 1000 and np.array_equal(gated, own)
+    monkeypatch.setattr(volumeshadows.VolumeShadows, "fanned_objects",
+                        lambda self, dl, frame, method: dl.light_cap_fans.objects.copy())
+    ungated, swapped = _light_fan_counts(bake, camera, backend, True, monkeypatch)
+    assert swapped > 1000 and not np.array_equal(ungated, own)

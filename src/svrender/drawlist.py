@@ -98,10 +98,11 @@ class DrawList:
                         self.scene_faces)
 
     def with_light_cap_fans(self, objects: np.ndarray) -> "DrawList":
-        """The same ranges with the light caps of ``objects`` (O,) bool — each of which must have a fan
-        (``light_cap_fans.objects``) and lie wholly beyond the near plane — replaced by their fans, in
-        depth-free ranges after the others; ``stats`` counts the caps and fan triangles swapped."""
+        """The same ranges with the light caps of ``objects`` (O,) bool — which must lie wholly beyond the
+        near plane; those without a fan (``light_cap_fans.objects``) keep their caps — replaced by their
+        fans, in depth-free ranges after the others; ``stats`` counts the caps and fan triangles swapped."""
         fans = self.light_cap_fans
+        objects = objects & fans.objects
         vertex_objects = self.volume.vertex_objects
         ranges, pieces, start = [], [], 0
         for r in self.ranges:
@@ -176,9 +177,12 @@ def fanned_dark_caps(volume, dark: np.ndarray) -> list[tuple[int, np.ndarray]]:
     far copy of the object — has that boundary too (its spokes cancel: the sides' boundary is closed). D and
     F lie in one plane (the object's clamp plane) or, at infinity, in one open hemisphere of directions
     (checked, ``FAN_HEMISPHERE_COSINE``), where a 2-chain is fixed by its boundary: every pixel covers the
-    same signed count of both, the same far copies rasterised with the same rule. What changes is the
-    work: a dark cap of one triangle per casting triangle becomes one per side (the 1M bunny's caps become
-    a few thousand triangles), with more overdraw where the silhouette is far from star-shaped about p'."""
+    same signed count of both, the same far copies rasterised with the same rule. For z-fail they must
+    also agree on the depth test: the clamp plane lies beyond where the caster's wedge (the light's cone
+    through it) meets the padded receiver boxes (``svgeom.cull``), and the fan lies in the wedge, so no
+    visible receiver is near it. What changes is the work: a dark cap of one triangle per casting
+    triangle becomes one per side (the 1M bunny's 1,043,266 caps become 12,480 triangles), with more
+    overdraw where the silhouette is far from star-shaped about p'."""
     n = len(volume.vertices)
     objects, count = _objects(volume)
     used, used_objects, per_object = _copies_used(dark.astype(np.int64) - n, objects, count)

@@ -185,7 +185,7 @@ class VolumeShadows:
                 if free is not None and seen is None and free[bounds.roles == LIGHT_CAP].all():
                     volume = volume.with_light_caps_depth_free()  # the common case: no buffer rewritten
                 elif free is not None:
-                    volume = volume.in_view(np.ones(len(dl.indices), bool) if seen is None else seen,
+                    volume = volume.in_view(np.ones(len(volume.drawlist.indices), bool) if seen is None else seen,
                                             np.repeat(free, bounds.sizes))
                 elif seen is not None:
                     volume = volume.in_view(seen)
