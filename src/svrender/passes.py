@@ -50,10 +50,11 @@ class Programs:
     def __init__(self, ctx, snapped: bool = False):
         self.snapped = snapped
 
-        def build(source):
+        def build(source, depth_free=False):
             if snapped:
-                return ctx.program(vertex_shader=shaders.SNAPPED_VERTEX, geometry_shader=shaders.SNAPPED_GEOMETRY,
-                                   fragment_shader=shaders.fragment(source, True))
+                geometry = shaders.SNAPPED_GEOMETRY_COUNTER if source is shaders.COUNTER else shaders.SNAPPED_GEOMETRY
+                return ctx.program(vertex_shader=shaders.SNAPPED_VERTEX, geometry_shader=geometry,
+                                   fragment_shader=shaders.fragment(source, True, depth_free))
             return ctx.program(vertex_shader=shaders.VERTEX, fragment_shader=shaders.fragment(source, False))
 
         self.ambient = build(shaders.AMBIENT)
@@ -66,10 +67,8 @@ class Programs:
         #: The snapped count programs for depth-free ranges (``DrawRange.depth_free``); None on the standard one.
         self.stencil_free = self.counter_free = None
         if snapped:
-            self.stencil_free, self.counter_free = (
-                ctx.program(vertex_shader=shaders.SNAPPED_VERTEX, geometry_shader=shaders.SNAPPED_GEOMETRY,
-                            fragment_shader=shaders.fragment(source, True, depth_free=True))
-                for source in (shaders.STENCIL_COUNT, shaders.COUNTER))
+            self.stencil_free, self.counter_free = (build(source, depth_free=True)
+                                                    for source in (shaders.STENCIL_COUNT, shaders.COUNTER))
             self.lit_deferred = ctx.program(vertex_shader=shaders.DEFERRED_VERTEX, fragment_shader=shaders.LIT_DEFERRED)
             self.over_screen = ctx.vertex_array(self.lit_deferred, [])
 

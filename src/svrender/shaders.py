@@ -126,14 +126,20 @@ void main() { FRAGMENT_DEPTH(); }
 
 COUNTER = """
 #version 430
+#ifdef SNAPPED_PIPELINE
+flat in float g_multiplicity;  // read once a triangle by the geometry shader (SNAPPED_GEOMETRY_COUNTER)
+#define TRIANGLE_MULTIPLICITY g_multiplicity
+#else
 layout(std430, binding = 0) readonly buffer Multiplicity { int multiplicity[]; };
 uniform int u_first;       // first triangle of this draw in the light's index buffer
+#define TRIANGLE_MULTIPLICITY float(multiplicity[u_first + gl_PrimitiveID])
+#endif
 uniform float u_sign;      // +1: front faces add (z-pass); -1: back faces add (z-fail)
 uniform int u_absolute;    // 1: add |m| whatever the facing (the fill / wrap-bound measurement)
 out float value;
 void main() {
     FRAGMENT_DEPTH();
-    float m = float(multiplicity[u_first + gl_PrimitiveID]);
+    float m = TRIANGLE_MULTIPLICITY;
     value = u_absolute != 0 ? abs(m) : (gl_FrontFacing ? m : -m) * u_sign;
 }
 """
@@ -178,6 +184,11 @@ uniform vec2 u_viewport;       // width, height in pixels
 uniform float u_w_min;         // clip-space w below which nothing is drawn (just in front of the eye)
 flat out vec3 g_anchor;        // the emitted triangle's depth plane: a snapped corner (x, y, depth)
 flat out vec4 g_slope;         // and d depth / d x, d depth / d y, each as a float pair (hi, lo): see emit
+#ifdef HAND_OVER_MULTIPLICITY  // the counter's: its multiplicity, read here once instead of per fragment
+layout(std430, binding = 0) readonly buffer Multiplicity { int multiplicity[]; };
+uniform int u_first;           // first triangle of this draw in the light's index buffer
+flat out float g_multiplicity;
+#endif
 
 const int MAX_CORNERS = 9;
 const int PLANES = 6;
@@ -233,6 +244,9 @@ void emit(int count) {
         }
         gl_Position = vec4(strip[i].xy / u_viewport * 2.0 - 1.0, 0.0, 1.0);
         gl_PrimitiveID = gl_PrimitiveIDIn;
+#ifdef HAND_OVER_MULTIPLICITY
+        g_multiplicity = float(multiplicity[u_first + gl_PrimitiveIDIn]);
+#endif
         EmitVertex();
     }
     EndPrimitive();
@@ -365,10 +379,19 @@ _DEPTH_FREE_FRAGMENT = """
 """
 
 
+#: The snapped geometry shader of the counter's programs: it also hands the fragments their triangle's
+#: multiplicity (``g_multiplicity``), which the fragment shader read from storage per fragment before — a
+#: gather each fragment that cost a quarter of the count pass (z-pass-offset, counter: zdm2 58.1 -> 43.6
+#: ms, zdm2-sun 219.8 -> 154.9 ms against a constant, a scratch A/B).
+SNAPPED_GEOMETRY_COUNTER = SNAPPED_GEOMETRY.replace("#version 430\n",
+                                                    "#version 430\n#define HAND_OVER_MULTIPLICITY\n", 1)
+
+
 def fragment(source: str, snapped: bool, depth_free: bool = False) -> str:
     """A fragment shader for the rasteriser's own depth (the standard pipeline, ``VERTEX``) or for the
     snapped pipeline (``SNAPPED_VERTEX`` + ``SNAPPED_GEOMETRY``), there with the snapped depth or, for the
     count programs, ``depth_free``: the sources above use ``FRAGMENT_DEPTH()`` and ``WORLD``, which each
     variant defines (the depth-free one only the former: the count programs read no ``WORLD``)."""
-    header = (_DEPTH_FREE_FRAGMENT if depth_free else _SNAPPED_FRAGMENT) if snapped else _RASTERISED_FRAGMENT
+    header = ("#define SNAPPED_PIPELINE\n" + (_DEPTH_FREE_FRAGMENT if depth_free else _SNAPPED_FRAGMENT) if snapped
+              else _RASTERISED_FRAGMENT)
     return source.replace("#version 430\n", "#version 430\n" + header, 1)
