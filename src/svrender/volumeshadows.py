@@ -96,7 +96,8 @@ class VolumeShadows:
         if (fans is None or not fans.objects.any() or not COUNTING[method].behind or frame.scene_clip is not None
                 or drawlist.stats.get("light_caps_unmatched")):
             return None
-        fanned = fans.objects & self.object_boxes.beyond(np.asarray(frame.near_slab, np.float64))
+        beyond = self.object_boxes.beyond(np.asarray(frame.near_slab, np.float64))
+        fanned = fans.objects & beyond[:len(fans.objects)]  # (the volume knows objects up to its last vertex's)
         return fanned if fanned.any() else None
 
     def chunk_bounds(self, index: int, keep_objects: np.ndarray | None, volume, drawlist, key=None) -> ChunkBounds:
