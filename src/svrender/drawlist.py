@@ -21,7 +21,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from svgeom.edges import triangle_classes
-from svgeom.volumes import DARK_CAP, LIGHT_CAP, SIDE, plane_is_set
+from svgeom.volumes import DARK_CAP, LIGHT_CAP, SIDE, extended_vertices, plane_is_set
 
 from .counting import COUNTING
 
@@ -81,6 +81,15 @@ class DrawList:
         cover a pixel of one view (``viewcull``); ``stats`` counts the ones left out. ``depth_free`` (K,):
         the light caps z-fail counts whatever their depth in this view (``volumeshadows``): each light-cap
         range is split in two, those first (``DrawRange.depth_free``), then the others."""
+        ranges, kept = self._kept(keep, depth_free)
+        stats = {**self.stats, "triangles": len(kept), "outside_view": len(self.indices) - len(kept)}
+        return DrawList(self.volume, np.take(self.indices, kept, axis=0), np.take(self.signed, kept), ranges, stats,
+                        self.scene_faces)
+
+    def _kept(self, keep: np.ndarray, depth_free: np.ndarray | None = None):
+        """(the ranges of the rows ``keep`` (K,) marks, renumbered, each light-cap range that is not already
+        depth-free split by ``depth_free`` (K,) into its depth-free rows and the others; those rows, in
+        order)."""
         ranges, start, pieces = [], 0, []
         for r in self.ranges:
             rows = r.start + np.flatnonzero(keep[r.start:r.start + r.count])
@@ -92,10 +101,7 @@ class DrawList:
                 ranges.append(DrawRange(r.role, r.multiplicity, start, len(part), r.clockwise, free))
                 pieces.append(part)
                 start += len(part)
-        stats = {**self.stats, "triangles": start, "outside_view": len(self.indices) - start}
-        kept = np.concatenate(pieces) if pieces else np.zeros(0, np.int64)  # taken: faster than a boolean mask
-        return DrawList(self.volume, np.take(self.indices, kept, axis=0), np.take(self.signed, kept), ranges, stats,
-                        self.scene_faces)
+        return ranges, np.concatenate(pieces) if pieces else np.zeros(0, np.int64)  # taken: faster than a mask
 
     def with_light_cap_fans(self, objects: np.ndarray) -> "DrawList":
         """The same ranges with the light caps of ``objects`` (O,) bool — which must lie wholly beyond the
@@ -103,16 +109,13 @@ class DrawList:
         fans, in depth-free ranges after the others; ``stats`` counts the caps and fan triangles swapped."""
         fans = self.light_cap_fans
         objects = objects & fans.objects
-        vertex_objects = self.volume.vertex_objects
-        ranges, pieces, start = [], [], 0
+        keep = np.ones(len(self.indices), bool)
         for r in self.ranges:
-            rows = np.arange(r.start, r.start + r.count)
             if r.role == LIGHT_CAP:
-                rows = rows[~objects[vertex_objects[self.indices[rows, 0].astype(np.int64)]]]
-            ranges.append(replace(r, start=start, count=len(rows)))
-            pieces.append(rows)
-            start += len(rows)
-        kept = np.concatenate(pieces) if pieces else np.zeros(0, np.int64)
+                rows = self.indices[r.start:r.start + r.count, 0].astype(np.int64)
+                keep[r.start:r.start + r.count] = ~objects[self.volume.vertex_objects[rows]]
+        ranges, kept = self._kept(keep)
+        start = len(kept)
         chosen = objects[fans.row_objects]
         blocks = _by_multiplicity(fans.rows[chosen], fans.multiplicity[chosen])
         for multiplicity, rows in blocks:
@@ -186,7 +189,8 @@ def fanned_dark_caps(volume, dark: np.ndarray) -> list[tuple[int, np.ndarray]]:
     n = len(volume.vertices)
     objects, count = _objects(volume)
     used, used_objects, per_object = _copies_used(dark.astype(np.int64) - n, objects, count)
-    positions = volume.extended_vertices()[n + used]
+    clamp = None if volume.vertex_clamp is None else volume.vertex_clamp[used]
+    positions = extended_vertices(volume.vertices[used], volume.light, clamp)[len(used):]  # their far copies
     finite = positions[:, 3] != 0  # an object's far copies are all finite (clamped) or all at infinity
     points = np.where(finite[:, None], positions[:, :3], _unit(positions[:, :3]))
     centres = _means(points, used_objects, per_object)

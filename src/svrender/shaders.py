@@ -188,6 +188,7 @@ flat out vec4 g_slope;         // and d depth / d x, d depth / d y, each as a fl
 layout(std430, binding = 0) readonly buffer Multiplicity { int multiplicity[]; };
 uniform int u_first;           // first triangle of this draw in the light's index buffer
 flat out float g_multiplicity;
+float triangle_multiplicity;   // read once in main, written with every emitted vertex
 #endif
 
 const int MAX_CORNERS = 9;
@@ -245,7 +246,7 @@ void emit(int count) {
         gl_Position = vec4(strip[i].xy / u_viewport * 2.0 - 1.0, 0.0, 1.0);
         gl_PrimitiveID = gl_PrimitiveIDIn;
 #ifdef HAND_OVER_MULTIPLICITY
-        g_multiplicity = float(multiplicity[u_first + gl_PrimitiveIDIn]);
+        g_multiplicity = triangle_multiplicity;
 #endif
         EmitVertex();
     }
@@ -255,6 +256,9 @@ void emit(int count) {
 void main() {
     int count = 3;
     bool clipped = false;
+#ifdef HAND_OVER_MULTIPLICITY
+    triangle_multiplicity = float(multiplicity[u_first + gl_PrimitiveIDIn]);
+#endif
     for (int i = 0; i < 3; i++) {
         corners[0][i] = u_mvp * v_position[i];
         user[0][i] = dot(u_clip, v_position[i]);

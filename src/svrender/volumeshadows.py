@@ -93,8 +93,7 @@ class VolumeShadows:
         or None (none). Where z-fail counts a light cap whatever its depth (``depth_free_chunks``'s
         conditions) and the object's box lies wholly beyond the near plane, its fan counts what its caps do."""
         fans = drawlist.light_cap_fans
-        if (fans is None or not fans.objects.any() or not COUNTING[method].behind or frame.scene_clip is not None
-                or drawlist.stats.get("light_caps_unmatched")):
+        if fans is None or not fans.objects.any() or not caps_fail_wherever_drawn(frame, method, drawlist):
             return None
         beyond = self.object_boxes.beyond(np.asarray(frame.near_slab, np.float64))
         fanned = fans.objects & beyond[:len(fans.objects)]  # (the volume knows objects up to its last vertex's)
@@ -290,6 +289,14 @@ def moved_positions(volume) -> np.ndarray | None:
     return positions
 
 
+def caps_fail_wherever_drawn(frame, method: str, drawlist) -> bool:
+    """The frame counts ``drawlist``'s light caps wherever they are drawn beyond the near plane: z-fail,
+    no scene clip (a mirror's reflected frame) and every cap matched to its scene triangle — what the
+    depth-free caps (``depth_free_chunks``) and the light-cap fans (``VolumeShadows.fanned_objects``) rest on."""
+    return (COUNTING[method].behind and frame.scene_clip is None
+            and not drawlist.stats.get("light_caps_unmatched"))
+
+
 def depth_free_chunks(bounds: ChunkBounds, frame, method: str, drawlist) -> np.ndarray | None:
     """(C,) bool: the chunks of light caps that z-fail counts whatever their depth in this frame, or None (none,
     or not z-fail). Where they are all of them and the view leaves nothing out, the volume is drawn from its own
@@ -305,7 +312,7 @@ def depth_free_chunks(bounds: ChunkBounds, frame, method: str, drawlist) -> np.n
     each frame cost what its caps' depth did (the demo's view, z-fail, a scratch A/B: 1.67 -> 1.77x the count
     pass with llvmpipe's own depth, stencil), its own buffers flagged saved it (1.93 -> 1.81x stencil, 1.75 ->
     1.54x counter)."""
-    if not COUNTING[method].behind or frame.scene_clip is not None or drawlist.stats.get("light_caps_unmatched"):
+    if not caps_fail_wherever_drawn(frame, method, drawlist):
         return None
     free = chunks_beyond(bounds, frame.near_slab, {LIGHT_CAP})
     if bounds.sizes.sum() < viewcull.MIN_TRIANGLES and not free[bounds.roles == LIGHT_CAP].all():
