@@ -88,7 +88,7 @@ def bake_light(prepared: PreparedScene, light, *, reference: bool = False) -> Vo
     (certify_reference if reference else certify)(volume, prepared.table)  # on the capped volume, always
     certified = time.perf_counter()
     stats = light_statistics(volume, schemes, components, built - started, certified - built)
-    return replace(volume, stats={**stats, "reduction": reduction})
+    return volume.evolved(stats={**stats, "reduction": reduction})
 
 
 def geometry_for_light(prepared: PreparedScene, light: Light):
@@ -172,7 +172,7 @@ def light_statistics(volume, schemes, components, build_seconds, certificate_sec
             "one_sided_triangles": int(sizes[one_sided].sum()),
             "general_triangles": int(sizes[general].sum()),
         },
-        "casting_triangles": int(np.count_nonzero(volume.casting)),
+        "casting_triangles": volume.casting_count,
         "silhouette_edges": int(len(volume.side_edges)),
         "side_quads": int(volume.side_multiplicity.sum()),
         "light_cap_triangles": volume.cap_triangle_counts[0],

@@ -19,7 +19,7 @@ finite dark caps (also for directional lights, whose clamped sides are then true
 starts there, and its light caps are the casting triangles projected onto it.
 """
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 from typing import NamedTuple
 
@@ -70,6 +70,17 @@ class Volume:
         object.__setattr__(self, "light", Light.parse(self.light))  # a 4-vector or string becomes a Light
         if self.side_ids is not None and len(self.side_ids) != len(self.side_edges):
             raise ValueError(f"{len(self.side_ids)} side ids for {len(self.side_edges)} sides")
+
+    def evolved(self, **changes) -> "Volume":
+        """A copy with new ``stats``, planes or ``reach``, which need no checking: ``dataclasses.replace``
+        runs ``__init__`` and ``__post_init__`` again (5.4 µs against 2.1 µs; a culled or clamped bake does
+        this twice a light). Of what is cached from this volume only what those fields cannot change is
+        carried over (``_CARRIED``: the count of casting triangles, 4 µs on icosphere(6))."""
+        if not changes.keys() <= _UNCHECKED_FIELDS:
+            raise TypeError(f"evolved() takes only {sorted(_UNCHECKED_FIELDS)}, not {sorted(changes)}")
+        copy = object.__new__(Volume)
+        copy.__dict__.update({name: value for name, value in self.__dict__.items() if name in _CARRIED}, **changes)
+        return copy
 
     def to_trimesh(self, distance: float | None = None):
         """The volume as a ``trimesh.Trimesh`` of finite triangles, for inspection: corners at infinity
@@ -141,14 +152,22 @@ class Volume:
         return self.light.directional
 
     @cached_property
+    def casting_count(self) -> int:
+        """How many triangles cast (the light caps, where the volume has them): read by the row counts and
+        the statistics, and carried by ``evolved``."""
+        return int(np.count_nonzero(self.casting))
+
+    @cached_property
     def _rows(self) -> tuple:
         """(rows per side — an int for every side alike, else (S,) —, dark cap rows, light cap rows): the
         rules of ``_layout``. A directional light's unclamped quad is one triangle and its unclamped dark cap
         is not emitted; its volume has every object clamped (the usual case), none, or some, and only the
         last looks objects up (with np.take: 2.6x the speed of indexing)."""
+        caps = self.casting_count if self.has_caps else 0
+        if not self.directional:
+            return 2, caps, caps
         clamped = self.clamped_objects
-        caps = int(np.count_nonzero(self.casting)) if self.has_caps else 0
-        if not self.directional or (clamped is not None and clamped.all()):
+        if clamped is not None and clamped.all():
             return 2, caps, caps
         if clamped is None:
             return 1, 0, caps
@@ -220,6 +239,12 @@ class Volume:
         """(triangles (T,3,4) float64 homogeneous, multiplicity (T,) int, role (T,) uint8)."""
         indices, multiplicity, role = self.per_triangle()
         return self.extended_vertices()[indices.astype(np.int64)], multiplicity, role
+
+
+#: The fields ``Volume.evolved`` may change.
+_UNCHECKED_FIELDS = frozenset({"stats", "clamp_planes", "near_planes", "reach"})
+#: What ``Volume.evolved`` copies: every field, and the cached values none of those fields changes.
+_CARRIED = frozenset(f.name for f in fields(Volume)) | {"casting_count"}
 
 
 def multiplicity_runs(multiplicity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
