@@ -559,10 +559,14 @@ def test_axis_pairs_ruled_out_by_bounds_are_unusable_and_their_sums_skipped():
             k = trial // 3 % 3
             light[k] = bounds[trial % count, trial % 2, k]
         measured = rng.random(count) < 0.8
-        frames = wedge_frames_reference(bounds, light)
-        axis, origin, e1, e2 = frames
-        arguments = (vertices, objects, origin, axis, e1, e2, light, measured, bounds, RULED_OUT_COSINE)
-        fast, slow = kernels.wedge_footprints(*arguments), wedge_footprints_reference(*arguments)
+        axis, origin, e1, e2 = wedge_frames_reference(bounds, light)
+        slow = wedge_footprints_reference(vertices, objects, origin, axis, e1, e2, light, measured, bounds,
+                                          RULED_OUT_COSINE)
+        compiled = kernels.caster_wedges(bounds, vertices, objects, light, measured, bounds, RULED_OUT_COSINE,
+                                         CLAMP_COSINE)  # frames from the bounds themselves, as above
+        assert np.array_equal(compiled[0], axis) and np.array_equal(compiled[1], origin)
+        fast = (compiled[4], None, *compiled[5:])  # widest, (the footprint: in the planes), own, steepest, sums
+        assert np.allclose(fast[0], slow[0], rtol=1e-12, atol=0)
         mask = axis_pairs_possible(bounds, light, RULED_OUT_COSINE)
         if not light[3]:  # a directional light's sums are constants a vertex: none is skipped
             mask[:] = True

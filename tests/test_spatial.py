@@ -152,7 +152,8 @@ def test_occlusion_filter_matches_the_all_pairs_loop(density):
     """``kernels.occlusion_testable`` reads which casters may reach a box from the casters' lists
     (``tree_reach``'s), or, where many casters have none (a dense reach), asks the tree which boxes a
     corner's segment meets; the plain loop over every caster, written here, must find the same candidates
-    testable."""
+    testable, and give the keys of the order they are tested in."""
+    from svgeom.columns import sum3
     from svgeom.kernels import _segment_meets_box, occlusion_testable
 
     rng = np.random.default_rng(7)
@@ -163,8 +164,10 @@ def test_occlusion_filter_matches_the_all_pairs_loop(density):
         alive = rng.random(150) < 0.8
         rough = rng.random((150, 150)) < density
         rough[np.arange(150), np.arange(150)] = True  # a caster's volume may meet its own box
-        fast = occlusion_testable(boxes, light, alive, alive, rough, *caster_lists(rough, rng), tree.centres,
-                                  tree.radii, tree.child, tree.start, tree.stop, tree.order)
+        fast, keys = occlusion_testable(boxes, light, alive, alive, rough, *caster_lists(rough, rng), tree.centres,
+                                        tree.radii, tree.child, tree.start, tree.stop, tree.order)
+        offsets = geometry.spheres[0] - light[:3] * light[3]  # the exact tests' order: farthest centre first
+        assert np.array_equal(keys, np.where(fast, -np.sqrt(sum3(offsets * offsets)), 0.0))
         slow = np.zeros(150, bool)
         for o in np.flatnonzero(alive):
             corners = [np.array([boxes[o, i, 0], boxes[o, j, 1], boxes[o, k, 2]]) for i in (0, 1) for j in (0, 1)

@@ -20,7 +20,7 @@ All tests are conservative in exact geometry, at one resolution — no depth map
   receiver box the clamped volume equals the infinite one.
 """
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
@@ -30,7 +30,6 @@ from .columns import all3, any3, max3, min3, sum3
 from .intake import CASTER, RECEIVER, diagonal, group_boxes, vertex_objects
 from .reach import Reach
 from .spatial import SphereTree, object_spheres, sphere_tree
-from .volumes import plane_is_set
 
 #: Receiver and caster boxes are padded by this fraction of the scene diagonal, so that flat receivers
 #: (a floor) have thickness and points on them are strictly inside.
@@ -70,12 +69,14 @@ class ObjectGeometry:
         """(lowest, highest) coordinates of the whole scene, as floats: what per-light bounds start from."""
         return tuple(self.bounds[:, 0].min(axis=0).tolist()), tuple(self.bounds[:, 1].max(axis=0).tolist())
 
-    @property
+    @cached_property
     def casters(self) -> np.ndarray:
+        """(O,) bool, derived once: every light reads it (a new role set is a new ``ObjectGeometry``)."""
         return (self.roles & CASTER) != 0
 
-    @property
+    @cached_property
     def receivers(self) -> np.ndarray:
+        """(O,) bool, derived once, as ``casters``."""
         return (self.roles & RECEIVER) != 0
 
 
@@ -164,19 +165,21 @@ def caster_wedges(vertices, geometry: ObjectGeometry, light: np.ndarray, measure
                   reference: bool = False) -> Wedges:
     """The wedges, and the clamp extents (``own``, ``steepest``, ``inverse_cosines``) of the ``measured``
     casters, from one pass over the vertices (both read each vertex's ray from the light); (-inf, inf, 0)
-    for the others (and sums of 0 for the axis pairs ``axis_pairs_possible`` rules out)."""
+    for the others (and sums of 0 for the axis pairs ``axis_pairs_possible`` rules out). Compiled, the
+    frames, the pass and the planes are one call (``kernels.caster_wedges``); ``reference=True`` runs the
+    numpy definitions below."""
     objects = geometry.vertex_objects
     if reference:
-        frames, footprints, planes_of = wedge_frames_reference, wedge_footprints_reference, wedge_planes_reference
+        axis, origin, e1, e2 = wedge_frames_reference(geometry.boxes, light)
+        widest, bounds, own, steepest, inverse_cosines = wedge_footprints_reference(
+            vertices, objects, origin, axis, e1, e2, light, measured, geometry.bounds, RULED_OUT_COSINE)
+        usable = widest > CLAMP_COSINE if light[3] else np.ones(len(axis), bool)
+        planes = wedge_planes_reference(axis, origin, e1, e2, bounds, light)
     else:
-        kernels = compiled.kernels()
-        frames, footprints, planes_of = kernels.wedge_frames, kernels.wedge_footprints, kernels.wedge_planes
-    axis, origin, e1, e2 = frames(geometry.boxes, light)
-    widest, bounds, own, steepest, inverse_cosines = footprints(vertices, objects, origin, axis, e1, e2, light,
-                                                                measured, geometry.bounds, RULED_OUT_COSINE)
-    usable = widest > CLAMP_COSINE if light[3] else np.ones(len(axis), bool)
-    return Wedges(axis, origin, planes_of(axis, origin, e1, e2, bounds, light), usable,
-                  np.arccos(np.minimum(np.maximum(widest, -1.0), 1.0)), own, steepest, inverse_cosines)
+        axis, origin, planes, usable, widest, own, steepest, inverse_cosines = compiled.kernels().caster_wedges(
+            geometry.boxes, vertices, objects, light, measured, geometry.bounds, RULED_OUT_COSINE, CLAMP_COSINE)
+    return Wedges(axis, origin, planes, usable, np.arccos(np.minimum(np.maximum(widest, -1.0), 1.0)), own, steepest,
+                  inverse_cosines)
 
 
 def wedge_frames_reference(boxes, light):
@@ -240,16 +243,20 @@ def axis_pairs_possible(bounds: np.ndarray, light: np.ndarray, ruled_out: float)
 
 def wedge_footprints_reference(vertices, objects, origin, axis, e1, e2, light, measured, object_bounds,
                                ruled_out):
-    """The definition of ``kernels.wedge_footprints`` (which reads the axis normals' largest n · v off the
+    """The definition of ``kernels.caster_wedges``' vertex pass (which reads the axis normals' largest n · v off the
     objects' bounds; here they come from the vertices). Under a point light the sums of 1 / cosine of a pair
-    of axis normals that ``axis_pairs_possible`` rules out are left 0."""
+    of axis normals that ``axis_pairs_possible`` rules out are left 0, and the axis normal's 1 / cosine is
+    the vertex's distance times its ``per_depth`` (length / depth, a division a vertex fewer than
+    1 / slant): where a depth is not positive that normal is unusable (its steepest cosine is not
+    positive) and its sum is not used."""
     count = len(origin)
     q = vertices - origin[objects]
     depth = np.einsum("ij,ij->i", q, axis[objects])
     widest = np.full(count, 1.0)
     per_depth = np.ones(len(vertices))
     if light[3]:  # reciprocals, then products (the kernel's arithmetic: three divisions a vertex fewer)
-        per_length = 1.0 / np.maximum(np.linalg.norm(q, axis=1), 1e-300)
+        length = np.linalg.norm(q, axis=1)
+        per_length = 1.0 / np.maximum(length, 1e-300)
         slant, rays = depth * per_length, q * per_length[:, None]
         np.minimum.at(widest, objects, slant)
         with np.errstate(divide="ignore"):
@@ -273,6 +280,8 @@ def wedge_footprints_reference(vertices, objects, origin, axis, e1, e2, light, m
     with np.errstate(divide="ignore", invalid="ignore"):  # a zero cosine: that normal is unusable anyway
         np.add.at(inverse, objects[keep], 1.0 / cosine[keep])
     if light[3]:
+        inverse[:, 0] = 0.0
+        np.add.at(inverse[:, 0], objects[keep], (length * per_depth)[keep])
         ruled = ~axis_pairs_possible(object_bounds, light, ruled_out)
         inverse[:, 1:4][ruled] = inverse[:, 4:7][ruled] = 0.0
     return widest, bounds, own, steepest, inverse
@@ -571,14 +580,14 @@ def shaded_by_others(crossed: np.ndarray, order: np.ndarray, alive: np.ndarray, 
     return (crossed * others).sum(axis=1) > 0
 
 
-def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, alive: np.ndarray,
-                   rough: np.ndarray, listed, reference: bool = False):
-    """Cull the candidate casters whose box lies wholly inside the other remaining casters' volume.
+def occlusion_cull(volume, geometry: ObjectGeometry, alive: np.ndarray, rough: np.ndarray, listed,
+                   reference: bool = False):
+    """Cull the live casters whose box lies wholly inside the other live casters' volume.
 
-    ``alive`` (O,) marks casters whose volumes are present; ``rough`` (O, O) says which casters' volumes may meet
-    which boxes (``rough_reach``; ``listed``: its lists of them, None from the reference). Returns (the updated
-    ``alive``, how many candidates needed the exact test). Candidates one of whose box corners sees no other live
-    caster's box on its way to the light are lit there and skipped before any exact test
+    ``alive`` (O,) marks casters whose volumes are present, each a candidate; ``rough`` (O, O) says which casters'
+    volumes may meet which boxes (``rough_reach``; ``listed``: its lists of them, None from the reference). Returns
+    (the updated ``alive``, how many candidates needed the exact test). Candidates one of whose box corners sees no
+    other live caster's box on its way to the light are lit there and skipped before any exact test
     (``kernels.occlusion_testable``). Each exact test looks only at the casters whose volumes may meet the tested
     box: the others can neither cover it nor cross its centre, so leaving them out changes no verdict. The centre
     crossings and the verdicts are compiled (``kernels.crossings_by_object``, ``kernels.decided_by_caps``,
@@ -588,31 +597,33 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     candidate gets the exact test, which must reach the same verdicts — and counts crossings with
     ``crossings_by_object_reference``.
     """
-    alive = alive.copy()
-    if not candidates.any() or np.count_nonzero(alive) < 2:
-        return alive, 0  # nothing to cull, or no other caster to be in the shadow of
+    if np.count_nonzero(alive) < 2:
+        return alive, 0  # no other caster to be in the shadow of
     light = volume.light.homogeneous
     boxes = geometry.boxes
     kernels = None if reference else compiled.kernels()
     if not reference:
         tree = geometry.tree
-        candidates = candidates & kernels.occlusion_testable(boxes, light, alive, candidates, rough, *listed,
-                                                             tree.centres, tree.radii, tree.child, tree.start,
-                                                             tree.stop, tree.order)
-    if not candidates.any():
-        return alive, 0
-    order = np.flatnonzero(candidates)
+        testable, keys = kernels.occlusion_testable(boxes, light, alive, alive, rough, *listed, tree.centres,
+                                                    tree.radii, tree.child, tree.start, tree.stop, tree.order)
+        order = np.flatnonzero(testable)  # within alive: it tests only the candidates
+        if not len(order):
+            return alive, 0
+    else:
+        order = np.flatnonzero(alive)
+        offsets = geometry.spheres[0][order] - light[:3] * light[3]
+        # np.linalg.norm's arithmetic (the root of the squares summed in order), without its ~10 µs a light
+        keys = np.zeros(len(boxes))
+        keys[order] = -np.sqrt(sum3(offsets * offsets))
+    alive = alive.copy()  # the verdicts change it
+    order = order[np.argsort(keys[order])]  # farthest first
     centres = geometry.spheres[0][order]  # the boxes' centres
-    offsets = centres - light[:3] * light[3]
-    # np.linalg.norm's arithmetic (the root of the squares summed in order), without its ~10 µs a light
-    farthest_first = np.argsort(-np.sqrt(sum3(offsets * offsets)))
-    order, centres = order[farthest_first], centres[farthest_first]
     tested = len(order)
     if reference:  # the casting triangles of the objects that may shadow a candidate
         face_objects = geometry.face_objects
         casting = volume.casting.view(np.int8)
         signs = (casting - 2 * volume.flipped.view(np.int8)) * casting  # -1 flipped, 1 not, 0: not casting
-        used = np.flatnonzero(volume.casting & (alive & rough[:, candidates].any(axis=1))[face_objects])
+        used = np.flatnonzero(volume.casting & (alive & rough[:, alive].any(axis=1))[face_objects])
         crossed = crossings_by_object_reference(centres, light, volume.vertices, volume.faces[used], signs[used],
                                                 face_objects[used], len(boxes))
     else:
@@ -636,7 +647,7 @@ def occlusion_cull(volume, geometry: ObjectGeometry, candidates: np.ndarray, ali
     order, crossed = order[shaded], crossed[shaded]
     if not len(order):
         return alive, tested
-    corners = box_corners(boxes[alive | candidates]).reshape(-1, 3)
+    corners = box_corners(boxes[alive]).reshape(-1, 3)  # no caster culled yet
     if light[3] == 0.0:
         reach_distance = float((corners @ (-light[:3] / np.linalg.norm(light[:3]))).max())
     else:
@@ -681,8 +692,9 @@ def objects_casting_reference(casting, face_objects, count):
 
 def clamp_planes(geometry: ObjectGeometry, wedges: Wedges, reaching: np.ndarray, farthest: np.ndarray,
                  nearest: np.ndarray, alive: np.ndarray, reference: bool = False):
-    """(far (O, 4), near (O, 4)) world planes (n, c): caster o's volume is kept where n · x <= c_far and,
-    if its near plane is set, n · x >= c_near; n = 0 where a plane is not used.
+    """(far (O, 4), near (O, 4), how many far planes are set, how many near ones) world planes (n, c):
+    caster o's volume is kept where n · x <= c_far and, if its near plane is set, n · x >= c_near; n = 0
+    where a plane is not used.
 
     For each candidate normal n (``clamp_normals``: the caster's axis, the six axis directions) the far plane
     is put beyond the farthest point of every receiver box the volume can meet (``farthest``: exact linear
@@ -696,12 +708,12 @@ def clamp_planes(geometry: ObjectGeometry, wedges: Wedges, reaching: np.ndarray,
     numpy code is the definition of ``kernels.clamp_choice``, which runs unless ``reference``.
     """
     count = len(geometry.boxes)
-    normals = wedges.normals
     own, steepest = wedges.own, wedges.steepest  # measured for every casting object, a superset of ``wanted``
     limit = CLAMP_COSINE
     if not reference:
         return compiled.kernels().clamp_choice(alive, reaching, own, steepest, farthest, nearest,
-                                               wedges.inverse_cosines, wedges.usable, normals, limit)
+                                               wedges.inverse_cosines, wedges.usable, wedges.depth_axis, limit)
+    normals = wedges.normals
     wanted = alive & reaching
     far = np.maximum(farthest, own)
     far = far + 1e-9 * np.abs(far) + 1e-12 * (1 + np.abs(far))  # strictly beyond
@@ -727,7 +739,7 @@ def clamp_planes(geometry: ObjectGeometry, wedges: Wedges, reaching: np.ndarray,
     starts = clamped & np.isfinite(near[rows, best])
     near_planes[starts, :3] = normals[starts, best[starts]]
     near_planes[starts, 3] = near[starts, best[starts]]
-    return far_planes, near_planes
+    return far_planes, near_planes, int(np.count_nonzero(clamped)), int(np.count_nonzero(starts))
 
 
 def reduce_for_receivers(volume, geometry: ObjectGeometry, cull: bool, clamp: bool, reference: bool = False):
@@ -754,15 +766,15 @@ def reduce_for_receivers(volume, geometry: ObjectGeometry, cull: bool, clamp: bo
         alive &= reaching
         before = int(np.count_nonzero(alive))  # alive is within casting_objects: the difference was culled
         counts["culled_by_reach"] = int(np.count_nonzero(casting_objects)) - before
-        alive, counts["occlusion_tests"] = occlusion_cull(volume, geometry, alive, alive, rough, listed, reference)
+        alive, counts["occlusion_tests"] = occlusion_cull(volume, geometry, alive, rough, listed, reference)
         counts["culled_by_occlusion"] = before - int(np.count_nonzero(alive))
-    planes, near = clamp_planes(geometry, wedges, reaching, farthest, nearest, alive, reference) if clamp \
-        else (None, None)
-    if not volume.has_caps:
-        near = None  # a near plane's caps float in space: a z-pass-only bake has no caps to draw there
-    counts["clamped_casters"] = 0 if planes is None else int(np.count_nonzero(plane_is_set(planes)))
-    counts["near_clamped_casters"] = 0 if near is None else int(np.count_nonzero(plane_is_set(near)))
-    culled = casting_objects & ~alive
-    if culled.any():
-        volume = volume.restricted(~culled[objects])
-    return replace(volume, clamp_planes=planes, near_planes=near, reach=reach), counts
+    planes = near = None
+    counts["clamped_casters"] = counts["near_clamped_casters"] = 0
+    if clamp:
+        planes, near, counts["clamped_casters"], counts["near_clamped_casters"] = clamp_planes(
+            geometry, wedges, reaching, farthest, nearest, alive, reference)
+    if not volume.has_caps:  # a near plane's caps float in space: a z-pass-only bake has no caps to draw there
+        near, counts["near_clamped_casters"] = None, 0
+    if cull and counts["culled_by_reach"] + counts["culled_by_occlusion"]:
+        volume = volume.restricted(~(casting_objects & ~alive)[objects])
+    return volume.evolved(clamp_planes=planes, near_planes=near, reach=reach), counts

@@ -16,7 +16,7 @@
 | ``component_closure``, ``counting_order``, ``doubled_areas`` | the numpy paths of ``components`` |
 | ``objects_casting`` | ``cull.objects_casting_reference`` |
 | ``clamp_choice`` | ``cull.clamp_planes(reference=True)`` |
-| ``wedge_frames``, ``wedge_footprints`` (+ clamp extents), ``wedge_planes`` | their ``cull.*_reference`` |
+| ``caster_wedges`` (with ``wedge_frames``, ``wedge_planes``) | ``cull.caster_wedges(reference=True)`` |
 | ``reach_extents`` | ``cull.reach_and_extents(reference=True)`` (``farthest_extents``' numpy path) |
 | ``tree_reach``, ``pairs_of`` | the numpy path of ``cull.rough_reach``, ``np.argwhere`` |
 | ``occlusion_testable``, ``crossings_by_object`` | ``cull.occlusion_cull(reference=True)`` |
@@ -71,8 +71,8 @@ def _threaded(function):
     """Compile ``function`` with only its ``prange`` loop over numba's threads. With ``parallel=True`` numba
     also turns each whole-array expression (an ``np.zeros``, a slice assignment, an ``np.minimum`` of two
     rows) into a parallel region of its own, and each region's start costs more than such small work: on the
-    200-object level ``wedge_footprints``' eleven regions made it no faster on two threads than on one. The
-    options are a new dict per kernel: numba empties the dict it is given."""
+    200-object level the vertex pass of ``caster_wedges``, with its eleven regions, was no faster on two
+    threads than on one. The options are a new dict per kernel: numba empties the dict it is given."""
     only_prange = {"comprehension": False, "reduction": False, "inplace_binop": False, "setitem": False,
                    "numpy": False, "stencil": False, "fusion": False, "prange": True}
     return numba.njit(cache=True, nogil=True, parallel=only_prange)(function)
@@ -973,7 +973,7 @@ def _corners_covered(boxes, light, rough, o, offsets, casters, unlisted, corner)
 @_parallel(items=lambda boxes, *rest: boxes.shape[0])
 def occlusion_testable(boxes, light, alive, candidates, rough, hits, hit_counts, tree_centres, tree_radii,
                        tree_child, tree_start, tree_stop, tree_order):
-    """(O,) bool: the candidate's box may lie wholly in the others' shadow.
+    """(O,) bool: the candidate's box may lie wholly in the others' shadow; and its sort keys.
 
     A point is in the shadow of caster j only if its segment to the light meets j's box, so a box can be
     wholly in the others' shadow only if each of its 8 corners sees some other live caster's box on its
@@ -985,7 +985,8 @@ def occlusion_testable(boxes, light, alive, candidates, rough, hits, hit_counts,
     (2,000 objects: 1.7 ms a light through the tree) —, or, where more than ``_HITS`` live casters have no
     list, found through the sphere tree (``spatial.SphereTree``: a node whose sphere the segment misses
     holds no box it meets).
-    """
+
+    Also (O,) the order the exact tests take, as keys (``_farthest_first_keys``)."""
     count = boxes.shape[0]
     testable = np.zeros(count, np.bool_)
     offsets, casters, unlisted = _casters_by_box(alive, hits, hit_counts)
@@ -995,7 +996,7 @@ def occlusion_testable(boxes, light, alive, candidates, rough, hits, hit_counts,
             for o in range(*_chunk(chunk, count)):
                 if candidates[o]:
                     testable[o] = _corners_covered(boxes, light, rough, o, offsets, casters, unlisted, corner)
-        return testable
+        return testable, _farthest_first_keys(testable, boxes, light)
     for chunk in numba.prange(_CHUNKS):  # scratch allocated once a chunk, not once an object
         corner = np.empty(3)
         stack = np.empty(128, np.int64)
@@ -1042,7 +1043,23 @@ def occlusion_testable(boxes, light, alive, candidates, rough, hits, hit_counts,
                     every_corner = False
                     break
             testable[o] = every_corner
-    return testable
+    return testable, _farthest_first_keys(testable, boxes, light)
+
+
+@_inlined
+def _farthest_first_keys(testable, boxes, light):
+    """(O,) per testable box minus its centre's distance from the light (0 elsewhere): ``np.argsort`` of
+    them is the order ``cull.occlusion_cull`` tests in, farthest first. The centre as ``spheres`` has it
+    (the mean of the box's corners), the distance as numpy gave it there (squares summed x, y, z)."""
+    keys = np.zeros(boxes.shape[0])
+    for o in range(boxes.shape[0]):
+        if testable[o]:
+            squares = 0.0
+            for k in range(3):
+                offset = (boxes[o, 0, k] + boxes[o, 1, k]) / 2 - light[k] * light[3]
+                squares += offset * offset
+            keys[o] = -np.sqrt(squares)
+    return keys
 
 
 @_inlined
@@ -1064,7 +1081,7 @@ def _away(light):
     return _unit(-light[0], -light[1], -light[2])
 
 
-_BLOCK = 64  # vertices whose values ``wedge_footprints`` computes together before reducing them
+_BLOCK = 64  # vertices whose values ``caster_wedges`` computes together before reducing them
 
 
 @_inlined
@@ -1138,8 +1155,14 @@ def wedge_planes(axis, origin, e1, e2, bounds, light):
 
 
 @_parallel
-def wedge_footprints(vertices, objects, origin, axis, e1, e2, light, measured, object_bounds, ruled_out):
-    """Per object, in one pass over the vertices: (the smallest cosine between a vertex's direction from
+def caster_wedges(boxes, vertices, objects, light, measured, object_bounds, ruled_out, clamp_cosine):
+    """``cull.caster_wedges`` in one call: each caster's frame (``wedge_frames`` of its box), the pass over
+    the vertices below, and the wedge's planes (``wedge_planes``): (axis, origin, planes, usable — a point
+    light's widest cosine over ``clamp_cosine`` —, widest, own, steepest, inverse_cosines). One call
+    instead of three and the numpy between them: ~5 µs a light on icosphere(6) + floor, whose whole
+    ``cull.caster_wedges`` went from 189 to 174 µs with the division saved below.
+
+    The pass: per object, in one pass over the vertices: (the smallest cosine between a vertex's direction from
     the light and the object's axis (1 for a directional light); the low/high of its vertices' footprint
     coordinates along e1 and e2 — divided by the depth along the axis for a point light); and for the
     ``measured`` objects their clamp extents (O, 7) three times: per candidate normal (``cull.clamp_normals``)
@@ -1153,10 +1176,13 @@ def wedge_footprints(vertices, objects, origin, axis, e1, e2, light, measured, o
     sums and bounds in registers (17% faster on icosphere(6) than updating them in memory per vertex).
     A run goes in blocks of ``_BLOCK`` vertices: first each vertex's values into the block's rows — for a
     point light in loops without a reduction over contiguous rows, which the compiler vectorises (its
-    square root and up to six divisions a vertex are most of the work: 3.8 -> 2.9 ms on icosphere(8)'s 655k
-    vertices) —, then the reductions over them in vertex order, as before: the same sums, bit for bit; each
-    kind (bounds, cosines, the largest n · v, sums) in a loop of its own, so that no loop carries a branch.
+    square root and up to five divisions a vertex are most of the work: 3.8 -> 2.9 ms on icosphere(8)'s 655k
+    vertices; the axis normal's 1 / cosine is the length times the footprint's 1 / depth, not 1 / slant:
+    183 -> 173 µs on icosphere(6), one process taking turns) —, then the reductions over them in vertex
+    order, as before: the same sums, bit for bit; each kind (bounds, cosines, the largest n · v, sums) in a
+    loop of its own, so that no loop carries a branch.
     Reference: ``cull.wedge_footprints_reference``."""
+    axis, origin, e1, e2 = wedge_frames(boxes, light)
     count = origin.shape[0]
     point_light = light[3] != 0.0
     widest = np.ones((_CHUNKS, count))
@@ -1222,7 +1248,7 @@ def wedge_footprints(vertices, objects, origin, axis, e1, e2, light, measured, o
                         block[4, i] = (qx * f0 + qy * f1 + qz * f2) * per_depth
                         block[5, i] = (qx * s0 + qy * s1 + qz * s2) * per_depth
                         block[0, i], block[1, i], block[2, i], block[3, i] = slant, rx, ry, rz
-                        block[6, i] = _inverse(slant)
+                        block[6, i] = length * per_depth  # 1 / slant, a division fewer (see the docstring)
                     for k in range(3):  # each pair's divisions in a vectorised loop of their own, if needed
                         if divides[k]:
                             for i in range(size):
@@ -1283,7 +1309,12 @@ def wedge_footprints(vertices, objects, origin, axis, e1, e2, light, measured, o
         if measured[o]:
             for k in range(3):
                 largest[o, 1 + k], largest[o, 4 + k] = object_bounds[o, 1, k], -object_bounds[o, 0, k]
-    return smallest, extent, largest, steepest_ray, inverse_cosines
+    usable = np.ones(count, np.bool_)
+    if point_light:
+        for o in range(count):
+            usable[o] = smallest[o] > clamp_cosine
+    planes = wedge_planes(axis, origin, e1, e2, extent, light)
+    return axis, origin, planes, usable, smallest, largest, steepest_ray, inverse_cosines
 
 
 @_parallel(items=lambda casting, face_order, run_starts, object_runs: object_runs.shape[0] - 1)
@@ -1768,14 +1799,17 @@ def reach_extents(pairs, runs, boxes, wedge_planes, axes, scale, rough, usable, 
 
 
 @_jit
-def clamp_choice(alive, reaching, own, steepest, farthest, nearest, inverse_cosines, wedge_usable, normals, cos_limit):
-    """``cull.clamp_planes`` (the numpy reference) caster by caster, in its arithmetic: the far and near
-    planes (O, 4) each, of the normal with the shortest total extrusion among the usable ones. Serial: a
-    few operations per caster, where a parallel kernel would cost more to start (and to load) than it
-    saves."""
+def clamp_choice(alive, reaching, own, steepest, farthest, nearest, inverse_cosines, wedge_usable, axes, cos_limit):
+    """``cull.clamp_planes`` (the numpy reference) caster by caster, in its arithmetic: (far planes (O, 4),
+    near planes (O, 4), how many of each are set) of the normal with the shortest total extrusion among the
+    usable ones, normal k of caster o being ``cull.clamp_normals``' (its axis ``axes[o]``, then +x, +y, +z,
+    -x, -y, -z), read without building them. Serial: a few operations per caster, where a parallel kernel
+    would cost more to start (and to load) than it saves."""
     count, candidates = own.shape[0], own.shape[1]
     far_planes = np.zeros((count, 4))
     near_planes = np.zeros((count, 4))
+    clamped_count = near_count = 0
+    normal = np.empty(3)
     for o in range(count):
         if not (alive[o] and reaching[o]):  # culled, or it meets no receiver box: no plane
             continue
@@ -1797,13 +1831,17 @@ def clamp_choice(alive, reaching, own, steepest, farthest, nearest, inverse_cosi
                 best, best_length, best_far, best_near, clamped = k, length, far, near, True
         if clamped:
             for axis in range(3):
-                far_planes[o, axis] = normals[o, best, axis]
+                normal[axis] = axes[o, axis] if best == 0 else (1.0 if best < 4 else -1.0) * (axis == (best - 1) % 3)
+            for axis in range(3):
+                far_planes[o, axis] = normal[axis]
             far_planes[o, 3] = best_far
+            clamped_count += 1
             if np.isfinite(best_near):
                 for axis in range(3):
-                    near_planes[o, axis] = normals[o, best, axis]
+                    near_planes[o, axis] = normal[axis]
                 near_planes[o, 3] = best_near
-    return far_planes, near_planes
+                near_count += 1
+    return far_planes, near_planes, clamped_count, near_count
 
 
 @_inlined
