@@ -542,6 +542,7 @@ def test_axis_pairs_ruled_out_by_bounds_are_unusable_and_their_sums_skipped():
         axis_pairs_possible,
         wedge_footprints_reference,
         wedge_frames_reference,
+        wedge_planes_reference,
     )
 
     rng = np.random.default_rng(7)
@@ -567,6 +568,10 @@ def test_axis_pairs_ruled_out_by_bounds_are_unusable_and_their_sums_skipped():
         assert np.array_equal(compiled[0], axis) and np.array_equal(compiled[1], origin)
         fast = (compiled[4], None, *compiled[5:])  # widest, (the footprint: in the planes), own, steepest, sums
         assert np.allclose(fast[0], slow[0], rtol=1e-12, atol=0)
+        # the planes of the footprints and the usable wedges, as the references make them (to rounding)
+        assert np.allclose(compiled[2], wedge_planes_reference(axis, origin, e1, e2, slow[1], light), rtol=1e-9,
+                           atol=1e-9)
+        assert np.array_equal(compiled[3], slow[0] > CLAMP_COSINE if light[3] else np.ones(count, bool))
         mask = axis_pairs_possible(bounds, light, RULED_OUT_COSINE)
         if not light[3]:  # a directional light's sums are constants a vertex: none is skipped
             mask[:] = True

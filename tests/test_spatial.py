@@ -164,7 +164,7 @@ def test_occlusion_filter_matches_the_all_pairs_loop(density):
         alive = rng.random(150) < 0.8
         rough = rng.random((150, 150)) < density
         rough[np.arange(150), np.arange(150)] = True  # a caster's volume may meet its own box
-        fast, keys = occlusion_testable(boxes, light, alive, alive, rough, *caster_lists(rough, rng), tree.centres,
+        fast, keys = occlusion_testable(boxes, light, alive, rough, *caster_lists(rough, rng), tree.centres,
                                         tree.radii, tree.child, tree.start, tree.stop, tree.order)
         offsets = geometry.spheres[0] - light[:3] * light[3]  # the exact tests' order: farthest centre first
         assert np.array_equal(keys, np.where(fast, -np.sqrt(sum3(offsets * offsets)), 0.0))

@@ -245,18 +245,14 @@ def wedge_footprints_reference(vertices, objects, origin, axis, e1, e2, light, m
                                ruled_out):
     """The definition of ``kernels.caster_wedges``' vertex pass (which reads the axis normals' largest n · v off the
     objects' bounds; here they come from the vertices). Under a point light the sums of 1 / cosine of a pair
-    of axis normals that ``axis_pairs_possible`` rules out are left 0, and the axis normal's 1 / cosine is
-    the vertex's distance times its ``per_depth`` (length / depth, a division a vertex fewer than
-    1 / slant): where a depth is not positive that normal is unusable (its steepest cosine is not
-    positive) and its sum is not used."""
+    of axis normals that ``axis_pairs_possible`` rules out are left 0."""
     count = len(origin)
     q = vertices - origin[objects]
     depth = np.einsum("ij,ij->i", q, axis[objects])
     widest = np.full(count, 1.0)
     per_depth = np.ones(len(vertices))
     if light[3]:  # reciprocals, then products (the kernel's arithmetic: three divisions a vertex fewer)
-        length = np.linalg.norm(q, axis=1)
-        per_length = 1.0 / np.maximum(length, 1e-300)
+        per_length = 1.0 / np.maximum(np.linalg.norm(q, axis=1), 1e-300)
         slant, rays = depth * per_length, q * per_length[:, None]
         np.minimum.at(widest, objects, slant)
         with np.errstate(divide="ignore"):
@@ -280,8 +276,6 @@ def wedge_footprints_reference(vertices, objects, origin, axis, e1, e2, light, m
     with np.errstate(divide="ignore", invalid="ignore"):  # a zero cosine: that normal is unusable anyway
         np.add.at(inverse, objects[keep], 1.0 / cosine[keep])
     if light[3]:
-        inverse[:, 0] = 0.0
-        np.add.at(inverse[:, 0], objects[keep], (length * per_depth)[keep])
         ruled = ~axis_pairs_possible(object_bounds, light, ruled_out)
         inverse[:, 1:4][ruled] = inverse[:, 4:7][ruled] = 0.0
     return widest, bounds, own, steepest, inverse
@@ -604,7 +598,7 @@ def occlusion_cull(volume, geometry: ObjectGeometry, alive: np.ndarray, rough: n
     kernels = None if reference else compiled.kernels()
     if not reference:
         tree = geometry.tree
-        testable, keys = kernels.occlusion_testable(boxes, light, alive, alive, rough, *listed, tree.centres,
+        testable, keys = kernels.occlusion_testable(boxes, light, alive, rough, *listed, tree.centres,
                                                     tree.radii, tree.child, tree.start, tree.stop, tree.order)
         order = np.flatnonzero(testable)  # within alive: it tests only the candidates
         if not len(order):

@@ -971,9 +971,10 @@ def _corners_covered(boxes, light, rough, o, offsets, casters, unlisted, corner)
 
 
 @_parallel(items=lambda boxes, *rest: boxes.shape[0])
-def occlusion_testable(boxes, light, alive, candidates, rough, hits, hit_counts, tree_centres, tree_radii,
+def occlusion_testable(boxes, light, alive, rough, hits, hit_counts, tree_centres, tree_radii,
                        tree_child, tree_start, tree_stop, tree_order):
-    """(O,) bool: the candidate's box may lie wholly in the others' shadow; and its sort keys.
+    """(O,) bool: the live caster's box may lie wholly in the others' shadow (each live caster is a
+    candidate); and the sort keys.
 
     A point is in the shadow of caster j only if its segment to the light meets j's box, so a box can be
     wholly in the others' shadow only if each of its 8 corners sees some other live caster's box on its
@@ -994,7 +995,7 @@ def occlusion_testable(boxes, light, alive, candidates, rough, hits, hit_counts,
         for chunk in numba.prange(_CHUNKS):
             corner = np.empty(3)
             for o in range(*_chunk(chunk, count)):
-                if candidates[o]:
+                if alive[o]:
                     testable[o] = _corners_covered(boxes, light, rough, o, offsets, casters, unlisted, corner)
         return testable, _farthest_first_keys(testable, boxes, light)
     for chunk in numba.prange(_CHUNKS):  # scratch allocated once a chunk, not once an object
@@ -1002,7 +1003,7 @@ def occlusion_testable(boxes, light, alive, candidates, rough, hits, hit_counts,
         stack = np.empty(128, np.int64)
         keys, order = np.empty(8), np.empty(8, np.int64)
         for o in range(*_chunk(chunk, count)):
-            if not candidates[o]:
+            if not alive[o]:
                 continue
             every_corner = True
             # The corners nearest the light first: the likeliest to be lit, which ends the search.
@@ -1159,8 +1160,7 @@ def caster_wedges(boxes, vertices, objects, light, measured, object_bounds, rule
     """``cull.caster_wedges`` in one call: each caster's frame (``wedge_frames`` of its box), the pass over
     the vertices below, and the wedge's planes (``wedge_planes``): (axis, origin, planes, usable — a point
     light's widest cosine over ``clamp_cosine`` —, widest, own, steepest, inverse_cosines). One call
-    instead of three and the numpy between them: ~5 µs a light on icosphere(6) + floor, whose whole
-    ``cull.caster_wedges`` went from 189 to 174 µs with the division saved below.
+    instead of three and the numpy between them: ~5 µs a light on icosphere(6) + floor.
 
     The pass: per object, in one pass over the vertices: (the smallest cosine between a vertex's direction from
     the light and the object's axis (1 for a directional light); the low/high of its vertices' footprint
@@ -1176,9 +1176,10 @@ def caster_wedges(boxes, vertices, objects, light, measured, object_bounds, rule
     sums and bounds in registers (17% faster on icosphere(6) than updating them in memory per vertex).
     A run goes in blocks of ``_BLOCK`` vertices: first each vertex's values into the block's rows — for a
     point light in loops without a reduction over contiguous rows, which the compiler vectorises (its
-    square root and up to five divisions a vertex are most of the work: 3.8 -> 2.9 ms on icosphere(8)'s 655k
-    vertices; the axis normal's 1 / cosine is the length times the footprint's 1 / depth, not 1 / slant:
-    183 -> 173 µs on icosphere(6), one process taking turns) —, then the reductions over them in vertex
+    square root and up to six divisions a vertex are most of the work: 3.8 -> 2.9 ms on icosphere(8)'s 655k
+    vertices; 1 / slant as the length times the footprint's 1 / depth, a division fewer, took 183 -> 173 µs
+    on icosphere(6), but broke the exact tie between the axis normal and an axis normal it equals, which
+    the choice resolves by its order) —, then the reductions over them in vertex
     order, as before: the same sums, bit for bit; each kind (bounds, cosines, the largest n · v, sums) in a
     loop of its own, so that no loop carries a branch.
     Reference: ``cull.wedge_footprints_reference``."""
@@ -1248,7 +1249,7 @@ def caster_wedges(boxes, vertices, objects, light, measured, object_bounds, rule
                         block[4, i] = (qx * f0 + qy * f1 + qz * f2) * per_depth
                         block[5, i] = (qx * s0 + qy * s1 + qz * s2) * per_depth
                         block[0, i], block[1, i], block[2, i], block[3, i] = slant, rx, ry, rz
-                        block[6, i] = length * per_depth  # 1 / slant, a division fewer (see the docstring)
+                        block[6, i] = _inverse(slant)
                     for k in range(3):  # each pair's divisions in a vectorised loop of their own, if needed
                         if divides[k]:
                             for i in range(size):

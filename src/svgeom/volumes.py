@@ -48,7 +48,8 @@ class Volume:
     """One light's volume. ``casting``/``flipped`` say which scene triangles cast and which of those are used
     with reversed winding: the caps in implicit form (2 bits a triangle), also kept for z-pass-only bakes
     (``has_caps`` False) so that they can still be verified against ground truth. Frozen: a changed volume
-    is a new one (``dataclasses.replace``); what is derived from it (per-vertex planes, groups) is cached."""
+    is a new one (``dataclasses.replace``, or ``evolved`` for new planes or statistics); what is derived from it
+    (per-vertex planes, groups) is cached."""
 
     light: Light
     vertices: np.ndarray  # (N, 3) the scene's welded vertices, shared with the Bake
