@@ -160,7 +160,7 @@ def test_drawing_only_the_volume_triangles_in_view_changes_no_count(crowd, metho
             culled = culling.render(camera, method, backend, measure=False)
             dropped += sum(p.figures["triangles_outside_view"] for p in culled.stats.passes_named("count"))
             with monkeypatch.context() as patch:
-                patch.setattr(volumeshadows, "triangles_to_draw", lambda bounds, mvp, w_min, clipped: None)
+                patch.setattr(volumeshadows, "triangles_to_draw", lambda *arguments: None)
                 whole = drawing_all.render(camera, method, backend, measure=False)
             assert sum(p.figures["triangles_outside_view"] for p in whole.stats.passes_named("count")) == 0
             assert np.array_equal(culled.counts, whole.counts) and np.array_equal(culled.image, whole.image)
@@ -306,12 +306,13 @@ def test_light_caps_beyond_the_near_plane_are_left_out_of_zpass_offset(near_plan
         culled = renderer.render(camera, "zpass-offset", backend, measure=False)
         with monkeypatch.context() as patch:
             patch.setattr(volumeshadows, "triangles_to_draw",  # the view's planes only
-                          lambda bounds, mvp, w_min, clipped: real(bounds, mvp, w_min, (clipped[0], frozenset())))
+                          lambda bounds, mvp, w_min, clipped, occluded: real(bounds, mvp, w_min,
+                                                                             (clipped[0], frozenset()), occluded))
             view_only = renderer.render(camera, "zpass-offset", backend, measure=False)
-            patch.setattr(volumeshadows, "triangles_to_draw", lambda bounds, mvp, w_min, clipped: None)
+            patch.setattr(volumeshadows, "triangles_to_draw", lambda *arguments: None)
             whole = renderer.render(camera, "zpass-offset", backend, measure=False)
             patch.setattr(volumeshadows, "triangles_to_draw",  # every light cap left out
-                          lambda bounds, mvp, w_min, clipped: np.repeat(bounds.roles != LIGHT_CAP, bounds.sizes))
+                          lambda bounds, *rest: np.repeat(bounds.roles != LIGHT_CAP, bounds.sizes))
             capless = renderer.render(camera, "zpass-offset", backend, measure=False)
     assert _left_out(culled) > _left_out(view_only) + 500  # the near plane's own test left caps out
     assert np.array_equal(culled.counts, whole.counts) and np.array_equal(view_only.counts, whole.counts)

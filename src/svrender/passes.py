@@ -526,6 +526,12 @@ def read_coverage(frame: Frame) -> np.ndarray:
     return rawgl.read_depth(frame.targets.width, frame.targets.height)[::-1] < 1.0
 
 
+def read_depth(frame: Frame) -> np.ndarray:
+    """(H, W) float32 window depths the depth pass kept, GL row order (row 0 at the bottom)."""
+    frame.targets.color.use()
+    return rawgl.read_depth(frame.targets.width, frame.targets.height)
+
+
 def read_stencil_counts(frame: Frame) -> np.ndarray:
     """(H, W) uint8 stencil, rows top-first."""
     frame.targets.color.use()

@@ -177,13 +177,19 @@ def chunks_beyond(bounds: ChunkBounds, plane: np.ndarray, roles) -> np.ndarray:
     return beyond & np.isin(bounds.roles, list(roles))
 
 
-def triangles_to_draw(bounds: ChunkBounds, mvp: np.ndarray, w_min: float, clipped=None) -> np.ndarray | None:
-    """(K,) bool: the triangles of the chunks in view (``chunks_in_view``, with the pass's own ``clipped``),
-    or None (draw them all) where the chunks left out hold fewer than ``MIN_LEFT_OUT`` of them, or the
-    volume has fewer than ``MIN_TRIANGLES``."""
+def triangles_to_draw(bounds: ChunkBounds, mvp: np.ndarray, w_min: float, clipped=None,
+                      occluded=None) -> np.ndarray | None:
+    """(K,) bool: the triangles of the chunks in view (``chunks_in_view``, with the pass's own ``clipped``)
+    and not hidden (``occluded``: given the chunks in view (C,), those of them the depth pass hides, or
+    None where it tests none: ``VolumeShadows``' ``occluded_chunks``), or None (draw them all) where the
+    chunks left out hold fewer than ``MIN_LEFT_OUT`` of them, or the volume has fewer than
+    ``MIN_TRIANGLES``."""
     if bounds.sizes.sum() < MIN_TRIANGLES:
         return None
     seen = chunks_in_view(bounds, mvp, w_min, clipped)
+    hidden = None if occluded is None else occluded(seen)
+    if hidden is not None:
+        seen &= ~hidden
     if bounds.sizes[~seen].sum() < MIN_LEFT_OUT * bounds.sizes.sum():
         return None
     return np.repeat(seen, bounds.sizes)

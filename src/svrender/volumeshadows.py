@@ -20,7 +20,7 @@ from svgeom.cull import BOX_PAD, object_geometry
 from svgeom.errors import BadInput
 from svgeom.volumes import LIGHT_CAP, extended_vertices, plane_is_set
 
-from . import passes, viewcull
+from . import occlusion, passes, viewcull
 from .camera import Camera, boxes_in_view
 from .context import gl_info
 from .counting import COUNTING
@@ -156,6 +156,7 @@ class VolumeShadows:
         stats.passes.append(passes.depth_ambient(frame, renderer.scene))
         advance()
         counts = None
+        pyramid = []  # the depth pass's depths (occlusion.DepthPyramid), read back once, when first needed
         for order, index in enumerate(lights):
             keep = self.casters_in_view(index, camera) if receiver_cull else None
             source, volume = self.volume(index, keep)
@@ -180,7 +181,13 @@ class VolumeShadows:
                     bounds_key, volume = self.with_light_cap_fans(index, keep, fanned, volume)
                 bounds = self.chunk_bounds(index, keep, source, volume.drawlist, bounds_key)
                 clipped = frame.near_slab, COUNTING[chosen].slab_clipped
-                seen = triangles_to_draw(bounds, frame.mvp, frame.w_min, clipped)
+                hidden = []  # what occluded_chunks finds, for the figures
+
+                def occluded(in_view, bounds=bounds, chosen=chosen, hidden=hidden):
+                    hidden.append(occluded_chunks(bounds, frame, chosen, pyramid, in_view))
+                    return hidden[0]
+
+                seen = triangles_to_draw(bounds, frame.mvp, frame.w_min, clipped, occluded)
                 free = depth_free_chunks(bounds, frame, chosen, volume.drawlist)
                 if free is not None and seen is None and free[bounds.roles == LIGHT_CAP].all():
                     volume = volume.with_light_caps_depth_free()  # the common case: no buffer rewritten
@@ -191,6 +198,8 @@ class VolumeShadows:
                     volume = volume.in_view(seen)
                 view_cull = {"view_cull_ms": (time.perf_counter() - cull_started) * 1e3,
                              "triangles_outside_view": volume.drawlist.stats.get("outside_view", 0),
+                             "triangles_occluded": int(bounds.sizes[hidden[0]].sum()) if hidden and hidden[0]
+                             is not None else 0,
                              "light_caps_fanned": volume.drawlist.stats.get("light_caps_fanned", 0)}
             fill_pass, per_pixel = (passes.fill(frame, volume, chosen, backend, index) if measure else (None, None))
             if measure:
@@ -318,6 +327,20 @@ def depth_free_chunks(bounds: ChunkBounds, frame, method: str, drawlist) -> np.n
     if bounds.sizes.sum() < viewcull.MIN_TRIANGLES and not free[bounds.roles == LIGHT_CAP].all():
         return None
     return free if free.any() else None
+
+
+def occluded_chunks(bounds: ChunkBounds, frame, method: str, pyramid: list, in_view: np.ndarray
+                    ) -> np.ndarray | None:
+    """(C,) bool: of the chunks ``in_view``, those the depth pass hides from ``method``'s count in this
+    frame (``occlusion.chunks_occluded``), or None where it tests none: ``occlusion.OCCLUSION`` off, or a
+    method that counts behind the surface (z-fail: see ``svrender.occlusion``). ``pyramid``: the frame's
+    depths, read back into it on first use."""
+    if not occlusion.OCCLUSION or COUNTING[method].behind:
+        return None
+    if not pyramid:
+        pyramid.append(occlusion.depth_pyramid(passes.read_depth(frame)))
+    w_floor = max(frame.w_min, occlusion.W_FRACTION * frame.near)
+    return occlusion.chunks_occluded(bounds, frame.mvp, w_floor, pyramid[0], in_view)
 
 
 def _fill_figures(fill_pass: PassStats | None, passed: int, backend: str, method: str) -> FillFigures:
