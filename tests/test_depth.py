@@ -161,6 +161,7 @@ def test_drawing_only_the_volume_triangles_in_view_changes_no_count(crowd, metho
             dropped += sum(p.figures["triangles_outside_view"] for p in culled.stats.passes_named("count"))
             with monkeypatch.context() as patch:
                 patch.setattr(volumeshadows, "triangles_to_draw", lambda *arguments: None)
+                patch.setattr(volumeshadows, "wholly_beyond_the_slab", lambda *arguments: False)
                 whole = drawing_all.render(camera, method, backend, measure=False)
             assert sum(p.figures["triangles_outside_view"] for p in whole.stats.passes_named("count")) == 0
             assert np.array_equal(culled.counts, whole.counts) and np.array_equal(culled.image, whole.image)
@@ -390,3 +391,33 @@ def test_depth_free_caps_of_reversed_winding_and_two_lights_count_the_same(near_
     figures = [[(p.name, p.light, p.fill) for p in result.stats.passes if p.name in ("fill", "count")]
                for result in results]
     assert figures[0] == figures[1]
+
+
+@pytest.mark.parametrize("backend", ["stencil", "counter"])
+def test_zpass_offset_skips_its_light_caps_only_when_all_lie_beyond_the_near_slab(near_plane_cut, backend,
+                                                                                  monkeypatch):
+    """z-pass-offset draws only the light caps' part in the slab before the near plane; where every cap
+    chunk lies beyond it (the demo's view: a volume drawn whole, under ``viewcull.MIN_TRIANGLES``) the
+    volume is drawn without them (``volumeshadows.wholly_beyond_the_slab``), with the counts of drawing
+    them; where the near plane cuts a box the test says so, and the caps are drawn."""
+    import depth  # noqa: PLC0415  (bench/depth.py)
+    import svrender.viewcull as viewcull
+    import svrender.volumeshadows as volumeshadows
+
+    bake, (camera,) = depth.compare_view("demo", (240, 135))
+    with Renderer(bake, "snapped") as renderer:
+        skipped = renderer.render(camera, "zpass-offset", backend, measure=False)
+        monkeypatch.setattr(volumeshadows, "wholly_beyond_the_slab", lambda *arguments: False)
+        drawn = renderer.render(camera, "zpass-offset", backend, measure=False)
+    assert _left_out(skipped) > 1000 and _left_out(drawn) == 0
+    assert np.array_equal(skipped.counts, drawn.counts) and np.array_equal(skipped.image, drawn.image)
+    monkeypatch.undo()
+    cut_bake, cut_camera = near_plane_cut
+    seen = {}
+    real = volumeshadows.wholly_beyond_the_slab
+    monkeypatch.setattr(volumeshadows, "wholly_beyond_the_slab",
+                        lambda *arguments: seen.setdefault("beyond", real(*arguments)))
+    monkeypatch.setattr(viewcull, "MIN_LEFT_OUT", 2.0)
+    with Renderer(cut_bake, "snapped") as renderer:
+        renderer.render(cut_camera, "zpass-offset", backend, measure=False)
+    assert seen == {"beyond": False}

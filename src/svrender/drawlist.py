@@ -134,6 +134,14 @@ class DrawList:
         ranges = [replace(r, depth_free=True) if r.role == LIGHT_CAP else r for r in self.ranges]
         return replace(self, ranges=ranges)
 
+    def without_roles(self, roles) -> "DrawList":
+        """The same triangles with the ranges of ``roles`` not drawn: what ``in_view`` makes when it leaves
+        all of them out (z-pass-offset's light caps when every one lies beyond the slab before the near plane
+        that it clips them to), without rewriting a buffer; ``stats`` counts them as out of view."""
+        left_out = sum(r.count for r in self.ranges if r.role in roles)
+        stats = {**self.stats, "outside_view": self.stats.get("outside_view", 0) + left_out}
+        return replace(self, ranges=[r for r in self.ranges if r.role not in roles], stats=stats)
+
     @property
     def max_multiplicity(self) -> int:
         return max((r.multiplicity for r in self.ranges if r.count), default=0)

@@ -172,6 +172,11 @@ class GpuVolume:
         its own buffers."""
         return VolumeInView(self.drawlist.with_light_caps_depth_free(), self.arrays, self.mult_ssbo)
 
+    def without_roles(self, roles) -> "VolumeInView":
+        """The whole volume but the ranges of ``roles`` (``DrawList.without_roles``), drawn from its own
+        buffers."""
+        return VolumeInView(self.drawlist.without_roles(roles), self.arrays, self.mult_ssbo)
+
     def release(self):
         self.arrays.release()
         for obj in (self.ibo, self.mult_ssbo, *((self.clamp_vbo,) if self._owns_moved else ())):

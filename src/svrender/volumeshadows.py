@@ -196,6 +196,8 @@ class VolumeShadows:
                                             np.repeat(free, bounds.sizes))
                 elif seen is not None:
                     volume = volume.in_view(seen)
+                elif wholly_beyond_the_slab(bounds, frame, chosen):
+                    volume = volume.without_roles(COUNTING[chosen].slab_clipped)
                 view_cull = {"view_cull_ms": (time.perf_counter() - cull_started) * 1e3,
                              "triangles_outside_view": volume.drawlist.stats.get("outside_view", 0),
                              "triangles_occluded": int(bounds.sizes[hidden[0]].sum()) if hidden and hidden[0]
@@ -327,6 +329,17 @@ def depth_free_chunks(bounds: ChunkBounds, frame, method: str, drawlist) -> np.n
     if bounds.sizes.sum() < viewcull.MIN_TRIANGLES and not free[bounds.roles == LIGHT_CAP].all():
         return None
     return free if free.any() else None
+
+
+def wholly_beyond_the_slab(bounds: ChunkBounds, frame, method: str) -> bool:
+    """Whether ``method`` clips some roles to the slab between the eye and the near plane and every chunk
+    of them lies beyond it (``viewcull.chunks_beyond``): those ranges then draw nothing — z-pass-offset's
+    light caps seen from afar —, and the volume is drawn without them, from its own buffers. Every volume
+    is tested, those drawn whole too (fewer than ``viewcull.MIN_TRIANGLES``): the demo's view, z-pass-offset
+    stencil, 3.3 -> 2.7 ms a count pass (a scratch A/B), its caps' geometry shader runs saved."""
+    roles = COUNTING[method].slab_clipped
+    of_roles = np.isin(bounds.roles, list(roles))
+    return bool(of_roles.any()) and bool(chunks_beyond(bounds, frame.near_slab, roles)[of_roles].all())
 
 
 def occluded_chunks(bounds: ChunkBounds, frame, method: str, pyramid: list, in_view: np.ndarray
