@@ -1179,9 +1179,9 @@ def caster_wedges(boxes, vertices, objects, light, measured, object_bounds, rule
     square root and up to six divisions a vertex are most of the work: 3.8 -> 2.9 ms on icosphere(8)'s 655k
     vertices; 1 / slant as the length times the footprint's 1 / depth, a division fewer, took 183 -> 173 µs
     on icosphere(6), but broke the exact tie between the axis normal and an axis normal it equals, which
-    the choice resolves by its order) —, then the reductions over them in vertex
-    order, as before: the same sums, bit for bit; each kind (bounds, cosines, the largest n · v, sums) in a
-    loop of its own, so that no loop carries a branch.
+    the choice resolves by its order) —, then the reductions over them in vertex order, as before: the
+    same sums, bit for bit; each kind (bounds, cosines, the largest n · v, sums) in a loop of its own, so
+    that no loop carries a branch.
     Reference: ``cull.wedge_footprints_reference``."""
     axis, origin, e1, e2 = wedge_frames(boxes, light)
     count = origin.shape[0]
@@ -1831,7 +1831,7 @@ def clamp_choice(alive, reaching, own, steepest, farthest, nearest, inverse_cosi
             if usable and np.isfinite(length) and length < best_length:
                 best, best_length, best_far, best_near, clamped = k, length, far, near, True
         if clamped:
-            for axis in range(3):
+            for axis in range(3):  # off its axis -x, -y, -z have -0.0, as ``-np.eye`` gives the reference
                 normal[axis] = axes[o, axis] if best == 0 else (1.0 if best < 4 else -1.0) * (axis == (best - 1) % 3)
             for axis in range(3):
                 far_planes[o, axis] = normal[axis]

@@ -525,16 +525,15 @@ def stencil_count(frame: Frame, volume: GpuVolume, method: str, offset: int, ind
     return timed.stats("count", draws, light=index, method=method, backend="stencil"), timed.samples
 
 
-def read_coverage(frame: Frame) -> np.ndarray:
-    """(H, W) bool: the depth pass drew a scene triangle there, rows top-first."""
-    frame.targets.color.use()
-    return rawgl.read_depth(frame.targets.width, frame.targets.height)[::-1] < 1.0
-
-
 def read_depth(frame: Frame) -> np.ndarray:
     """(H, W) float32 window depths the depth pass kept, GL row order (row 0 at the bottom)."""
     frame.targets.color.use()
     return rawgl.read_depth(frame.targets.width, frame.targets.height)
+
+
+def read_coverage(frame: Frame) -> np.ndarray:
+    """(H, W) bool: the depth pass drew a scene triangle there, rows top-first."""
+    return read_depth(frame)[::-1] < 1.0
 
 
 def read_stencil_counts(frame: Frame) -> np.ndarray:

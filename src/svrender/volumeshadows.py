@@ -12,6 +12,7 @@ technique shares.
 import time
 from collections import OrderedDict
 from dataclasses import dataclass
+from functools import partial
 from typing import ClassVar
 
 import numpy as np
@@ -182,12 +183,8 @@ class VolumeShadows:
                 bounds = self.chunk_bounds(index, keep, source, volume.drawlist, bounds_key)
                 clipped = frame.near_slab, COUNTING[chosen].slab_clipped
                 hidden = []  # what occluded_chunks finds, for the figures
-
-                def occluded(in_view, bounds=bounds, chosen=chosen, hidden=hidden):
-                    hidden.append(occluded_chunks(bounds, frame, chosen, pyramid, in_view))
-                    return hidden[0]
-
-                seen = triangles_to_draw(bounds, frame.mvp, frame.w_min, clipped, occluded)
+                seen = triangles_to_draw(bounds, frame.mvp, frame.w_min, clipped,
+                                         partial(occluded_chunks, bounds, frame, chosen, pyramid, hidden))
                 free = depth_free_chunks(bounds, frame, chosen, volume.drawlist)
                 if free is not None and seen is None and free[bounds.roles == LIGHT_CAP].all():
                     volume = volume.with_light_caps_depth_free()  # the common case: no buffer rewritten
@@ -200,8 +197,7 @@ class VolumeShadows:
                     volume = volume.without_roles(COUNTING[chosen].slab_clipped)
                 view_cull = {"view_cull_ms": (time.perf_counter() - cull_started) * 1e3,
                              "triangles_outside_view": volume.drawlist.stats.get("outside_view", 0),
-                             "triangles_occluded": int(bounds.sizes[hidden[0]].sum()) if hidden and hidden[0]
-                             is not None else 0,
+                             "triangles_occluded": occluded_triangles(bounds, hidden) if seen is not None else 0,
                              "light_caps_fanned": volume.drawlist.stats.get("light_caps_fanned", 0)}
             fill_pass, per_pixel = (passes.fill(frame, volume, chosen, backend, index) if measure else (None, None))
             if measure:
@@ -342,18 +338,24 @@ def wholly_beyond_the_slab(bounds: ChunkBounds, frame, method: str) -> bool:
     return bool(of_roles.any()) and bool(chunks_beyond(bounds, frame.near_slab, roles)[of_roles].all())
 
 
-def occluded_chunks(bounds: ChunkBounds, frame, method: str, pyramid: list, in_view: np.ndarray
+def occluded_chunks(bounds: ChunkBounds, frame, method: str, pyramid: list, found: list, in_view: np.ndarray
                     ) -> np.ndarray | None:
     """(C,) bool: of the chunks ``in_view``, those the depth pass hides from ``method``'s count in this
-    frame (``occlusion.chunks_occluded``), or None where it tests none: ``occlusion.OCCLUSION`` off, or a
-    method that counts behind the surface (z-fail: see ``svrender.occlusion``). ``pyramid``: the frame's
-    depths, read back into it on first use."""
+    frame (``occlusion.chunks_occluded``), also appended to ``found``; or None where it tests none:
+    ``occlusion.OCCLUSION`` off, or a method that counts behind the surface (z-fail: see
+    ``svrender.occlusion``). ``pyramid``: the frame's depths, read back into it on first use."""
     if not occlusion.OCCLUSION or COUNTING[method].behind:
         return None
     if not pyramid:
         pyramid.append(occlusion.depth_pyramid(passes.read_depth(frame)))
     w_floor = max(frame.w_min, occlusion.W_FRACTION * frame.near)
-    return occlusion.chunks_occluded(bounds, frame.mvp, w_floor, pyramid[0], in_view)
+    found.append(occlusion.chunks_occluded(bounds, frame.mvp, w_floor, pyramid[0], in_view))
+    return found[-1]
+
+
+def occluded_triangles(bounds: ChunkBounds, found: list) -> int:
+    """The triangles of the chunks ``occluded_chunks`` found (0 where it tested none)."""
+    return int(sum(bounds.sizes[hidden].sum() for hidden in found))
 
 
 def _fill_figures(fill_pass: PassStats | None, passed: int, backend: str, method: str) -> FillFigures:
