@@ -106,11 +106,21 @@ def edge_on_scene(seed: int, offset: float):
 
 @settings(max_examples=12, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 10_000), offset=st.sampled_from([0.0, 1e-9, 1e-7, 1e-5, 1e-3]),
-       method=st.sampled_from(["zfail", "zpass-offset", "auto"]))
-def test_edge_on_sides_count_exactly(seed, offset, method):
+       method=st.sampled_from(["zfail", "zpass-offset", "auto"]), raster_scale=st.sampled_from([4, 1]))
+def test_edge_on_sides_count_exactly(seed, offset, method, raster_scale):
+    """A side seen almost edge-on across a shadow: the rendered count is the exact rational count at every
+    compared pixel, in the snapped pipeline's wide raster viewport (``passes.RASTER_SCALE``: the floor and
+    the sides that cross the view's edges are drawn whole) and in one the size of the view (each of them
+    clipped to it: what a GL whose viewports can be no wider gets)."""
+    import svrender.passes as passes
+
     bake, camera = edge_on_scene(seed, offset)
-    with Renderer(bake, "snapped") as renderer:
-        result = renderer.render(camera, method, "counter", measure=False)
+    default, passes.RASTER_SCALE = passes.RASTER_SCALE, raster_scale
+    try:
+        with Renderer(bake, "snapped") as renderer:
+            result = renderer.render(camera, method, "counter", measure=False)
+    finally:
+        passes.RASTER_SCALE = default
     truth = ground_truth(bake, camera)
     origins, directions = camera_rays(camera)
     t, face = first_hits(origins, directions, bake.vertices, bake.faces)
@@ -122,6 +132,18 @@ def test_edge_on_sides_count_exactly(seed, offset, method):
     rendered = result.counts.reshape(-1)[compared]
     assert np.array_equal(rendered[defined], exact.values[defined])
     assert not negative_counts(result, "counter").any()
+
+
+def test_the_raster_viewport_is_wider_than_the_view_and_centred_on_it():
+    """``passes.raster_viewport``: ``RASTER_SCALE`` times the view each way, whole pixels either side of it,
+    within the GL's largest viewport (down to the view itself where that leaves no room)."""
+    import svrender.passes as passes
+
+    assert passes.RASTER_SCALE == 4
+    assert passes.raster_viewport(480, 270, (16384, 16384)) == (-720, -405, 1920, 1080)
+    assert passes.raster_viewport(481, 271, (16384, 16384)) == (-721, -406, 1923, 1083)
+    assert passes.raster_viewport(8000, 100, (16384, 16384)) == (-4192, -150, 16384, 400)
+    assert passes.raster_viewport(16384, 100, (16384, 16384)) == (0, -150, 16384, 400)
 
 
 @pytest.mark.parametrize("backend", ["stencil", "counter"])

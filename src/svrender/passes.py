@@ -49,6 +49,8 @@ class Programs:
 
     def __init__(self, ctx, snapped: bool = False):
         self.snapped = snapped
+        #: GL_MAX_VIEWPORT_DIMS: how wide the snapped pipeline's viewport may be (``raster_viewport``).
+        self.largest_viewport = tuple(ctx.info["GL_MAX_VIEWPORT_DIMS"])
 
         def build(source, depth_free=False):
             if snapped:
@@ -215,6 +217,11 @@ class Frame:
         return self.programs.snapped
 
     @property
+    def raster_viewport(self) -> tuple[int, int, int, int]:
+        """The GL viewport the snapped pipeline draws in (``raster_viewport``)."""
+        return raster_viewport(self.targets.width, self.targets.height, self.programs.largest_viewport)
+
+    @property
     def w_min(self) -> float:
         """The clip-space w below which the snapped pipeline draws nothing (``W_MIN_FRACTION``)."""
         return W_MIN_FRACTION * self.near
@@ -256,6 +263,25 @@ class Timed:
 
 
 KEEP_ALL = (0.0, 0.0, 0.0, 1.0)  # a clip "plane" that every vertex (w = 1 or 0) is on the kept side of
+
+
+#: The snapped pipeline draws in a GL viewport this many times the view's width and height, centred on it
+#: (``raster_viewport``), as far as the GL allows.
+RASTER_SCALE = 4
+
+
+def raster_viewport(width: int, height: int, largest: tuple[int, int]) -> tuple[int, int, int, int]:
+    """(x, y, width, height): the GL viewport, ``RASTER_SCALE`` times a ``width`` × ``height`` view and centred on
+    it (at most ``largest``, GL_MAX_VIEWPORT_DIMS), that the snapped pipeline draws in. Why wider than the
+    view: its geometry shader clips every triangle to the viewport, so that the rasteriser never clips
+    (llvmpipe's clipper would cut a triangle at points off the snapped grid); clipping is most of that
+    shader's cost, and a triangle the view's edge crosses but the wider viewport holds is drawn whole, the
+    pixels beyond the framebuffer simply not there (zdm2's view, z-fail: 29% -> 10% of the count pass's
+    triangles clipped). Pixels are where they were: the shader snaps in the view's pixels
+    (``u_viewport``) and emits in the wider viewport's (``u_raster``), integer offsets apart."""
+    wide = [min(RASTER_SCALE * size, limit) for size, limit in zip((width, height), largest)]
+    pad = [max((w - size) // 2, 0) for w, size in zip(wide, (width, height))]
+    return -pad[0], -pad[1], width + 2 * pad[0], height + 2 * pad[1]
 
 
 #: The snapped pipeline draws nothing nearer the eye than this fraction of the near-plane distance
@@ -354,6 +380,7 @@ def prepare_program(program, frame: Frame, light):
     if frame.snapped:
         set_uniform(program, "u_inverse_mvp_d", np.linalg.inv(frame.mvp))
         set_uniform(program, "u_viewport", (float(frame.targets.width), float(frame.targets.height)))
+        set_uniform(program, "u_raster", tuple(float(x) for x in frame.raster_viewport))
         set_uniform(program, "u_w_min", frame.w_min)
         set_uniform(program, "u_depth_clamp", 0)
 
@@ -391,8 +418,10 @@ def gl_pass(frame: Frame, target, program, light, *, color: bool = True, depth_w
     """
     ctx = frame.ctx
     attachments = len(target.color_attachments)  # a shadow map's framebuffer is depth only
-    masks = target.color_mask, target.depth_mask
+    masks, viewport = (target.color_mask, target.depth_mask), target.viewport
     rawgl.reset_state()
+    if frame.snapped:
+        target.viewport = frame.raster_viewport
     if attachments:
         target.color_mask = (color,) * 4 if attachments == 1 else ((color,) * 4,) * attachments
     target.depth_mask = depth_write
@@ -420,6 +449,7 @@ def gl_pass(frame: Frame, target, program, light, *, color: bool = True, depth_w
         if attachments:
             target.color_mask = masks[0]
         target.depth_mask = masks[1]
+        target.viewport = viewport
 
 
 def depth_ambient(frame: Frame, scene: GpuScene) -> PassStats:

@@ -155,8 +155,9 @@ void main() {
 #
 # The snapped pipeline makes depth a function of the very triangle that decides coverage. Its geometry
 # shader transforms each triangle, clips it — watertight: an edge shared by two triangles is
-# cut at the same point from both — to the viewport shrunk by a quarter pixel (so no pixel centre is lost
-# and the rasteriser never clips), to w >= a tiny positive bound and to the world plane ``u_clip``, snaps
+# cut at the same point from both — to the GL viewport shrunk by a quarter pixel (so no pixel centre is lost
+# and the rasteriser never clips; that viewport is wider than the view, ``passes.raster_viewport``, so that
+# few triangles need clipping), to w >= a tiny positive bound and to the world plane ``u_clip``, snaps
 # every corner to the rasteriser's 1/256 px grid and emits it at w = 1 with z = 0 (never clipped). The
 # fragment shader then writes the depth of the *snapped* triangle at the pixel centre: its plane's slopes
 # come from exact edge functions of the snapped corners (small dyadic numbers, whose products float64
@@ -180,7 +181,9 @@ layout(triangle_strip, max_vertices = 9) out;   // a triangle clipped by six pla
 in vec4 v_position[];
 uniform mat4 u_mvp;
 uniform vec4 u_clip;           // world plane kept where >= 0; (0, 0, 0, 1) keeps everything
-uniform vec2 u_viewport;       // width, height in pixels
+uniform vec2 u_viewport;       // the view's width, height in pixels
+uniform vec4 u_raster;         // the GL viewport it is drawn in (x, y, width, height in pixels), wider
+                               // than the view so that few triangles are clipped (passes.raster_viewport)
 uniform float u_w_min;         // clip-space w below which nothing is drawn (just in front of the eye)
 flat out vec3 g_anchor;        // the emitted triangle's depth plane: a snapped corner (x, y, depth)
 flat out vec4 g_slope;         // and d depth / d x, d depth / d y, each as a float pair (hi, lo): see emit
@@ -198,13 +201,15 @@ vec4 corners[2][MAX_CORNERS];
 float user[2][MAX_CORNERS];
 
 float plane_value(int k, vec4 c, float u) {
-    vec2 inside = 1.0 - 0.5 / u_viewport;        // the viewport shrunk by a quarter pixel on each side
+    // the raster viewport shrunk by a quarter pixel on each side, in the view's normalised coordinates
+    vec2 low = (u_raster.xy + 0.25) / u_viewport * 2.0 - 1.0;
+    vec2 high = (u_raster.xy + u_raster.zw - 0.25) / u_viewport * 2.0 - 1.0;
     if (k == 0) return u;
     if (k == 1) return c.w - u_w_min;
-    if (k == 2) return c.x + inside.x * c.w;
-    if (k == 3) return inside.x * c.w - c.x;
-    if (k == 4) return c.y + inside.y * c.w;
-    return inside.y * c.w - c.y;
+    if (k == 2) return c.x - low.x * c.w;
+    if (k == 3) return high.x * c.w - c.x;
+    if (k == 4) return c.y - low.y * c.w;
+    return high.y * c.w - c.y;
 }
 
 bool ordered(vec4 a, float ua, vec4 b, float ub) {   // a total order on corners: which end cuts an edge
@@ -243,7 +248,7 @@ void emit(int count) {
             vec2 high = vec2(slope);
             g_slope = vec4(high, vec2(slope - dvec2(high)));
         }
-        gl_Position = vec4(strip[i].xy / u_viewport * 2.0 - 1.0, 0.0, 1.0);
+        gl_Position = vec4((strip[i].xy - u_raster.xy) / u_raster.zw * 2.0 - 1.0, 0.0, 1.0);
         gl_PrimitiveID = gl_PrimitiveIDIn;
 #ifdef HAND_OVER_MULTIPLICITY
         g_multiplicity = triangle_multiplicity;
