@@ -11,7 +11,7 @@ backends, and reports per scene:
   negative one modulo 256) — impossible for a valid method on exact depth;
 * the count pass's wall time (glFinish-bracketed, with the snapped pipeline's view culling on the CPU),
   median over the views — both depth modes taking turns frame by frame, a single view timed ``FRAMES``
-  times.
+  times, and every view again while either mode's passes add up to under ``TIMED_MS``.
 
 Scenes: ``bench/fill.py``'s crowd (100 cows on a ground, a low sun; the plain bake, as in the research's
 reproduction) over its 20 orbit views, and ``bench/compare.py``'s three views (demo, zdm2 point light,
@@ -71,12 +71,16 @@ def relative_rows(times: dict, base: str) -> dict:
 
 #: Frames timed per view and setting: a scene of one view is timed this many times, the crowd's 20 once each.
 FRAMES = 10
+#: ... and at least this much count-pass time per depth mode and setting, more frames taken where the passes
+#: are short: the medians of 9 demo frames (2-5 ms passes, glFinish-bracketed) moved by 1.3x from run to run.
+TIMED_MS = 400.0
 
 
 def measure(name: str, bake, cameras) -> dict:
     """Both depth modes side by side (two renderers on one context, taking turns frame by frame, so the
     machine's slow spells fall on both alike): per method and backend, the wrong and negative pixels of
-    each view and the count pass's time over ``FRAMES`` frames in all."""
+    each view and the count pass's time over ``FRAMES`` frames in all (more where they take under
+    ``TIMED_MS``)."""
     truths = [ground_truth(bake, camera) for camera in cameras]
     repeats = max(1, FRAMES // len(cameras))
     rows = {}
@@ -103,6 +107,11 @@ def measure(name: str, bake, cameras) -> dict:
                             if view_wrong or view_negative:
                                 found[depth]["per_view"].append({"view": index, "wrong": view_wrong,
                                                                  "negative": view_negative})
+                while min(sum(row["times"]) for row in found.values()) < TIMED_MS:
+                    for camera in cameras:
+                        for depth, renderer in renderers.items():
+                            result = renderer.render(camera, method, backend, measure=False)
+                            found[depth]["times"].append(count_pass_ms(result))
                 for depth, row in found.items():
                     rows[f"{depth}/{method}/{backend}"] = {
                         "depth": depth, "method": method, "backend": backend, "wrong_outside_band": row["wrong"],

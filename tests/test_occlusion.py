@@ -61,9 +61,25 @@ def test_leaving_out_the_chunks_the_depth_pass_hides_changes_no_count(zdm2_view,
     assert not np.array_equal(too_many.counts, whole.counts)
 
 
-def test_zfail_tests_no_chunk(zdm2_view):
-    """z-fail counts behind the surfaces, where its volumes' sides run on: it tests nothing against the
-    depth pass (``volumeshadows.occluded_chunks``) and reports nothing left out."""
+def behind_depth_free(result) -> int:
+    return sum(p.figures["triangles_behind_depth_free"] for p in result.stats.passes_named("count"))
+
+
+@pytest.mark.parametrize("backend", ["stencil", "counter"])
+def test_zfail_draws_the_chunks_the_depth_pass_hides_depth_free(zdm2_view, backend, monkeypatch):
+    """z-fail counts every fragment behind the surfaces: the chunks wholly behind them are drawn depth-free
+    (the test NEVER or ALWAYS, no depth computed), none left out, every count and colour that of drawing
+    them with their depths; taking also the chunks up to 0.01 in front of those surfaces for hidden changes
+    counts (the test has teeth)."""
     bake, (camera,) = zdm2_view
     with Renderer(bake, "snapped") as renderer:
-        assert left_out(renderer.render(camera, "zfail", "stencil", measure=False)) == 0
+        free = renderer.render(camera, "zfail", backend, measure=False)
+        monkeypatch.setattr(occlusion, "OCCLUSION", False)
+        tested = renderer.render(camera, "zfail", backend, measure=False)
+        monkeypatch.setattr(occlusion, "OCCLUSION", True)
+        monkeypatch.setattr(occlusion, "DEPTH_QUANTUM", -0.01)
+        too_many = renderer.render(camera, "zfail", backend, measure=False)
+    assert left_out(free) == 0 and behind_depth_free(free) > 2000 and behind_depth_free(tested) == 0
+    assert behind_depth_free(too_many) > behind_depth_free(free)
+    assert np.array_equal(free.counts, tested.counts) and np.array_equal(free.image, tested.image)
+    assert not np.array_equal(too_many.counts, tested.counts)

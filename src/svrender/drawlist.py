@@ -33,8 +33,9 @@ class DrawRange:
     start: int  # in triangles
     count: int
     clockwise: bool = False  # drawn with glFrontFace(GL_CW) on the stencil path
-    #: Light caps that z-fail counts whatever their depth (``DrawList.in_view``'s ``depth_free``): drawn with
-    #: the depth test NEVER (stencil: the depth-fail ops) or ALWAYS (counter), their depth never computed —
+    #: Triangles that z-fail counts whatever their depth (``DrawList.in_view``'s ``depth_free``: light caps
+    #: beyond the near plane, sides and dark caps wholly behind the visible surfaces): drawn with the depth
+    #: test NEVER (stencil: the depth-fail ops) or ALWAYS (counter), their depth never computed —
     #: not with the test off, under which the stencil would take the depth-pass ops (keep, in z-fail).
     depth_free: bool = False
 
@@ -79,7 +80,7 @@ class DrawList:
     def in_view(self, keep: np.ndarray, depth_free: np.ndarray | None = None) -> "DrawList":
         """The same ranges holding only the triangles ``keep`` (K,) marks, in their order: those that may
         cover a pixel of one view (``viewcull``); ``stats`` counts the ones left out. ``depth_free`` (K,):
-        the light caps z-fail counts whatever their depth in this view (``volumeshadows``): each light-cap
+        the triangles z-fail counts whatever their depth in this view (``VolumeShadows.snapped_view``): each
         range is split in two, those first (``DrawRange.depth_free``), then the others."""
         ranges, kept = self._kept(keep, depth_free)
         stats = {**self.stats, "triangles": len(kept), "outside_view": len(self.indices) - len(kept)}
@@ -87,14 +88,13 @@ class DrawList:
                         self.scene_faces)
 
     def _kept(self, keep: np.ndarray, depth_free: np.ndarray | None = None):
-        """(the ranges of the rows ``keep`` (K,) marks, renumbered, each light-cap range that is not already
-        depth-free split by ``depth_free`` (K,) into its depth-free rows and the others; those rows, in
-        order)."""
+        """(the ranges of the rows ``keep`` (K,) marks, renumbered, each range that is not already depth-free
+        split by ``depth_free`` (K,) into its depth-free rows and the others; those rows, in order)."""
         ranges, start, pieces = [], 0, []
         for r in self.ranges:
             rows = r.start + np.flatnonzero(keep[r.start:r.start + r.count])
             parts = [(rows, r.depth_free)]
-            if depth_free is not None and r.role == LIGHT_CAP and not r.depth_free:
+            if depth_free is not None and not r.depth_free:
                 free = depth_free[rows]
                 parts = [(rows[free], True), (rows[~free], False)]
             for part, free in parts:

@@ -16,9 +16,11 @@ The scene's depths come back from the depth pass once a frame (``DepthPyramid``:
 blocks of 2^k × 2^k pixels, so that a footprint's largest depth is bounded from four values). Only sides
 and dark caps are tested: z-pass-offset's light caps lie at depth 0 in the slab before the near plane, where
 they always count. On zdm2's view half the volume's triangles in view are left out so (``bench/depth.py``).
-z-fail, which counts behind the surface, would keep the chunks wholly in front of it: its volumes' sides run
-from their casters far behind the surfaces, and on zdm2's views it would have left out 0 and 1.7% of them,
-for ~3 ms a frame of testing; it tests none.
+z-fail counts behind the surface, so the same chunks count every fragment there: it draws them depth-free
+(``VolumeShadows.snapped_view``: the depth test NEVER or ALWAYS decides, no depth is computed and the test
+runs before the fragment shader), the counts unchanged. (Leaving out the chunks wholly *in front* of the
+surface instead would have left out 0 and 1.7% of zdm2's views' triangles: its sides run from their casters
+far behind the surfaces.)
 """
 
 from dataclasses import dataclass

@@ -112,6 +112,49 @@ class VolumeShadows:
                                                    extrusion_slack(vertices, volume.light.homogeneous))
         return self._chunk_bounds[key]
 
+    def snapped_view(self, index: int, keep, source, volume, frame, method: str, pyramid: list):
+        """(what the snapped pipeline draws of light ``index``'s GPU ``volume`` — restricted to ``keep``, its
+        svgeom Volume ``source`` — in this ``frame`` with ``method``, the count pass's figures of it).
+
+        Its geometry shader runs for every triangle drawn, so it draws only the chunks that may change a
+        count: the light caps of objects wholly beyond the near plane swapped for their fans where z-fail
+        counts them whatever their depth (``fanned_objects``); the chunks in view (``viewcull``), less those
+        wholly behind the depth pass's surfaces where the method counts in front of them (``occluded_chunks``:
+        z-pass, z-pass-offset). Where z-fail counts every fragment of a chunk — light caps beyond the near
+        plane (``depth_free_chunks``), sides and dark caps wholly behind the surfaces — it is drawn depth-free
+        (``DrawRange.depth_free``): no depth computed per fragment, the test before the fragment shader.
+        z-pass-offset draws no light cap where all lie beyond the slab it clips them to
+        (``wholly_beyond_the_slab``). ``pyramid``: the frame's depths, read back on first use."""
+        started = time.perf_counter()
+        fanned, bounds_key = self.fanned_objects(volume.drawlist, frame, method), None
+        if fanned is not None:
+            bounds_key, volume = self.with_light_cap_fans(index, keep, fanned, volume)
+        bounds = self.chunk_bounds(index, keep, source, volume.drawlist, bounds_key)
+        counting = COUNTING[method]
+        hidden = []  # what occluded_chunks finds
+        seen = triangles_to_draw(bounds, frame.mvp, frame.w_min, (frame.near_slab, counting.slab_clipped),
+                                 partial(occluded_chunks, bounds, frame, method, pyramid, hidden))
+        free = depth_free_chunks(bounds, frame, method, volume.drawlist)
+        behind = hidden[0] if counting.behind and hidden and hidden[0].any() else None
+        if behind is not None:
+            free = behind if free is None else free | behind
+        caps = bounds.roles == LIGHT_CAP
+        if free is not None and seen is None and free[caps].all() and not free[~caps].any():
+            volume = volume.with_light_caps_depth_free()  # the common case: no buffer rewritten
+        elif free is not None:
+            volume = volume.in_view(np.ones(len(volume.drawlist.indices), bool) if seen is None else seen,
+                                    np.repeat(free, bounds.sizes))
+        elif seen is not None:
+            volume = volume.in_view(seen)
+        elif wholly_beyond_the_slab(bounds, frame, method):
+            volume = volume.without_roles(counting.slab_clipped)
+        left_out = occluded_triangles(bounds, hidden) if seen is not None and not counting.behind else 0
+        return volume, {"view_cull_ms": (time.perf_counter() - started) * 1e3,
+                        "triangles_outside_view": volume.drawlist.stats.get("outside_view", 0),
+                        "triangles_occluded": left_out,
+                        "triangles_behind_depth_free": 0 if behind is None else occluded_triangles(bounds, hidden),
+                        "light_caps_fanned": volume.drawlist.stats.get("light_caps_fanned", 0)}
+
     def casters_in_view(self, index: int, camera: Camera):
         """Receiver culling: the casters whose volume can reach a receiver box inside the view frustum
         (None when the bake has no reach information, i.e. was baked without culling or clamping)."""
@@ -176,29 +219,7 @@ class VolumeShadows:
                                      0 if keep is None else int((~keep & self.casting[index]).sum()))
             view_cull = {}
             if frame.snapped:  # its geometry shader runs for every triangle drawn: only those that may be seen
-                cull_started = time.perf_counter()
-                fanned, bounds_key = self.fanned_objects(dl, frame, chosen), None
-                if fanned is not None:
-                    bounds_key, volume = self.with_light_cap_fans(index, keep, fanned, volume)
-                bounds = self.chunk_bounds(index, keep, source, volume.drawlist, bounds_key)
-                clipped = frame.near_slab, COUNTING[chosen].slab_clipped
-                hidden = []  # what occluded_chunks finds, for the figures
-                seen = triangles_to_draw(bounds, frame.mvp, frame.w_min, clipped,
-                                         partial(occluded_chunks, bounds, frame, chosen, pyramid, hidden))
-                free = depth_free_chunks(bounds, frame, chosen, volume.drawlist)
-                if free is not None and seen is None and free[bounds.roles == LIGHT_CAP].all():
-                    volume = volume.with_light_caps_depth_free()  # the common case: no buffer rewritten
-                elif free is not None:
-                    volume = volume.in_view(np.ones(len(volume.drawlist.indices), bool) if seen is None else seen,
-                                            np.repeat(free, bounds.sizes))
-                elif seen is not None:
-                    volume = volume.in_view(seen)
-                elif wholly_beyond_the_slab(bounds, frame, chosen):
-                    volume = volume.without_roles(COUNTING[chosen].slab_clipped)
-                view_cull = {"view_cull_ms": (time.perf_counter() - cull_started) * 1e3,
-                             "triangles_outside_view": volume.drawlist.stats.get("outside_view", 0),
-                             "triangles_occluded": occluded_triangles(bounds, hidden) if seen is not None else 0,
-                             "light_caps_fanned": volume.drawlist.stats.get("light_caps_fanned", 0)}
+                volume, view_cull = self.snapped_view(index, keep, source, volume, frame, chosen, pyramid)
             fill_pass, per_pixel = (passes.fill(frame, volume, chosen, backend, index) if measure else (None, None))
             if measure:
                 advance()
@@ -340,17 +361,18 @@ def wholly_beyond_the_slab(bounds: ChunkBounds, frame, method: str) -> bool:
 
 def occluded_chunks(bounds: ChunkBounds, frame, method: str, pyramid: list, found: list, in_view: np.ndarray
                     ) -> np.ndarray | None:
-    """(C,) bool: of the chunks ``in_view``, those the depth pass hides from ``method``'s count in this
-    frame (``occlusion.chunks_occluded``), also appended to ``found``; or None where it tests none:
-    ``occlusion.OCCLUSION`` off, or a method that counts behind the surface (z-fail: see
-    ``svrender.occlusion``). ``pyramid``: the frame's depths, read back into it on first use."""
-    if not occlusion.OCCLUSION or COUNTING[method].behind:
+    """(C,) bool: of the chunks ``in_view``, those wholly behind the surfaces the depth pass kept in this
+    frame (``occlusion.chunks_occluded``), appended to ``found``; returned for a method that counts in front
+    of them (z-pass, z-pass-offset), which leaves them out, and None (none left out) for z-fail, which
+    counts every fragment of theirs and draws them depth-free (``depth_free_chunks``). None, and nothing
+    found, where ``occlusion.OCCLUSION`` is off. ``pyramid``: the frame's depths, read back on first use."""
+    if not occlusion.OCCLUSION:
         return None
     if not pyramid:
         pyramid.append(occlusion.depth_pyramid(passes.read_depth(frame)))
     w_floor = max(frame.w_min, occlusion.W_FRACTION * frame.near)
     found.append(occlusion.chunks_occluded(bounds, frame.mvp, w_floor, pyramid[0], in_view))
-    return found[-1]
+    return None if COUNTING[method].behind else found[-1]
 
 
 def occluded_triangles(bounds: ChunkBounds, found: list) -> int:
