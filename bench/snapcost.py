@@ -31,9 +31,12 @@ void emit_unclipped(vec4 p, vec4 q, vec4 r) {   // emit(3) of corners p, q, r, w
     dvec2 slope = area != 0.0 ? dvec2(dx, dy) : dvec2(0.0);
     vec2 high = vec2(slope);
     g_slope = vec4(high, vec2(slope - dvec2(high)));
-    gl_Position = vec4(sa.xy / u_viewport * 2.0 - 1.0, 0.0, 1.0); gl_PrimitiveID = gl_PrimitiveIDIn; EmitVertex();
-    gl_Position = vec4(sb.xy / u_viewport * 2.0 - 1.0, 0.0, 1.0); gl_PrimitiveID = gl_PrimitiveIDIn; EmitVertex();
-    gl_Position = vec4(sc.xy / u_viewport * 2.0 - 1.0, 0.0, 1.0); gl_PrimitiveID = gl_PrimitiveIDIn; EmitVertex();
+    gl_Position = vec4((sa.xy - u_raster.xy) / u_raster.zw * 2.0 - 1.0, 0.0, 1.0);
+    gl_PrimitiveID = gl_PrimitiveIDIn; EmitVertex();
+    gl_Position = vec4((sb.xy - u_raster.xy) / u_raster.zw * 2.0 - 1.0, 0.0, 1.0);
+    gl_PrimitiveID = gl_PrimitiveIDIn; EmitVertex();
+    gl_Position = vec4((sc.xy - u_raster.xy) / u_raster.zw * 2.0 - 1.0, 0.0, 1.0);
+    gl_PrimitiveID = gl_PrimitiveIDIn; EmitVertex();
     EndPrimitive();
 }
 """

@@ -11,9 +11,10 @@ triangle it covers; caps whose winding is the reverse of the scene's are drawn a
 the same depths as the depth pass. A light cap drawn this way always has depth >= the depth buffer, hence
 always counts as "behind the visible surface", which is what makes z-fail exact on lit surfaces.
 
-Range order (all contiguous): sides by multiplicity ascending, dark caps, light caps with the scene's
-winding, light caps with reversed winding. ``signed`` holds each triangle's multiplicity, negated for the
-reversed light caps, for the counter backend's one-draw-per-range path.
+Range order (all contiguous) of a light's draw list: sides by multiplicity ascending, dark caps, light caps
+with the scene's winding, light caps with reversed winding (a view's, ``DrawList.in_view``, puts its
+depth-free parts first; no count depends on the order: counts are sums). ``signed`` holds each triangle's
+multiplicity, negated for the reversed light caps, for the counter backend's one-draw-per-range path.
 """
 
 from dataclasses import dataclass, field, replace
@@ -63,14 +64,6 @@ class DrawList:
     def directional(self) -> bool:
         return self.volume.light.directional
 
-    @property
-    def sides_end(self) -> int:
-        return sum(r.count for r in self.ranges if r.role == SIDE)
-
-    @property
-    def light_caps_start(self) -> int:
-        return next((r.start for r in self.ranges if r.role == LIGHT_CAP), len(self.indices))
-
     def ranges_for(self, method: str) -> list[DrawRange]:
         """The non-empty ranges of the roles ``method`` draws (``counting.COUNTING``: z-fail everything,
         z-pass the sides, z-pass-offset sides and light caps)."""
@@ -81,26 +74,32 @@ class DrawList:
         """The same ranges holding only the triangles ``keep`` (K,) marks, in their order: those that may
         cover a pixel of one view (``viewcull``); ``stats`` counts the ones left out. ``depth_free`` (K,):
         the triangles z-fail counts whatever their depth in this view (``VolumeShadows.snapped_view``): each
-        range is split in two, those first (``DrawRange.depth_free``), then the others."""
+        range is split in two, its depth-free rows (``DrawRange.depth_free``) in a range among the
+        depth-free ones, all of those first, so that the counter draws them in as few draws as the others."""
         ranges, kept = self._kept(keep, depth_free)
         stats = {**self.stats, "triangles": len(kept), "outside_view": len(self.indices) - len(kept)}
         return DrawList(self.volume, np.take(self.indices, kept, axis=0), np.take(self.signed, kept), ranges, stats,
                         self.scene_faces)
 
     def _kept(self, keep: np.ndarray, depth_free: np.ndarray | None = None):
-        """(the ranges of the rows ``keep`` (K,) marks, renumbered, each range that is not already depth-free
-        split by ``depth_free`` (K,) into its depth-free rows and the others; those rows, in order)."""
-        ranges, start, pieces = [], 0, []
+        """(the ranges of the rows ``keep`` (K,) marks, renumbered; where ``depth_free`` (K,) is given, each
+        range that is not already depth-free split into its depth-free rows and the others, the depth-free
+        ranges first; those rows, in that order)."""
+        parts = []  # (rows, range, depth-free)
         for r in self.ranges:
             rows = r.start + np.flatnonzero(keep[r.start:r.start + r.count])
-            parts = [(rows, r.depth_free)]
             if depth_free is not None and not r.depth_free:
                 free = depth_free[rows]
-                parts = [(rows[free], True), (rows[~free], False)]
-            for part, free in parts:
-                ranges.append(DrawRange(r.role, r.multiplicity, start, len(part), r.clockwise, free))
-                pieces.append(part)
-                start += len(part)
+                parts += [(rows[free], r, True), (rows[~free], r, False)]
+            else:
+                parts.append((rows, r, r.depth_free))
+        if depth_free is not None:
+            parts.sort(key=lambda part: not part[2])  # stable: each group in the ranges' order
+        ranges, start = [], 0
+        for rows, r, free in parts:
+            ranges.append(DrawRange(r.role, r.multiplicity, start, len(rows), r.clockwise, free))
+            start += len(rows)
+        pieces = [rows for rows, _, _ in parts]
         return ranges, np.concatenate(pieces) if pieces else np.zeros(0, np.int64)  # taken: faster than a mask
 
     def with_light_cap_fans(self, objects: np.ndarray) -> "DrawList":

@@ -31,8 +31,9 @@ from svgeom.volumes import DARK_CAP, SIDE
 
 from .viewcull import VIEW_MARGIN, ChunkBounds
 
-#: Whether the snapped pipeline leaves out occluded chunks (``VolumeShadows.render``): the switch for
-#: A/B runs and the tests, which compare the counts with and without.
+#: Whether the snapped pipeline tests chunks against the depth pass (``volumeshadows.occluded_chunks``:
+#: z-pass and z-pass-offset leave the hidden ones out, z-fail draws them depth-free): the switch for A/B
+#: runs and the tests, which compare the counts with and without.
 OCCLUSION = True
 #: Only a chunk whose corners all lie at least this fraction of the near-plane distance in front of the eye
 #: (clip-space w) is tested: nearer, its projection grows without bound.

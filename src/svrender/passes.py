@@ -12,7 +12,8 @@
      the opposite test). One draw per depth-clamp state (and batch).
    Depth clamp and clipping per range, stencil ops and the counter's test: the method's
    ``counting.CountingMethod``. On the snapped pipeline, z-fail's light caps wholly beyond the near plane
-   are drawn depth-free (``DrawRange.depth_free``: the test NEVER for the stencil, ALWAYS for the counter).
+   and its sides and dark caps wholly behind the visible surfaces are drawn depth-free
+   (``DrawRange.depth_free``: the test NEVER for the stencil, ALWAYS for the counter).
 3. ``lit``: diffuse + specular added (blend ONE, ONE) where the count is 0: on the standard pipeline the
    scene again, depth test ``==`` against the depth pass (the same triangles through the same pipeline);
    on the snapped one deferred, one triangle over the screen shading what the depth pass kept.
@@ -222,6 +223,16 @@ class Frame:
         return raster_viewport(self.targets.width, self.targets.height, self.programs.largest_viewport)
 
     @property
+    def raster_window(self) -> np.ndarray:
+        """(x0, y0, x1, y1): the raster viewport shrunk by a quarter pixel on each side, in the view's
+        normalised device coordinates (float64, rounded to float32 once as the uniform ``u_window``): where
+        the snapped geometry shader clips (``shaders.SNAPPED_GEOMETRY``'s ``plane_value``), so that every
+        pixel centre is kept and the rasteriser never clips."""
+        x, y, width, height = self.raster_viewport
+        size = np.array([self.targets.width, self.targets.height] * 2, np.float64)
+        return np.array([x + 0.25, y + 0.25, x + width - 0.25, y + height - 0.25]) / size * 2.0 - 1.0
+
+    @property
     def w_min(self) -> float:
         """The clip-space w below which the snapped pipeline draws nothing (``W_MIN_FRACTION``)."""
         return W_MIN_FRACTION * self.near
@@ -272,7 +283,8 @@ RASTER_SCALE = 4
 
 def raster_viewport(width: int, height: int, largest: tuple[int, int]) -> tuple[int, int, int, int]:
     """(x, y, width, height): the GL viewport, ``RASTER_SCALE`` times a ``width`` × ``height`` view and centred on
-    it (at most ``largest``, GL_MAX_VIEWPORT_DIMS), that the snapped pipeline draws in. Why wider than the
+    it (no wider than ``largest``, GL_MAX_VIEWPORT_DIMS, but never narrower than the view), that the snapped
+    pipeline draws in. Why wider than the
     view: its geometry shader clips every triangle to the viewport, so that the rasteriser never clips
     (llvmpipe's clipper would cut a triangle at points off the snapped grid); clipping is most of that
     shader's cost, and a triangle the view's edge crosses but the wider viewport holds is drawn whole, the
@@ -381,6 +393,7 @@ def prepare_program(program, frame: Frame, light):
         set_uniform(program, "u_inverse_mvp_d", np.linalg.inv(frame.mvp))
         set_uniform(program, "u_viewport", (float(frame.targets.width), float(frame.targets.height)))
         set_uniform(program, "u_raster", tuple(float(x) for x in frame.raster_viewport))
+        set_uniform(program, "u_window", tuple(float(x) for x in frame.raster_window))
         set_uniform(program, "u_w_min", frame.w_min)
         set_uniform(program, "u_depth_clamp", 0)
 
@@ -498,8 +511,8 @@ def _draw_counter(frame: Frame, volume: GpuVolume, method: str, name: str, absol
                   depth_test: str | None = None):
     """Draw every range of ``method`` with the counter program, one draw per raster state (and batch,
     ``_batches``); each triangle adds its multiplicity (``absolute``: its magnitude, for fill) times
-    ``sign``. A depth-free range (z-fail's light caps beyond the near plane: always behind the visible
-    surface, ``DrawRange.depth_free``) is drawn with ``Programs.counter_free`` and the pass's ``depth_test``
+    ``sign``. A depth-free range (``DrawRange.depth_free``: z-fail's triangles that fail the depth test
+    wherever they are drawn) is drawn with ``Programs.counter_free`` and the pass's ``depth_test``
     (None: off) turned to ALWAYS: it adds everywhere, as the test would have let it. Returns (draws, timing)."""
     program, programs = frame.programs.counter, frame.programs
     uniforms = {"u_absolute": int(absolute), "u_sign": sign}
@@ -545,7 +558,7 @@ def stencil_count(frame: Frame, volume: GpuVolume, method: str, offset: int, ind
         draws, hand_over = 0, _HandOver(frame)
         with Timed(frame, "count", samples=True) as timed:
             for r in dl.ranges_for(method):
-                # "0": NEVER, the depth-fail ops for caps that fail the test wherever they are drawn
+                # "0": NEVER, the depth-fail ops for triangles that fail the test wherever they are drawn
                 with _drawing(frame, program, r.depth_free, frame.programs.stencil_free, dl.light, "0",
                               "<") as drawing:
                     _apply_raster_state(COUNTING[method].raster_state(r.role), drawing, frame)

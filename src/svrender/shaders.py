@@ -184,6 +184,8 @@ uniform vec4 u_clip;           // world plane kept where >= 0; (0, 0, 0, 1) keep
 uniform vec2 u_viewport;       // the view's width, height in pixels
 uniform vec4 u_raster;         // the GL viewport it is drawn in (x, y, width, height in pixels), wider
                                // than the view so that few triangles are clipped (passes.raster_viewport)
+uniform vec4 u_window;         // that viewport shrunk by a quarter pixel on each side, in the view's
+                               // normalised device coordinates: x0, y0, x1, y1 (Frame.raster_window)
 uniform float u_w_min;         // clip-space w below which nothing is drawn (just in front of the eye)
 flat out vec3 g_anchor;        // the emitted triangle's depth plane: a snapped corner (x, y, depth)
 flat out vec4 g_slope;         // and d depth / d x, d depth / d y, each as a float pair (hi, lo): see emit
@@ -201,15 +203,12 @@ vec4 corners[2][MAX_CORNERS];
 float user[2][MAX_CORNERS];
 
 float plane_value(int k, vec4 c, float u) {
-    // the raster viewport shrunk by a quarter pixel on each side, in the view's normalised coordinates
-    vec2 low = (u_raster.xy + 0.25) / u_viewport * 2.0 - 1.0;
-    vec2 high = (u_raster.xy + u_raster.zw - 0.25) / u_viewport * 2.0 - 1.0;
     if (k == 0) return u;
     if (k == 1) return c.w - u_w_min;
-    if (k == 2) return c.x - low.x * c.w;
-    if (k == 3) return high.x * c.w - c.x;
-    if (k == 4) return c.y - low.y * c.w;
-    return high.y * c.w - c.y;
+    if (k == 2) return c.x - u_window.x * c.w;
+    if (k == 3) return u_window.z * c.w - c.x;
+    if (k == 4) return c.y - u_window.y * c.w;
+    return u_window.w * c.w - c.y;
 }
 
 bool ordered(vec4 a, float ua, vec4 b, float ub) {   // a total order on corners: which end cuts an edge
@@ -230,7 +229,8 @@ vec3 window_corner(vec4 c) {    // snapped window x, y (exact in float: 8 fracti
 // edge functions of the snapped corners (float64 holds their products exactly). They travel to the
 // fragment shader as float pairs, high + low (48 bits): llvmpipe passes double outputs far more slowly
 // (the count pass on zdm2's view: 155 -> 135 ms), and a slope off by 2^-48 of itself moves a depth by
-// under 1e-9 across a 480-pixel view even at 700 per pixel, far below float32's 6e-8 near 1.
+// under 1e-8 across the 1920 pixels of a 480-pixel view's raster viewport even at 700 per pixel, below
+// float32's 6e-8 near 1.
 void emit(int count) {
     vec3 strip[MAX_CORNERS];
     for (int i = 0, low = 1, high = count - 1; i < count; i++) {
@@ -321,7 +321,7 @@ flat in vec4 g_slope;          // (hi.x, hi.y, lo.x, lo.y): the float64 slopes, 
 uniform int u_depth_clamp;     // 1: clamp depth to [0, 1] (GL_DEPTH_CLAMP); 0: drop what is before the near plane
 float fragment_depth;
 void snapped_depth() {
-    vec2 offset = gl_FragCoord.xy - g_anchor.xy;   // exact: both on a 1/256 grid, under 2^13 px
+    vec2 offset = gl_FragCoord.xy - g_anchor.xy;   // exact: both on a 1/256 grid, under 2^15 px apart
     // float64: on a sliver the two slope terms are large and cancel; float32 here leaves impossible
     // (negative) counts where a volume side meets the surface it starts on. (Not float pairs: llvmpipe
     // lowers fma to a multiply and an add, so a product's rounding error cannot be had from it.)
@@ -381,8 +381,9 @@ void main() {
 
 
 # The fragment header of the snapped pipeline's depth-free draws: triangles whose depth test result is known
-# without their depth (z-fail's light caps wholly beyond the near plane: ``passes`` draws them with the
-# depth test NEVER or ALWAYS), so the fragment shader does not compute it and the test runs before it.
+# without their depth (z-fail's light caps wholly beyond the near plane, its sides and dark caps wholly
+# behind the visible surfaces: ``passes`` draws them with the depth test NEVER or ALWAYS), so the fragment
+# shader does not compute it and the test runs before it.
 _DEPTH_FREE_FRAGMENT = """
 #define FRAGMENT_DEPTH()
 """

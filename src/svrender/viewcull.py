@@ -181,7 +181,7 @@ def triangles_to_draw(bounds: ChunkBounds, mvp: np.ndarray, w_min: float, clippe
                       occluded=None) -> np.ndarray | None:
     """(K,) bool: the triangles of the chunks in view (``chunks_in_view``, with the pass's own ``clipped``)
     and not hidden (``occluded``: given the chunks in view (C,), those of them the depth pass hides, or
-    None where it tests none: ``VolumeShadows``' ``occluded_chunks``), or None (draw them all) where the
+    None where it leaves none out: ``volumeshadows.occluded_chunks``), or None (draw them all) where the
     chunks left out hold fewer than ``MIN_LEFT_OUT`` of them, or the volume has fewer than
     ``MIN_TRIANGLES``."""
     if bounds.sizes.sum() < MIN_TRIANGLES:
