@@ -146,6 +146,37 @@ def test_the_raster_viewport_is_wider_than_the_view_and_centred_on_it():
     assert passes.raster_viewport(16384, 100, (16384, 16384)) == (0, -150, 16384, 400)
 
 
+def test_a_snapped_frame_leaves_every_target_with_its_own_viewport(zdm2_view, monkeypatch):
+    """The snapped passes draw in the wide raster viewport (``gl_pass`` sets it on their target); each gives
+    its target back the viewport of its size, so read-backs, clears and the passes of other techniques
+    (shadow maps, planar shadows: the standard pipeline) see the view, and the GL's own viewport is the
+    view's after a frame."""
+    import svrender.passes as passes
+
+    bake, cameras = zdm2_view
+    camera = cameras[0]
+    seen = []
+    real = passes.set_uniform
+    with Renderer(bake, "snapped") as renderer:
+
+        def recording(program, name, value):  # the viewport each snapped program draws in, as set
+            if name == "u_raster":
+                seen.append(tuple(renderer.ctx.viewport))
+            real(program, name, value)
+
+        monkeypatch.setattr(passes, "set_uniform", recording)
+        for method, backend in (("zfail", "stencil"), ("zpass-offset", "counter")):
+            renderer.render(camera, method, backend, measure=True)
+        monkeypatch.undo()
+        targets = renderer._targets
+        size = (0, 0, camera.width, camera.height)
+        framebuffers = [targets.color, targets.count, targets.fill, targets.scene]
+        assert all(tuple(fbo.viewport) == size for fbo in framebuffers)
+        assert tuple(renderer.ctx.viewport) == size
+    wide = passes.raster_viewport(camera.width, camera.height, (16384, 16384))
+    assert seen and set(seen) == {wide}  # every snapped program drew in the wide one
+
+
 @pytest.mark.parametrize("backend", ["stencil", "counter"])
 def test_light_caps_fail_against_their_own_surface(backend):
     """z-fail counts a light cap as behind the surface it lies on: with snapped depth the cap's depth is
