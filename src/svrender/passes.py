@@ -427,32 +427,33 @@ def gl_pass(frame: Frame, target, program, light, *, color: bool = True, depth_w
     A ``scene`` pass is clipped like the depth pass (``apply_scene_clip``), so that a pass testing depth
     ``==`` rasterises exactly what the depth pass did — by construction, not by remembering. On exit the
     raw state is reset (stencil, clip distance, depth clamp, front face), blending off, the depth test back
-    to ``<``, and ``target``'s masks as they were.
+    to ``<``, and ``target``'s masks and viewport (the snapped pipeline's is wider, ``raster_viewport``) as
+    they were — also where setting the pass up fails.
     """
     ctx = frame.ctx
     attachments = len(target.color_attachments)  # a shadow map's framebuffer is depth only
     masks, viewport = (target.color_mask, target.depth_mask), target.viewport
-    rawgl.reset_state()
-    if frame.snapped:
-        target.viewport = frame.raster_viewport
-    if attachments:
-        target.color_mask = (color,) * 4 if attachments == 1 else ((color,) * 4,) * attachments
-    target.depth_mask = depth_write
-    target.use()  # moderngl applies a framebuffer's masks when it is bound
-    ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
-    if depth_test is None:
-        ctx.disable(moderngl.DEPTH_TEST)
-    else:
-        ctx.enable(moderngl.DEPTH_TEST)
-        ctx.depth_func = depth_test
-    if blend is not None:
-        ctx.enable(moderngl.BLEND)
-        ctx.blend_func = BLENDS[blend]
-        ctx.blend_equation = moderngl.FUNC_ADD
-    prepare_program(program, frame, light)
-    if scene:
-        apply_scene_clip(program, frame)
     try:
+        rawgl.reset_state()
+        if frame.snapped:
+            target.viewport = frame.raster_viewport
+        if attachments:
+            target.color_mask = (color,) * 4 if attachments == 1 else ((color,) * 4,) * attachments
+        target.depth_mask = depth_write
+        target.use()  # moderngl applies a framebuffer's masks when it is bound
+        ctx.disable(moderngl.BLEND | moderngl.CULL_FACE)
+        if depth_test is None:
+            ctx.disable(moderngl.DEPTH_TEST)
+        else:
+            ctx.enable(moderngl.DEPTH_TEST)
+            ctx.depth_func = depth_test
+        if blend is not None:
+            ctx.enable(moderngl.BLEND)
+            ctx.blend_func = BLENDS[blend]
+            ctx.blend_equation = moderngl.FUNC_ADD
+        prepare_program(program, frame, light)
+        if scene:
+            apply_scene_clip(program, frame)
         yield program
     finally:
         rawgl.reset_state()
