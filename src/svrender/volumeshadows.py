@@ -364,7 +364,7 @@ def occluded_chunks(bounds: ChunkBounds, frame, method: str, pyramid: list, foun
     """(C,) bool: of the chunks ``in_view``, those wholly behind the surfaces the depth pass kept in this
     frame (``occlusion.chunks_occluded``), appended to ``found``; returned for a method that counts in front
     of them (z-pass, z-pass-offset), which leaves them out, and None (none left out) for z-fail, which
-    counts every fragment of theirs and draws them depth-free (``depth_free_chunks``). None, and nothing
+    counts every fragment of theirs and draws them depth-free (``VolumeShadows.snapped_view``). None, and nothing
     found, where ``occlusion.OCCLUSION`` is off. ``pyramid``: the frame's depths, read back on first use."""
     if not occlusion.OCCLUSION:
         return None
