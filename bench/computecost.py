@@ -32,7 +32,7 @@ import moderngl
 import numpy as np
 
 import depth
-from svrender import rawgl, shaders
+from svrender import passes, rawgl, shaders
 from svrender.context import get_context, gl_info
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -139,10 +139,10 @@ def main():
     target = ctx.framebuffer(color_attachments=[ctx.renderbuffer((width, height), 4)])
     depth_stencil = rawgl.create_depth_stencil(width, height)
     rawgl.attach_depth_stencil(target.glo, depth_stencil)
-    inside = (1.0 - 0.5 / width, 1.0 - 0.5 / height)  # this bench draws in a viewport the size of the view
+    viewport = (0, 0, width, height)  # this bench draws in a viewport the size of the view
     uniforms = {"u_mvp": camera.mvp(), "u_clip": (0.0, 0.0, 0.0, 1.0), "u_viewport": (float(width), float(height)),
-                "u_raster": (0.0, 0.0, float(width), float(height)),
-                "u_window": (-inside[0], -inside[1], inside[0], inside[1]),
+                "u_raster": tuple(float(v) for v in viewport),
+                "u_window": tuple(float(v) for v in passes.raster_window(width, height, viewport)),
                 "u_w_min": 1e-6 * camera.near, "u_depth_clamp": 1, "u_triangles": triangles, "u_capacity": capacity}
     rasterised = ctx.program(vertex_shader=PASS_THROUGH, fragment_shader=NO_COLOUR)
     geometry = ctx.program(vertex_shader=WORLD_OUT, geometry_shader=shaders.SNAPPED_GEOMETRY,

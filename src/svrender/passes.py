@@ -224,13 +224,8 @@ class Frame:
 
     @property
     def raster_window(self) -> np.ndarray:
-        """(x0, y0, x1, y1): the raster viewport shrunk by a quarter pixel on each side, in the view's
-        normalised device coordinates (float64, rounded to float32 once as the uniform ``u_window``): where
-        the snapped geometry shader clips (``shaders.SNAPPED_GEOMETRY``'s ``plane_value``), so that every
-        pixel centre is kept and the rasteriser never clips."""
-        x, y, width, height = self.raster_viewport
-        size = np.array([self.targets.width, self.targets.height] * 2, np.float64)
-        return np.array([x + 0.25, y + 0.25, x + width - 0.25, y + height - 0.25]) / size * 2.0 - 1.0
+        """Where the snapped geometry shader clips in this frame (``raster_window`` of ``raster_viewport``)."""
+        return raster_window(self.targets.width, self.targets.height, self.raster_viewport)
 
     @property
     def w_min(self) -> float:
@@ -284,16 +279,26 @@ RASTER_SCALE = 4
 def raster_viewport(width: int, height: int, largest: tuple[int, int]) -> tuple[int, int, int, int]:
     """(x, y, width, height): the GL viewport, ``RASTER_SCALE`` times a ``width`` × ``height`` view and centred on
     it (no wider than ``largest``, GL_MAX_VIEWPORT_DIMS, but never narrower than the view), that the snapped
-    pipeline draws in. Why wider than the
-    view: its geometry shader clips every triangle to the viewport, so that the rasteriser never clips
-    (llvmpipe's clipper would cut a triangle at points off the snapped grid); clipping is most of that
-    shader's cost, and a triangle the view's edge crosses but the wider viewport holds is drawn whole, the
-    pixels beyond the framebuffer simply not there (zdm2's view, z-fail: 29% -> 10% of the count pass's
-    triangles clipped). Pixels are where they were: the shader snaps in the view's pixels
-    (``u_viewport``) and emits in the wider viewport's (``u_raster``), integer offsets apart."""
+    pipeline draws in. Why wider than the view: its geometry shader clips every triangle to the viewport,
+    so that the rasteriser never clips (llvmpipe's clipper would cut a triangle at points off the snapped
+    grid); clipping is most of that shader's cost, and a triangle the view's edge crosses but the wider
+    viewport holds is drawn whole, the pixels beyond the framebuffer simply not there (zdm2's view, z-fail:
+    29% -> 10% of the count pass's triangles clipped). Pixels are where they were: the shader snaps in the
+    view's pixels (``u_viewport``) and emits in the wider viewport's (``u_raster``), integer offsets apart."""
     wide = [min(RASTER_SCALE * size, limit) for size, limit in zip((width, height), largest)]
     pad = [max((w - size) // 2, 0) for w, size in zip(wide, (width, height))]
     return -pad[0], -pad[1], width + 2 * pad[0], height + 2 * pad[1]
+
+
+def raster_window(width: int, height: int, viewport) -> np.ndarray:
+    """(x0, y0, x1, y1): the GL ``viewport`` (x, y, width, height in pixels) shrunk by a quarter pixel on
+    each side, in the normalised device coordinates of a ``width`` × ``height`` view (float64, rounded to
+    float32 once as the uniform ``u_window``): where the snapped geometry shader clips
+    (``shaders.SNAPPED_GEOMETRY``'s ``plane_value``), so that every pixel centre is kept and the
+    rasteriser never clips."""
+    x, y, wide, high = viewport
+    size = np.array([width, height] * 2, np.float64)
+    return np.array([x + 0.25, y + 0.25, x + wide - 0.25, y + high - 0.25]) / size * 2.0 - 1.0
 
 
 #: The snapped pipeline draws nothing nearer the eye than this fraction of the near-plane distance
